@@ -1,0 +1,1 @@
+"""The ``ehmpp`` command line: a thin Typer layer over the ``planner``, ``replay`` and ``metrics`` libraries."""

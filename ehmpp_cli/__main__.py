@@ -1,0 +1,3 @@
+from ehmpp_cli.main import run
+
+run()

@@ -1,0 +1,91 @@
+"""A drive log read into memory: typed, columnar, independent of the file format it came from."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import polars as pl
+
+from planner.route import Route
+from planner.types import Obstacle, Signal
+
+# Column schemas of the per-topic frames (time ``t`` in seconds from the log start).
+EGO_SCHEMA = {"t": pl.Float64, "x": pl.Float64, "y": pl.Float64, "yaw": pl.Float64,
+              "v": pl.Float64, "a": pl.Float64}  # a is NaN where the log has none
+OBSTACLE_SCHEMA = {"t": pl.Float64, "id": pl.Utf8, "kind": pl.Utf8, "x": pl.Float64,
+                   "y": pl.Float64, "yaw": pl.Float64, "v": pl.Float64,
+                   "length": pl.Float64, "width": pl.Float64}
+SIGNAL_SCHEMA = {"t": pl.Float64, "id": pl.Utf8, "s_m": pl.Float64, "state": pl.Utf8}
+
+
+@dataclass(frozen=True, eq=False)
+class Drive:
+    """One recorded drive.
+
+    ``obstacle_times`` holds the time of every obstacle snapshot, including empty ones, so that
+    "an object missing from a snapshot is gone" survives the long-table representation.
+    ``signal_times`` likewise for signal snapshots. ``inferred`` lists, in plain words, everything
+    that was inferred rather than read (route from the ego path, stops from standstills, ...).
+    """
+
+    path: Path
+    route: Route
+    ego: pl.DataFrame
+    obstacles: pl.DataFrame
+    obstacle_times: np.ndarray
+    signals: pl.DataFrame
+    signal_times: np.ndarray
+    start_time_ns: int
+    metadata: dict[str, Any] = field(default_factory=dict)
+    topic_counts: dict[str, int] = field(default_factory=dict)
+    inferred: list[str] = field(default_factory=list)
+
+    @property
+    def name(self) -> str:
+        """Log name (file stem), used for output folders."""
+        return self.path.stem
+
+    @property
+    def duration_s(self) -> float:
+        """Time from the first to the last ego sample."""
+        t = self.ego["t"]
+        return float(t[-1] - t[0]) if len(t) else 0.0
+
+    def obstacles_at(self, t: float) -> list[Obstacle]:
+        """Objects of the latest snapshot at or before ``t`` (none before the first snapshot)."""
+        i = int(np.searchsorted(self.obstacle_times, t, side="right")) - 1
+        if i < 0:
+            return []
+        snap = self._obstacle_groups().get(float(self.obstacle_times[i]))
+        return [] if snap is None else snap
+
+    def signals_at(self, t: float) -> list[Signal]:
+        """Signal states of the latest snapshot at or before ``t``."""
+        i = int(np.searchsorted(self.signal_times, t, side="right")) - 1
+        if i < 0:
+            return []
+        return self._signal_groups().get(float(self.signal_times[i]), [])
+
+    def _obstacle_groups(self) -> dict[float, list[Obstacle]]:
+        cache = self.__dict__.get("_obs_cache")
+        if cache is None:
+            cache = {}
+            for row in self.obstacles.iter_rows(named=True):
+                cache.setdefault(float(row["t"]), []).append(Obstacle(
+                    id=str(row["id"]), kind=row["kind"], x=row["x"], y=row["y"], yaw=row["yaw"],
+                    v=row["v"], length=row["length"], width=row["width"]))
+            self.__dict__["_obs_cache"] = cache
+        return cache
+
+    def _signal_groups(self) -> dict[float, list[Signal]]:
+        cache = self.__dict__.get("_sig_cache")
+        if cache is None:
+            cache = {}
+            for row in self.signals.iter_rows(named=True):
+                cache.setdefault(float(row["t"]), []).append(
+                    Signal(id=str(row["id"]), s_m=row["s_m"], state=row["state"]))
+            self.__dict__["_sig_cache"] = cache
+        return cache
