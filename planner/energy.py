@@ -152,8 +152,17 @@ def trace_energy(t: ArrayLike, v: ArrayLike, a: ArrayLike | None = None,
         vehicle = load_vehicle(None)
     t = np.asarray(t, dtype=float).ravel()
     n = t.size
-    v = np.broadcast_to(np.asarray(v, dtype=float), t.shape) if n else np.zeros(0)
-    g = np.zeros(n) if grade is None else np.broadcast_to(np.asarray(grade, dtype=float), t.shape)
+
+    def per_sample(x: ArrayLike, what: str) -> np.ndarray:
+        arr = np.asarray(x, dtype=float)
+        if arr.ndim == 0:
+            return np.full(n, float(arr))
+        if arr.shape != (n,):
+            raise ValueError(f"trace_energy: {what} has shape {arr.shape}, t has {n} samples")
+        return arr
+
+    v = per_sample(v, "v")
+    g = np.zeros(n) if grade is None else per_sample(grade, "grade")
     if n < 2:
         return EnergySummary(*([0.0] * 12), wh_per_km=float("nan"))
     dt = np.diff(t)
@@ -164,7 +173,7 @@ def trace_energy(t: ArrayLike, v: ArrayLike, a: ArrayLike | None = None,
     if a is None:
         a_step = np.diff(v) / dt
     else:
-        a_arr = np.broadcast_to(np.asarray(a, dtype=float), t.shape)
+        a_arr = per_sample(a, "a")
         a_step = 0.5 * (a_arr[1:] + a_arr[:-1])
     split = power_split(v_mean, a_step, g_mean, vehicle)
     vm = np.maximum(v_mean, 0.0)

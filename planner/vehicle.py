@@ -220,9 +220,9 @@ def load_vehicle(spec: str | Path | None = None) -> Vehicle:
     """
     if spec is None:
         return PRESETS[DEFAULT_PRESET]
+    if isinstance(spec, str) and spec in PRESETS:
+        return PRESETS[spec]  # a preset name wins over a same-named file in the cwd
     if isinstance(spec, str) and not _looks_like_path(spec):
-        if spec in PRESETS:
-            return PRESETS[spec]
         raise UserError(spec, f"unknown vehicle preset; known presets: {', '.join(preset_names())}"
                               " (or give a path to a .toml file)")
     return _load_toml(Path(spec))
@@ -244,6 +244,9 @@ def _load_toml(path: Path) -> Vehicle:
                               f"known keys: base, {', '.join(_FIELD_NAMES)}")
     base_name = data.pop("base", None)
     data.setdefault("name", path.stem)
+    for key, val in data.items():  # TOML integers (mass_kg = 1800) become floats like the presets
+        if key != "name" and isinstance(val, int) and not isinstance(val, bool):
+            data[key] = float(val)
     try:
         if base_name is not None:
             if not isinstance(base_name, str) or base_name not in PRESETS:

@@ -197,3 +197,8 @@ def test_degenerate_traces() -> None:
     assert e.net_kwh == pytest.approx(AUX * 10 / 3.6e6) and math.isnan(e.wh_per_km)
     with pytest.raises(ValueError):
         trace_energy([0.0, 0.0], [1.0, 1.0], vehicle=BOLT)
+
+
+def test_trace_shape_mismatch_is_an_error() -> None:
+    with pytest.raises(ValueError, match="v has shape"):
+        trace_energy([0.0, 1.0, 2.0], [1.0, 2.0], vehicle=BOLT)

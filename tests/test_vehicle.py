@@ -46,7 +46,7 @@ def test_vehicle_is_frozen() -> None:
 def test_toml_base_override(tmp_path: Path) -> None:
     p = _write(tmp_path, 'base = "bolt_2020"\nmass_kg = 1800\naux_power_w = 1000.0\n', "heavy.toml")
     v = load_vehicle(p)
-    assert v.mass_kg == 1800 and v.aux_power_w == 1000.0
+    assert v.mass_kg == 1800 and isinstance(v.mass_kg, float) and v.aux_power_w == 1000.0
     assert v.name == "heavy"  # file stem
     assert v.cd == 0.309  # inherited
     assert load_vehicle(str(p)) == v  # str path works too
@@ -120,3 +120,9 @@ def test_direct_construction_validates() -> None:
         Vehicle(name="x", mass_kg=1500, cd=0.3, frontal_area_m2=2.2, crr=0.01,
                 regen_min_decel_mps2=2.0, regen_max_decel_mps2=1.0)
     assert "regen_min_decel_mps2" in err.value.problem
+
+
+def test_preset_name_wins_over_same_named_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    (tmp_path / "bolt_2020").write_text("not toml = = =", encoding="utf-8")
+    monkeypatch.chdir(tmp_path)
+    assert load_vehicle("bolt_2020") is PRESETS["bolt_2020"]
