@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner.vehicle import G, Vehicle
+from planner.vehicle import G, Vehicle, load_vehicle
 
 _J_PER_KWH = 3.6e6
 
@@ -92,9 +92,7 @@ def power_split(v: ArrayLike, a: ArrayLike, grade: ArrayLike, vehicle: Vehicle) 
 
     braking_force = np.maximum(-wheel_force, 0.0)  # N the wheels must absorb
     in_band = (-a >= vehicle.regen_min_decel_mps2) & (wheel_w < 0.0)
-    with np.errstate(divide="ignore"):
-        power_cap_force = np.where(v > 0.0, vehicle.max_regen_power_w / np.where(v > 0, v, 1.0),
-                                   np.inf)
+    power_cap_force = np.where(v > 0.0, vehicle.max_regen_power_w / np.where(v > 0, v, 1.0), np.inf)
     regen_force = np.minimum(np.minimum(braking_force, m * vehicle.regen_max_decel_mps2),
                              power_cap_force)
     regen_wheel_w = np.where(in_band, regen_force * v, 0.0)
@@ -138,6 +136,8 @@ def trace_energy(t: ArrayLike, v: ArrayLike, a: ArrayLike | None = None,
                  grade: ArrayLike | None = None, vehicle: Vehicle | None = None) -> EnergySummary:
     """Integrate `power_split` over a sampled trace with the per-step mean rule (as FASTSim).
 
+    ``vehicle`` None = the default preset (bolt_2020).
+
     Step i (between samples i-1 and i, dt = t_i - t_(i-1)) uses the mean speed
     (v_(i-1) + v_i)/2, the mean grade, and, when ``a`` is None, the step acceleration
     (v_i - v_(i-1))/dt. Then the inertia power m a v_mean = m/(2 dt) (v_i^2 - v_(i-1)^2) exactly,
@@ -148,7 +148,6 @@ def trace_energy(t: ArrayLike, v: ArrayLike, a: ArrayLike | None = None,
     Fewer than two samples: all zeros (wh_per_km NaN).
     """
     if vehicle is None:
-        from planner.vehicle import load_vehicle
         vehicle = load_vehicle(None)
     t = np.asarray(t, dtype=float).ravel()
     n = t.size
