@@ -1,0 +1,53 @@
+"""Safety and progress per driver.
+
+* ``collisions``: number of collision *events* (runs of consecutive ticks with ``collision``
+  true); ``collision_ticks`` counts the ticks. ``min_gap_m``: smallest bumper-to-bumper gap to the
+  obstacle ahead in the ego's corridor (null if there never was one); ``min_ttc_s``: smallest time
+  to collision while closing (null if never closing). ``red_violations``: stop-line crossings on
+  red.
+* progress: ``distance_m`` = integral of v dt (the same rule as the energy), ``duration_s`` =
+  last minus first tick time, ``mean_speed_mps``, ``route_progress_m`` = s travelled along the
+  route, ``completed``/``behind_m``/``end_reason`` from run.json.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import polars as pl
+
+
+def safety(df: pl.DataFrame) -> dict[str, dict[str, Any]]:
+    """Per driver safety numbers (see module docstring)."""
+    c = pl.col("collision")
+    start = c & ~c.shift(1, fill_value=False)
+    agg = (df.sort("driver", "tick")
+           .group_by("driver", maintain_order=True)
+           .agg(start.sum().alias("events"), c.sum().alias("ticks"),
+                pl.col("gap_m").min().alias("gap"), pl.col("ttc_s").min().alias("ttc"),
+                pl.col("red_violation").sum().alias("red")))
+    return {r["driver"]: {"collisions": int(r["events"]), "collision_ticks": int(r["ticks"]),
+                          "min_gap_m": r["gap"], "min_ttc_s": r["ttc"],
+                          "red_violations": int(r["red"])}
+            for r in agg.iter_rows(named=True)}
+
+
+def progress(steps: pl.DataFrame, run_info: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """Per driver progress numbers (see module docstring)."""
+    agg = (steps.group_by("driver", maintain_order=True)
+           .agg((pl.col("v_mean").clip(lower_bound=0.0) * pl.col("w")).sum().alias("dist"),
+                (pl.col("t").max() - pl.col("t").min()).alias("dur"),
+                (pl.col("s").last() - pl.col("s").first()).alias("ds")))
+    info = run_info.get("drivers", {})
+    out: dict[str, dict[str, Any]] = {}
+    for r in agg.iter_rows(named=True):
+        d = info.get(r["driver"], {})
+        dur = float(r["dur"])
+        out[r["driver"]] = {
+            "distance_m": float(r["dist"]), "duration_s": dur,
+            "mean_speed_mps": float(r["dist"]) / dur if dur > 0 else None,
+            "route_progress_m": float(r["ds"]),
+            "completed": bool(d.get("completed", True)), "behind_m": float(d.get("behind_m", 0.0)),
+            "end_reason": d.get("end_reason"),
+        }
+    return out

@@ -1,0 +1,139 @@
+"""`compute_metrics`: the whole metrics.json from a results table, in one place.
+
+Shape: ``{"log", "vehicle", "mode", "drivers": {driver: M}, "comparison": {...}}`` where M has
+energy, regen_band, accel_histogram, safety, progress, comfort, health (and open_loop in
+open-loop mode). Wall-clock numbers live only under ``health`` (per driver) and the top-level
+``timing``; everything else is a deterministic function of the table. NaN/inf become null.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import polars as pl
+
+from metrics.comfort import comfort
+from metrics.compare import compare
+from metrics.energy import physical_energy, proxy_energy, with_steps
+from metrics.histogram import accel_histogram
+from metrics.regen_band import DECEL_THRESHOLD_MPS2, regen_band
+from metrics.safety import progress, safety
+from planner.vehicle import Vehicle
+
+DRIVER_ORDER = ("ehmpp", "baseline", "logged")
+
+
+def health(df: pl.DataFrame) -> dict[str, dict[str, Any]]:
+    """Planner health per driver: fallbacks by rung and cycle time median/p99/max (ms)."""
+    agg = (df.group_by("driver", maintain_order=True)
+           .agg((pl.col("fallback_rung") == 0).sum().alias("nominal"),
+                (pl.col("fallback_rung") == 1).sum().alias("relaxed"),
+                (pl.col("fallback_rung") == 2).sum().alias("stop"),
+                pl.col("cycle_ms").median().alias("med"),
+                pl.col("cycle_ms").quantile(0.99, "linear").alias("p99"),
+                pl.col("cycle_ms").max().alias("mx"),
+                pl.col("cycle_ms").count().alias("n")))
+    out = {}
+    for r in agg.iter_rows(named=True):
+        out[r["driver"]] = {
+            "fallbacks": {"nominal": int(r["nominal"]), "relaxed": int(r["relaxed"]),
+                          "fallback_stop": int(r["stop"]),
+                          "total": int(r["relaxed"]) + int(r["stop"])},
+            "cycles": int(r["n"]),
+            "cycle_ms_median": r["med"], "cycle_ms_p99": r["p99"], "cycle_ms_max": r["mx"],
+        }
+    return out
+
+
+def open_loop_errors(errors: pl.DataFrame) -> dict[str, dict[str, Any]]:
+    """Per driver and horizon: mean / p95 / max displacement error and speed MAE / bias."""
+    agg = (errors.group_by("driver", "horizon_s").agg(
+        pl.col("disp_err_m").mean().alias("disp_mean_m"),
+        pl.col("disp_err_m").quantile(0.95, "linear").alias("disp_p95_m"),
+        pl.col("disp_err_m").max().alias("disp_max_m"),
+        pl.col("speed_err_mps").abs().mean().alias("speed_mae_mps"),
+        pl.col("speed_err_mps").mean().alias("speed_bias_mps"),
+        pl.len().alias("n")).sort("driver", "horizon_s"))
+    out: dict[str, dict[str, Any]] = {}
+    for r in agg.iter_rows(named=True):
+        h = f"{r['horizon_s']:g}s"
+        out.setdefault(r["driver"], {})[h] = {k: r[k] for k in
+                                              ("disp_mean_m", "disp_p95_m", "disp_max_m",
+                                               "speed_mae_mps", "speed_bias_mps", "n")}
+    return out
+
+
+def compute_metrics(results: pl.DataFrame, run_info: dict[str, Any], vehicle: Vehicle, *,
+                    hist_edges: list[float] | None = None,
+                    decel_threshold: float = DECEL_THRESHOLD_MPS2,
+                    open_loop: pl.DataFrame | None = None) -> dict[str, Any]:
+    """metrics.json (as a dict, JSON-clean) for a results table and its run.json."""
+    present = results["driver"].unique().to_list()
+    order = [d for d in DRIVER_ORDER if d in present] + sorted(d for d in present if d not in DRIVER_ORDER)
+    rank = {d: i for i, d in enumerate(order)}
+    df = (results.with_columns(pl.col("driver").replace_strict(rank, return_dtype=pl.Int32).alias("_r"))
+          .sort("_r", "tick").drop("_r"))
+    steps = with_steps(df)
+    phys = physical_energy(df, vehicle)
+    proxy = proxy_energy(steps)
+    band = regen_band(steps, vehicle, decel_threshold)
+    hist = accel_histogram(steps, hist_edges)
+    saf = safety(df)
+    prog = progress(steps, run_info)
+    com = comfort(steps)
+    hea = health(df)
+    ol = open_loop_errors(open_loop) if open_loop is not None and open_loop.height else {}
+    drivers: dict[str, Any] = {}
+    for d in order:
+        energy = dict(phys[d])
+        energy["proxy"] = proxy.get(d, {}).get("total", 0.0)
+        energy["proxy_unit"] = "J/kg (integral of |a| v dt)"
+        energy["proxy_by_phase"] = proxy.get(d, {}).get("by_phase", {})
+        m = {"energy": energy, "regen_band": band.get(d, {"below": None, "inside": None, "above": None}),
+             "accel_histogram": hist[d], "safety": saf[d], "progress": prog[d], "comfort": com[d],
+             "health": hea[d]}
+        if d in ol:
+            m["open_loop"] = ol[d]
+        drivers[d] = m
+    out = {
+        "log": run_info.get("log"),
+        "vehicle": run_info.get("vehicle", {}).get("name") if isinstance(run_info.get("vehicle"), dict)
+        else run_info.get("vehicle"),
+        "mode": run_info.get("mode"),
+        "window_s": run_info.get("window_s"),
+        "drivers": drivers,
+        "comparison": compare(drivers),
+    }
+    if run_info.get("mode") == "open-loop":
+        out["note"] = ("open loop: planner rows carry the logged pose and speed; energy and "
+                       "progress are the log's, accelerations are the planners' commands")
+    return clean_json(out)
+
+
+def clean_json(obj: Any) -> Any:
+    """Recursively replace NaN/inf by None and numpy scalars by Python numbers."""
+    if isinstance(obj, dict):
+        return {str(k): clean_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [clean_json(v) for v in obj]
+    if isinstance(obj, bool) or obj is None or isinstance(obj, str):
+        return obj
+    if hasattr(obj, "item") and not isinstance(obj, (int, float)):
+        obj = obj.item()
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    return obj
+
+
+def strip_timing(metrics: dict[str, Any]) -> dict[str, Any]:
+    """Copy of ``metrics`` without wall-clock fields (``health.cycle_ms_*``, top-level ``timing``)."""
+    out = {k: v for k, v in metrics.items() if k != "timing"}
+    drivers = {}
+    for d, m in metrics.get("drivers", {}).items():
+        m = dict(m)
+        if "health" in m:
+            m["health"] = {k: v for k, v in m["health"].items() if not k.startswith("cycle_ms")}
+        drivers[d] = m
+    out["drivers"] = drivers
+    return out

@@ -1,0 +1,436 @@
+"""The results table of a replay (schema in docs/ARCHITECTURE.md) and how each column is measured.
+
+An engine (closed or open loop, or the logged ego) produces a `DriverTrace`: the executed
+``t, s, l, x, y, yaw, v, a`` of one driver plus what its planner reported. `driver_table` turns
+a trace into rows of the table: grade from the route, jerk, the `planner.energy.power_split` of
+the executed motion, and the interaction with the recorded world (gap, time to collision,
+footprint collision, red-light crossing). The same measurement is applied to every driver, so
+no planner can report its own numbers.
+
+Geometry conventions: ``x, y`` of the ego and of obstacles are the centres of their footprints;
+the ego footprint is ``vehicle.length_m x vehicle.width_m``. Gap and time to collision are
+measured along the route (obstacles are projected onto the route once), collisions in the
+world frame with an oriented-box separating-axis test.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import polars as pl
+
+from planner.energy import power_split
+from planner.route import Route
+from planner.types import Phase
+from planner.vehicle import Vehicle
+from replay.drive import Drive
+
+DRIVERS = ("ehmpp", "baseline", "logged")
+TIMING_COLUMNS = ("cycle_ms", "path_dp_ms", "path_qp_ms", "speed_dp_ms", "speed_qp_ms")
+# stage_ms keys of planner Diagnostics for each timing column (cycle_ms is measured by the engine)
+STAGE_KEYS = {"path_dp_ms": "path_dp", "path_qp_ms": "path_qp", "speed_dp_ms": "speed_dp",
+              "speed_qp_ms": "speed_qp"}
+
+SCHEMA: dict[str, pl.DataType] = {
+    "driver": pl.Utf8, "tick": pl.Int64, "t": pl.Float64,
+    "s": pl.Float64, "l": pl.Float64, "x": pl.Float64, "y": pl.Float64, "yaw": pl.Float64,
+    "v": pl.Float64, "a": pl.Float64, "jerk": pl.Float64, "grade": pl.Float64, "phase": pl.Utf8,
+    "traction_w": pl.Float64, "regen_w": pl.Float64, "friction_w": pl.Float64,
+    "aux_w": pl.Float64, "battery_w": pl.Float64,
+    "gap_m": pl.Float64, "ttc_s": pl.Float64, "collision": pl.Boolean, "red_violation": pl.Boolean,
+    "fallback_rung": pl.Int64,
+    "cycle_ms": pl.Float64, "path_dp_ms": pl.Float64, "path_qp_ms": pl.Float64,
+    "speed_dp_ms": pl.Float64, "speed_qp_ms": pl.Float64,
+}
+COLUMNS = tuple(SCHEMA)
+
+# |a| below this (m/s^2) is "cruise" when a phase is derived from the sign of a (logged driver).
+PHASE_DEADBAND_MPS2 = 0.05
+
+
+@dataclass
+class DriverTrace:
+    """What one driver did, tick by tick, before measurement (arrays of equal length n).
+
+    ``a[k]`` is the acceleration applied over ``[t[k], t[k+1]]``. ``timings`` maps timing column
+    names to arrays (NaN = not measured). ``completed``/``behind_m`` as in run.json.
+    """
+
+    driver: str
+    t: np.ndarray
+    s: np.ndarray
+    l: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    yaw: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    phase: list[str]
+    fallback_rung: np.ndarray
+    timings: dict[str, np.ndarray] = field(default_factory=dict)
+    completed: bool = True
+    behind_m: float = 0.0
+    end_reason: str = "log_end"  # route_end | log_end
+
+    def __len__(self) -> int:
+        return int(self.t.size)
+
+
+@dataclass
+class PlanSnapshot:
+    """Compact copy of one plan (for the Rerun recording): arrays float32, times from ``t0``."""
+
+    t0: float
+    t: np.ndarray
+    s: np.ndarray
+    l: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    yaw: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    phase: str
+    fallback_rung: int
+    fallback_reason: str | None = None
+    decisions: dict[str, str] = field(default_factory=dict)
+
+
+@dataclass
+class ReplayResult:
+    """Everything one replay produced, in memory.
+
+    ``table``: the results table (`SCHEMA`). ``drivers``: per driver ``{completed, behind_m,
+    end_reason, ticks}``. ``plans``: per planner the `PlanSnapshot` of every tick (or full
+    `Trajectory` objects when the engine was asked to keep them). ``open_loop``: per tick and
+    horizon plan-vs-log errors (open-loop mode only). ``timing_s``: wall-clock seconds per stage.
+    """
+
+    table: pl.DataFrame
+    drivers: dict[str, dict[str, Any]]
+    mode: str
+    dt: float
+    plans: dict[str, list[Any]] = field(default_factory=dict)
+    open_loop: pl.DataFrame | None = None
+    timing_s: dict[str, float] = field(default_factory=dict)
+
+
+def snapshot(traj: Any, t0: float, rung: int) -> PlanSnapshot:
+    """Compact float32 copy of a `planner.types.Trajectory`."""
+    f = lambda arr: np.asarray(arr, dtype=np.float32).copy()  # noqa: E731
+    diag = traj.diagnostics
+    tt = np.asarray(traj.t, dtype=float)
+    return PlanSnapshot(t0=t0, t=f(tt - tt[0]), s=f(traj.s), l=f(traj.l), x=f(traj.x), y=f(traj.y),
+                        yaw=f(traj.yaw), v=f(traj.v), a=f(traj.a),
+                        phase=_phase_str(traj.phase), fallback_rung=int(rung),
+                        fallback_reason=getattr(diag, "fallback_reason", None),
+                        decisions=dict(getattr(diag, "st_decisions", {}) or {}))
+
+
+def _phase_str(phase: Any) -> str:
+    return phase.value if isinstance(phase, Phase) else str(phase)
+
+
+def phase_from_accel(a: np.ndarray) -> list[str]:
+    """Phase of each sample from the sign of a (dead band `PHASE_DEADBAND_MPS2`)."""
+    out = np.full(a.shape, Phase.CRUISE.value, dtype=object)
+    out[a > PHASE_DEADBAND_MPS2] = Phase.ACCELERATE.value
+    out[a < -PHASE_DEADBAND_MPS2] = Phase.DECELERATE.value
+    return list(out)
+
+
+# ---------------------------------------------------------------------------------------------
+# Route projection
+
+def route_heading(route: Route, s: np.ndarray) -> np.ndarray:
+    """Heading (rad) of the route polyline segment at arc length ``s``."""
+    pts = route.centerline
+    seg = np.diff(pts, axis=0)
+    idx = np.clip(np.searchsorted(route.s, s, side="right") - 1, 0, len(seg) - 1)
+    return np.arctan2(seg[idx, 1], seg[idx, 0])
+
+
+def project_windowed(route: Route, x: np.ndarray, y: np.ndarray, s_lo: np.ndarray,
+                     s_hi: np.ndarray, chunk: int = 4096) -> tuple[np.ndarray, np.ndarray]:
+    """Project points onto the route, each searching only the segments overlapping
+    ``[s_lo, s_hi]`` (keeps the right branch of a self-approaching route). Returns (s, l), l
+    positive to the left. Vectorised in chunks."""
+    x = np.asarray(x, float)
+    y = np.asarray(y, float)
+    n = x.size
+    s_out = np.empty(n)
+    l_out = np.empty(n)
+    pts = route.centerline
+    rs = route.s
+    nseg = len(pts) - 1
+    p0 = pts[:-1]
+    d = np.diff(pts, axis=0)
+    seg_len = np.hypot(d[:, 0], d[:, 1])
+    seg_len2 = np.where(seg_len > 0, seg_len ** 2, 1.0)
+    i_lo_all = np.clip(np.searchsorted(rs, s_lo, side="right") - 1, 0, nseg - 1)
+    i_hi_all = np.clip(np.searchsorted(rs, s_hi, side="left"), 0, nseg - 1)
+    for c0 in range(0, n, chunk):
+        sl = slice(c0, min(n, c0 + chunk))
+        i_lo = i_lo_all[sl]
+        width = int(np.max(i_hi_all[sl] - i_lo)) + 1 if i_lo.size else 1
+        idx = i_lo[:, None] + np.arange(width)[None, :]
+        valid = idx <= i_hi_all[sl][:, None]
+        idx = np.minimum(idx, nseg - 1)
+        px = x[sl, None] - p0[idx, 0]
+        py = y[sl, None] - p0[idx, 1]
+        u = np.clip((px * d[idx, 0] + py * d[idx, 1]) / seg_len2[idx], 0.0, 1.0)
+        ex = px - u * d[idx, 0]
+        ey = py - u * d[idx, 1]
+        dist2 = np.where(valid, ex * ex + ey * ey, np.inf)
+        j = np.argmin(dist2, axis=1)
+        r = np.arange(idx.shape[0])
+        k = idx[r, j]
+        uu = u[r, j]
+        s_out[sl] = rs[k] + uu * seg_len[k]
+        cross = d[k, 0] * py[r, j] - d[k, 1] * px[r, j]
+        l_out[sl] = np.sign(cross) * np.sqrt(dist2[r, j])
+    return s_out, l_out
+
+
+def project_path(route: Route, x: np.ndarray, y: np.ndarray, s0: float | None = None,
+                 chunk: int = 50, slack_m: float = 30.0) -> tuple[np.ndarray, np.ndarray]:
+    """Project a driven path (consecutive samples) onto the route, following it from ``s0``
+    (default: global nearest of the first sample) chunk by chunk so a loop can't make it jump."""
+    x = np.asarray(x, float)
+    y = np.asarray(y, float)
+    n = x.size
+    s = np.empty(n)
+    l = np.empty(n)
+    if n == 0:
+        return s, l
+    if s0 is None:
+        s0 = float(project_windowed(route, x[:1], y[:1], np.array([0.0]),
+                                    np.array([route.length_m]))[0][0])
+    hint = s0
+    for c0 in range(0, n, chunk):
+        sl = slice(c0, min(n, c0 + chunk))
+        # the chunk's travel bounds how far ahead it can be
+        step = np.hypot(np.diff(x[sl], prepend=x[sl][0]), np.diff(y[sl], prepend=y[sl][0]))
+        reach = float(np.sum(step)) + slack_m
+        m = sl.stop - sl.start
+        ss, ll = project_windowed(route, x[sl], y[sl], np.full(m, hint - slack_m),
+                                  np.full(m, hint + reach))
+        s[sl], l[sl] = ss, ll
+        hint = float(ss[-1])
+    return s, l
+
+
+# ---------------------------------------------------------------------------------------------
+# World interaction
+
+@dataclass
+class ObstacleTrack:
+    """All recorded obstacle rows with their route projection (built once per drive)."""
+
+    snap: np.ndarray  # index into drive.obstacle_times
+    x: np.ndarray
+    y: np.ndarray
+    yaw: np.ndarray
+    v: np.ndarray
+    length: np.ndarray
+    width: np.ndarray
+    s: np.ndarray
+    l: np.ndarray
+    rel_yaw: np.ndarray  # obstacle yaw minus route heading at its s
+    starts: np.ndarray  # row offset of each snapshot (len = n_snapshots + 1)
+
+
+def obstacle_track(drive: Drive, logged_t: np.ndarray, logged_s: np.ndarray,
+                   window_m: float = 400.0) -> ObstacleTrack:
+    """Project every obstacle row of ``drive`` onto the route near the logged ego at that time
+    (perception is around the logged ego, which resolves self-approaching routes)."""
+    obs = drive.obstacles
+    times = np.asarray(drive.obstacle_times, float)
+    if obs.height == 0 or times.size == 0:
+        z = np.zeros(0)
+        return ObstacleTrack(np.zeros(0, np.int64), z, z, z, z, z, z, z, z, z,
+                             np.zeros(times.size + 1, np.int64))
+    obs = obs.sort("t", maintain_order=True)
+    t = obs["t"].to_numpy()
+    snap = np.searchsorted(times, t, side="left")
+    snap = np.clip(snap, 0, times.size - 1)
+    x = obs["x"].to_numpy().astype(float)
+    y = obs["y"].to_numpy().astype(float)
+    if logged_t.size:
+        hint = np.interp(t, logged_t, logged_s)
+    else:
+        hint = np.zeros_like(t)
+    s, l = project_windowed(drive.route, x, y, hint - window_m, hint + window_m)
+    rel = _wrap(obs["yaw"].to_numpy().astype(float) - route_heading(drive.route, s))
+    starts = np.searchsorted(snap, np.arange(times.size + 1), side="left")
+    return ObstacleTrack(snap=snap, x=x, y=y, yaw=obs["yaw"].to_numpy().astype(float),
+                         v=obs["v"].to_numpy().astype(float),
+                         length=obs["length"].to_numpy().astype(float),
+                         width=obs["width"].to_numpy().astype(float), s=s, l=l, rel_yaw=rel,
+                         starts=starts)
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def boxes_overlap(ax: np.ndarray, ay: np.ndarray, ayaw: np.ndarray, al: np.ndarray,
+                  aw: np.ndarray, bx: np.ndarray, by: np.ndarray, byaw: np.ndarray,
+                  bl: np.ndarray, bw: np.ndarray) -> np.ndarray:
+    """Oriented-box overlap by the separating-axis theorem, vectorised over pairs.
+
+    Boxes are given by centre, yaw, length (along yaw) and width. Touching counts as overlap.
+    """
+    dx = bx - ax
+    dy = by - ay
+    ca, sa = np.cos(ayaw), np.sin(ayaw)
+    cb, sb = np.cos(byaw), np.sin(byaw)
+    ha_l, ha_w, hb_l, hb_w = al / 2, aw / 2, bl / 2, bw / 2
+    overlap = np.ones(np.broadcast(dx, dy).shape, dtype=bool)
+    # candidate axes: both boxes' longitudinal and lateral unit vectors
+    for nx, ny in ((ca, sa), (-sa, ca), (cb, sb), (-sb, cb)):
+        dist = np.abs(dx * nx + dy * ny)
+        ra = ha_l * np.abs(ca * nx + sa * ny) + ha_w * np.abs(-sa * nx + ca * ny)
+        rb = hb_l * np.abs(cb * nx + sb * ny) + hb_w * np.abs(-sb * nx + cb * ny)
+        overlap &= dist <= ra + rb
+    return overlap
+
+
+def interaction(track: ObstacleTrack, obstacle_times: np.ndarray, t: np.ndarray, s: np.ndarray,
+                l: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, v: np.ndarray,
+                vehicle: Vehicle) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per tick: gap to the nearest obstacle ahead in the ego's corridor (NaN if none), time to
+    collision with it (NaN if not closing), and whether the ego footprint overlaps any obstacle.
+
+    Each tick meets the latest obstacle snapshot at or before its own time (the recorded world,
+    not reactive). The corridor is the lateral extent of the ego along the route: an obstacle is
+    in it when its lateral extent (from its yaw relative to the route) overlaps the ego's.
+    The gap is bumper to bumper along the route (negative when the footprints overlap
+    longitudinally); TTC = gap / closing speed, with the obstacle speed projected on the route.
+    """
+    n = t.size
+    gap = np.full(n, np.nan)
+    ttc = np.full(n, np.nan)
+    coll = np.zeros(n, dtype=bool)
+    if n == 0 or track.s.size == 0:
+        return gap, ttc, coll
+    snap = np.searchsorted(obstacle_times, t, side="right") - 1
+    has = snap >= 0
+    snap_c = np.clip(snap, 0, len(obstacle_times) - 1)
+    lo = np.where(has, track.starts[snap_c], 0)
+    hi = np.where(has, track.starts[snap_c + 1], 0)
+    cnt = hi - lo
+    total = int(cnt.sum())
+    if total == 0:
+        return gap, ttc, coll
+    tick = np.repeat(np.arange(n), cnt)
+    offs = np.arange(total) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+    row = np.repeat(lo, cnt) + offs
+    L, W = vehicle.length_m, vehicle.width_m
+    coll_pairs = boxes_overlap(x[tick], y[tick], yaw[tick], L, W, track.x[row], track.y[row],
+                               track.yaw[row], track.length[row], track.width[row])
+    np.logical_or.at(coll, tick, coll_pairs)
+    ds = track.s[row] - s[tick]
+    dl = track.l[row] - l[tick]
+    c, sn = np.abs(np.cos(track.rel_yaw[row])), np.abs(np.sin(track.rel_yaw[row]))
+    half_long = 0.5 * (track.length[row] * c + track.width[row] * sn)
+    half_lat = 0.5 * (track.length[row] * sn + track.width[row] * c)
+    in_corr = (np.abs(dl) < W / 2 + half_lat) & (ds > 0)
+    g = ds - L / 2 - half_long
+    g = np.where(in_corr, g, np.inf)
+    # nearest per tick: sort by (tick, gap) and take the first of each tick
+    order = np.lexsort((g, tick))
+    first = np.ones(total, dtype=bool)
+    first[1:] = tick[order][1:] != tick[order][:-1]
+    sel = order[first]
+    sel = sel[np.isfinite(g[sel])]
+    tk = tick[sel]
+    gap[tk] = g[sel]
+    closing = v[tk] - track.v[row[sel]] * np.cos(track.rel_yaw[row[sel]])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tt = np.where(closing > 1e-6, np.maximum(g[sel], 0.0) / closing, np.nan)
+    ttc[tk] = tt
+    return gap, ttc, coll
+
+
+def red_violations(drive: Drive, t: np.ndarray, s: np.ndarray, vehicle: Vehicle) -> np.ndarray:
+    """True on the tick at which the ego's front (s + length/2) passes a stop line whose signal
+    is red in the snapshot in force at that tick."""
+    out = np.zeros(t.size, dtype=bool)
+    sig = drive.signals
+    if sig.height == 0 or t.size < 2:
+        return out
+    front = s + vehicle.length_m / 2
+    for sid, s_m in sig.select("id", "s_m").unique().sort("id", "s_m").iter_rows():
+        k = np.nonzero((front[:-1] < s_m) & (front[1:] >= s_m))[0] + 1
+        for i in k:
+            for sg in drive.signals_at(float(t[i])):
+                if sg.id == sid and sg.state == "red" and abs(sg.s_m - s_m) < 1e-9:
+                    out[i] = True
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Building the table
+
+def driver_table(trace: DriverTrace, drive: Drive, vehicle: Vehicle,
+                 track: ObstacleTrack) -> pl.DataFrame:
+    """Measure a `DriverTrace` into rows of the results table (`SCHEMA`)."""
+    n = len(trace)
+    t, v, a, s = trace.t, trace.v, trace.a, trace.s
+    grade = drive.route.grade_at(s) if n else np.zeros(0)
+    jerk = np.zeros(n)
+    if n > 1:
+        jerk[1:] = np.diff(a) / np.diff(t)
+    split = power_split(v, a, grade, vehicle)
+    gap, ttc, coll = interaction(track, np.asarray(drive.obstacle_times, float), t, s, trace.l,
+                                 trace.x, trace.y, trace.yaw, v, vehicle)
+    red = red_violations(drive, t, s, vehicle)
+    cols: dict[str, Any] = {
+        "driver": [trace.driver] * n, "tick": np.arange(n, dtype=np.int64), "t": t,
+        "s": s, "l": trace.l, "x": trace.x, "y": trace.y, "yaw": trace.yaw, "v": v, "a": a,
+        "jerk": jerk, "grade": np.asarray(grade, float), "phase": list(trace.phase),
+        "traction_w": split.traction_w, "regen_w": split.regen_w,
+        "friction_w": split.friction_w, "aux_w": np.broadcast_to(split.aux_w, (n,)).copy(),
+        "battery_w": split.battery_w, "gap_m": gap, "ttc_s": ttc, "collision": coll,
+        "red_violation": red, "fallback_rung": np.asarray(trace.fallback_rung, np.int64),
+    }
+    for name in TIMING_COLUMNS:
+        cols[name] = np.asarray(trace.timings.get(name, np.full(n, np.nan)), float)
+    df = pl.DataFrame(cols, schema=SCHEMA)
+    # NaN means "none" in the arrays above; the table uses null for it.
+    return df.with_columns([pl.col(c).fill_nan(None) for c in ("gap_m", "ttc_s", *TIMING_COLUMNS)])
+
+
+def logged_trace(drive: Drive) -> DriverTrace:
+    """The recorded ego as the driver ``logged``: its samples as they are, s/l by projecting the
+    path onto the route, a from the log where present, else differentiated from v."""
+    ego = drive.ego.sort("t")
+    t = ego["t"].to_numpy().astype(float)
+    v = ego["v"].to_numpy().astype(float)
+    a_log = ego["a"].fill_null(np.nan).to_numpy().astype(float)
+    if t.size > 1:
+        a_diff = np.gradient(v, t)
+    else:
+        a_diff = np.zeros_like(v)
+    a = np.where(np.isfinite(a_log), a_log, a_diff)
+    x = ego["x"].to_numpy().astype(float)
+    y = ego["y"].to_numpy().astype(float)
+    s, l = project_path(drive.route, x, y)
+    n = t.size
+    return DriverTrace(driver="logged", t=t, s=s, l=l, x=x, y=y,
+                       yaw=ego["yaw"].to_numpy().astype(float), v=v, a=a,
+                       phase=phase_from_accel(a), fallback_rung=np.zeros(n, np.int64),
+                       timings={}, completed=True, behind_m=0.0, end_reason="log_end")
+
+
+def build_table(traces: list[DriverTrace], drive: Drive, vehicle: Vehicle,
+                logged: DriverTrace | None = None) -> pl.DataFrame:
+    """Results table of several drivers (rows ordered by driver as given, then tick)."""
+    ref = logged if logged is not None else next((tr for tr in traces if tr.driver == "logged"), None)
+    lt = ref.t if ref is not None else np.zeros(0)
+    ls = ref.s if ref is not None else np.zeros(0)
+    track = obstacle_track(drive, lt, ls)
+    frames = [driver_table(tr, drive, vehicle, track) for tr in traces]
+    return pl.concat(frames, how="vertical") if frames else pl.DataFrame(schema=SCHEMA)
