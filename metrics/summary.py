@@ -127,8 +127,8 @@ def clean_json(obj: Any) -> Any:
 
 
 def strip_timing(metrics: dict[str, Any]) -> dict[str, Any]:
-    """Copy of ``metrics`` without wall-clock fields (``health.cycle_ms_*``, top-level ``timing``)."""
-    out = {k: v for k, v in metrics.items() if k != "timing"}
+    """Copy of ``metrics`` without wall-clock fields (``health.cycle_ms_*`` per driver, top-level ``health``)."""
+    out = {k: v for k, v in metrics.items() if k not in ("timing", "health")}
     drivers = {}
     for d, m in metrics.get("drivers", {}).items():
         m = dict(m)

@@ -1,0 +1,404 @@
+"""Replay orchestration: read a log, replay the drivers, build the table, compute the metrics,
+write the outputs. Importable (the CLI is a thin layer over it).
+
+Entry points:
+
+* `ReplayOptions`: everything a replay depends on (mode, planners, vehicle, config, window, hz).
+* `replay_drive(drive, vehicle, options)` -> `ReplayResult` (engines + table, in memory).
+* `run_replay(log, options)` -> `RunOutput` (read + replay + metrics, nothing written).
+* `write_outputs(run, out_dir, force=, rrd=)`: results.parquet, run.json, metrics.json,
+  report.md, figures, replay.rrd, all in one atomic directory.
+* `replay_logs(logs, out_root, options, force=, rrd=)`: several logs, one folder each, plus
+  summary.json / summary.md.
+* `load_saved(dir)` / `rebuild_report(dir, fmt)`: the report from saved results, no replay.
+
+The two planners are independent, so with ``workers >= 2`` each runs in its own spawned process
+(polars is not fork-safe); the drive is pickled to them once.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import json
+import multiprocessing as mp
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import polars as pl
+
+from planner.errors import UserError
+from planner.vehicle import Vehicle, load_vehicle
+from replay.atomic import atomic_directory, write_text_atomic
+from replay.closed_loop import run_closed_loop, tick_times
+from replay.drive import Drive
+from replay.open_loop import OPEN_LOOP_SCHEMA, run_open_loop
+from replay.results import DriverTrace, ReplayResult, build_table, logged_trace
+
+PLANNER_NAMES = ("ehmpp", "baseline")
+MODES = ("closed-loop", "open-loop")
+DEFAULT_FACTORY = "planner.pipeline:make_planner"
+
+Progress = Callable[[str, int, int], None]  # (driver, done, total)
+
+
+@dataclass
+class ReplayOptions:
+    """Options of one replay. ``config``: a planner TOML file; it applies to the planner it names
+    (``name = "baseline"``), otherwise to EHMPP; the other planner keeps its defaults.
+    ``workers``: processes for the planners (None = one per planner when the machine has the
+    cores). ``planner_factory``: ``"module:function"`` building a planner from
+    ``(name, vehicle, config)`` (tests substitute doubles)."""
+
+    mode: str = "closed-loop"
+    planners: tuple[str, ...] = PLANNER_NAMES
+    vehicle: str | None = None
+    config: str | None = None
+    start_s: float | None = None
+    end_s: float | None = None
+    hz: float = 10.0
+    workers: int | None = None
+    keep_plans: str = "compact"
+    planner_factory: str = DEFAULT_FACTORY
+
+    def validate(self) -> None:
+        """Raise `UserError` on options that cannot work (before any log is read)."""
+        if self.mode not in MODES:
+            raise UserError("--mode", f"unknown mode {self.mode!r}; choose one of {', '.join(MODES)}")
+        if not self.planners:
+            raise UserError("--planners", "give at least one planner (ehmpp, baseline)")
+        for p in self.planners:
+            if p not in PLANNER_NAMES:
+                raise UserError("--planners", f"unknown planner {p!r}; known planners: {', '.join(PLANNER_NAMES)}")
+        if len(set(self.planners)) != len(self.planners):
+            raise UserError("--planners", "a planner is listed twice")
+        if not (self.hz > 0 and self.hz <= 100):
+            raise UserError("--hz", f"replay rate must be in (0, 100] Hz, got {self.hz!r}")
+        for name, val in (("--start", self.start_s), ("--end", self.end_s)):
+            if val is not None and not (val >= 0 and val < float("inf")):
+                raise UserError(name, f"must be a finite number of seconds >= 0, got {val!r}")
+        if self.start_s is not None and self.end_s is not None and self.start_s >= self.end_s:
+            raise UserError("--start", f"start ({self.start_s:g} s) must be before end ({self.end_s:g} s)")
+        if self.config is not None and not Path(self.config).is_file():
+            raise UserError(self.config, "config file not found")
+        if self.keep_plans not in ("compact", "full", "none"):
+            raise UserError("keep_plans", f"must be compact, full or none, got {self.keep_plans!r}")
+
+
+@dataclass
+class RunOutput:
+    """A replayed log: the drive, the vehicle, the in-memory result, run.json and metrics.json."""
+
+    drive: Drive
+    vehicle: Vehicle
+    result: ReplayResult
+    run_info: dict[str, Any]
+    metrics: dict[str, Any]
+    out_dir: Path | None = None
+    timing_s: dict[str, float] = field(default_factory=dict)
+
+
+# ---------------------------------------------------------------------------------------------
+# Planners
+
+def _factory(spec: str) -> Callable[..., Any]:
+    mod, _, fn = spec.partition(":")
+    try:
+        return getattr(importlib.import_module(mod), fn)
+    except (ImportError, AttributeError) as err:
+        raise UserError(None, f"planner factory {spec!r} is not available: {err}") from None
+
+
+def planner_config(name: str, config_path: str | None) -> Any:
+    """The `PlannerConfig` for planner ``name`` (None = the planner's default)."""
+    if config_path is None:
+        return None
+    from planner.config import baseline_config, ehmpp_config, load_config
+    import tomllib
+    try:
+        named = tomllib.loads(Path(config_path).read_text(encoding="utf-8")).get("name")
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        named = None  # load_config reports it properly below
+    target = "baseline" if named == "baseline" else "ehmpp"
+    if name != target:
+        return None
+    return load_config(config_path, base=baseline_config() if name == "baseline" else ehmpp_config())
+
+
+def make_planner(name: str, vehicle: Vehicle, options: ReplayOptions) -> Any:
+    """Build planner ``name`` through ``options.planner_factory``."""
+    return _factory(options.planner_factory)(name, vehicle, planner_config(name, options.config))
+
+
+# ---------------------------------------------------------------------------------------------
+# Engines
+
+def _run_one(drive: Drive, vehicle: Vehicle, name: str, options: ReplayOptions, logged: DriverTrace,
+             progress: Callable[[int, int], None] | None) -> tuple[DriverTrace, list[Any], pl.DataFrame | None]:
+    planner = make_planner(name, vehicle, options)
+    if options.mode == "closed-loop":
+        trace, plans = run_closed_loop(drive, planner, vehicle, name, hz=options.hz,
+                                       logged_s_end=float(logged.s[-1]),
+                                       keep_plans=options.keep_plans, progress=progress)
+        return trace, plans, None
+    trace, errors, plans = run_open_loop(drive, planner, vehicle, name, logged, hz=options.hz,
+                                         keep_plans=options.keep_plans, progress=progress)
+    return trace, plans, errors
+
+
+def _worker(conn: Any, counter: Any, drive: Drive, vehicle: Vehicle, name: str,
+            options: ReplayOptions, logged: DriverTrace) -> None:
+    """Process entry: replay one planner, send the result (or the error) back."""
+    try:
+        def prog(done: int, total: int) -> None:
+            counter.value = done
+        out = _run_one(drive, vehicle, name, options, logged, prog)
+        conn.send(("ok", out))
+    except BaseException as err:  # noqa: BLE001 - reported to the parent, which re-raises
+        try:
+            conn.send(("error", err))
+        except Exception:
+            conn.send(("error", RuntimeError(repr(err))))
+    finally:
+        conn.close()
+
+
+def _parallel(drive: Drive, vehicle: Vehicle, options: ReplayOptions, logged: DriverTrace,
+              progress: Progress | None, total: int) -> dict[str, tuple]:
+    ctx = mp.get_context("spawn")
+    procs, conns, counters = {}, {}, {}
+    try:
+        for name in options.planners:
+            parent, child = ctx.Pipe(duplex=False)
+            counter = ctx.Value("i", 0, lock=False)
+            p = ctx.Process(target=_worker, args=(child, counter, drive, vehicle, name, options, logged),
+                            daemon=True, name=f"ehmpp-{name}")
+            p.start()
+            child.close()
+            procs[name], conns[name], counters[name] = p, parent, counter
+        out: dict[str, tuple] = {}
+        while len(out) < len(procs):
+            for name, conn in conns.items():
+                if name in out:
+                    continue
+                if conn.poll(0.1):
+                    status, payload = conn.recv()
+                    if status == "error":
+                        raise payload
+                    out[name] = payload
+                elif not procs[name].is_alive() and not conn.poll(0):
+                    raise RuntimeError(f"planner worker {name!r} died (exit code {procs[name].exitcode})")
+            if progress is not None:
+                for name in procs:
+                    progress(name, total if name in out else int(counters[name].value), total)
+        return out
+    finally:
+        for p in procs.values():
+            if p.is_alive():
+                p.terminate()
+            p.join(timeout=5)
+
+
+def default_workers(n_planners: int) -> int:
+    """One process per planner when the machine has at least that many cores, else 1."""
+    return n_planners if n_planners > 1 and (os.cpu_count() or 1) >= n_planners else 1
+
+
+def replay_drive(drive: Drive, vehicle: Vehicle, options: ReplayOptions,
+                 progress: Progress | None = None) -> ReplayResult:
+    """Replay the planners of ``options`` and the logged ego through ``drive``."""
+    timing: dict[str, float] = {}
+    t0 = time.perf_counter()
+    logged = logged_trace(drive)
+    total = int(tick_times(drive, options.hz).size)
+    workers = options.workers if options.workers is not None else default_workers(len(options.planners))
+    if workers > 1 and len(options.planners) > 1:
+        outs = _parallel(drive, vehicle, options, logged, progress, total)
+    else:
+        outs = {}
+        for name in options.planners:
+            cb = (lambda d, n, _name=name: progress(_name, d, n)) if progress else None
+            outs[name] = _run_one(drive, vehicle, name, options, logged, cb)
+    timing["planners_s"] = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    traces = [outs[n][0] for n in options.planners] + [logged]
+    table = build_table(traces, drive, vehicle, logged=logged)
+    timing["table_s"] = time.perf_counter() - t1
+    errors = [outs[n][2] for n in options.planners if outs[n][2] is not None]
+    drivers = {tr.driver: {"completed": tr.completed, "behind_m": tr.behind_m,
+                           "end_reason": tr.end_reason, "ticks": len(tr)} for tr in traces}
+    return ReplayResult(table=table, drivers=drivers, mode=options.mode, dt=1.0 / options.hz,
+                        plans={n: outs[n][1] for n in options.planners},
+                        open_loop=pl.concat(errors) if errors else (
+                            pl.DataFrame(schema=OPEN_LOOP_SCHEMA) if options.mode == "open-loop" else None),
+                        timing_s=timing)
+
+
+def run_info_for(drive: Drive, vehicle: Vehicle, options: ReplayOptions, result: ReplayResult) -> dict[str, Any]:
+    """run.json: what was replayed and how, and per driver completed/behind_m."""
+    t = drive.ego["t"]
+    opts = asdict(options)
+    opts.pop("planner_factory")
+    opts.pop("workers")
+    opts.pop("keep_plans")
+    opts["planners"] = list(options.planners)
+    return {
+        "log": str(drive.path), "log_name": drive.name,
+        "vehicle": vehicle.to_dict(), "options": opts, "mode": options.mode,
+        "route_length_m": drive.route.length_m, "dt": result.dt,
+        "window_s": [float(t[0]), float(t[-1])] if len(t) else None,
+        "drivers": result.drivers, "inferred": list(drive.inferred),
+    }
+
+
+def run_replay(log: str | Path, options: ReplayOptions, progress: Progress | None = None) -> RunOutput:
+    """Read ``log``, replay it and compute the metrics (nothing written)."""
+    from metrics import compute_metrics
+    from replay.reader import read_drive
+
+    options.validate()
+    vehicle = load_vehicle(options.vehicle)
+    timing: dict[str, float] = {}
+    t0 = time.perf_counter()
+    drive = read_drive(log, start_s=options.start_s, end_s=options.end_s)
+    timing["read_s"] = time.perf_counter() - t0
+    if drive.ego.height < 2:
+        raise UserError(log, "the ego track has fewer than 2 samples in the chosen window")
+    result = replay_drive(drive, vehicle, options, progress)
+    timing.update(result.timing_s)
+    run_info = run_info_for(drive, vehicle, options, result)
+    t1 = time.perf_counter()
+    metrics = compute_metrics(result.table, run_info, vehicle, open_loop=result.open_loop)
+    timing["metrics_s"] = time.perf_counter() - t1
+    return RunOutput(drive=drive, vehicle=vehicle, result=result, run_info=run_info,
+                     metrics=metrics, timing_s=timing)
+
+
+# ---------------------------------------------------------------------------------------------
+# Outputs
+
+def output_dir(out_root: str | Path, drive_or_log: Drive | str | Path) -> Path:
+    """DIR/<log name>/."""
+    name = drive_or_log.name if isinstance(drive_or_log, Drive) else Path(drive_or_log).stem
+    return Path(out_root) / name
+
+
+def check_writable(target: Path, force: bool) -> None:
+    """UserError if ``target`` exists and ``force`` is not set."""
+    if target.exists() and not force:
+        raise UserError(target, "output folder already exists; use --force to overwrite it")
+
+
+def recording_available() -> bool:
+    """Whether the Rerun recording module (another engineer's) is installed."""
+    try:
+        return importlib.util.find_spec("replay.recording") is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: bool = True,
+                  rrd_path: Path | None = None) -> Path:
+    """Write one run's folder atomically (temp dir, then rename)."""
+    from metrics.report import render, write_figures
+
+    check_writable(target, force)
+    t0 = time.perf_counter()
+    with atomic_directory(target, force=force) as tmp:
+        run.result.table.write_parquet(tmp / "results.parquet")
+        if run.result.open_loop is not None:
+            run.result.open_loop.write_parquet(tmp / "open_loop.parquet")
+        info = dict(run.run_info)
+        info["timing_s"] = {k: round(v, 4) for k, v in run.timing_s.items()}
+        (tmp / "run.json").write_text(json.dumps(info, indent=2, allow_nan=False) + "\n")
+        figs = write_figures(run.result.table, run.metrics, run.vehicle, run.run_info, tmp)
+        (tmp / "report.md").write_text(render(run.metrics, run.run_info, figs, "md"))
+        if rrd and rrd_path is None and recording_available():
+            rec = importlib.import_module("replay.recording")
+            rec.write_recording(tmp / "replay.rrd", run.drive, run.result, run.metrics)
+        run.timing_s["write_s"] = time.perf_counter() - t0
+        m = dict(run.metrics)
+        m["health"] = {"wall_s": {k: round(v, 4) for k, v in run.timing_s.items()}}
+        (tmp / "metrics.json").write_text(json.dumps(m, indent=2, allow_nan=False) + "\n")
+    if rrd and rrd_path is not None and recording_available():
+        from replay.atomic import atomic_path
+        rec = importlib.import_module("replay.recording")
+        with atomic_path(rrd_path) as p:
+            rec.write_recording(p, run.drive, run.result, run.metrics)
+    run.out_dir = target
+    run.metrics = m
+    return target
+
+
+def replay_logs(logs: list[Path], out_root: Path, options: ReplayOptions, *, force: bool = False,
+                rrd: bool = True, rrd_path: Path | None = None,
+                progress: Progress | None = None,
+                on_log: Callable[[Path], None] | None = None) -> list[RunOutput]:
+    """Replay several logs, one folder each; with more than one also DIR/summary.json + .md.
+    Refuses (before any work) if an output folder exists and ``force`` is not set."""
+    options.validate()
+    names = [Path(p).stem for p in logs]
+    if len(set(names)) != len(names):
+        raise UserError(None, "two logs have the same name; their output folders would collide")
+    for p in logs:
+        check_writable(output_dir(out_root, p), force)
+    runs = []
+    for p in logs:
+        if on_log is not None:
+            on_log(Path(p))
+        run = run_replay(p, options, progress)
+        write_outputs(run, output_dir(out_root, p), force=force, rrd=rrd,
+                      rrd_path=rrd_path if len(logs) == 1 else None)
+        runs.append(run)
+    if len(runs) > 1:
+        from metrics.report import summary_markdown, summary_over
+        summ = summary_over([r.metrics for r in runs])
+        write_text_atomic(Path(out_root) / "summary.json", json.dumps(summ, indent=2, allow_nan=False) + "\n")
+        write_text_atomic(Path(out_root) / "summary.md", summary_markdown(summ))
+    return runs
+
+
+def load_saved(folder: str | Path) -> tuple[pl.DataFrame, dict[str, Any], pl.DataFrame | None]:
+    """(results table, run.json, open-loop errors or None) of a saved run folder."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise UserError(folder, "not a folder (give the output folder of a replay)")
+    res, info = folder / "results.parquet", folder / "run.json"
+    for p in (res, info):
+        if not p.is_file():
+            raise UserError(folder, f"missing {p.name}: not the output folder of 'ehmpp replay'")
+    try:
+        table = pl.read_parquet(res)
+        run_info = json.loads(info.read_text())
+    except Exception as err:  # corrupt file: one line, no traceback
+        raise UserError(folder, f"cannot read saved results: {err}") from None
+    ol = folder / "open_loop.parquet"
+    return table, run_info, pl.read_parquet(ol) if ol.is_file() else None
+
+
+def vehicle_from_run(run_info: dict[str, Any]) -> Vehicle:
+    """The `Vehicle` recorded in run.json."""
+    v = run_info.get("vehicle")
+    if isinstance(v, dict):
+        return Vehicle(**v)
+    return load_vehicle(v)
+
+
+def rebuild_report(folder: str | Path, fmt: str = "md") -> Path:
+    """Recompute the metrics from saved results and write report.<fmt> (and the figures)."""
+    from metrics import compute_metrics
+    from metrics.report import render, write_figures
+
+    if fmt not in ("md", "json", "html"):
+        raise UserError("--format", f"unknown report format {fmt!r}; choose md, json or html")
+    folder = Path(folder)
+    table, run_info, ol = load_saved(folder)
+    vehicle = vehicle_from_run(run_info)
+    metrics = compute_metrics(table, run_info, vehicle, open_loop=ol)
+    figs = write_figures(table, metrics, vehicle, run_info, folder, atomic=True)
+    target = folder / f"report.{fmt}"
+    write_text_atomic(target, render(metrics, run_info, figs, fmt, base=folder))
+    return target
