@@ -18,6 +18,7 @@ Format-v1 logs are left untouched. Settings come from ``replay.adapters.mapping`
 
 from __future__ import annotations
 
+import json
 import math
 from typing import Any
 
@@ -45,6 +46,7 @@ def postprocess(parts: Any, options: Any) -> None:
     ``parts`` is a ``replay.decoders.DriveParts``, ``options`` the ``ReadOptions`` of the read.
     """
     settings = current_settings()
+    _inferred_from_metadata(parts)
     ego_topic = parts.topics.get("ego")
     ego_schema = parts.schemas.get(ego_topic, "") if ego_topic else ""
     third_party_ego = bool(ego_topic) and ego_schema not in _V1_SCHEMAS
@@ -57,6 +59,19 @@ def postprocess(parts: Any, options: Any) -> None:
         s_ego = _infer_route(parts, settings, ego_topic)
         if settings.infer_stops and "signals" not in parts.topics:
             _infer_stops(parts, s_ego)
+
+
+def _inferred_from_metadata(parts: Any) -> None:
+    """A log written by ``ehmpp convert`` lists what it inferred in its metadata (JSON list)."""
+    text = parts.metadata.get("inferred") if isinstance(parts.metadata, dict) else None
+    if not text:
+        return
+    try:
+        items = json.loads(text)
+    except (TypeError, ValueError):
+        items = [str(text)]
+    if isinstance(items, list):
+        parts.inferred.extend(str(i) for i in items if i not in parts.inferred)
 
 
 # --- ego ------------------------------------------------------------------------------------------
