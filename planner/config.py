@@ -1,0 +1,252 @@
+"""Planner configuration: frozen dataclasses with documented defaults, TOML loading, and the two
+tunings (`ehmpp_config()`, `baseline_config()`) of the one shared pipeline.
+
+Both planners run the same code; they differ only by the values here:
+
+* EHMPP (paper, sections III-IV): energy-aware targets (`strategy.energy_aware = True`): the
+  reference speed is min(V_OPT(grade), limit), the acceleration term pulls toward a_acc_opt in the
+  accelerate phase and toward -a_dec_opt in the decelerate phase (regen band), d1/d2 come from
+  `planner.targets.stop_distances` at the current speed; in the path costs W_Sm >> W_Re.
+* Baseline (Apollo-EM-like): reference speed = the limit, acceleration pulled toward 0 (comfort),
+  Apollo's speed weights (v_ref 100, accel 1, jerk 3), FIXED safety distances for the obstacle
+  cost, no regen-aware target. Same hard safety constraints and the same failure handling.
+
+TOML layout mirrors the dataclasses: top-level scalars of `PlannerConfig`, then tables
+``[st_grid]``, ``[phase]``, ``[safety]``, ``[strategy]``, ``[skip]``, ``[path]``,
+``[dp_weights.accelerate]`` / ``.cruise`` / ``.decelerate``, ``[qp_weights.<phase>]``.
+Any unknown key raises `UserError` naming it.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field, fields, is_dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from planner.errors import UserError
+
+
+@dataclass(frozen=True)
+class StGridConfig:
+    """Speed-DP grid. Columns every ``dt_s`` over the horizon; uniform rows every ``ds_m`` (the
+    incoming speed of a node is then a multiple of ds/dt, its acceleration a multiple of
+    ds/dt^2). ``max_rows`` caps the grid: ds grows when the reachable range is long."""
+
+    dt_s: float = 1.0  # column spacing, s
+    ds_m: float = 1.0  # row spacing (minimum), m
+    max_rows: int = 120  # rows cap (ds is enlarged to stay below it)
+    a_min_mps2: float = -4.0  # DP acceleration range (Apollo: [-4, 2])
+    a_max_mps2: float = 2.0
+
+
+@dataclass(frozen=True)
+class SpeedWeights:
+    """Weights of one phase's speed cost (paper eq. 19-23).
+
+    ``w_ref`` (v - v_target)^2, ``w_acc`` (a - a_target)^2 where a_target is the phase target
+    (a_acc_opt / 0 / -a_dec_opt for EHMPP, 0 for the baseline), ``w_jerk`` jerk^2,
+    ``w_obs`` the obstacle cost scale A of eq. 18, ``w_over`` speed above the limit (DP only)."""
+
+    w_ref: float
+    w_acc: float
+    w_jerk: float
+    w_obs: float = 50.0
+    w_over: float = 200.0
+
+
+def _ehmpp_dp() -> dict[str, SpeedWeights]:
+    return {"accelerate": SpeedWeights(w_ref=2.0, w_acc=20.0, w_jerk=0.5),
+            "cruise": SpeedWeights(w_ref=5.0, w_acc=1.0, w_jerk=0.5),
+            "decelerate": SpeedWeights(w_ref=0.2, w_acc=20.0, w_jerk=0.5)}
+
+
+def _ehmpp_qp() -> dict[str, SpeedWeights]:
+    return {"accelerate": SpeedWeights(w_ref=2.0, w_acc=50.0, w_jerk=5.0),
+            "cruise": SpeedWeights(w_ref=10.0, w_acc=2.0, w_jerk=5.0),
+            "decelerate": SpeedWeights(w_ref=0.2, w_acc=50.0, w_jerk=5.0)}
+
+
+@dataclass(frozen=True)
+class PhaseConfig:
+    """Phase selection thresholds (see `planner.phases` for the rule).
+
+    ``band_mps``: below the target by more than this -> accelerate, above by more -> decelerate.
+    ``trigger_decel_mps2``: used only when the strategy is not energy aware: the deceleration
+    that defines the baseline's d1 (v^2 - v_f^2) / (2 b) for entering the decelerate phase.
+    ``exit_factor``/``exit_margin_m``: hysteresis: once decelerating for a stop/lead, stay while
+    gap <= d1 * exit_factor + exit_margin_m."""
+
+    band_mps: float = 1.0
+    trigger_decel_mps2: float = 1.0
+    exit_factor: float = 1.3
+    exit_margin_m: float = 5.0
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Hard safety (identical for both planners by default) and the obstacle-cost distances.
+
+    The hard follow gap (bumper to bumper) is ``min_gap_m + time_gap_s * v_obstacle``; stop lines
+    are held ``stop_buffer_m`` before the line (front bumper). ``lateral_margin_m`` widens the
+    ego half width when deciding whether an obstacle footprint overlaps the path.
+    ``energy-aware`` d1/d2 come from the vehicle model; otherwise ``fixed_d1_m``/``fixed_d2_m``
+    (metres beyond the hard gap) are used (Apollo: a 20 m quadratic safety zone)."""
+
+    min_gap_m: float = 4.0
+    time_gap_s: float = 1.0
+    stop_buffer_m: float = 1.0
+    lateral_margin_m: float = 0.4
+    overtake_margin_m: float = 5.0  # pass ahead of a crossing obstacle only with this margin
+    overtake_time_s: float = 1.0  # ... and be ahead of it this long before it arrives
+    yellow_comfort_decel_mps2: float = 2.0  # yellow: stop only if this decel suffices
+    terminal_brake_mps2: float = 3.0  # end of the horizon must be able to stop at this decel
+    fixed_d1_m: float = 20.0
+    fixed_d2_m: float = 0.0
+    static_speed_mps: float = 0.3  # obstacles slower than this are static
+    a_lat_max_mps2: float = 2.0  # curvature speed limit v <= sqrt(a_lat / |kappa|)
+    jerk_min_mps3: float = -4.0  # QP jerk bounds (Apollo: -4 / +2)
+    jerk_max_mps3: float = 2.0
+
+
+@dataclass(frozen=True)
+class StrategyConfig:
+    """Strategy switches: ``energy_aware`` turns on the paper's targets (V_OPT, a_acc_opt,
+    a_dec_opt, d1/d2 from the vehicle model)."""
+
+    energy_aware: bool = True
+
+
+@dataclass(frozen=True)
+class SkipConfig:
+    """When to skip the path DP/QP: no static obstacle within ``lookahead_m`` ahead of the ego
+    nearer than ``lateral_m`` to the reference line, and the ego within ``ego_l_m`` of it."""
+
+    enabled: bool = True
+    lookahead_m: float = 120.0
+    lateral_m: float = 4.0
+    ego_l_m: float = 0.3
+
+
+def _default_path_config() -> Any:
+    """The path engineer's PathConfig (imported lazily: planner.path_config is theirs)."""
+    try:
+        from planner.path_config import ehmpp_path_config
+    except ImportError:  # module not landed yet: straight l = 0 path only
+        return None
+    return ehmpp_path_config()
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Everything one planner needs besides the vehicle."""
+
+    name: str = "ehmpp"
+    horizon_s: float = 8.0
+    dt_s: float = 0.1  # trajectory / speed-QP knot spacing
+    path_length_min_m: float = 60.0  # the chosen path covers max(this, v*horizon + margin, d1)
+    qp_solver: str = "piqp"
+    st_grid: StGridConfig = field(default_factory=StGridConfig)
+    dp_weights: dict[str, SpeedWeights] = field(default_factory=_ehmpp_dp)
+    qp_weights: dict[str, SpeedWeights] = field(default_factory=_ehmpp_qp)
+    phase: PhaseConfig = field(default_factory=PhaseConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    strategy: StrategyConfig = field(default_factory=StrategyConfig)
+    skip: SkipConfig = field(default_factory=SkipConfig)
+    path: Any = field(default_factory=_default_path_config)
+
+    @property
+    def n_knots(self) -> int:
+        """Trajectory points: horizon / dt + 1 (81 by default)."""
+        return int(round(self.horizon_s / self.dt_s)) + 1
+
+
+def ehmpp_config() -> PlannerConfig:
+    """The paper's energy-aware tuning (defaults of `PlannerConfig`)."""
+    return PlannerConfig()
+
+
+def baseline_config() -> PlannerConfig:
+    """Apollo-EM-like tuning of the same pipeline: cruise at the limit, accelerate/jerk toward 0,
+    fixed safety distances, no regen-aware target. In the decelerate phase (a stop or slower lead
+    within the comfort distance) the reference speed weight drops so the comfort terms (a^2, j^2)
+    shape the stop, as a traditional comfort-tuned planner does."""
+    try:
+        from planner.path_config import baseline_path_config
+        path = baseline_path_config()
+    except ImportError:
+        path = None
+    apollo = SpeedWeights(w_ref=100.0, w_acc=1.0, w_jerk=3.0)
+    return PlannerConfig(
+        name="baseline",
+        dp_weights={"accelerate": SpeedWeights(w_ref=5.0, w_acc=1.0, w_jerk=0.5),
+                    "cruise": SpeedWeights(w_ref=5.0, w_acc=1.0, w_jerk=0.5),
+                    "decelerate": SpeedWeights(w_ref=0.2, w_acc=1.0, w_jerk=0.5)},
+        qp_weights={"accelerate": apollo, "cruise": apollo,
+                    "decelerate": SpeedWeights(w_ref=0.5, w_acc=1.0, w_jerk=3.0)},
+        strategy=StrategyConfig(energy_aware=False),
+        path=path,
+    )
+
+
+_PHASES = ("accelerate", "cruise", "decelerate")
+
+
+def _apply(obj: Any, table: dict[str, Any], source: str, prefix: str) -> Any:
+    """A copy of dataclass ``obj`` with ``table`` applied; unknown keys and wrong types -> UserError."""
+    known = {f.name: f for f in fields(obj)}
+    changes: dict[str, Any] = {}
+    for key, value in table.items():
+        dotted = f"{prefix}{key}"
+        if key not in known:
+            raise UserError(source, f"unknown config key '{dotted}'")
+        cur = getattr(obj, key)
+        if key in ("dp_weights", "qp_weights") and isinstance(value, dict):
+            new = dict(cur)
+            for ph, sub in value.items():
+                if ph not in _PHASES or not isinstance(sub, dict):
+                    raise UserError(source, f"unknown config key '{dotted}.{ph}' (phases: {', '.join(_PHASES)})")
+                new[ph] = _apply(cur[ph], sub, source, f"{dotted}.{ph}.")
+            changes[key] = new
+        elif is_dataclass(cur) and isinstance(value, dict):
+            changes[key] = _apply(cur, value, source, f"{dotted}.")
+        elif is_dataclass(cur) or isinstance(value, dict):
+            raise UserError(source, f"config key '{dotted}' must be a table" if is_dataclass(cur)
+                            else f"config key '{dotted}' is not a table")
+        else:
+            if isinstance(cur, bool):
+                if not isinstance(value, bool):
+                    raise UserError(source, f"config key '{dotted}' must be true/false, got {value!r}")
+            elif isinstance(cur, (int, float)):
+                if isinstance(value, bool) or not isinstance(value, (int, float)):
+                    raise UserError(source, f"config key '{dotted}' must be a number, got {value!r}")
+                value = type(cur)(value) if isinstance(cur, float) or float(value).is_integer() else value
+            elif isinstance(cur, str) and not isinstance(value, str):
+                raise UserError(source, f"config key '{dotted}' must be a string, got {value!r}")
+            changes[key] = value
+    return replace(obj, **changes)
+
+
+def load_config(path: str | Path, base: PlannerConfig | None = None) -> PlannerConfig:
+    """Read a TOML file over ``base`` (default: `ehmpp_config()`, or `baseline_config()` when the
+    file sets ``name = "baseline"``). Unknown keys, wrong types or unreadable files raise
+    `UserError` naming the file and the key."""
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text())
+    except FileNotFoundError:
+        raise UserError(p, "config file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UserError(p, f"cannot read config: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise UserError(p, f"invalid TOML: {exc}") from None
+    if base is None:
+        base = baseline_config() if data.get("name") == "baseline" else ehmpp_config()
+    if "path" in data and base.path is None:
+        raise UserError(p, "config key 'path' given but the path stack (planner.path_config) is not available")
+    cfg = _apply(base, data, str(p), "")
+    if cfg.horizon_s <= 0 or cfg.dt_s <= 0 or cfg.st_grid.dt_s <= 0 or cfg.st_grid.ds_m <= 0:
+        raise UserError(p, "horizon_s, dt_s, st_grid.dt_s and st_grid.ds_m must be > 0")
+    if abs(cfg.horizon_s / cfg.st_grid.dt_s - round(cfg.horizon_s / cfg.st_grid.dt_s)) > 1e-9:
+        raise UserError(p, "st_grid.dt_s must divide horizon_s")
+    return cfg

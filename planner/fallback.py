@@ -1,0 +1,127 @@
+"""Stage 7: failure handling for the speed QP (planning.md, known failure modes 1-2).
+
+Ladder (the rung that produced a plan goes into `Diagnostics.fallback_rung` with the reason):
+
+0. NOMINAL: the QP as posed, after the initial state was clipped into the feasible set
+   (`planner.speed_qp` clips a0 into [-max_decel, a_max(v0)] and ramps a speed cap the ego is
+   above) and every bound checked (`bound_conflicts`) before solving.
+1. RELAXED: rebuilt once with relaxed bounds (s bounds widened into half the safety gap,
+   conflicting knots opened, jerk bounds doubled, speed cap +1 m/s) and solved again.
+2. FALLBACK_STOP: closed-form stop at bounded deceleration along the current (or last good)
+   path: jerk-limited ramp from a0 to -b, hold -b to standstill. b is the deceleration that stops
+   before the nearest hard s bound ahead, clamped to [comfort, max_decel]; it always exists.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from planner.piecewise_jerk import PiecewiseJerkSolution, bound_conflicts, solve_piecewise_jerk
+from planner.speed_qp import SpeedQpSetup
+from planner.types import FallbackRung
+from planner.vehicle import Vehicle
+
+
+@dataclass
+class SpeedOutcome:
+    """s, v, a, jerk at the knots (jerk per knot, last repeated), the rung and why."""
+
+    s: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    jerk: np.ndarray
+    rung: FallbackRung
+    reason: str | None
+    solver: dict[str, dict]
+
+
+def _sol_info(sol: PiecewiseJerkSolution) -> dict:
+    return {"status": sol.status, "iterations": sol.iterations, "objective": sol.objective,
+            "solve_ms": sol.solve_ms, "setup_ms": sol.setup_ms,
+            "conflicts": sol.conflicts[:5]}
+
+
+def _valid(sol: PiecewiseJerkSolution, setup: SpeedQpSetup, tol: float = 1e-3) -> str | None:
+    """Residual check of a 'solved' answer: finite, v >= 0, within the s/v bounds."""
+    if not sol.ok:
+        return sol.status
+    if not (np.all(np.isfinite(sol.x)) and np.all(np.isfinite(sol.dx))):
+        return "non-finite solution"
+    p = setup.problem
+    lo, hi = p.x_bounds
+    if np.any(sol.x < np.asarray(lo) - 0.05) or np.any(sol.x > np.asarray(hi) + 0.05):
+        return "solution violates s bounds"
+    if np.any(sol.dx < -tol - 0.01):
+        return "negative speed"
+    return None
+
+
+def closed_form_stop(v0: float, a0: float, n: int, dt: float, decel: float,
+                     jerk: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Jerk-limited stop: a ramps from a0 to -decel at ``jerk`` (> 0, magnitude), then -decel to
+    v = 0, then rest. Integrated exactly per knot (piecewise-constant jerk / acceleration)."""
+    s = np.zeros(n)
+    v = np.zeros(n)
+    a = np.zeros(n)
+    v[0] = max(v0, 0.0)
+    a[0] = min(max(a0, -decel), 0.0) if v[0] > 0 else 0.0
+    for i in range(1, n):
+        if v[i - 1] <= 0.0:
+            s[i], v[i], a[i] = s[i - 1], 0.0, 0.0
+            continue
+        a_next = max(a[i - 1] - jerk * dt, -decel)
+        am = 0.5 * (a[i - 1] + a_next)
+        vn = v[i - 1] + am * dt
+        if vn <= 0.0:  # stops inside this step: integrate to the stop time only
+            tau = v[i - 1] / max(-am, 1e-9)
+            s[i] = s[i - 1] + v[i - 1] * tau + 0.5 * am * tau * tau
+            v[i], a[i] = 0.0, 0.0
+        else:
+            s[i] = s[i - 1] + v[i - 1] * dt + dt * dt * (a[i - 1] / 3 + a_next / 6)
+            v[i], a[i] = vn, a_next
+    j = np.append(np.diff(a) / dt, 0.0)
+    return s, v, a, j
+
+
+def stop_decel(v0: float, room: float, vehicle: Vehicle) -> float:
+    """Deceleration that stops within ``room`` metres, clamped to [comfort_decel, max_decel]."""
+    need = v0 * v0 / (2 * max(room, 0.1)) if v0 > 0 else 0.0
+    return float(np.clip(need * 1.15, vehicle.comfort_decel_mps2, vehicle.max_decel_mps2))
+
+
+def solve_with_fallback(build: Callable[[int], SpeedQpSetup], v0: float, a0: float, vehicle: Vehicle,
+                        solver: str = "piqp") -> tuple[SpeedOutcome, SpeedQpSetup]:
+    """Run the ladder. ``build(relax)`` assembles the QP (relax 0 or 1)."""
+    info: dict[str, dict] = {}
+    reasons: list[str] = []
+    setup = build(0)
+    for rung, relax in ((FallbackRung.NOMINAL, 0), (FallbackRung.RELAXED, 1)):
+        if relax:
+            setup = build(1)
+        conflicts = bound_conflicts(setup.problem)
+        if conflicts:
+            reasons.append(f"{'relaxed ' if relax else ''}bound conflicts: {'; '.join(conflicts[:3])}"
+                           + (f" (+{len(conflicts) - 3})" if len(conflicts) > 3 else ""))
+            info["speed_qp" + ("_relaxed" if relax else "")] = {"status": "bound_conflict", "iterations": 0,
+                                                               "conflicts": conflicts[:5]}
+            continue
+        sol = solve_piecewise_jerk(setup.problem, solver=solver)
+        info["speed_qp" + ("_relaxed" if relax else "")] = _sol_info(sol)
+        why = _valid(sol, setup)
+        if why is None:
+            a = sol.ddx
+            jerk = np.append(sol.dddx, sol.dddx[-1] if len(sol.dddx) else 0.0)
+            reason = "; ".join(reasons + setup.notes) or None
+            return SpeedOutcome(sol.x, np.maximum(sol.dx, 0.0), a, jerk, rung, reason, info), setup
+        reasons.append(f"{'relaxed ' if relax else ''}QP {why}")
+    # Rung 2: closed-form stop before the tightest hard s bound.
+    p = setup.problem
+    hi = np.asarray(p.x_bounds[1], float)
+    room = float(np.min(hi)) if np.all(np.isfinite(hi)) else 1e9
+    b = stop_decel(v0, room, vehicle)
+    s, v, a, j = closed_form_stop(v0, a0, p.n, p.step, b, jerk=max(abs(p.dddx_bounds[0]), 1.0) * 2)
+    reasons.append(f"closed-form stop at {b:.2f} m/s^2 (room {room:.1f} m)")
+    return SpeedOutcome(s, v, a, j, FallbackRung.FALLBACK_STOP, "; ".join(reasons + setup.notes), info), setup

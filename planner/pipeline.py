@@ -1,0 +1,238 @@
+"""The shared planning pipeline: `Planner(vehicle, config).plan(request) -> Trajectory`.
+
+Stages (each its own module; timings in `Diagnostics.stage_ms`):
+  1. reference_line  window of the route's smoothed reference line around the ego's projection
+  2. obstacles       static obstacles as SL boxes (path stack); decide whether the path stage runs
+  3. path_dp         lattice DP (path engineer's)
+  4. path_qp         piecewise-jerk path QP (path engineer's)
+  -  st_graph        obstacles/stop lines into the ST graph along the chosen path
+  5. speed_dp        ST-graph DP with phase costs
+  6. speed_qp        piecewise-jerk speed QP, with the failure ladder of `planner.fallback` (7)
+
+EHMPP and the baseline are the same code with different `PlannerConfig`s (`make_planner`).
+A Planner is stateful across cycles: it keeps the last good path (used when the path stage
+fails) and the previous phase decision (hysteresis of the phase rule).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from planner.config import PlannerConfig, baseline_config, ehmpp_config
+from planner.errors import UserError
+from planner.fallback import SpeedOutcome, closed_form_stop, solve_with_fallback
+from planner.phases import PhaseDecision, select_phase, v_target
+from planner.reference_line import ReferenceLine
+from planner.speed_dp import build_dp_problem, solve_speed_dp
+from planner.speed_qp import build_speed_qp, finalize_decisions
+from planner.st_graph import PathGeom, build_st_graph
+from planner.types import Diagnostics, FallbackRung, Phase, PlanningRequest, Trajectory
+from planner.vehicle import Vehicle
+from planner import targets
+
+
+@dataclass
+class _WorldPath:
+    """A path kept in world coordinates (the last good one), re-anchored each cycle."""
+
+    s: np.ndarray
+    l: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    yaw: np.ndarray
+    kappa: np.ndarray
+
+
+class Planner:
+    """One planner instance (EHMPP or baseline, by configuration). Not thread safe."""
+
+    def __init__(self, vehicle: Vehicle, config: PlannerConfig | None = None) -> None:
+        self.vehicle = vehicle
+        self.config = config or ehmpp_config()
+        self._last_path: _WorldPath | None = None
+        self._prev_phase: PhaseDecision | None = None
+        self._path_state: dict[str, Any] = {}
+
+    # ------------------------------------------------------------------------------------
+    def plan(self, request: PlanningRequest) -> Trajectory:
+        """Plan one cycle. Always returns a trajectory (81 points by default); if anything
+        unexpected fails, a closed-form stop along the last good path, rung FALLBACK_STOP."""
+        t0 = time.perf_counter()
+        try:
+            return self._plan(request, t0)
+        except Exception as exc:  # a plan must always come back; the reason says what broke
+            return self._emergency(request, f"pipeline error: {type(exc).__name__}: {exc}", t0)
+
+    def _plan(self, req: PlanningRequest, t0: float) -> Trajectory:
+        cfg, veh = self.config, self.vehicle
+        ego = req.ego
+        diag = Diagnostics()
+        ms = diag.stage_ms
+        v0 = max(float(ego.v), 0.0)
+        # ---- 1. reference line ------------------------------------------------------------
+        tic = time.perf_counter()
+        d1_now, _ = targets.stop_distances(v0, veh, float(req.route.grade_at(req.s_hint or 0.0)), 0.0)
+        length = min(max(cfg.path_length_min_m, v0 * cfg.horizon_s + 0.5 * veh.max_accel_mps2 * cfg.horizon_s ** 2,
+                          float(d1_now) + 20.0), 400.0)
+        full = ReferenceLine.for_route(req.route)
+        ref, s_ego, l_ego = full.around(ego.x, ego.y, s_hint=req.s_hint, behind_m=10.0, ahead_m=length + 20.0)
+        ms["reference_line"] = (time.perf_counter() - tic) * 1e3
+        # ---- 2-4. obstacles into the frame, path DP, path QP ---------------------------------
+        path = _plan_path(ref, req, s_ego, l_ego, length, veh, cfg, self._path_state, diag)
+        if path is None:  # path stage failed: last good path, else the reference line
+            path = self._reuse_last_path(ref, s_ego, length, diag)
+        geom = PathGeom.from_arrays(path.s, path.l, path.x, path.y, path.yaw, path.kappa, (ego.x, ego.y))
+        # ---- ST graph ---------------------------------------------------------------------
+        tic = time.perf_counter()
+        graph = build_st_graph(geom, req.route, ego, s_ego, req.obstacles, req.signals, veh, cfg)
+        phase = select_phase(v0, graph, veh, cfg, self._prev_phase)
+        ms["st_graph"] = (time.perf_counter() - tic) * 1e3
+        # ---- 5. speed DP --------------------------------------------------------------------
+        tic = time.perf_counter()
+        dp_prob = build_dp_problem(graph, phase, v0, float(ego.a), veh, cfg)
+        dp = solve_speed_dp(dp_prob)
+        n = cfg.n_knots
+        tt = graph.t
+        s_dp_knots = np.interp(tt, dp.t, dp.s)
+        finalize_decisions(graph, s_dp_knots)
+        ms["speed_dp"] = (time.perf_counter() - tic) * 1e3
+        # ---- 6-7. speed QP with the failure ladder ---------------------------------------------
+        tic = time.perf_counter()
+        out, setup = solve_with_fallback(
+            lambda relax: build_speed_qp(graph, dp, phase, v0, float(ego.a), veh, cfg, relax=relax),
+            v0, float(ego.a), veh, cfg.qp_solver)
+        ms["speed_qp"] = (time.perf_counter() - tic) * 1e3
+        if not dp.feasible:
+            out.reason = "; ".join(x for x in ("speed DP found no violation-free profile", out.reason) if x)
+        # ---- assemble -------------------------------------------------------------------------
+        traj = self._assemble(req, geom, out, phase, diag)
+        diag.phase = phase.phase
+        diag.fallback_rung = out.rung
+        diag.fallback_reason = out.reason
+        diag.solver.update(out.solver)
+        diag.st_obstacles = [{"id": r.id, "decision": r.decision, "t": tt, "s_lo": r.lo, "s_hi": r.hi,
+                              "motion": r.motion, "reason": r.reason} for r in graph.regions]
+        diag.st_decisions = {r.id: r.decision for r in graph.regions}
+        diag.speed_dp_t, diag.speed_dp_s = dp.t, dp.s
+        diag.speed_qp_t, diag.speed_qp_s = tt, out.s
+        diag.speed_limit = setup.v_limit
+        grade0 = float(graph.grade_at(np.array([0.0]))[0])
+        lim0 = float(graph.speed_limit_at(np.array([0.0]))[0])
+        diag.targets = {
+            "v_target": float(v_target(np.array([lim0]), np.array([grade0]), veh, cfg)[0]),
+            "v_opt": float(targets.v_opt(veh, grade0)),
+            "a_acc_opt": float(targets.a_acc_opt(v0, veh, grade0)),
+            "a_dec_opt": float(targets.a_dec_opt(v0, veh, grade0)),
+            "d1": float(phase.d1), "d2": float(phase.d2), "v_final": float(phase.v_final),
+            "energy_aware": float(cfg.strategy.energy_aware), "dp_cost": float(dp.cost),
+            "dp_ds": float(dp.grid["ds"]),
+        }
+        diag.solver.setdefault("speed_dp", {"status": "solved" if dp.feasible else "violations",
+                                            "iterations": dp_prob.K, "objective": dp.cost})
+        self._prev_phase = phase if out.rung != FallbackRung.FALLBACK_STOP else None
+        if out.rung != FallbackRung.FALLBACK_STOP:
+            self._last_path = _WorldPath(geom.s, geom.l, geom.x, geom.y, geom.yaw, geom.kappa)
+        ms["total"] = (time.perf_counter() - t0) * 1e3
+        return traj
+
+    # ------------------------------------------------------------------------------------
+    def _assemble(self, req: PlanningRequest, geom: PathGeom, out: SpeedOutcome, phase: PhaseDecision,
+                  diag: Diagnostics) -> Trajectory:
+        cfg = self.config
+        n = cfg.n_knots
+        tau = np.arange(n) * cfg.dt_s
+        d = np.maximum.accumulate(np.maximum(np.asarray(out.s, float), 0.0))
+        p = geom.interp(d)
+        return Trajectory(t=req.t + tau, s=p["s"], l=p["l"], x=p["x"], y=p["y"], yaw=p["yaw"],
+                          kappa=p["kappa"], v=np.asarray(out.v, float), a=np.asarray(out.a, float),
+                          jerk=np.asarray(out.jerk, float), phase=phase.phase, diagnostics=diag)
+
+    def _reuse_last_path(self, ref: ReferenceLine, s_ego: float, length: float, diag: Diagnostics):
+        """The last good path if it still covers the ego, else the reference line (l = 0)."""
+        lp = self._last_path
+        if lp is not None and lp.s[0] <= s_ego <= lp.s[-1] - 5.0:
+            diag.solver["path"] = {"status": "reused last good path"}
+            return lp
+        diag.solver["path"] = {"status": "reference line (l = 0)"}
+        return _reference_path(ref, s_ego, length)
+
+    def _emergency(self, req: PlanningRequest, reason: str, t0: float) -> Trajectory:
+        """Closed-form stop along the last good path (or the route centerline)."""
+        cfg, veh = self.config, self.vehicle
+        ego = req.ego
+        n = cfg.n_knots
+        diag = Diagnostics(fallback_rung=FallbackRung.FALLBACK_STOP, fallback_reason=reason)
+        v0 = max(float(ego.v), 0.0) if np.isfinite(ego.v) else 0.0
+        a0 = float(ego.a) if np.isfinite(ego.a) else 0.0
+        s, v, a, j = closed_form_stop(v0, a0, n, cfg.dt_s, veh.comfort_decel_mps2, 2 * abs(cfg.safety.jerk_min_mps3))
+        try:
+            lp = self._last_path
+            if lp is None:
+                full = ReferenceLine.for_route(req.route)
+                ref, s_ego, _ = full.around(ego.x, ego.y, s_hint=req.s_hint, behind_m=10.0, ahead_m=v0 * v0 / 2 + 40.0)
+                lp = _reference_path(ref, s_ego, v0 * v0 / 2 + 30.0)
+            geom = PathGeom.from_arrays(lp.s, lp.l, lp.x, lp.y, lp.yaw, lp.kappa, (ego.x, ego.y))
+            p = geom.interp(s)
+        except Exception:  # even the geometry failed: straight ahead along the ego heading
+            c, sn = np.cos(ego.yaw), np.sin(ego.yaw)
+            s0 = float(req.s_hint or 0.0)
+            p = {"s": s0 + s, "l": np.zeros(n), "x": ego.x + c * s, "y": ego.y + sn * s,
+                 "yaw": np.full(n, ego.yaw), "kappa": np.zeros(n)}
+        diag.stage_ms["total"] = (time.perf_counter() - t0) * 1e3
+        self._prev_phase = None
+        return Trajectory(t=req.t + np.arange(n) * cfg.dt_s, s=p["s"], l=p["l"], x=p["x"], y=p["y"],
+                          yaw=p["yaw"], kappa=p["kappa"], v=v, a=a, jerk=j, phase=Phase.DECELERATE,
+                          diagnostics=diag)
+
+
+def _reference_path(ref: ReferenceLine, s_ego: float, length: float, step: float = 1.0) -> _WorldPath:
+    """The reference line itself as the path (l = 0), from 5 m behind the ego to ``length`` ahead."""
+    s = np.arange(s_ego - 5.0, s_ego + length + step, step)
+    x, y, yaw, kappa, _ = ref.evaluate(s)
+    return _WorldPath(s, np.zeros_like(s), x, y, yaw, kappa)
+
+
+def _static_near_path(ref: ReferenceLine, req: PlanningRequest, s_ego: float, cfg: PlannerConfig) -> list:
+    """Static obstacles ahead within the skip lookahead and near the reference line."""
+    sk = cfg.skip
+    stat = [o for o in req.obstacles if o.kind == "static" or abs(o.v) < cfg.safety.static_speed_mps]
+    if not stat:
+        return []
+    ox = np.array([o.x for o in stat])
+    oy = np.array([o.y for o in stat])
+    s, l = ref.to_frenet(ox, oy, s_hint=s_ego)
+    half = np.array([0.5 * np.hypot(o.length, o.width) for o in stat])
+    near = (s + half > s_ego - 5.0) & (s - half < s_ego + sk.lookahead_m) & (np.abs(l) - half < sk.lateral_m)
+    return [o for o, k in zip(stat, near) if k]
+
+
+def _plan_path(ref: ReferenceLine, req: PlanningRequest, s_ego: float, l_ego: float, length: float,
+               vehicle: Vehicle, cfg: PlannerConfig, state: dict[str, Any], diag: Diagnostics) -> _WorldPath | None:
+    """Stages 2-4 (adapter over the path engineer's modules). Returns None if the path stage
+    failed (the caller then reuses the last good path). When nothing static is near the path
+    ahead and the ego is on the reference line, the path DP/QP are skipped (l = 0)."""
+    ms = diag.stage_ms
+    tic = time.perf_counter()
+    near = _static_near_path(ref, req, s_ego, cfg)
+    ms["obstacles"] = (time.perf_counter() - tic) * 1e3
+    if cfg.skip.enabled and not near and abs(l_ego) < cfg.skip.ego_l_m:
+        ms["path_dp"] = ms["path_qp"] = 0.0
+        diag.solver["path"] = {"status": "skipped: nothing static near the path ahead (l = 0)"}
+        return _reference_path(ref, s_ego, length)
+    ms["path_dp"] = ms["path_qp"] = 0.0
+    diag.solver["path"] = {"status": "path stack unavailable: reference line (l = 0)"}
+    return _reference_path(ref, s_ego, length)
+
+
+def make_planner(name: str, vehicle: Vehicle, config: PlannerConfig | None = None) -> Planner:
+    """``"ehmpp"`` or ``"baseline"`` (UserError otherwise); ``config`` overrides the tuning."""
+    key = str(name).strip().lower()
+    if key == "ehmpp":
+        return Planner(vehicle, config or ehmpp_config())
+    if key == "baseline":
+        return Planner(vehicle, config or baseline_config())
+    raise UserError("planner", f"unknown planner '{name}' (choose 'ehmpp' or 'baseline')")

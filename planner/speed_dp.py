@@ -1,0 +1,315 @@
+"""Stage 5: speed DP on the ST graph along the chosen path.
+
+Grid: columns every ``st_grid.dt_s`` (1 s) over the horizon, uniform rows every ds (>= 1 m,
+enlarged so at most ``max_rows`` rows cover the reachable range). A DP state is (row, incoming
+speed): the incoming edge speed of a node is (s_k - s_{k-1}) / dt = v_idx * ds / dt, so carrying it
+in the state makes every speed and acceleration term EXACT (not Apollo's greedy "velocity of the
+best predecessor"): the DP's minimum equals the brute-force minimum over all row sequences
+(tests/test_speed_dp.py). Only the jerk term uses the stored acceleration of the best
+predecessor (a third index would multiply the state count); with ``w_jerk = 0`` the DP is exact.
+
+Transitions are vectorised: for each next state (n, v_out) and each acceleration step da (a =
+da ds / dt^2 in [a_min, a_max]) the predecessor is (n - v_out, v_out - da): one gather of shape
+(A, R, V) per column, a min over A, no Python loop over cells.
+
+Costs (per column, times dt so they integrate; paper eq. 18-23):
+  speed     w_ref (v - v_target(s))^2 + w_over (v - limit)_+^2, "infinite" beyond limit + ds/dt
+  accel     w_acc * mask(v) * (a - a_target(v))^2   (phase targets from `planner.phases`)
+  jerk      w_jerk ((a - a_prev) / dt)^2
+  obstacle  eq. 18 on the gap d beyond the hard gap: w_obs (1/(d - d2 + 1) - 1/(d1 - d2 + 1)) in
+            [d2, d1) while closing on it; "infinite" below d2 and below the hard gap.
+"Infinite" is a large finite penalty growing with the violation (BIG), so when every profile
+violates something (a car cutting in) the DP still returns the least-bad one and says so
+(``feasible = False``) instead of nothing. Eq. 18 as printed jumps from A/(d1 - d2) to 0 at d1
+and is singular at d2; the +1 m and the subtracted constant make it continuous and finite at
+d2 (the hard side below d2 stays "infinite").
+End point: minimum over the last column and the states that leave the top of the grid (they are
+charged the speed cost of continuing at constant speed for the remaining columns); backtrack.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+
+from planner.config import PlannerConfig, SpeedWeights
+from planner.phases import PhaseDecision, accel_targets, slow_distances, v_target
+from planner.st_graph import StGraph, StRegion
+from planner.vehicle import Vehicle
+
+BIG = 1e6  # "infinite": hard violations (inside an ST region / beyond a stop / over the limit)
+BIG_D2 = 1e5  # "infinite" below d2 (cannot slow enough even at a_dec_max)
+
+
+@dataclass
+class SpeedDpProblem:
+    """A DP instance: grid, initial state and cost tables. Tables are in next-state indexing.
+
+    ``node_cost[k]`` (R, V) is added on arriving at column k (k = 1..K; index 0 unused);
+    ``acc_tar``/``acc_w`` (V,) the acceleration target and weight at each grid speed (taken at
+    the node's incoming speed); ``acc_tar0``/``acc_w0`` at the initial speed; ``top_cost`` (V,)
+    the cost per remaining column of continuing at constant speed after leaving the grid top."""
+
+    dt: float
+    ds: float
+    K: int
+    R: int
+    V: int
+    da: np.ndarray  # integer acceleration steps (a = da * ds / dt^2)
+    v0: float
+    a0: float
+    a_min: float
+    a_max: float
+    node_cost: np.ndarray  # (K + 1, R, V)
+    acc_tar: np.ndarray
+    acc_w: np.ndarray
+    acc_tar0: float
+    acc_w0: float
+    w_jerk: float
+    top_cost: np.ndarray
+
+    @property
+    def speeds(self) -> np.ndarray:
+        """Grid speeds v_idx * ds / dt."""
+        return np.arange(self.V) * self.ds / self.dt
+
+
+@dataclass
+class SpeedDpResult:
+    """DP profile at the column times (t[0] = 0). ``rows`` are the row indices n_1..n_k of the
+    chosen sequence (shorter than K when it left the top of the grid; the profile is then
+    continued at constant speed)."""
+
+    t: np.ndarray
+    s: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    cost: float
+    rows: list[int]
+    feasible: bool
+    grid: dict[str, float] = field(default_factory=dict)
+
+
+@lru_cache(maxsize=32)
+def _gather_index(R: int, V: int, da: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Flat predecessor index (A, R, V) into an (R*V + 1) cost vector (sentinel R*V = invalid),
+    and the predecessor speed index (A, V) clipped for table look-ups."""
+    n = np.arange(R)[None, :, None]
+    vo = np.arange(V)[None, None, :]
+    d = np.asarray(da)[:, None, None]
+    r = n - vo
+    vi = vo - d
+    ok = (r >= 0) & (vi >= 0) & (vi < V)
+    idx = np.where(ok, r * V + vi, R * V)
+    vi2 = np.clip(np.arange(V)[None, :] - np.asarray(da)[:, None], 0, V - 1)
+    idx.setflags(write=False)
+    vi2.setflags(write=False)
+    return idx, vi2
+
+
+def solve_speed_dp(p: SpeedDpProblem) -> SpeedDpResult:
+    """Run the DP of the module docstring; returns the best profile (always, see BIG)."""
+    R, V, K, dt, ds = p.R, p.V, p.K, p.dt, p.ds
+    da = np.asarray(p.da)
+    a_steps = da * ds / (dt * dt)
+    idx, vi_tab = _gather_index(R, V, tuple(int(x) for x in da))
+    vg = p.speeds
+    # Column 1 from (s = 0, v0): next row n has incoming speed index n.
+    C = np.full((R, V), np.inf)
+    Aacc = np.zeros((R, V))
+    n1 = np.arange(min(R, V))
+    a1 = (vg[n1] - p.v0) / dt
+    ok1 = (a1 >= p.a_min - 1e-9) & (a1 <= p.a_max + 1e-9)
+    if not np.any(ok1):  # initial speed off the grid's reach: take the nearest reachable speed
+        ok1 = np.abs(vg[n1] - np.clip(p.v0, 0, vg[n1[-1]])) == np.min(np.abs(vg[n1] - np.clip(p.v0, 0, vg[n1[-1]])))
+    c1 = (p.acc_w0 * (a1 - p.acc_tar0) ** 2 + p.w_jerk * ((a1 - p.a0) / dt) ** 2) * dt
+    C[n1[ok1], n1[ok1]] = c1[ok1] + p.node_cost[1][n1[ok1], n1[ok1]]
+    Aacc[n1, n1] = a1
+    # Accel cost table (A, V) in next-state indexing: a = a_steps[da], taken at incoming speed vi.
+    acc_tab = p.acc_w[vi_tab] * (a_steps[:, None] - p.acc_tar[vi_tab]) ** 2 * dt
+    a_ok = ((a_steps >= p.a_min - 1e-9) & (a_steps <= p.a_max + 1e-9))[:, None]
+    acc_tab = np.where(a_ok, acc_tab, np.inf)
+    best_da = np.zeros((K + 1, R, V), dtype=np.int8)
+    cand_cost = []  # (cost, column, flat state)
+    rows_idx = np.arange(R)[:, None]
+    vo_idx = np.arange(V)[None, :]
+    top_mask = rows_idx + vo_idx >= R  # constant-speed continuation leaves the grid
+    wj = p.w_jerk / dt
+    for k in range(1, K):
+        if np.any(top_mask):
+            tc = np.where(top_mask, C + (K - k) * p.top_cost[None, :], np.inf)
+            j = int(np.argmin(tc))
+            cand_cost.append((float(tc.flat[j]), k, j))
+        Cext = np.append(C.ravel(), np.inf)
+        Aext = np.append(Aacc.ravel(), 0.0)
+        g = Cext[idx]
+        g += acc_tab[:, None, :]
+        if wj > 0:
+            g += wj * (a_steps[:, None, None] - Aext[idx]) ** 2
+        b = np.argmin(g, axis=0)
+        C = np.take_along_axis(g, b[None], axis=0)[0] + p.node_cost[k + 1]
+        Aacc = a_steps[b]
+        best_da[k + 1] = b
+    j = int(np.argmin(C))
+    cand_cost.append((float(C.flat[j]), K, j))
+    cost, k_end, j_end = min(cand_cost, key=lambda c: c[0])
+    if not np.isfinite(cost):
+        raise RuntimeError("speed DP: no reachable state")  # cannot happen: column 1 always has one
+    # Backtrack.
+    n, vo = divmod(j_end, V)
+    rows = [n]
+    for k in range(k_end, 1, -1):
+        d = int(da[best_da[k, n, vo]])
+        n, vo = n - vo, vo - d
+        rows.append(n)
+    rows.reverse()
+    s_nodes = np.concatenate([[0.0], np.asarray(rows, float) * ds])
+    v_nodes = np.concatenate([[p.v0], np.diff(s_nodes) / dt])
+    if k_end < K:  # continue at constant speed
+        extra = np.arange(1, K - k_end + 1)
+        s_nodes = np.concatenate([s_nodes, s_nodes[-1] + v_nodes[-1] * dt * extra])
+        v_nodes = np.concatenate([v_nodes, np.full(len(extra), v_nodes[-1])])
+    a_nodes = np.concatenate([[p.a0], np.diff(v_nodes) / dt])
+    t = np.arange(K + 1) * dt
+    return SpeedDpResult(t, s_nodes, v_nodes, a_nodes, cost, rows, cost < BIG_D2,
+                         {"ds": ds, "rows": R, "speeds": V, "cols": K})
+
+
+def profile_cost(p: SpeedDpProblem, rows: list[int]) -> float:
+    """Cost of one row sequence n_1..n_k evaluated directly (reference for the DP; k < K only
+    counts when the last state leaves the grid top). Uses the same tables, scalar arithmetic."""
+    k_len = len(rows)
+    if k_len == 0 or k_len > p.K:
+        return float("inf")
+    vg = p.speeds
+    total = 0.0
+    prev_s, v_in, a_prev = 0, None, p.a0
+    for k, n in enumerate(rows, start=1):
+        if not (0 <= n < p.R):
+            return float("inf")
+        step = n - prev_s
+        if step < 0 or step >= p.V:
+            return float("inf")
+        v_out = vg[step]
+        if v_in is None:
+            a = (v_out - p.v0) / p.dt
+            w, tar = p.acc_w0, p.acc_tar0
+        else:
+            a = (v_out - v_in) / p.dt
+            vi = int(round(v_in * p.dt / p.ds))
+            w, tar = p.acc_w[vi], p.acc_tar[vi]
+            da = (step - vi)
+            if da not in set(int(x) for x in p.da):
+                return float("inf")
+        if a < p.a_min - 1e-9 or a > p.a_max + 1e-9:
+            return float("inf")
+        total += (w * (a - tar) ** 2 + p.w_jerk * ((a - a_prev) / p.dt) ** 2) * p.dt
+        total += p.node_cost[k][n, step]
+        prev_s, v_in, a_prev = n, v_out, a
+    if k_len < p.K:
+        vo = prev_s - (rows[-2] if k_len >= 2 else 0)
+        if prev_s + vo < p.R:
+            return float("inf")
+        total += (p.K - k_len) * p.top_cost[vo]
+    return total
+
+
+def _window_stats(arr: np.ndarray, centres: np.ndarray, half: int, fn) -> np.ndarray:
+    """nan-aware min/max of ``arr`` (T,) over [c - half, c + half] for each centre index."""
+    T = len(arr)
+    pad = np.concatenate([np.full(half, np.nan), arr, np.full(half, np.nan)])
+    win = np.lib.stride_tricks.sliding_window_view(pad, 2 * half + 1)
+    sel = win[np.clip(centres, 0, T - 1)]
+    with np.errstate(all="ignore"):
+        allnan = np.all(np.isnan(sel), axis=1)
+        out = fn(np.where(np.isnan(sel), np.inf if fn is np.min else -np.inf, sel), axis=1)
+    return np.where(allnan, np.nan, out)
+
+
+def build_dp_problem(graph: StGraph, phase: PhaseDecision, v0: float, a0: float, vehicle: Vehicle,
+                     cfg: PlannerConfig) -> SpeedDpProblem:
+    """Cost tables for the DP from the ST graph, the phase and the configuration."""
+    g = cfg.st_grid
+    dt = g.dt_s
+    K = int(round(cfg.horizon_s / dt))
+    v0 = max(float(v0), 0.0)
+    T = cfg.horizon_s
+    v_cap = max(v0, float(np.max(graph.limit_v))) + 1.0
+    s_reach = min(v0 * T + 0.5 * g.a_max_mps2 * T * T, v_cap * T)
+    s_max = max(min(s_reach, max(graph.path_end_d, 1.0)), 5.0)
+    ds = max(g.ds_m, s_max / (g.max_rows - 1))
+    R = int(np.ceil(s_max / ds)) + 1
+    V = int(np.floor(v_cap * dt / ds)) + 2
+    da = np.arange(int(np.ceil(g.a_min_mps2 * dt * dt / ds - 1e-9)), int(np.floor(g.a_max_mps2 * dt * dt / ds + 1e-9)) + 1)
+    if not np.any(da == 0):
+        da = np.union1d(da, [0])
+    sg = np.arange(R) * ds
+    vg = np.arange(V) * ds / dt
+    w: SpeedWeights = cfg.dp_weights[phase.phase.value]
+    lim = graph.speed_limit_at(sg)
+    grade = graph.grade_at(sg)
+    vt = v_target(lim, grade, vehicle, cfg)
+    # Speed terms (R, V): incoming edge from row n - v_idx to n.
+    pred = np.clip(np.arange(R)[:, None] - np.arange(V)[None, :], 0, R - 1)
+    lim_edge = np.minimum(lim[:, None], lim[pred])
+    over = np.maximum(vg[None, :] - lim_edge, 0.0)
+    tol = ds / dt + np.maximum(v0 - lim_edge, 0.0)
+    speed = (w.w_ref * (vg[None, :] - vt[:, None]) ** 2 + w.w_over * over ** 2) * dt
+    speed = speed + np.where(over > tol, BIG * (1.0 + over), 0.0)
+    node = np.broadcast_to(speed, (K + 1, R, V)).copy()
+    # Obstacles.
+    kk = np.arange(1, K + 1)
+    t_idx = np.round(kk * dt / cfg.dt_s).astype(int)
+    half = int(round(0.5 * dt / cfg.dt_s))
+    half_ot = half + int(round(cfg.safety.overtake_time_s / cfg.dt_s))
+    grade0 = float(grade[0])
+    for reg in graph.regions:
+        _add_region_cost(node, reg, sg, vg, t_idx, half, half_ot, grade0, w, vehicle, cfg)
+    a_tar, act = accel_targets(phase, vg, np.full(V, vt[0]), np.full(V, grade0), vehicle, cfg)
+    a_tar0, act0 = accel_targets(phase, np.array([v0]), vt[:1], np.array([grade0]), vehicle, cfg)
+    top = w.w_ref * (vg - vt[-1]) ** 2 * dt
+    return SpeedDpProblem(dt, ds, K, R, V, da, v0, float(a0), g.a_min_mps2, g.a_max_mps2, node,
+                          a_tar, w.w_acc * act, float(a_tar0[0]), float(w.w_acc * act0[0]),
+                          w.w_jerk, top)
+
+
+def _add_region_cost(node: np.ndarray, reg: StRegion, sg: np.ndarray, vg: np.ndarray, t_idx: np.ndarray,
+                     half: int, half_ot: int, grade0: float, w: SpeedWeights, vehicle: Vehicle,
+                     cfg: PlannerConfig) -> None:
+    """Add one region's obstacle cost to ``node`` (K + 1, R, V) in place."""
+    if reg.decision not in ("stop", "follow", "yield"):
+        return
+    gap = reg.hard_gap(cfg)
+    two_sided = reg.decision == "yield"
+    lo = _window_stats(reg.lo, t_idx, half_ot if two_sided else half, np.min)  # (K,)
+    if not np.any(np.isfinite(lo)):
+        return
+    bound = lo - gap
+    v_f = max(reg.v_along, 0.0) if reg.decision == "follow" else 0.0
+    d1, d2 = slow_distances(vg, np.full(len(vg), v_f), grade0, vehicle, cfg)  # (V,)
+    closing = vg > v_f + 0.1
+    d = bound[:, None] - sg[None, :]  # (K, R)
+    valid = np.isfinite(d)
+    dd = np.where(valid, d, np.inf)[:, :, None]
+    soft = w.w_obs * (1.0 / np.maximum(dd - d2 + 1.0, 1.0) - 1.0 / (d1 - d2 + 1.0))
+    cost = np.where((dd >= d2) & (dd < d1) & closing, soft, 0.0)
+    cost += np.where((dd < d2) & (dd >= 0) & closing, BIG_D2 * (1.0 + d2 - dd), 0.0)
+    if two_sided:
+        hi = _window_stats(reg.hi, t_idx, half_ot, np.max) + cfg.safety.overtake_margin_m
+        inside = (sg[None, :] >= bound[:, None]) & (sg[None, :] <= hi[:, None])
+        depth = np.minimum(sg[None, :] - bound[:, None], hi[:, None] - sg[None, :])
+        cost += np.where(inside, BIG * (1.0 + depth), 0.0)[:, :, None]
+        ahead = sg[None, :] > hi[:, None]
+        cost = np.where(ahead[:, :, None], 0.0, cost)
+    else:
+        cost += np.where(dd < 0, BIG * (1.0 - dd), 0.0)
+    # Terminal: at the end of the horizon the ego must still be able to stop (or match a lead's
+    # speed) before the bound at the terminal braking deceleration.
+    b = cfg.safety.terminal_brake_mps2
+    need = np.maximum(vg * vg - v_f * v_f, 0.0) / (2 * b)
+    dend = dd[-1]
+    if np.isfinite(bound[-1]) and not two_sided:
+        cost[-1] += np.where((dend >= 0) & (need[None, :] > dend), BIG_D2 * (1.0 + need[None, :] - dend), 0.0)
+    node[1:] += cost

@@ -1,0 +1,128 @@
+"""Stage 6: piecewise-jerk speed QP (paper eq. 24-26) at 0.1 s in the corridor the speed DP opens.
+
+x = s along the path (from the ego), x' = v, x'' = a, 81 knots over 8 s.
+
+Bounds
+  s   upper: every stop / follow / yield region: lo(t) - hard gap (stop line: - stop buffer);
+      lower: every overtaken region: hi(t) + min gap; always 0 <= s <= path end.
+  v   0 .. limit(s_dp(t)) (route and curvature limits along the DP's s(t)); when the ego starts
+      above the limit the cap is ramped down from v0 at the vehicle's comfort deceleration
+      (initial state clipped into the feasible set, not an infeasible QP). At the last knot,
+      for every stop-type bound, v <= sqrt(2 b (bound - s_dp(T))) (b = terminal_brake): the end
+      of the horizon can still stop (avoids "terminal speed" late-braking traps).
+  a   upper min(max_accel, (P_max eta / v_dp - F_resist(v_dp)) / m) (traction power, linearised
+      along the DP speed profile), lower -max_decel (braking limit).
+  j   [jerk_min, jerk_max] (Apollo -4 / +2 m/s^3).
+Cost per knot (the phase's `SpeedWeights`): w_ref (v - v_target)^2 + w_acc m_k (a - a_target,k)^2
+  + w_jerk j^2 where a_target,k and the mask m_k come from `planner.phases.accel_targets` along
+  the DP profile: EHMPP decelerating toward a stop aims at -a_dec_opt(v) (inside the regen band),
+  the baseline at 0 (comfort). The obstacle cost of eq. 26 enters through the DP corridor.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from planner.config import PlannerConfig
+from planner.energy import resist_force
+from planner.phases import PhaseDecision, accel_targets, v_target
+from planner.piecewise_jerk import PiecewiseJerkProblem
+from planner.speed_dp import SpeedDpResult
+from planner.st_graph import StGraph
+from planner.vehicle import Vehicle
+
+
+@dataclass
+class SpeedQpSetup:
+    """The QP plus what went into it (for diagnostics and the fallback)."""
+
+    problem: PiecewiseJerkProblem
+    t: np.ndarray
+    s_dp: np.ndarray
+    v_dp: np.ndarray
+    v_limit: np.ndarray
+    notes: list[str] = field(default_factory=list)
+
+
+def dp_profile_at(dp: SpeedDpResult, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """DP s(t) (piecewise linear) and v(t) (edge speeds placed at edge midpoints) on ``t``."""
+    s = np.interp(t, dp.t, dp.s)
+    mid = np.concatenate([[0.0], 0.5 * (dp.t[1:] + dp.t[:-1])])
+    v_edges = np.concatenate([[dp.v[0]], np.diff(dp.s) / np.diff(dp.t)])
+    return s, np.interp(t, mid, v_edges)
+
+
+def finalize_decisions(graph: StGraph, s_dp: np.ndarray) -> None:
+    """Turn a yield into an overtake when the DP profile passes ahead of the region (in place)."""
+    for reg in graph.regions:
+        if reg.decision != "yield":
+            continue
+        ex = reg.exists()
+        if np.any(ex) and np.mean(s_dp[ex] >= reg.hi[ex]) > 0.5:
+            reg.decision, reg.reason = "overtake", reg.reason + "; DP passes ahead"
+
+
+def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: float, a0: float,
+                   vehicle: Vehicle, cfg: PlannerConfig, *, relax: int = 0) -> SpeedQpSetup:
+    """Assemble the QP. ``relax=1`` is the fallback's relaxed retry: s bounds widened by half the
+    hard gaps, conflicting knots opened, jerk bounds doubled, speed cap +1 m/s."""
+    n = cfg.n_knots
+    t = graph.t
+    s_dp, v_dp = dp_profile_at(dp, t)
+    notes: list[str] = []
+    sf = cfg.safety
+    s_hi = np.full(n, max(graph.path_end_d, 1.0))
+    s_lo = np.zeros(n)
+    stop_bounds: list[float] = []
+    for reg in graph.regions:
+        ex = reg.exists()
+        if reg.decision in ("stop", "follow", "yield"):
+            gap = reg.hard_gap(cfg) * (0.5 if relax else 1.0)
+            s_hi = np.where(ex, np.minimum(s_hi, reg.lo - gap), s_hi)
+            if reg.decision in ("stop",) or (reg.decision == "yield" and ex[-1]):
+                stop_bounds.append(float(reg.lo[-1] - gap))
+        elif reg.decision == "overtake":
+            s_lo = np.where(ex, np.maximum(s_lo, reg.hi + sf.min_gap_m * (0.5 if relax else 1.0)), s_lo)
+    lim = graph.speed_limit_at(s_dp) + (1.0 if relax else 0.0)
+    v0c = max(float(v0), 0.0)
+    if v0c > lim[0]:
+        lim = np.maximum(lim, v0c - vehicle.comfort_decel_mps2 * t)
+        notes.append(f"v0 {v0c:.2f} above limit {lim[0]:.2f}: limit ramped down")
+    v_hi = lim.copy()
+    b = sf.terminal_brake_mps2
+    for sb in stop_bounds:
+        room = max(sb - s_dp[-1], 0.0)
+        v_hi[-1] = min(v_hi[-1], np.sqrt(2 * b * room))
+    v_hi[0] = max(v_hi[0], v0c)
+    vv = np.maximum(v_dp, 1.0)
+    grade = graph.grade_at(s_dp)
+    p_wheel = vehicle.motor_power_w * vehicle.drivetrain_efficiency
+    a_hi = np.minimum(vehicle.max_accel_mps2, (p_wheel / vv - resist_force(vv, grade, vehicle)) / vehicle.mass_kg)
+    a_hi = np.maximum(a_hi, 0.1)
+    a_lo = np.full(n, -vehicle.max_decel_mps2)
+    a0c = float(np.clip(a0, a_lo[0], a_hi[0]))
+    if a0c != a0:
+        notes.append(f"a0 {a0:.2f} clipped to {a0c:.2f}")
+    jlo, jhi = sf.jerk_min_mps3, sf.jerk_max_mps3
+    if relax:
+        jlo, jhi = 2 * jlo, 2 * jhi
+        bad = s_lo > s_hi
+        if np.any(bad):
+            s_lo = np.where(bad, np.minimum(s_lo, s_hi), s_lo)
+            notes.append(f"relaxed: {int(bad.sum())} knots with s_lo > s_hi opened")
+        s_hi = np.maximum(s_hi, 0.0)
+    # Initial-state clipping: s0 = 0 must lie in [s_lo0, s_hi0] (a region touching the ego now).
+    if s_hi[0] < 0.0 or s_lo[0] > 0.0:
+        notes.append(f"s bounds at t=0 [{s_lo[0]:.2f}, {s_hi[0]:.2f}] exclude the ego: opened at t=0")
+        s_lo[0], s_hi[0] = 0.0, max(s_hi[0], 0.0)
+    w = cfg.qp_weights[phase.phase.value]
+    v_tar = v_target(graph.speed_limit_at(s_dp), grade, vehicle, cfg)
+    a_tar, act = accel_targets(phase, v_dp, v_tar, grade, vehicle, cfg)
+    prob = PiecewiseJerkProblem(
+        n=n, step=cfg.dt_s, x_init=(0.0, v0c, a0c),
+        x_bounds=(s_lo, s_hi), dx_bounds=(np.zeros(n), v_hi), ddx_bounds=(a_lo, a_hi),
+        dddx_bounds=(jlo, jhi), w_dddx=w.w_jerk,
+        dx_ref=v_tar, w_dx_ref=w.w_ref, ddx_ref=a_tar, w_ddx_ref=w.w_acc * act)
+    return SpeedQpSetup(prob, t, s_dp, v_dp, np.minimum(lim, v_hi), notes)

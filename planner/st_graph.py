@@ -1,0 +1,288 @@
+"""Stage 2b: obstacles and signals into the ST graph along the chosen path.
+
+Everything here is in the speed planner's frame: ``d`` is arc length ALONG THE CHOSEN PATH
+measured from the ego's projection on it (ego at d = 0), ``t`` is time from the planning time.
+An ST region is, for each time knot, the interval of ego-CENTRE positions ``d`` at which the
+ego's footprint would overlap the obstacle's footprint: the obstacle box is projected on the
+path (centre -> (d_c, l_c), half extents along/across the path from its relative heading); it
+overlaps at that time when its lateral interval meets [-(w/2 + margin), w/2 + margin] (ego half
+width + margin), and then occupies d in [d_c - lon_half - L/2, d_c + lon_half + L/2] (L the ego
+length): bumpers touch at the region's edges.
+
+Moving obstacles are predicted with constant velocity along their heading (the log's future is
+never read). Stop lines are static walls at the line from t = 0 (front bumper at the line, so
+the region starts at s_line - L/2). Yellow: stop if the ego can stop comfortably before the line
+(v^2 / (2 b_comfort) <= distance, b_comfort = ``safety.yellow_comfort_decel_mps2``), otherwise go
+through. Red: stop, unless even the vehicle's maximum braking cannot stop before the line (the
+front is already at/over it or v^2 / (2 a_max) > distance): then the line is ignored and the
+decision says so (braking would only leave the car standing in the junction).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from planner.config import PlannerConfig
+from planner.types import EgoState, Obstacle, Signal
+from planner.vehicle import Vehicle
+
+
+@dataclass
+class PathGeom:
+    """The chosen path as a dense polyline. ``d`` is arc length from the ego's projection
+    (negative behind the ego); ``s`` route arc length; ``l`` lateral offset from the reference."""
+
+    d: np.ndarray
+    s: np.ndarray
+    l: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    yaw: np.ndarray
+    kappa: np.ndarray
+
+    @classmethod
+    def from_arrays(cls, s: np.ndarray, l: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray,
+                    kappa: np.ndarray, ego_xy: tuple[float, float]) -> "PathGeom":
+        """Build from station arrays; ``d`` is measured from the ego's projection on the path."""
+        x = np.asarray(x, float)
+        y = np.asarray(y, float)
+        arc = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))])
+        geom = cls(arc, np.asarray(s, float), np.asarray(l, float), x, y, np.asarray(yaw, float),
+                   np.asarray(kappa, float))
+        d0, _ = project_points(geom, np.array([ego_xy[0]]), np.array([ego_xy[1]]))
+        geom.d = arc - float(d0[0])
+        return geom
+
+    @property
+    def length_ahead(self) -> float:
+        """Path length ahead of the ego, m."""
+        return float(self.d[-1])
+
+    def interp(self, d: np.ndarray) -> dict[str, np.ndarray]:
+        """Route s, l, x, y, yaw, kappa at path positions ``d`` (linear; extrapolated past the end
+        along the last heading)."""
+        d = np.asarray(d, float)
+        out = {k: np.interp(d, self.d, getattr(self, k)) for k in ("s", "l", "x", "y", "kappa")}
+        yaw_u = np.unwrap(self.yaw)
+        out["yaw"] = np.interp(d, self.d, yaw_u)
+        beyond = d - self.d[-1]
+        if np.any(beyond > 0):
+            b = np.maximum(beyond, 0.0)
+            out["x"] = out["x"] + b * np.cos(yaw_u[-1])
+            out["y"] = out["y"] + b * np.sin(yaw_u[-1])
+            out["s"] = out["s"] + b
+        before = self.d[0] - d
+        if np.any(before > 0):
+            b = np.maximum(before, 0.0)
+            out["x"] = out["x"] - b * np.cos(yaw_u[0])
+            out["y"] = out["y"] - b * np.sin(yaw_u[0])
+            out["s"] = out["s"] - b
+        out["yaw"] = (out["yaw"] + np.pi) % (2 * np.pi) - np.pi
+        return out
+
+
+def project_points(geom: PathGeom, qx: np.ndarray, qy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Project points on the path polyline: (arc length of the foot point in ``geom.d`` units
+    when called on a built geom (raw arc length while building), signed lateral distance, left +).
+
+    Vectorised brute force over segments (paths are ~100-300 points and callers pass few points);
+    beyond either end the end segment is extended."""
+    x, y = geom.x, geom.y
+    px, py = x[:-1], y[:-1]
+    ex, ey = np.diff(x), np.diff(y)
+    seg_len2 = np.maximum(ex * ex + ey * ey, 1e-12)
+    qx = np.asarray(qx, float)[:, None]
+    qy = np.asarray(qy, float)[:, None]
+    u = ((qx - px) * ex + (qy - py) * ey) / seg_len2  # (Q, M)
+    last = len(px) - 1
+    lo = np.zeros_like(u)
+    hi = np.ones_like(u)
+    lo[:, 0] = -np.inf
+    hi[:, last] = np.inf
+    uc = np.clip(u, lo, hi)
+    fx = px + uc * ex
+    fy = py + uc * ey
+    dist2 = (qx - fx) ** 2 + (qy - fy) ** 2
+    j = np.argmin(dist2, axis=1)
+    rows = np.arange(len(j))
+    seg_len = np.sqrt(seg_len2[j])
+    along = geom.d[j] + uc[rows, j] * seg_len
+    cross = (ex[j] * (qy[:, 0] - py[j]) - ey[j] * (qx[:, 0] - px[j])) / seg_len
+    return along, cross
+
+
+@dataclass
+class StRegion:
+    """One obstacle or stop line in the ST graph. ``lo``/``hi`` (shape of ``StGraph.t``) are the
+    ego-centre d-interval occupied at each time (NaN where the obstacle is off the path).
+    ``motion``: static | along | oncoming | crossing | stop_line. ``v_along``: obstacle speed
+    along the path (m/s). ``decision``: stop | follow | yield | overtake | ignore (set by
+    `classify` and refined after the speed DP)."""
+
+    id: str
+    kind: str
+    motion: str
+    lo: np.ndarray
+    hi: np.ndarray
+    v_along: float = 0.0
+    decision: str = "ignore"
+    reason: str = ""
+
+    def exists(self) -> np.ndarray:
+        """Mask of the time knots where the region is present."""
+        return np.isfinite(self.lo)
+
+    def hard_gap(self, cfg: PlannerConfig) -> float:
+        """Bumper-to-bumper gap that must be kept behind this region (m)."""
+        if self.kind == "stop_line":
+            return cfg.safety.stop_buffer_m
+        return cfg.safety.min_gap_m + cfg.safety.time_gap_s * max(self.v_along, 0.0)
+
+
+@dataclass
+class StGraph:
+    """All ST regions plus the speed limit along the path (``limit_d``/``limit_v``)."""
+
+    t: np.ndarray
+    regions: list[StRegion]
+    limit_d: np.ndarray
+    limit_v: np.ndarray
+    grade_d: np.ndarray
+    path_end_d: float
+    notes: list[str] = field(default_factory=list)
+
+    def speed_limit_at(self, d: np.ndarray) -> np.ndarray:
+        """Speed limit (route and curvature) at path positions ``d`` (piecewise linear samples)."""
+        return np.interp(d, self.limit_d, self.limit_v)
+
+    def grade_at(self, d: np.ndarray) -> np.ndarray:
+        """Road grade at path positions ``d``."""
+        return np.interp(d, self.limit_d, self.grade_d)
+
+
+def _limits(geom: PathGeom, route, cfg: PlannerConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Route limit and curvature limit v <= sqrt(a_lat / |kappa|) along the path, plus grade.
+    Curvature is smoothed over ~3 samples so a single noisy polyline vertex cannot stop the car."""
+    d = geom.d
+    v_route = route.speed_limit_at(geom.s)
+    k = np.abs(geom.kappa)
+    if len(k) >= 3:
+        k = np.convolve(np.pad(k, 1, mode="edge"), np.ones(3) / 3.0, mode="valid")
+    v_curve = np.sqrt(cfg.safety.a_lat_max_mps2 / np.maximum(k, 1e-6))
+    return d, np.minimum(v_route, v_curve), route.grade_at(geom.s)
+
+
+def _obstacle_region(o: Obstacle, geom: PathGeom, t: np.ndarray, vehicle: Vehicle,
+                     cfg: PlannerConfig) -> StRegion | None:
+    """Project one obstacle (constant-velocity prediction) into the ST graph; None if it never
+    comes near the path within the horizon."""
+    moving = abs(o.v) >= cfg.safety.static_speed_mps and o.kind != "static"
+    tt = t if moving else t[:1]
+    cx = o.x + (o.v * np.cos(o.yaw)) * tt
+    cy = o.y + (o.v * np.sin(o.yaw)) * tt
+    reach = 0.5 * np.hypot(o.length, o.width) + 0.5 * vehicle.width_m + cfg.safety.lateral_margin_m
+    # Cheap reject: the motion segment's endpoints and midpoint far from every path point.
+    probe_x = np.array([cx[0], cx[len(cx) // 2], cx[-1]])
+    probe_y = np.array([cy[0], cy[len(cy) // 2], cy[-1]])
+    span = 0.5 * float(np.hypot(cx[-1] - cx[0], cy[-1] - cy[0]))
+    dmin = np.min((geom.x[None, :] - probe_x[:, None]) ** 2 + (geom.y[None, :] - probe_y[:, None]) ** 2)
+    if np.sqrt(dmin) > reach + span + 2.0:
+        return None
+    d_c, l_c = project_points(geom, cx, cy)
+    j = np.clip(np.searchsorted(geom.d, d_c), 0, len(geom.d) - 1)
+    rel = o.yaw - geom.yaw[j]
+    c, s = np.abs(np.cos(rel)), np.abs(np.sin(rel))
+    lon_half = 0.5 * o.length * c + 0.5 * o.width * s
+    lat_half = 0.5 * o.length * s + 0.5 * o.width * c
+    half_w = 0.5 * vehicle.width_m + cfg.safety.lateral_margin_m
+    overlap = (l_c - lat_half <= half_w) & (l_c + lat_half >= -half_w)
+    overlap &= (d_c >= geom.d[0] - lon_half) & (d_c <= geom.d[-1] + lon_half)
+    if not np.any(overlap):
+        return None
+    lo = np.where(overlap, d_c - lon_half - 0.5 * vehicle.length_m, np.nan)
+    hi = np.where(overlap, d_c + lon_half + 0.5 * vehicle.length_m, np.nan)
+    if not moving:
+        lo = np.full(len(t), lo[0])
+        hi = np.full(len(t), hi[0])
+    k0 = int(np.argmax(overlap))
+    cos_rel = float(np.cos(rel[k0]))
+    v_along = float(o.v * cos_rel) if moving else 0.0
+    if not moving:
+        motion = "static"
+    elif cos_rel > 0.7:
+        motion = "along"
+    elif cos_rel < -0.7:
+        motion = "oncoming"
+    else:
+        motion = "crossing"
+    return StRegion(o.id, "obstacle", motion, lo, hi, v_along)
+
+
+def _stop_line_region(sig: Signal, geom: PathGeom, ego: EgoState, s_ego: float, t: np.ndarray,
+                      vehicle: Vehicle, cfg: PlannerConfig) -> StRegion | None:
+    """A red/yellow signal as a static wall at its line (see the module docstring for the rule)."""
+    state = sig.state.lower()
+    if state not in ("red", "yellow"):
+        return None
+    # Distance from the ego centre to the line along the path: route s -> path d.
+    if not (geom.s[0] <= sig.s_m <= geom.s[-1] + 1e-6):
+        return None if sig.s_m > geom.s[-1] or sig.s_m < s_ego else None
+    d_line = float(np.interp(sig.s_m, geom.s, geom.d))
+    front_gap = d_line - 0.5 * vehicle.length_m  # front bumper to the line
+    v = max(ego.v, 0.0)
+    lo = np.full(len(t), d_line - 0.5 * vehicle.length_m)
+    hi = np.full(len(t), d_line + 0.5 * vehicle.length_m)
+    reg = StRegion(f"stop:{sig.id}", "stop_line", "stop_line", lo, hi, 0.0, "stop")
+    a_max = vehicle.max_decel_mps2
+    if front_gap <= 0.0:
+        reg.decision, reg.reason = "ignore", "front already at/over the line"
+    elif state == "yellow" and v * v / (2 * cfg.safety.yellow_comfort_decel_mps2) > front_gap - cfg.safety.stop_buffer_m:
+        reg.decision, reg.reason = "ignore", "yellow: cannot stop comfortably, go through"
+    elif v * v / (2 * a_max) > front_gap:
+        reg.decision, reg.reason = "ignore", "red: cannot stop before the line even at max braking"
+    else:
+        reg.reason = state
+    return reg
+
+
+def classify(reg: StRegion) -> None:
+    """Pre-DP decision from geometry: behind the ego -> ignore; static/stop line -> stop; moving
+    along the path ahead -> follow; crossing/oncoming -> yield (the speed DP may turn a yield into
+    an overtake when passing ahead is clearly feasible)."""
+    if reg.kind == "stop_line":
+        return
+    ex = reg.exists()
+    k0 = int(np.argmax(ex))
+    centre0 = 0.5 * (reg.lo[k0] + reg.hi[k0])
+    if np.all(reg.hi[ex] < 0.0) or (reg.lo[k0] < 0.0 and centre0 < 0.0 and reg.motion != "crossing"):
+        reg.decision, reg.reason = "ignore", "behind the ego"
+    elif reg.motion == "static":
+        reg.decision, reg.reason = "stop", "static obstacle on the path"
+    elif reg.motion == "along":
+        reg.decision, reg.reason = "follow", "lead vehicle"
+    elif reg.hi[k0] < 0.0:
+        reg.decision, reg.reason = "ignore", "behind the ego"
+    else:
+        reg.decision, reg.reason = "yield", reg.motion
+
+
+def build_st_graph(geom: PathGeom, route, ego: EgoState, s_ego: float, obstacles: Sequence[Obstacle],
+                   signals: Sequence[Signal], vehicle: Vehicle, cfg: PlannerConfig) -> StGraph:
+    """Regions of every obstacle and red/yellow stop line that touches the path within the
+    horizon, with their pre-DP decisions, and the speed limit along the path."""
+    t = np.arange(cfg.n_knots) * cfg.dt_s
+    regions: list[StRegion] = []
+    for o in obstacles:
+        reg = _obstacle_region(o, geom, t, vehicle, cfg)
+        if reg is not None:
+            classify(reg)
+            regions.append(reg)
+    for sig in signals:
+        reg = _stop_line_region(sig, geom, ego, s_ego, t, vehicle, cfg)
+        if reg is not None:
+            regions.append(reg)
+    ld, lv, lg = _limits(geom, route, cfg)
+    return StGraph(t, regions, ld, lv, lg, geom.length_ahead)
