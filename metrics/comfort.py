@@ -14,19 +14,22 @@ import polars as pl
 
 def comfort(steps: pl.DataFrame) -> dict[str, dict[str, Any]]:
     """Per driver ``{max_abs_jerk, rms_jerk, max_accel, max_decel}``."""
-    j = pl.col("jerk").filter(pl.col("tick") > 0)
-    w = pl.col("w").filter(pl.col("tick") > 0)
-    agg = (steps.group_by("driver", maintain_order=True)
-           .agg(j.abs().max().alias("jmax"), (j * j * w).sum().alias("j2"), w.sum().alias("wt"),
-                pl.col("a").max().alias("amax"), pl.col("a").min().alias("amin")))
+    later = pl.col("tick") > 0
+    j = pl.when(later).then(pl.col("jerk"))
+    w = pl.when(later).then(pl.col("w")).otherwise(0.0)
+    agg = (steps.select("driver", "a", j.alias("j"), w.alias("wj"))
+           .group_by("driver", maintain_order=True)
+           .agg(pl.col("j").abs().max().alias("jmax"), (pl.col("j") ** 2 * pl.col("wj")).sum().alias("j2"),
+                pl.col("wj").sum().alias("wt"), pl.col("a").max().alias("amax"),
+                pl.col("a").min().alias("amin")))
     out = {}
     for r in agg.iter_rows(named=True):
         wt = r["wt"] or 0.0
         out[r["driver"]] = {
             "max_abs_jerk": r["jmax"],
             "rms_jerk": (r["j2"] / wt) ** 0.5 if wt > 0 else None,
-            "max_accel": max(float(r["amax"]), 0.0) if r["amax"] is not None else None,
-            "max_decel": max(-float(r["amin"]), 0.0) if r["amin"] is not None else None,
+            "max_accel": max(float(r["amax"]), 0.0) + 0.0 if r["amax"] is not None else None,
+            "max_decel": max(-float(r["amin"]), 0.0) + 0.0 if r["amin"] is not None else None,
         }
     return out
 

@@ -46,14 +46,24 @@ def proxy_energy(steps: pl.DataFrame) -> dict[str, dict[str, Any]]:
     return out
 
 
+def driver_slices(df: pl.DataFrame) -> list[tuple[str, slice]]:
+    """(driver, row slice) of each driver's contiguous block; ``df`` sorted by driver, tick."""
+    counts = df.group_by("driver", maintain_order=True).agg(pl.len().alias("n"))
+    out, start = [], 0
+    for drv, n in counts.iter_rows():
+        out.append((str(drv), slice(start, start + int(n))))
+        start += int(n)
+    return out
+
+
 def physical_energy(df: pl.DataFrame, vehicle: Vehicle) -> dict[str, dict[str, float]]:
-    """Per driver: `trace_energy` of the executed trace (kWh, Wh/km, distance)."""
+    """Per driver: `trace_energy` of the executed trace (kWh, Wh/km, distance); ``df`` sorted
+    by driver then tick."""
+    t_all, v_all, g_all = (df[c].to_numpy() for c in ("t", "v", "grade"))
     out: dict[str, dict[str, float]] = {}
-    for (drv,), part in df.group_by(["driver"], maintain_order=True):
-        part = part.sort("tick")
-        t = part["t"].to_numpy()
-        e = trace_energy(t, part["v"].to_numpy(), None, part["grade"].to_numpy(), vehicle)
-        out[str(drv)] = {
+    for drv, sl in driver_slices(df):
+        e = trace_energy(t_all[sl], v_all[sl], None, g_all[sl], vehicle)
+        out[drv] = {
             "net_kwh": e.net_kwh, "wh_per_km": e.wh_per_km, "traction_kwh": e.traction_kwh,
             "regen_kwh": e.regen_kwh, "friction_kwh": e.friction_kwh, "aux_kwh": e.aux_kwh,
             "regen_wheel_kwh": e.regen_wheel_kwh, "drag_kwh": e.drag_kwh,

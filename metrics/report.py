@@ -40,7 +40,7 @@ ROWS: tuple[tuple[str, str, Callable[[Any], str], bool], ...] = (
     ("Regen recovered (kWh)", "energy.regen_kwh", _num(".3f"), False),
     ("Friction-brake loss (kWh)", "energy.friction_kwh", _num(".3f"), False),
     ("Auxiliary (kWh)", "energy.aux_kwh", _num(".3f"), False),
-    ("Proxy energy, integral |a| v dt (J/kg)", "energy.proxy", _num(".0f"), False),
+    ("Proxy energy, integral of abs(a) v dt (J/kg)", "energy.proxy", _num(".0f"), False),
     ("Trip time (s)", "progress.duration_s", _num(".1f"), True),
     ("Distance (km)", "progress.distance_m", _num(".3f", 1e-3), False),
     ("Mean speed (km/h)", "progress.mean_speed_mps", _num(".1f", 3.6), False),
@@ -51,7 +51,7 @@ ROWS: tuple[tuple[str, str, Callable[[Any], str], bool], ...] = (
     ("Min TTC (s)", "safety.min_ttc_s", _num(".1f"), False),
     ("Collisions", "safety.collisions", _num(".0f"), True),
     ("Red-signal violations", "safety.red_violations", _num(".0f"), True),
-    ("Max |jerk| (m/s^3)", "comfort.max_abs_jerk", _num(".2f"), True),
+    ("Max abs jerk (m/s^3)", "comfort.max_abs_jerk", _num(".2f"), True),
     ("RMS jerk (m/s^3)", "comfort.rms_jerk", _num(".2f"), False),
     ("Max accel (m/s^2)", "comfort.max_accel", _num(".2f"), False),
     ("Max decel (m/s^2)", "comfort.max_decel", _num(".2f"), False),
@@ -147,7 +147,7 @@ def plain_summary(metrics: dict[str, Any]) -> list[str]:
                    f"friction brakes dissipated {fe:.3f} vs {fb:.3f} kWh.")
         je, jb = e["comfort"]["max_abs_jerk"], b["comfort"]["max_abs_jerk"]
         if je is not None and jb is not None:
-            out.append(f"Comfort: max |jerk| {je:.2f} vs {jb:.2f} m/s^3, RMS jerk "
+            out.append(f"Comfort: max abs jerk {je:.2f} vs {jb:.2f} m/s^3, RMS jerk "
                        f"{e['comfort']['rms_jerk'] or 0:.2f} vs {b['comfort']['rms_jerk'] or 0:.2f} m/s^3.")
     bad = []
     for d, m in D.items():

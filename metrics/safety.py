@@ -18,11 +18,11 @@ import polars as pl
 
 
 def safety(df: pl.DataFrame) -> dict[str, dict[str, Any]]:
-    """Per driver safety numbers (see module docstring)."""
+    """Per driver safety numbers (see module docstring); ``df`` sorted by driver then tick."""
     c = pl.col("collision")
-    start = c & ~c.shift(1, fill_value=False)
-    agg = (df.sort("driver", "tick")
-           .group_by("driver", maintain_order=True)
+    # a run starts where collision turns on, or on a driver's first tick (df sorted by driver, tick)
+    start = c & ((pl.col("tick") == 0) | ~c.shift(1, fill_value=False))
+    agg = (df.group_by("driver", maintain_order=True)
            .agg(start.sum().alias("events"), c.sum().alias("ticks"),
                 pl.col("gap_m").min().alias("gap"), pl.col("ttc_s").min().alias("ttc"),
                 pl.col("red_violation").sum().alias("red")))

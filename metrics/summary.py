@@ -72,8 +72,10 @@ def compute_metrics(results: pl.DataFrame, run_info: dict[str, Any], vehicle: Ve
     present = results["driver"].unique().to_list()
     order = [d for d in DRIVER_ORDER if d in present] + sorted(d for d in present if d not in DRIVER_ORDER)
     rank = {d: i for i, d in enumerate(order)}
-    df = (results.with_columns(pl.col("driver").replace_strict(rank, return_dtype=pl.Int32).alias("_r"))
-          .sort("_r", "tick").drop("_r"))
+    key = results.select((pl.col("driver").replace_strict(rank, return_dtype=pl.Int64) * (1 << 40)
+                          + pl.col("tick")).alias("k"))["k"]
+    # the engines write the table in this order already: sort only when needed
+    df = results if key.is_sorted() else results.with_columns(_k=key).sort("_k").drop("_k")
     steps = with_steps(df)
     phys = physical_energy(df, vehicle)
     proxy = proxy_energy(steps)

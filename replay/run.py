@@ -256,7 +256,7 @@ def run_info_for(drive: Drive, vehicle: Vehicle, options: ReplayOptions, result:
 
 def run_replay(log: str | Path, options: ReplayOptions, progress: Progress | None = None) -> RunOutput:
     """Read ``log``, replay it and compute the metrics (nothing written)."""
-    from metrics import compute_metrics
+    from metrics.summary import compute_metrics
     from replay.reader import read_drive
 
     options.validate()
@@ -300,14 +300,22 @@ def recording_available() -> bool:
         return False
 
 
+def _umask_mode(mode: int) -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mode & ~mask
+
+
 def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: bool = True,
                   rrd_path: Path | None = None) -> Path:
     """Write one run's folder atomically (temp dir, then rename)."""
-    from metrics.report import render, write_figures
+    from metrics.figures import write_figures
+    from metrics.report import render
 
     check_writable(target, force)
     t0 = time.perf_counter()
     with atomic_directory(target, force=force) as tmp:
+        os.chmod(tmp, _umask_mode(0o777))  # mkdtemp makes it private; outputs are for sharing
         run.result.table.write_parquet(tmp / "results.parquet")
         if run.result.open_loop is not None:
             run.result.open_loop.write_parquet(tmp / "open_loop.parquet")
@@ -389,8 +397,9 @@ def vehicle_from_run(run_info: dict[str, Any]) -> Vehicle:
 
 def rebuild_report(folder: str | Path, fmt: str = "md") -> Path:
     """Recompute the metrics from saved results and write report.<fmt> (and the figures)."""
-    from metrics import compute_metrics
-    from metrics.report import render, write_figures
+    from metrics.summary import compute_metrics
+    from metrics.figures import write_figures
+    from metrics.report import render
 
     if fmt not in ("md", "json", "html"):
         raise UserError("--format", f"unknown report format {fmt!r}; choose md, json or html")
@@ -401,4 +410,5 @@ def rebuild_report(folder: str | Path, fmt: str = "md") -> Path:
     figs = write_figures(table, metrics, vehicle, run_info, folder, atomic=True)
     target = folder / f"report.{fmt}"
     write_text_atomic(target, render(metrics, run_info, figs, fmt, base=folder))
+    os.chmod(target, _umask_mode(0o666))
     return target

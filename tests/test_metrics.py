@@ -9,7 +9,7 @@ import numpy as np
 import polars as pl
 import pytest
 
-from metrics import compute_metrics
+from metrics.summary import compute_metrics
 from metrics.compare import compare
 from metrics.energy import physical_energy, proxy_energy, with_steps
 from metrics.histogram import accel_histogram, default_edges
