@@ -72,13 +72,30 @@ def registered_adapters() -> list[SchemaAdapter]:
     return list(_ADAPTERS.values())
 
 
+try:  # orjson is 3-4x faster when present; json (stdlib) is the reference behaviour
+    import orjson as _orjson
+except ImportError:  # pragma: no cover - depends on the environment
+    _orjson = None
+
+
+def _json_loads(data: bytes) -> Any:
+    """Decode JSON bytes; falls back to the stdlib for what orjson refuses (e.g. NaN literals,
+    which the schema check then reports as non-finite numbers)."""
+    if _orjson is not None:
+        try:
+            return _orjson.loads(data)
+        except _orjson.JSONDecodeError:
+            pass
+    return json.loads(data)
+
+
 class JsonDecoderFactory(DecoderFactory):
     """mcap has no JSON decoder factory: this one decodes ``message_encoding == "json"``."""
 
     def decoder_for(self, message_encoding: str, schema: Any) -> Callable[[bytes], Any] | None:
         if message_encoding != lf.MESSAGE_ENCODING:
             return None
-        return json.loads
+        return _json_loads
 
 
 def decoder_factories() -> list:
@@ -137,6 +154,9 @@ class DriveParts:
 
 # --- format-v1 adapters -------------------------------------------------------------------------
 
+_NUMT = frozenset((float, int))
+
+
 def _checked(schema: dict[str, Any], msg: Any) -> None:
     errors = lf.schema_errors(schema, msg, limit=3)
     if errors:
@@ -144,7 +164,17 @@ def _checked(schema: dict[str, Any], msg: Any) -> None:
 
 
 def _decode_route(msg: Any, log_time_ns: int) -> dict[str, Any]:
-    _checked(lf.ROUTE_JSON_SCHEMA, msg)
+    # The centerline can have thousands of points: check it with numpy, the rest with the schema.
+    cl = msg.get("centerline") if isinstance(msg, dict) else None
+    try:
+        arr = np.array(cl, dtype=float) if type(cl) is list and cl and all(
+            type(p) is list and len(p) == 2 and type(p[0]) in _NUMT and type(p[1]) in _NUMT for p in cl) else None
+    except (TypeError, ValueError):
+        arr = None
+    if arr is not None and arr.ndim == 2 and len(arr) >= 2 and np.isfinite(arr).all():
+        _checked(_ROUTE_WITHOUT_CENTERLINE, msg)
+    else:
+        _checked(lf.ROUTE_JSON_SCHEMA, msg)
     return {
         "centerline": [[float(p[0]), float(p[1])] for p in msg["centerline"]],
         "lane_width_m": float(msg["lane_width_m"]),
@@ -156,7 +186,8 @@ def _decode_route(msg: Any, log_time_ns: int) -> dict[str, Any]:
     }
 
 
-_EGO_KEYS = ("x", "y", "yaw", "v")
+_ROUTE_WITHOUT_CENTERLINE = {**lf.ROUTE_JSON_SCHEMA, "properties": {
+    k: v for k, v in lf.ROUTE_JSON_SCHEMA["properties"].items() if k != "centerline"}}
 
 
 def _decode_ego(msg: Any, log_time_ns: int) -> dict[str, float]:
@@ -175,24 +206,25 @@ def _decode_ego(msg: Any, log_time_ns: int) -> dict[str, float]:
 
 
 _KINDS = frozenset(lf.OBSTACLE_KINDS)
-_NUMS = (float, int)
 
 
 def _object_ok(o: Any) -> bool:
     """Fast check of one well-formed obstacle object (the full checker explains failures)."""
     try:
-        vals = (o["x"], o["y"], o["yaw"], o["v"], o["length"], o["width"])
-        return (type(o["id"]) is str and o["kind"] in _KINDS
-                and all(type(q) in _NUMS for q in vals) and math.isfinite(sum(vals))
-                and o["v"] >= 0 and o["length"] > 0 and o["width"] > 0)
+        x, y, yaw, v, ln, w = o["x"], o["y"], o["yaw"], o["v"], o["length"], o["width"]
+        return (type(o["id"]) is str and o["kind"] in _KINDS and type(x) in _NUMT
+                and type(y) in _NUMT and type(yaw) in _NUMT and type(v) in _NUMT
+                and type(ln) in _NUMT and type(w) in _NUMT and v >= 0 and ln > 0 and w > 0
+                and math.isfinite(x + y + yaw + v + ln + w))
     except (KeyError, TypeError):
         return False
 
 
 def _decode_obstacles(msg: Any, log_time_ns: int) -> list[dict[str, Any]]:
     objects = msg.get("objects") if isinstance(msg, dict) else None
-    if not (type(objects) is list and all(_object_ok(o) for o in objects)):
-        _checked(lf.OBSTACLES_JSON_SCHEMA, msg)
+    if type(objects) is list and all(_object_ok(o) for o in objects):
+        return objects  # the decoded dicts already have the record shape (numbers may be ints)
+    _checked(lf.OBSTACLES_JSON_SCHEMA, msg)
     return [{"id": o["id"], "kind": o["kind"], "x": float(o["x"]), "y": float(o["y"]),
              "yaw": float(o["yaw"]), "v": float(o["v"]), "length": float(o["length"]),
              "width": float(o["width"])} for o in msg["objects"]]

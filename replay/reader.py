@@ -149,8 +149,10 @@ def read_drive_details(path: str | Path, *, start_s: float | None = None,
                           recover=recover, mapping=dict(mapping) if mapping else None)
     path = Path(path)
     _check_window(path, start_s, end_s)
-    result = _scan(path, _Sink(path, strict=True), options)
-    return result
+    scan = _scan(path, _Sink(path, strict=True), options)
+    assert scan.drive is not None
+    return DriveRead(drive=scan.drive, topic_stats=scan.stats, start_ns=scan.start_ns,
+                     end_ns=scan.end_ns, recovered=scan.raw.salvage_note)
 
 
 def mapping_from_options(mapping_file: str | Path | None = None, **flags: str | None) -> dict[str, str] | None:
@@ -246,7 +248,7 @@ def _truncated_message(note: str | None = None) -> str:
             + (f" {note}" if note else "") + "; rerun with --recover to salvage what a linear read can reach")
 
 
-def _scan(path: Path, sink: _Sink, options: ReadOptions, *, validating: bool = False) -> DriveRead:
+def _scan(path: Path, sink: _Sink, options: ReadOptions, *, validating: bool = False) -> "_Scan":
     size = check_file(path)
     hook = _postprocess_hook()  # imports replay.adapters first: it may register adapters
     truncated = _is_truncated(path, size)
@@ -289,12 +291,8 @@ def _scan(path: Path, sink: _Sink, options: ReadOptions, *, validating: bool = F
 
     if hook is not None:
         hook(parts, options)
-    if validating:
-        _consistency(parts, sink, selection)
-        drive = None
-    else:
-        _consistency(parts, sink, selection)
-        drive = build_drive(parts, path)
+    _consistency(parts, sink, selection)
+    drive = None if validating else build_drive(parts, path)
 
     stats: dict[str, TopicStats] = {}
     enc: dict[str, str] = {}
@@ -304,10 +302,21 @@ def _scan(path: Path, sink: _Sink, options: ReadOptions, *, validating: bool = F
         first, last = spans.get(topic, (None, None))
         stats[topic] = TopicStats(topic, schemas.get(topic, ""), enc.get(topic, ""),
                                   counts.get(topic, 0), first, last)
-    result = DriveRead(drive=drive, topic_stats=stats, start_ns=start_ns, end_ns=end_ns,  # type: ignore[arg-type]
-                       recovered=raw.salvage_note)
-    result.parts = parts  # type: ignore[attr-defined]  # the validator looks at the parts
-    return result
+    return _Scan(parts=parts, raw=raw, selection=selection, stats=stats, drive=drive,
+                 start_ns=start_ns, end_ns=end_ns)
+
+
+@dataclass
+class _Scan:
+    """Everything one pass found (the validator needs more than the Drive)."""
+
+    parts: DriveParts
+    raw: _Raw
+    selection: dict[str, str]
+    stats: dict[str, TopicStats]
+    drive: Drive | None
+    start_ns: int
+    end_ns: int
 
 
 def _seeking_pass(path: Path, f: Any, sink: _Sink, options: ReadOptions,
@@ -586,41 +595,52 @@ def _decode(path: Path, raw: _Raw, selection: dict[str, str], sink: _Sink, optio
             if not validating:
                 break
 
-    ego_cols: dict[str, list] = {k: [] for k in EGO_SCHEMA}
     ego_topic = selection.get("ego")
+    ego_recs, ego_t, ego_idx = [], [], []
     for i, t, rec in records("ego"):
-        if not (_finite(rec["x"]) and _finite(rec["y"]) and _finite(rec["yaw"])
-                and not math.isinf(rec["v"]) and not math.isinf(rec["a"])):
-            sink.report("NaN or infinite pose, speed or acceleration", ego_topic, i)
-            continue
-        ego_cols["t"].append((t - start_ns) / 1e9)
-        for k in ("x", "y", "yaw", "v", "a"):
-            ego_cols[k].append(rec[k])
+        ego_recs.append(rec)
+        ego_t.append(t)
+        ego_idx.append(i)
+    ego_cols = _columns(ego_recs, (), ("x", "y", "yaw", "v", "a"), ego_topic, ego_idx, sink)
+    bad = ~(np.isfinite(ego_cols["x"]) & np.isfinite(ego_cols["y"]) & np.isfinite(ego_cols["yaw"])) \
+        | np.isinf(ego_cols["v"]) | np.isinf(ego_cols["a"])
+    for j in np.flatnonzero(bad):
+        sink.report("NaN or infinite pose, speed or acceleration", ego_topic, ego_idx[j])
+    keep = ~bad
+    ego_cols["t"] = (np.asarray(ego_t, dtype=np.int64) - start_ns) / 1e9
+    ego = pl.DataFrame({k: ego_cols[k][keep] for k in EGO_SCHEMA}, schema=EGO_SCHEMA)
 
-    obs_cols: dict[str, list] = {k: [] for k in OBSTACLE_SCHEMA}
-    obs_times: list[float] = []
     obs_topic = selection.get("obstacles")
+    all_objs: list = []
+    obs_t, obs_counts, obs_idx = [], [], []
     for i, t, objects in records("obstacles"):
-        ts = (t - start_ns) / 1e9
-        seen: set[str] = set()
-        ok = True
-        for o in objects:
-            if not all(_finite(o[k]) for k in ("x", "y", "yaw", "length", "width")) or math.isinf(o["v"]):
-                sink.report(f"object {o['id']}: NaN or infinite value", obs_topic, i)
-                ok = False
-                break
-            if o["id"] in seen:
-                sink.report(f"object id {o['id']!r} appears twice in one snapshot", obs_topic, i)
-                ok = False
-                break
-            seen.add(o["id"])
-        if not ok:
-            continue
-        obs_times.append(ts)
-        for o in objects:
-            obs_cols["t"].append(ts)
-            for k in ("id", "kind", "x", "y", "yaw", "v", "length", "width"):
-                obs_cols[k].append(o[k])
+        obs_t.append(t)
+        obs_counts.append(len(objects))
+        obs_idx.append(i)
+        all_objs.extend(objects)
+    snap = np.repeat(np.arange(len(obs_t)), obs_counts)
+    oc = _columns(all_objs, ("id", "kind"), ("x", "y", "yaw", "v", "length", "width"), obs_topic,
+                  [obs_idx[j] for j in snap], sink)
+    bad_snaps: dict[int, str] = {}
+    bad = ~(np.isfinite(oc["x"]) & np.isfinite(oc["y"]) & np.isfinite(oc["yaw"])
+            & np.isfinite(oc["length"]) & np.isfinite(oc["width"])) | np.isinf(oc["v"])
+    for j in np.flatnonzero(bad):
+        bad_snaps.setdefault(int(snap[j]), f"object {oc['id'][j]}: NaN or infinite value")
+    if len(all_objs):
+        ids = pl.DataFrame({"snap": snap, "id": oc["id"]}, schema={"snap": pl.Int64, "id": pl.Utf8})
+        dup = ids.filter(ids.is_duplicated())
+        for row in dup.unique(subset=["snap"], keep="first", maintain_order=True).iter_rows():
+            bad_snaps.setdefault(int(row[0]), f"object id {row[1]!r} appears twice in one snapshot")
+    for j in sorted(bad_snaps):
+        sink.report(bad_snaps[j], obs_topic, obs_idx[j])
+    obs_times_all = (np.asarray(obs_t, dtype=np.int64) - start_ns) / 1e9
+    keep_snap = np.ones(len(obs_t), dtype=bool)
+    keep_snap[list(bad_snaps)] = False
+    keep = keep_snap[snap] if len(snap) else np.zeros(0, dtype=bool)
+    oc["t"] = obs_times_all[snap] if len(snap) else np.zeros(0)
+    obstacles = pl.DataFrame({k: (oc[k][keep] if k in oc else np.zeros(0)) for k in OBSTACLE_SCHEMA},
+                             schema=OBSTACLE_SCHEMA)
+    obs_times = obs_times_all[keep_snap]
 
     sig_cols: dict[str, list] = {k: [] for k in SIGNAL_SCHEMA}
     sig_times: list[float] = []
@@ -641,11 +661,13 @@ def _decode(path: Path, raw: _Raw, selection: dict[str, str], sink: _Sink, optio
             sig_cols["s_m"].append(s["s_m"])
             sig_cols["state"].append(s["state"])
 
-    ego = pl.DataFrame(ego_cols, schema=EGO_SCHEMA).sort("t", maintain_order=True)
-    obstacles = pl.DataFrame(obs_cols, schema=OBSTACLE_SCHEMA).sort("t", maintain_order=True)
+    # File order is time order within each topic (backwards steps were dropped above); the
+    # stable sort only matters for topics written by several channels.
+    ego = ego.sort("t", maintain_order=True)
+    obstacles = obstacles.sort("t", maintain_order=True)
     signals = pl.DataFrame(sig_cols, schema=SIGNAL_SCHEMA).sort("t", maintain_order=True)
     parts = DriveParts(path=path, route=route, ego=ego, obstacles=obstacles,
-                       obstacle_times=np.sort(np.asarray(obs_times, dtype=float)),
+                       obstacle_times=np.sort(obs_times),
                        signals=signals, signal_times=np.sort(np.asarray(sig_times, dtype=float)),
                        start_time_ns=start_ns)
     if lo is not None and ego.height == 0 and ego_topic is not None and not validating:
@@ -653,6 +675,27 @@ def _decode(path: Path, raw: _Raw, selection: dict[str, str], sink: _Sink, optio
                               f"(the log lasts {((raw.end_ns or start_ns) - start_ns) / 1e9:.1f} s)",
                         topic=ego_topic)
     return parts, spans
+
+
+def _columns(recs: list, str_keys: tuple[str, ...], num_keys: tuple[str, ...], topic: str | None,
+             index_of: list[int], sink: _Sink) -> dict[str, np.ndarray]:
+    """Columns of record dicts: strings as object arrays, numbers as float arrays."""
+    out: dict[str, np.ndarray] = {}
+    try:
+        for k in str_keys:
+            out[k] = np.array([r[k] if type(r[k]) is str else str(r[k]) for r in recs], dtype=object)
+        for k in num_keys:
+            out[k] = np.array([r[k] for r in recs], dtype=float)
+    except (KeyError, TypeError, ValueError) as err:
+        # Only a faulty adapter gets here (v1 records are checked); find the record to name it.
+        for j, r in enumerate(recs):
+            try:
+                [str(r[k]) for k in str_keys] + [float(r[k]) for k in num_keys]
+            except (KeyError, TypeError, ValueError) as err2:
+                raise UserError(sink.path, f"adapter returned a bad record ({_err(err2)})",
+                                topic=topic, index=index_of[j]) from None
+        raise UserError(sink.path, f"adapter returned bad records ({_err(err)})", topic=topic) from None
+    return out
 
 
 def _decoder(raw: _Raw, cid: int, factories: list) -> Callable[[bytes], Any] | None:

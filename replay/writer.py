@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
@@ -68,6 +69,9 @@ class DriveLogWriter:
     def __enter__(self) -> "DriveLogWriter":
         self._ctx = atomic_path(self.path)
         tmp = self._ctx.__enter__()
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # a normal file mode (the temporary file starts at 0600)
         self._file = open(tmp, "wb")
         self._mcap = Writer(self._file, chunk_size=self.chunk_size, compression=CompressionType.ZSTD)
         self._mcap.start(profile="", library=_LIBRARY)

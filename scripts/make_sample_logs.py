@@ -1,0 +1,542 @@
+"""Generate the bundled sample drive logs (sample_logs/*.mcap) from the standard drive cycles.
+
+Deterministic: a fixed epoch, seeded layout, rounded JSON values and ZSTD, so a rerun produces
+byte-identical files. Usage::
+
+    python scripts/make_sample_logs.py            # writes sample_logs/
+    python scripts/make_sample_logs.py --out DIR  # somewhere else (the tests compare bytes)
+
+Each log uses a drive cycle (data/drive_cycles/*.csv, 1 Hz) as the logged ego speed, resampled
+to 10 Hz with a monotone cubic (PCHIP: smooth, never overshoots, so the speed stays >= 0 and
+standstills stay exactly 0), integrated to distance and placed on the route centerline (l = 0,
+yaw = route heading). Everything else is built around the trace so that the logged drive is
+plausible: curve radii and speed limits that the trace respects, signals that are red while the
+trace waits at them, and traffic it never touches.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.interpolate import PchipInterpolator
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from replay.writer import DriveLogWriter  # noqa: E402
+
+EPOCH_NS = 1_704_067_200 * 10**9  # 2024-01-01T00:00:00Z
+DT = 0.1  # ego and obstacle snapshots at 10 Hz
+EGO_LENGTH, EGO_WIDTH = 4.5, 1.9  # conservative ego footprint (x, y is its centre)
+FRONT = EGO_LENGTH / 2
+A_LAT_MAX = 2.5  # m/s^2 at the speed LIMIT over each curve (so also at the logged speed)
+STOP_LINE_GAP = 3.0  # m between the ego's front at standstill and the stop line
+KMH = 1 / 3.6
+VEHICLE = "bolt_2020"
+
+
+# --- the logged trace --------------------------------------------------------------------------
+
+@dataclass
+class Trace:
+    """Ego speed trace at 10 Hz: time (s), speed (m/s), acceleration (m/s^2), distance (m)."""
+
+    t: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    s: np.ndarray
+
+    def stops(self, min_s: float = 1.0) -> list[tuple[int, int]]:
+        """Index ranges [i0, i1] of standstills (v == 0) that the trace departs from again."""
+        still = self.v <= 1e-9
+        out, i, n = [], 0, len(self.v)
+        while i < n:
+            if still[i]:
+                j = i
+                while j + 1 < n and still[j + 1]:
+                    j += 1
+                if j < n - 1 and (self.t[j] - self.t[i]) >= min_s:
+                    out.append((i, j))
+                i = j + 1
+            else:
+                i += 1
+        return out
+
+
+def load_trace(name: str) -> Trace:
+    data = np.loadtxt(ROOT / "data" / "drive_cycles" / f"{name}.csv", delimiter=",", skiprows=1)
+    t1, v1 = data[:, 0], data[:, 1]
+    p = PchipInterpolator(t1, v1)
+    t = np.round(np.arange(0.0, t1[-1] + 1e-9, DT), 1)
+    v = np.clip(p(t), 0.0, None)
+    v[np.abs(v) < 1e-9] = 0.0
+    a = p.derivative()(t)
+    a[v == 0.0] = 0.0
+    s = p.antiderivative()(t)
+    s = np.maximum.accumulate(s - s[0])
+    return Trace(t=t, v=v, a=a, s=s)
+
+
+# --- route geometry ----------------------------------------------------------------------------
+
+@dataclass
+class RouteGeom:
+    """Centerline polyline with its analytic heading; Frenet <-> world for l offsets."""
+
+    pts: np.ndarray
+    heading: np.ndarray
+    curv: np.ndarray  # curvature at each point (1/m)
+    s: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(self.pts, axis=0).T))])
+
+    @property
+    def length(self) -> float:
+        return float(self.s[-1])
+
+    def pose(self, s: np.ndarray, l: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """World x, y, heading at arc length s and lateral offset l (left positive)."""
+        s = np.asarray(s, dtype=float)
+        x = np.interp(s, self.s, self.pts[:, 0])
+        y = np.interp(s, self.s, self.pts[:, 1])
+        h = np.interp(s, self.s, self.heading)
+        l = np.asarray(l, dtype=float)
+        return x - l * np.sin(h), y + l * np.cos(h), h
+
+    def curvature_at(self, s: np.ndarray) -> np.ndarray:
+        return np.interp(s, self.s, self.curv)
+
+
+def build_route(length: float, vlim_at, rng: np.random.Generator, *, straight=(150.0, 400.0),
+                angle_deg=(25.0, 80.0), r_min: float = 30.0, first_straight: float = 120.0,
+                ds: float = 2.0) -> RouteGeom:
+    """Alternating straights and circular arcs, heading kept within +-80 deg (x increases along
+    the route, so it never crosses itself). Each arc's radius satisfies v_lim^2 / R <= A_LAT_MAX
+    for the speed limit over the arc."""
+    elems: list[tuple[float, float]] = [(first_straight, 0.0)]  # (length, curvature)
+    s, heading = first_straight, 0.0
+    while s < length:
+        theta = math.radians(rng.uniform(*angle_deg))
+        sign = -np.sign(heading) if abs(heading) > math.radians(15) else rng.choice([-1.0, 1.0])
+        theta = min(theta, math.radians(80) - sign * heading)  # keep |heading| <= 80 deg
+        r = r_min
+        for _ in range(8):  # the limit over the arc depends on its length: iterate to a fixpoint
+            arc = r * theta
+            v = float(np.max(vlim_at(np.linspace(s, s + arc, 50))))
+            r = max(r_min, v * v / A_LAT_MAX * 1.02)
+        arc = r * theta
+        elems.append((arc, sign / r))
+        heading += sign * theta
+        s += arc
+        straight_len = rng.uniform(*straight)
+        elems.append((straight_len, 0.0))
+        s += straight_len
+    # Integrate heading and position exactly per element, sampled every ~ds metres.
+    pts, hs, ks = [[0.0, 0.0]], [0.0], [0.0]
+    x = y = h = 0.0
+    for seg_len, k in elems:
+        n = max(1, int(math.ceil(seg_len / ds)))
+        step = seg_len / n
+        for _ in range(n):
+            if k == 0.0:
+                x += step * math.cos(h)
+                y += step * math.sin(h)
+            else:
+                h2 = h + k * step
+                x += (math.sin(h2) - math.sin(h)) / k
+                y += (math.cos(h) - math.cos(h2)) / k
+                h = h2
+            pts.append([x, y])
+            hs.append(h)
+            ks.append(k)
+    pts_a = np.round(np.array(pts), 4)  # 0.1 mm: keeps the chord curvature clean
+    return RouteGeom(pts=pts_a, heading=np.array(hs), curv=np.array(ks))
+
+
+# --- speed limits ------------------------------------------------------------------------------
+
+def common_limit(v_mps: float, candidates_kmh: list[int]) -> float:
+    """Smallest common limit (km/h) at or above the speed, plus 1 km/h of slack, in m/s."""
+    need = v_mps / KMH + 1.0
+    for c in candidates_kmh:
+        if c >= need:
+            return c * KMH
+    return candidates_kmh[-1] * KMH
+
+
+def limits_from_trace(trace: Trace, bounds: list[float], candidates_kmh: list[int],
+                      route_len: float) -> list[dict[str, float]]:
+    """Piecewise-constant limits over [bounds[i], bounds[i+1]): each at or above the trace's
+    max speed there (equal neighbours merged)."""
+    edges = sorted(set([0.0] + [b for b in bounds if 0 < b < route_len]))
+    out: list[dict[str, float]] = []
+    for i, s0 in enumerate(edges):
+        s1 = edges[i + 1] if i + 1 < len(edges) else route_len + 1
+        sel = (trace.s >= s0 - 1.0) & (trace.s < s1 + 1.0)
+        vmax = float(trace.v[sel].max()) if sel.any() else 0.0
+        lim = common_limit(vmax, candidates_kmh)
+        if out and abs(out[-1]["limit_mps"] - lim) < 1e-9:
+            continue
+        out.append({"s_m": round(s0, 2), "limit_mps": lim})
+    return out
+
+
+def limit_fn(limits: list[dict[str, float]]):
+    s_arr = np.array([e["s_m"] for e in limits])
+    v_arr = np.array([e["limit_mps"] for e in limits])
+    return lambda s: v_arr[np.clip(np.searchsorted(s_arr, np.asarray(s), side="right") - 1, 0, None)]
+
+
+# --- signals -----------------------------------------------------------------------------------
+
+@dataclass
+class SignalPlan:
+    id: str
+    s_m: float
+    events: list[tuple[int, str]]  # (snapshot index, new state)
+
+
+def plan_signals(trace: Trace, *, merge_m: float = 15.0, yellow_s: float = 3.0,
+                 green_lead_s: float = 1.5) -> list[SignalPlan]:
+    """A signal at every standstill: red while the trace waits, green ``green_lead_s`` before it
+    departs, yellow ``yellow_s`` before red where there is room for it. Standstills closer than
+    ``merge_m`` share one signal (the trace creeps up to the line)."""
+    groups: list[list[tuple[int, int]]] = []
+    for i0, i1 in trace.stops():
+        if groups and trace.s[i0] - trace.s[groups[-1][-1][1]] < merge_m:
+            groups[-1].append((i0, i1))
+        else:
+            groups.append([(i0, i1)])
+    plans: list[SignalPlan] = []
+    prev_green = 0
+    for n, grp in enumerate(groups, 1):
+        i_stop, i_dep = grp[0][0], grp[-1][1]
+        line = float(trace.s[grp[-1][0]]) + FRONT + STOP_LINE_GAP
+        # Start of the final deceleration into the stop: last index before it with a >= -0.2.
+        j = i_stop
+        while j > 0 and trace.a[j - 1] < -0.2:
+            j -= 1
+        i_red = min(i_stop, j + int(round(1.0 / DT)))  # red 1 s into the braking (or at the stop)
+        i_yellow = i_red - int(round(yellow_s / DT))
+        i_green = max(i_stop + (i_dep - i_stop) // 2, i_dep - int(round(green_lead_s / DT)))
+        events: list[tuple[int, str]] = []
+        if i_stop == 0:  # waiting at the start: red from the first snapshot
+            events.append((0, "red"))
+        elif i_yellow > prev_green and i_yellow > 0:
+            events += [(i_yellow, "yellow"), (i_red, "red")]
+        else:
+            events.append((max(i_red, 1), "red"))
+        events.append((i_green, "green"))
+        plans.append(SignalPlan(id=f"sig-{n:02d}", s_m=round(line, 2), events=events))
+        prev_green = i_green
+    return plans
+
+
+def signal_snapshots(plans: list[SignalPlan]) -> list[tuple[int, list[dict]]]:
+    """Snapshots (index, all signals) at the first index and at every change."""
+    change_idx = sorted({0} | {k for p in plans for k, _ in p.events})
+    out = []
+    for k in change_idx:
+        sigs = []
+        for p in plans:
+            state = "green"
+            for ke, st in p.events:
+                if ke <= k:
+                    state = st
+            sigs.append({"id": p.id, "s_m": p.s_m, "state": state})
+        out.append((k, sigs))
+    return out
+
+
+# --- obstacles ---------------------------------------------------------------------------------
+
+@dataclass
+class Track:
+    """One obstacle over snapshot indices k0..k0+len-1 (positions from s, l along the route)."""
+
+    id: str
+    kind: str
+    length: float
+    width: float
+    k0: int
+    x: np.ndarray
+    y: np.ndarray
+    yaw: np.ndarray
+    v: np.ndarray
+
+
+def make_track(geom: RouteGeom, oid: str, kind: str, length: float, width: float, k0: int,
+               s: np.ndarray, l: np.ndarray, *, static: bool = False) -> Track:
+    """World track from (s, l) samples at DT; speed and yaw from the motion itself, so they are
+    consistent with the positions (heading of the route where the object stands still)."""
+    x, y, h = geom.pose(s, l)
+    if static or len(s) < 2:
+        v = np.zeros_like(x)
+        yaw = h
+    else:
+        vx, vy = np.gradient(x, DT), np.gradient(y, DT)
+        v = np.hypot(vx, vy)
+        yaw = np.where(v > 0.05, np.arctan2(vy, vx), h)
+    return Track(oid, kind, length, width, k0, x, y, yaw, v)
+
+
+def lead_tracks(trace: Trace, geom: RouteGeom, signals: list[SignalPlan], *, tau: float = 2.5,
+                t_range=(0.0, 700.0), min_gap: float = 12.0, min_len_s: float = 15.0) -> list[Track]:
+    """A lead vehicle: the ego's own trace ``tau`` s ahead, present only where the bumper gap stays
+    >= ``min_gap`` and it never crosses a red stop line, in runs of at least ``min_len_s``."""
+    shift = int(round(tau / DT))
+    n = len(trace.t)
+    k = np.arange(n - shift)
+    s_lead = trace.s[k + shift]
+    gap = s_lead - trace.s[k] - 4.5
+    ok = (gap >= min_gap) & (trace.t[k] >= t_range[0]) & (trace.t[k] <= t_range[1])
+    front = s_lead + 2.25
+    for p in signals:
+        state = np.full(n, "green", dtype=object)
+        for ke, st in p.events:
+            state[ke:] = st
+        # the lead may not be at or past a non-green line it has not yet crossed... simplest:
+        # never present while its front is within 30 m before a red/yellow line or past it early.
+        red = state[k] != "green"
+        near = (front > p.s_m - 30.0) & (front < p.s_m + 30.0)
+        ok &= ~(red & near)
+    runs, i = [], 0
+    while i < len(ok):
+        if ok[i]:
+            j = i
+            while j + 1 < len(ok) and ok[j + 1]:
+                j += 1
+            if (j - i) * DT >= min_len_s:
+                runs.append((i + 5, j - 5))  # a margin inside the run
+            i = j + 1
+        else:
+            i += 1
+    tracks = []
+    for m, (i0, i1) in enumerate(runs, 1):
+        idx = np.arange(i0, i1 + 1)
+        tr = make_track(geom, f"lead-{m}", "vehicle", 4.5, 1.8, i0, trace.s[idx + shift], np.zeros(len(idx)))
+        tr.v = trace.v[idx + shift].copy()  # exact speed along the centerline
+        tracks.append(tr)
+    return tracks
+
+
+def parked_cars(trace: Trace, geom: RouteGeom, signals: list[SignalPlan], rng: np.random.Generator,
+                *, n_groups: int, lane_width: float, v_max: float = 13.9) -> list[Track]:
+    """Parked cars partly in the lane at its right edge: left edge at l = -1.3 m, so the ego at
+    l = 0 (half width 0.95 m) clears them by 0.35 m. Only on straights where the logged speed is
+    moderate, away from stop lines."""
+    car_w, car_l = 1.8, 4.6
+    left_edge = -1.3
+    l_c = left_edge - car_w / 2
+    assert -EGO_WIDTH / 2 - left_edge >= 0.3 and left_edge > -lane_width / 2
+    ks = geom.curvature_at
+    stop_lines = np.array([p.s_m for p in signals] or [-1e9])
+    placed: list[float] = []
+    cands = np.arange(200.0, min(geom.length, trace.s[-1]) - 100.0, 10.0)
+    rng.shuffle(cands)
+    tracks: list[Track] = []
+    for s0 in cands:
+        if len(placed) >= n_groups:
+            break
+        span = np.linspace(s0 - 40, s0 + 60, 60)
+        if np.any(ks(span) != 0.0):
+            continue
+        near = (trace.s > s0 - 40) & (trace.s < s0 + 60)
+        if not near.any() or trace.v[near].max() > v_max or trace.v[near].max() < 4.0:
+            continue
+        if np.min(np.abs(stop_lines - s0)) < 60.0:
+            continue
+        if placed and min(abs(p - s0) for p in placed) < 200.0:
+            continue
+        placed.append(float(s0))
+    for g, s0 in enumerate(sorted(placed), 1):
+        count = 1 + int(rng.integers(0, 2))
+        for c in range(count):
+            sc = s0 + c * (car_l + 2.0)
+            tracks.append(make_track(geom, f"parked-{g}-{c + 1}", "static", car_l,
+                                     car_w, 0, np.full(len(trace.t), sc), np.full(len(trace.t), l_c),
+                                     static=True))
+    return tracks
+
+
+def highway_traffic(trace: Trace, geom: RouteGeom, lane_width: float) -> list[Track]:
+    """A slow truck in the ego lane that moves to the left lane before the ego reaches it, and
+    faster cars passing in the left lane (kept clear of the truck)."""
+    n = len(trace.t)
+    tracks: list[Track] = []
+    # Truck: from t=60 s, 90 m ahead (bumper to bumper), 19 m/s; lane change to the left lane when
+    # the gap falls to 60 m, over 6 s; gone once 80 m behind the ego or after 300 s.
+    k0 = int(60 / DT)
+    v_t, L_t, W_t = 19.0, 12.0, 2.5
+    s_t = trace.s[k0] + FRONT + 90.0 + L_t / 2 + v_t * DT * np.arange(n - k0)
+    gap = s_t - L_t / 2 - (trace.s[k0:] + FRONT)
+    ks = np.nonzero(gap <= 60.0)[0]
+    kc = int(ks[0]) if len(ks) else n - k0
+    l_t = np.zeros(n - k0)
+    dur = int(6.0 / DT)
+    ramp = 0.5 - 0.5 * np.cos(np.pi * np.arange(dur) / (dur - 1))
+    l_t[kc:kc + dur] = lane_width * ramp[: max(0, min(dur, n - k0 - kc))]
+    l_t[kc + dur:] = lane_width
+    behind = np.nonzero((s_t + L_t / 2) < trace.s[k0:] - FRONT - 80.0)[0]
+    k_end = min(int(behind[0]) if len(behind) else n - k0, int(300 / DT))
+    truck = make_track(geom, "truck-1", "vehicle", L_t, W_t, k0, s_t[:k_end], l_t[:k_end])
+    tracks.append(truck)
+    truck_left = {k0 + i: s_t[i] for i in range(k_end) if l_t[i] > 0.5}
+    # Faster cars in the left lane: every 45 s, 29-31 m/s, from 60 m behind to 250 m ahead.
+    m = 0
+    for t_start in np.arange(20.0, trace.t[-1] - 40.0, 45.0):
+        k1 = int(round(t_start / DT))
+        v_c = 29.0 + (m % 3)
+        s_c = trace.s[k1] - 60.0 + v_c * DT * np.arange(n - k1)
+        ahead = np.nonzero(s_c > trace.s[k1:] + 250.0)[0]
+        k_len = int(ahead[0]) if len(ahead) else n - k1
+        clash = any(abs(s_c[i] - truck_left[k1 + i]) < 30.0 for i in range(k_len) if (k1 + i) in truck_left)
+        if clash or k_len < 20:
+            continue
+        m += 1
+        tracks.append(make_track(geom, f"car-{m}", "vehicle", 4.7, 1.9, k1, s_c[:k_len],
+                                 np.full(k_len, lane_width)))
+    return tracks
+
+
+# --- writing -----------------------------------------------------------------------------------
+
+def r(x: float, nd: int) -> float:
+    v = round(float(x), nd)
+    return 0.0 if v == 0 else v  # no "-0.0" in the JSON
+
+
+def write_log(path: Path, *, description: str, trace: Trace, geom: RouteGeom,
+              limits: list[dict], lane_width: float, lanes_left: int, lanes_right: int,
+              grade: list[dict] | None, signals: list[SignalPlan], tracks: list[Track]) -> None:
+    x, y, h = geom.pose(trace.s)
+    sig_snaps = dict(signal_snapshots(signals)) if signals else {}
+    by_k: dict[int, list[tuple[Track, int]]] = {}
+    for tr in tracks:
+        for i in range(len(tr.x)):
+            by_k.setdefault(tr.k0 + i, []).append((tr, i))
+    with DriveLogWriter(path, description=description, vehicle=VEHICLE, start_ns=EPOCH_NS) as w:
+        w.write_route([[float(p[0]), float(p[1])] for p in geom.pts], speed_limits=limits,
+                      lane_width_m=lane_width, lanes_left=lanes_left, lanes_right=lanes_right,
+                      grade=grade)
+        for k in range(len(trace.t)):
+            t_ns = EPOCH_NS + k * 100_000_000
+            if k in sig_snaps:
+                w.write_signals(None, sig_snaps[k], t_ns=t_ns)
+            w.write_ego(None, r(x[k], 3), r(y[k], 3), r(h[k], 5), r(trace.v[k], 4), r(trace.a[k], 4), t_ns=t_ns)
+            objs = [{"id": tr.id, "kind": tr.kind, "x": r(tr.x[i], 3), "y": r(tr.y[i], 3),
+                     "yaw": r(tr.yaw[i], 5), "v": r(tr.v[i], 3), "length": tr.length, "width": tr.width}
+                    for tr, i in by_k.get(k, [])]
+            w.write_obstacles(None, objs, t_ns=t_ns)
+
+
+URBAN_LIMITS = [30, 40, 50, 60, 70, 80, 90, 100]
+HIGHWAY_LIMITS = [80, 90, 100, 110, 120, 130]
+FAST_LIMITS = [50, 60, 70, 80, 90, 100, 110, 120, 130, 140]
+
+
+def stop_bounds(trace: Trace) -> list[float]:
+    """Speed-limit segment boundaries at the standstills (one limit per micro-trip)."""
+    return [float(trace.s[i0]) for i0, _ in trace.stops()]
+
+
+def make_urban(out: Path) -> None:
+    rng = np.random.default_rng(20240101)
+    trace = load_trace("udds")
+    length = float(trace.s[-1]) + 300.0
+    limits = limits_from_trace(trace, stop_bounds(trace), URBAN_LIMITS, length)
+    geom = build_route(length, limit_fn(limits), rng, straight=(120.0, 350.0), angle_deg=(30.0, 80.0))
+    signals = plan_signals(trace)
+    tracks = parked_cars(trace, geom, signals, rng, n_groups=8, lane_width=3.5)
+    tracks += lead_tracks(trace, geom, signals)
+    write_log(out / "urban_udds.mcap", description="UDDS city drive: curves, signals at every stop, "
+              "parked cars narrowing the lane, a lead vehicle for part of the drive",
+              trace=trace, geom=geom, limits=limits, lane_width=3.5, lanes_left=0, lanes_right=0,
+              grade=None, signals=signals, tracks=tracks)
+
+
+def make_highway(out: Path) -> None:
+    rng = np.random.default_rng(20240102)
+    trace = load_trace("hwfet")
+    length = float(trace.s[-1]) + 400.0
+    bounds = list(np.arange(2000.0, length, 2000.0))
+    limits = limits_from_trace(trace, bounds, HIGHWAY_LIMITS, length)
+    geom = build_route(length, limit_fn(limits), rng, straight=(600.0, 1500.0), angle_deg=(8.0, 25.0),
+                       r_min=400.0)
+    lane = 3.7
+    tracks = highway_traffic(trace, geom, lane)
+    write_log(out / "highway_hwfet.mcap", description="HWFET highway drive on two lanes: a slow truck "
+              "ahead in the ego lane, faster cars in the left lane",
+              trace=trace, geom=geom, limits=limits, lane_width=lane, lanes_left=1, lanes_right=0,
+              grade=None, signals=[], tracks=tracks)
+
+
+def make_aggressive(out: Path) -> None:
+    rng = np.random.default_rng(20240103)
+    trace = load_trace("us06")
+    length = float(trace.s[-1]) + 300.0
+    limits = limits_from_trace(trace, stop_bounds(trace), FAST_LIMITS, length)
+    geom = build_route(length, limit_fn(limits), rng, straight=(200.0, 600.0), angle_deg=(15.0, 60.0))
+    write_log(out / "aggressive_us06.mcap", description="US06 aggressive drive: hard accelerations "
+              "and stops at signals", trace=trace, geom=geom, limits=limits, lane_width=3.5,
+              lanes_left=0, lanes_right=0, grade=None, signals=plan_signals(trace), tracks=[])
+
+
+def grade_profile(length: float) -> list[dict[str, float]]:
+    """Climbs and descents of 4-8 % with 80 m transitions between flat stretches."""
+    pattern = [0.0, 0.05, 0.0, -0.06, 0.0, 0.08, 0.03, -0.04, -0.07, 0.0, 0.06, 0.0, -0.05, 0.04, -0.08, 0.0]
+    hold, ramp = 700.0, 80.0
+    out = [{"s_m": 0.0, "grade": 0.0}]
+    s, i = 200.0, 0
+    while s + ramp < length:
+        g = pattern[i % len(pattern)]
+        out.append({"s_m": round(s, 1), "grade": out[-1]["grade"]})
+        out.append({"s_m": round(s + ramp, 1), "grade": g})
+        s += ramp + hold
+        i += 1
+    # drop duplicates of s (keep strictly increasing) and redundant points
+    clean: list[dict[str, float]] = []
+    for e in out:
+        if clean and e["s_m"] <= clean[-1]["s_m"]:
+            continue
+        clean.append(e)
+    return clean
+
+
+def make_hilly(out: Path) -> None:
+    rng = np.random.default_rng(20240104)
+    trace = load_trace("wltc_class3b")
+    length = float(trace.s[-1]) + 300.0
+    limits = limits_from_trace(trace, stop_bounds(trace), FAST_LIMITS, length)
+    geom = build_route(length, limit_fn(limits), rng, straight=(250.0, 700.0), angle_deg=(15.0, 60.0))
+    write_log(out / "hilly_wltc.mcap", description="WLTC class 3b on a hilly route (grades of 4-8 %), "
+              "signals at stops", trace=trace, geom=geom, limits=limits, lane_width=3.5,
+              lanes_left=0, lanes_right=0, grade=grade_profile(geom.length),
+              signals=plan_signals(trace), tracks=[])
+
+
+MAKERS = {"urban_udds": make_urban, "highway_hwfet": make_highway,
+          "aggressive_us06": make_aggressive, "hilly_wltc": make_hilly}
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", type=Path, default=ROOT / "sample_logs", help="output folder")
+    ap.add_argument("names", nargs="*", help=f"logs to make: {', '.join(MAKERS)} (default all)")
+    args = ap.parse_args(argv)
+    unknown = [n for n in args.names if n not in MAKERS]
+    if unknown:
+        ap.error(f"unknown log name(s): {', '.join(unknown)}")
+    for name in args.names or list(MAKERS):
+        MAKERS[name](args.out)
+        print(f"wrote {args.out / (name + '.mcap')}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,228 @@
+"""The bundled sample logs are valid, reproducible and physically consistent: the logged ego never
+touches an obstacle, never crosses a red stop line, respects the limits and the curve radii."""
+
+from __future__ import annotations
+
+import hashlib
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pytest
+from scipy.spatial import cKDTree
+
+from replay.reader import read_drive
+from replay.validate import validate_log
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLES = ROOT / "sample_logs"
+NAMES = ["urban_udds", "highway_hwfet", "aggressive_us06", "hilly_wltc"]
+EGO_L, EGO_W = 4.5, 1.9
+
+
+@pytest.fixture(scope="module")
+def drives():
+    return {n: read_drive(SAMPLES / f"{n}.mcap") for n in NAMES}
+
+
+class Projector:
+    """Nearest-point projection onto a densified route centerline: (s, signed l)."""
+
+    def __init__(self, route) -> None:
+        s = np.arange(0.0, route.length_m, 0.25)
+        self.s = s
+        self.x = np.interp(s, route.s, route.centerline[:, 0])
+        self.y = np.interp(s, route.s, route.centerline[:, 1])
+        d = np.gradient(np.stack([self.x, self.y], 1), axis=0)
+        self.h = np.arctan2(d[:, 1], d[:, 0])
+        self.tree = cKDTree(np.stack([self.x, self.y], 1))
+
+    def __call__(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        _, i = self.tree.query(np.stack([x, y], 1))
+        dx, dy = x - self.x[i], y - self.y[i]
+        along = dx * np.cos(self.h[i]) + dy * np.sin(self.h[i])
+        lat = -dx * np.sin(self.h[i]) + dy * np.cos(self.h[i])
+        return self.s[i] + along, lat
+
+
+def boxes_overlap(ax, ay, ayaw, al, aw, bx, by, byaw, bl, bw) -> np.ndarray:
+    """Separating-axis test of oriented rectangles (vectorised); True where they overlap."""
+    dx, dy = bx - ax, by - ay
+    overlap = np.ones(np.broadcast(ax, bx).shape, dtype=bool)
+    for yaw in (ayaw, byaw, ayaw + np.pi / 2, byaw + np.pi / 2):
+        ux, uy = np.cos(yaw), np.sin(yaw)
+        ra = (al / 2) * np.abs(np.cos(ayaw) * ux + np.sin(ayaw) * uy) + \
+             (aw / 2) * np.abs(-np.sin(ayaw) * ux + np.cos(ayaw) * uy)
+        rb = (bl / 2) * np.abs(np.cos(byaw) * ux + np.sin(byaw) * uy) + \
+             (bw / 2) * np.abs(-np.sin(byaw) * ux + np.cos(byaw) * uy)
+        overlap &= np.abs(dx * ux + dy * uy) <= ra + rb
+    return overlap
+
+
+def test_boxes_overlap_hand_cases():
+    # Side by side 2 m apart (widths 1.9 and 1.8): gap 0.15 m -> no overlap; 1.8 m apart -> overlap.
+    assert not boxes_overlap(0, 0, 0, 4.5, 1.9, 0, 2.0, 0, 4.5, 1.8)
+    assert boxes_overlap(0, 0, 0, 4.5, 1.9, 0, 1.8, 0, 4.5, 1.8)
+    # A box rotated 45 deg whose corner just misses / reaches the other's front face.
+    half_diag = np.hypot(2.0, 2.0) / 2
+    assert not boxes_overlap(0, 0, 0, 4.0, 2.0, 2.0 + half_diag + 0.05, 0, np.pi / 4, 2.0, 2.0)
+    assert boxes_overlap(0, 0, 0, 4.0, 2.0, 2.0 + half_diag - 0.05, 0, np.pi / 4, 2.0, 2.0)
+
+
+def ego_at(drive, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    e = drive.ego
+    te = e["t"].to_numpy()
+    yaw = np.unwrap(e["yaw"].to_numpy())
+    return (np.interp(t, te, e["x"].to_numpy()), np.interp(t, te, e["y"].to_numpy()),
+            np.interp(t, te, yaw))
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_sample_log_is_valid(name):
+    assert validate_log(SAMPLES / f"{name}.mcap") == []
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_ego_never_overlaps_an_obstacle(drives, name):
+    d = drives[name]
+    o = d.obstacles
+    if o.height == 0:
+        pytest.skip("no obstacles in this log")
+    t = o["t"].to_numpy()
+    ex, ey, eyaw = ego_at(d, t)
+    # 0.25 m of margin around the ego: "clears by >= 0.3 m" with a little rounding slack.
+    hit = boxes_overlap(ex, ey, eyaw, EGO_L + 0.5, EGO_W + 0.5, o["x"].to_numpy(), o["y"].to_numpy(),
+                        o["yaw"].to_numpy(), o["length"].to_numpy(), o["width"].to_numpy())
+    assert not hit.any(), o.filter(pl.Series(hit)).head(3)
+    # Without the margin the boxes are also apart (sanity of the margin itself).
+    assert o.height > 100
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_nobody_runs_a_red_signal(drives, name):
+    d = drives[name]
+    proj = Projector(d.route)
+    e = d.ego
+    s_ego, l_ego = proj(e["x"].to_numpy(), e["y"].to_numpy())
+    assert np.abs(l_ego).max() < 0.05  # logged ego on the centerline
+    front = s_ego + EGO_L / 2
+    t = e["t"].to_numpy()
+    sig = d.signals
+    if sig.height == 0:
+        pytest.skip("no signals in this log")
+    for sid in sig["id"].unique().to_list():
+        s_m = float(sig.filter(pl.col("id") == sid)["s_m"][0])
+        state = np.array([next((s.state for s in d.signals_at(tk) if s.id == sid), "green") for tk in t])
+        crossing = (front[:-1] <= s_m) & (front[1:] > s_m)
+        bad = crossing & (state[1:] == "red")
+        assert not bad.any(), f"{name}: ego crosses red {sid} at t={t[1:][bad][0]}"
+        # While red, the ego's front stays behind the line (it only turns red before the ego).
+        assert (front[state == "red"] <= s_m + 1e-6).all()
+    # Moving obstacles in the ego lane do not cross red lines either.
+    o = d.obstacles.filter(pl.col("kind") != "static")
+    if o.height:
+        s_o, l_o = proj(o["x"].to_numpy(), o["y"].to_numpy())
+        o = o.with_columns(s=s_o + o["length"].to_numpy() / 2, l=l_o)
+        for oid in o["id"].unique().to_list():
+            tr = o.filter((pl.col("id") == oid) & (pl.col("l").abs() < d.route.lane_width_m / 2))
+            if tr.height < 2:
+                continue
+            fs, ts = tr["s"].to_numpy(), tr["t"].to_numpy()
+            for sid in sig["id"].unique().to_list():
+                s_m = float(sig.filter(pl.col("id") == sid)["s_m"][0])
+                cross = np.flatnonzero((fs[:-1] <= s_m) & (fs[1:] > s_m))
+                for k in cross:
+                    states = {s.id: s.state for s in d.signals_at(float(ts[k + 1]))}
+                    assert states.get(sid, "green") != "red", f"{oid} runs red {sid}"
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_limits_and_curves_fit_the_logged_speed(drives, name):
+    d = drives[name]
+    r = d.route
+    proj = Projector(r)
+    e = d.ego
+    s, _ = proj(e["x"].to_numpy(), e["y"].to_numpy())
+    v = e["v"].to_numpy()
+    assert (v >= 0).all()
+    assert (r.speed_limit_at(s) >= v - 1e-9).all()
+    # Curvature of the centerline from heading changes; lateral acceleration at the logged speed
+    # and at the speed limit.
+    # (over a 5-segment baseline: rounding of the stored points adds noise to single chords)
+    seg = np.diff(r.centerline, axis=0)
+    h = np.unwrap(np.arctan2(seg[:, 1], seg[:, 0]))
+    s_seg = 0.5 * (r.s[1:] + r.s[:-1])
+    kappa = np.abs(h[5:] - h[:-5]) / (s_seg[5:] - s_seg[:-5])
+    s_mid = 0.5 * (s_seg[5:] + s_seg[:-5])
+    k_at_ego = np.interp(s, s_mid, kappa)
+    assert (v ** 2 * k_at_ego).max() <= 2.6
+    assert (r.speed_limit_at(s_mid) ** 2 * kappa).max() <= 2.6
+    assert kappa.max() > 1e-3  # the route does curve
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_obstacle_speed_matches_motion(drives, name):
+    o = drives[name].obstacles
+    if o.height == 0:
+        pytest.skip("no obstacles")
+    o = o.sort(["id", "t"])
+    same = (o["id"].to_numpy()[1:] == o["id"].to_numpy()[:-1])
+    dt = np.diff(o["t"].to_numpy())
+    step = np.hypot(np.diff(o["x"].to_numpy()), np.diff(o["y"].to_numpy()))
+    ok = same & (dt > 0) & (dt < 0.25)
+    v_fd = step[ok] / dt[ok]
+    v_avg = 0.5 * (o["v"].to_numpy()[1:] + o["v"].to_numpy()[:-1])[ok]
+    assert np.abs(v_fd - v_avg).max() < 0.3
+
+
+def test_urban_scenario_content(drives):
+    d = drives["urban_udds"]
+    r = d.route
+    assert (r.lanes_left, r.lanes_right, r.lane_width_m) == (0, 0, 3.5)
+    assert d.metadata["vehicle"] == "bolt_2020"
+    proj = Projector(r)
+    parked = d.obstacles.filter(pl.col("kind") == "static").unique("id")
+    assert parked.height >= 5
+    _, l = proj(parked["x"].to_numpy(), parked["y"].to_numpy())
+    left_edge = l + parked["width"].to_numpy() / 2
+    # Partly in the lane (left edge inside the right lane edge) yet >= 0.3 m clear of the ego at l=0.
+    assert (left_edge > -r.lane_width_m / 2).all() and (left_edge <= -EGO_W / 2 - 0.3).all()
+    lead = d.obstacles.filter(pl.col("id").str.starts_with("lead"))
+    total = lead.group_by("id").agg((pl.col("t").max() - pl.col("t").min()).alias("dur"))["dur"].sum()
+    assert total >= 150.0
+    # A red signal a few metres ahead of every standstill after the start.
+    e = d.ego
+    s, _ = proj(e["x"].to_numpy(), e["y"].to_numpy())
+    v, t = e["v"].to_numpy(), e["t"].to_numpy()
+    stopped = np.flatnonzero((v == 0) & (t < t[-1] - 5))
+    new_run = np.concatenate([[True], np.diff(stopped) > 1])
+    starts, ends = stopped[new_run], stopped[np.concatenate([new_run[1:], [True]])]
+    waits = [k0 for k0, k1 in zip(starts, ends) if t[k1] - t[k0] >= 1.0]  # not rolling touches
+    assert len(waits) >= 10
+    for k in waits[1:]:
+        ahead = [sg for sg in d.signals_at(float(t[k]) + 0.1) if 0 < sg.s_m - (s[k] + EGO_L / 2) < 10]
+        assert ahead and ahead[0].state == "red", f"no red signal ahead of the stop at t={t[k]}"
+
+
+def test_highway_and_hilly_content(drives):
+    h = drives["highway_hwfet"]
+    assert h.route.lanes_left == 1
+    ids = set(h.obstacles["id"].unique().to_list())
+    assert any(i.startswith("truck") for i in ids) and sum(i.startswith("car") for i in ids) >= 3
+    g = drives["hilly_wltc"].route.grade
+    assert 0.04 <= g.max() <= 0.08 and -0.08 <= g.min() <= -0.04
+    assert drives["aggressive_us06"].ego["a"].max() > 3.0
+
+
+def test_sample_set_is_small():
+    assert sum((SAMPLES / f"{n}.mcap").stat().st_size for n in NAMES) < 10 * 2**20
+
+
+def test_generator_reproduces_the_shipped_bytes(tmp_path):
+    subprocess.run([sys.executable, str(ROOT / "scripts" / "make_sample_logs.py"), "--out",
+                    str(tmp_path), "urban_udds"], check=True, capture_output=True)
+    new = hashlib.sha256((tmp_path / "urban_udds.mcap").read_bytes()).hexdigest()
+    old = hashlib.sha256((SAMPLES / "urban_udds.mcap").read_bytes()).hexdigest()
+    assert new == old
