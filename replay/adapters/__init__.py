@@ -40,6 +40,14 @@ MOVED_M = 5.0  # a pose track spanning more than this has really moved
 OBSTACLE_TRACK_GAP_S = 1.0  # an id unseen this long starts a new track (no differencing across)
 
 
+def is_third_party(parts: Any) -> bool:
+    """Whether ``parts`` (a ``DriveParts``) came from a third-party log: its ego topic has a
+    non-format-v1 schema. Format-v1-only checks (the "ehmpp" metadata record, a logged /route)
+    do not apply to such a log; the route is inferred instead."""
+    topic = parts.topics.get("ego")
+    return bool(topic) and parts.schemas.get(topic, "") not in _V1_SCHEMAS
+
+
 def postprocess(parts: Any, options: Any) -> None:
     """Fill what a third-party log lacks (see the module docstring); no-op for format v1.
 
@@ -49,8 +57,7 @@ def postprocess(parts: Any, options: Any) -> None:
     _inferred_from_metadata(parts)
     ego_topic = parts.topics.get("ego")
     ego_schema = parts.schemas.get(ego_topic, "") if ego_topic else ""
-    third_party_ego = bool(ego_topic) and ego_schema not in _V1_SCHEMAS
-    if third_party_ego and parts.ego.height:
+    if is_third_party(parts) and parts.ego.height:
         _fill_ego(parts, settings, ego_topic, ego_schema)
     obs_topic = parts.topics.get("obstacles")
     if obs_topic and parts.schemas.get(obs_topic) not in _V1_SCHEMAS and parts.obstacles.height:
