@@ -28,14 +28,19 @@ def validate_log(path: str | Path, *, mapping: dict[str, str] | None = None) -> 
     parts, raw, sel = scan.parts, scan.raw, scan.selection
     report = sink.report
 
+    # A ROS 2 / Foxglove log (ego from a third-party schema) has no "ehmpp" metadata record
+    # and no /route: the adapters infer the route (parts.route), so only check what applies.
+    from replay.adapters import is_third_party
+    third_party = is_third_party(parts)
     ours = [m for m in raw.metadata if m.name == lf.METADATA_NAME]
-    for problem in lf.metadata_problems(dict(ours[0].metadata) if ours else None):
-        report(problem)
+    if ours or not third_party:
+        for problem in lf.metadata_problems(dict(ours[0].metadata) if ours else None):
+            report(problem)
     if len(ours) > 1:
         report(f"{len(ours)} metadata records named '{lf.METADATA_NAME}'; expected one")
 
     for role in ("route", "ego"):
-        if role not in sel:
+        if role not in sel and not (role == "route" and third_party and parts.route is not None):
             report(_missing_message(role, parts.schemas))
 
     # Channels of our schemas: right topic, right encodings.
