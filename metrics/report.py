@@ -49,7 +49,8 @@ ROWS: tuple[tuple[str, str, Callable[[Any], str], bool], ...] = (
     ("Decel time above regen band (%)", "regen_band.above", _num(".1f", 100), False),
     ("Min gap (m)", "safety.min_gap_m", _num(".1f"), True),
     ("Min TTC (s)", "safety.min_ttc_s", _num(".1f"), False),
-    ("Collisions", "safety.collisions", _num(".0f"), True),
+    ("Collisions caused by the ego", "safety.collisions", _num(".0f"), True),
+    ("Contacts by recorded traffic (non-reactive replay)", "safety.contacts_by_recorded_traffic", _num(".0f"), True),
     ("Red-signal violations", "safety.red_violations", _num(".0f"), True),
     ("Max abs jerk (m/s^3)", "comfort.max_abs_jerk", _num(".2f"), True),
     ("RMS jerk (m/s^3)", "comfort.rms_jerk", _num(".2f"), False),
@@ -153,7 +154,7 @@ def plain_summary(metrics: dict[str, Any]) -> list[str]:
     for d, m in D.items():
         s = m["safety"]
         if s["collisions"] or s["red_violations"]:
-            bad.append(f"{d}: {s['collisions']} collision(s), {s['red_violations']} red-signal violation(s)")
+            bad.append(f"{d}: {s['collisions']} collision(s) it caused, {s['red_violations']} red-signal violation(s)")
     if bad:
         out.append("Safety problems: " + "; ".join(bad) + ".")
     else:
@@ -161,6 +162,11 @@ def plain_summary(metrics: dict[str, Any]) -> list[str]:
                          if m["safety"]["min_gap_m"] is not None)
         out.append("No collisions and no red-signal violations for any driver"
                    + (f"; minimum gap to the vehicle ahead: {gaps}." if gaps else "."))
+    hit = [f"{d} {m['safety'].get('contacts_by_recorded_traffic', 0)}" for d, m in D.items()
+           if m["safety"].get("contacts_by_recorded_traffic")]
+    if hit:
+        out.append("Contacts caused by recorded traffic that cannot react to the replayed ego (a car "
+                   "from behind, or a cut-in appearing on top of it): " + ", ".join(hit) + ".")
     for d, m in D.items():
         p = m["progress"]
         if not p.get("completed", True):

@@ -1,7 +1,11 @@
 """Safety and progress per driver.
 
-* ``collisions``: number of collision *events* (runs of consecutive ticks with ``collision``
-  true); ``collision_ticks`` counts the ticks. ``min_gap_m``: smallest bumper-to-bumper gap to the
+* ``collisions``: number of collision *events* the ego caused (runs of consecutive ticks with
+  ``collision`` true whose first tick has ``collision_at_fault``: the ego ran into something it
+  had seen for at least 1 s, see `replay.results.interaction`). ``contacts_by_recorded_traffic``:
+  the other events (recorded traffic drove into the replayed ego from behind, or a recorded
+  cut-in appeared on top of it: the replayed world is not reactive). ``collision_events`` =
+  both; ``collision_ticks`` counts all overlapping ticks. ``min_gap_m``: smallest bumper-to-bumper gap to the
   obstacle ahead in the ego's corridor (null if there never was one); ``min_ttc_s``: smallest time
   to collision while closing (null if never closing). ``red_violations``: stop-line crossings on
   red.
@@ -22,11 +26,14 @@ def safety(df: pl.DataFrame) -> dict[str, dict[str, Any]]:
     c = pl.col("collision")
     # a run starts where collision turns on, or on a driver's first tick (df sorted by driver, tick)
     start = c & ((pl.col("tick") == 0) | ~c.shift(1, fill_value=False))
+    fault_start = start & pl.col("collision_at_fault")
     agg = (df.group_by("driver", maintain_order=True)
-           .agg(start.sum().alias("events"), c.sum().alias("ticks"),
+           .agg(start.sum().alias("events"), fault_start.sum().alias("fault"), c.sum().alias("ticks"),
                 pl.col("gap_m").min().alias("gap"), pl.col("ttc_s").min().alias("ttc"),
                 pl.col("red_violation").sum().alias("red")))
-    return {r["driver"]: {"collisions": int(r["events"]), "collision_ticks": int(r["ticks"]),
+    return {r["driver"]: {"collisions": int(r["fault"]),
+                          "contacts_by_recorded_traffic": int(r["events"]) - int(r["fault"]),
+                          "collision_events": int(r["events"]), "collision_ticks": int(r["ticks"]),
                           "min_gap_m": r["gap"], "min_ttc_s": r["ttc"],
                           "red_violations": int(r["red"])}
             for r in agg.iter_rows(named=True)}

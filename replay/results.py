@@ -39,7 +39,8 @@ SCHEMA: dict[str, pl.DataType] = {
     "v": pl.Float64, "a": pl.Float64, "jerk": pl.Float64, "grade": pl.Float64, "phase": pl.Utf8,
     "traction_w": pl.Float64, "regen_w": pl.Float64, "friction_w": pl.Float64,
     "aux_w": pl.Float64, "battery_w": pl.Float64,
-    "gap_m": pl.Float64, "ttc_s": pl.Float64, "collision": pl.Boolean, "red_violation": pl.Boolean,
+    "gap_m": pl.Float64, "ttc_s": pl.Float64, "collision": pl.Boolean,
+    "collision_at_fault": pl.Boolean, "red_violation": pl.Boolean,
     "fallback_rung": pl.Int64,
     "cycle_ms": pl.Float64, "path_dp_ms": pl.Float64, "path_qp_ms": pl.Float64,
     "speed_dp_ms": pl.Float64, "speed_qp_ms": pl.Float64,
@@ -224,51 +225,40 @@ def project_path(route: Route, x: np.ndarray, y: np.ndarray, s0: float | None = 
 # ---------------------------------------------------------------------------------------------
 # World interaction
 
+GAP_RANGE_M = 250.0  # obstacles further than this (straight line) are not "ahead" for gap/TTC
+# A contact with an object first seen less than this before it is not the ego's fault (the
+# recorded world is not reactive: a recorded cut-in can appear on top of a replayed ego).
+APPEARED_WITHIN_S = 1.0
+
+
 @dataclass
 class ObstacleTrack:
-    """All recorded obstacle rows with their route projection (built once per drive)."""
+    """All recorded obstacle rows as arrays, grouped by snapshot (built once per drive)."""
 
-    snap: np.ndarray  # index into drive.obstacle_times
     x: np.ndarray
     y: np.ndarray
     yaw: np.ndarray
     v: np.ndarray
     length: np.ndarray
     width: np.ndarray
-    s: np.ndarray
-    l: np.ndarray
-    rel_yaw: np.ndarray  # obstacle yaw minus route heading at its s
+    first_t: np.ndarray  # time the object's id was first seen
     starts: np.ndarray  # row offset of each snapshot (len = n_snapshots + 1)
 
 
-def obstacle_track(drive: Drive, logged_t: np.ndarray, logged_s: np.ndarray,
-                   window_m: float = 400.0) -> ObstacleTrack:
-    """Project every obstacle row of ``drive`` onto the route near the logged ego at that time
-    (perception is around the logged ego, which resolves self-approaching routes)."""
+def obstacle_track(drive: Drive) -> ObstacleTrack:
+    """The obstacle rows of ``drive`` sorted by snapshot, with the row range of each snapshot."""
     obs = drive.obstacles
     times = np.asarray(drive.obstacle_times, float)
     if obs.height == 0 or times.size == 0:
         z = np.zeros(0)
-        return ObstacleTrack(np.zeros(0, np.int64), z, z, z, z, z, z, z, z, z,
-                             np.zeros(times.size + 1, np.int64))
-    obs = obs.sort("t", maintain_order=True)
-    t = obs["t"].to_numpy()
-    snap = np.searchsorted(times, t, side="left")
-    snap = np.clip(snap, 0, times.size - 1)
-    x = obs["x"].to_numpy().astype(float)
-    y = obs["y"].to_numpy().astype(float)
-    if logged_t.size:
-        hint = np.interp(t, logged_t, logged_s)
-    else:
-        hint = np.zeros_like(t)
-    s, l = project_windowed(drive.route, x, y, hint - window_m, hint + window_m)
-    rel = _wrap(obs["yaw"].to_numpy().astype(float) - route_heading(drive.route, s))
-    starts = np.searchsorted(snap, np.arange(times.size + 1), side="left")
-    return ObstacleTrack(snap=snap, x=x, y=y, yaw=obs["yaw"].to_numpy().astype(float),
-                         v=obs["v"].to_numpy().astype(float),
-                         length=obs["length"].to_numpy().astype(float),
-                         width=obs["width"].to_numpy().astype(float), s=s, l=l, rel_yaw=rel,
-                         starts=starts)
+        return ObstacleTrack(z, z, z, z, z, z, z, np.zeros(times.size + 1, np.int64))
+    obs = obs.sort("t", maintain_order=True).with_columns(
+        pl.col("t").min().over("id").alias("_first_t"))
+    snap = np.clip(np.searchsorted(times, obs["t"].to_numpy(), side="left"), 0, times.size - 1)
+    col = lambda c: obs[c].to_numpy().astype(float)  # noqa: E731
+    return ObstacleTrack(x=col("x"), y=col("y"), yaw=col("yaw"), v=col("v"), length=col("length"),
+                         width=col("width"), first_t=col("_first_t"),
+                         starts=np.searchsorted(snap, np.arange(times.size + 1), side="left"))
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
@@ -297,61 +287,82 @@ def boxes_overlap(ax: np.ndarray, ay: np.ndarray, ayaw: np.ndarray, al: np.ndarr
     return overlap
 
 
-def interaction(track: ObstacleTrack, obstacle_times: np.ndarray, t: np.ndarray, s: np.ndarray,
-                l: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, v: np.ndarray,
-                vehicle: Vehicle) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def interaction(track: ObstacleTrack, obstacle_times: np.ndarray, route: Route, t: np.ndarray,
+                s: np.ndarray, l: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray,
+                v: np.ndarray, vehicle: Vehicle
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per tick: gap to the nearest obstacle ahead in the ego's corridor (NaN if none), time to
-    collision with it (NaN if not closing), and whether the ego footprint overlaps any obstacle.
+    collision with it (NaN if not closing), whether the ego footprint overlaps any obstacle, and
+    whether one of the overlaps is the ego's fault.
+
+    At fault = the ego ran into the object: NOT (the object's centre is behind the ego's centre
+    along the ego's heading, i.e. recorded traffic drove into the ego from behind) and NOT (the
+    object was first seen less than `APPEARED_WITHIN_S` before, i.e. a recorded cut-in or spawn
+    on top of a replayed ego that is not where the recorded ego was).
 
     Each tick meets the latest obstacle snapshot at or before its own time (the recorded world,
-    not reactive). The corridor is the lateral extent of the ego along the route: an obstacle is
-    in it when its lateral extent (from its yaw relative to the route) overlaps the ego's.
-    The gap is bumper to bumper along the route (negative when the footprints overlap
-    longitudinally); TTC = gap / closing speed, with the obstacle speed projected on the route.
+    not reactive). Obstacles within `GAP_RANGE_M` are projected onto the route in a window
+    around the ego's own station (so a self-approaching route cannot confuse branches). An
+    obstacle is in the corridor when its lateral extent along the route (from its yaw relative
+    to the route) overlaps the ego's. The gap is bumper to bumper along the route (negative when
+    the footprints overlap longitudinally); TTC = gap / closing speed, with the obstacle's speed
+    projected on the route direction.
     """
     n = t.size
     gap = np.full(n, np.nan)
     ttc = np.full(n, np.nan)
     coll = np.zeros(n, dtype=bool)
-    if n == 0 or track.s.size == 0:
-        return gap, ttc, coll
+    fault = np.zeros(n, dtype=bool)
+    if n == 0 or track.x.size == 0:
+        return gap, ttc, coll, fault
     snap = np.searchsorted(obstacle_times, t, side="right") - 1
     has = snap >= 0
     snap_c = np.clip(snap, 0, len(obstacle_times) - 1)
     lo = np.where(has, track.starts[snap_c], 0)
-    hi = np.where(has, track.starts[snap_c + 1], 0)
-    cnt = hi - lo
+    cnt = np.where(has, track.starts[snap_c + 1], 0) - lo
     total = int(cnt.sum())
     if total == 0:
-        return gap, ttc, coll
+        return gap, ttc, coll, fault
     tick = np.repeat(np.arange(n), cnt)
-    offs = np.arange(total) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-    row = np.repeat(lo, cnt) + offs
+    row = np.repeat(lo, cnt) + (np.arange(total) - np.repeat(np.cumsum(cnt) - cnt, cnt))
+    dist = np.hypot(track.x[row] - x[tick], track.y[row] - y[tick])
+    near = dist < GAP_RANGE_M
+    tick, row = tick[near], row[near]
+    if tick.size == 0:
+        return gap, ttc, coll, fault
     L, W = vehicle.length_m, vehicle.width_m
     coll_pairs = boxes_overlap(x[tick], y[tick], yaw[tick], L, W, track.x[row], track.y[row],
                                track.yaw[row], track.length[row], track.width[row])
     np.logical_or.at(coll, tick, coll_pairs)
-    ds = track.s[row] - s[tick]
-    dl = track.l[row] - l[tick]
-    c, sn = np.abs(np.cos(track.rel_yaw[row])), np.abs(np.sin(track.rel_yaw[row]))
+    ahead = ((track.x[row] - x[tick]) * np.cos(yaw[tick]) + (track.y[row] - y[tick]) * np.sin(yaw[tick])) >= 0
+    seen = (t[tick] - track.first_t[row]) >= APPEARED_WITHIN_S
+    np.logical_or.at(fault, tick, coll_pairs & ahead & seen)
+    # a contact keeps the cause of its first tick (the car from behind ends up ahead of centre)
+    onset = coll & ~np.concatenate([[False], coll[:-1]])
+    run_id = np.cumsum(onset) - 1
+    fault = coll & fault[np.flatnonzero(onset)][np.maximum(run_id, 0)] if onset.any() else fault
+    so, lo_ = project_windowed(route, track.x[row], track.y[row], s[tick] - 30.0,
+                               s[tick] + GAP_RANGE_M + 30.0)
+    rel = _wrap(track.yaw[row] - route_heading(route, so))
+    ds = so - s[tick]
+    dl = lo_ - l[tick]
+    c, sn = np.abs(np.cos(rel)), np.abs(np.sin(rel))
     half_long = 0.5 * (track.length[row] * c + track.width[row] * sn)
     half_lat = 0.5 * (track.length[row] * sn + track.width[row] * c)
     in_corr = (np.abs(dl) < W / 2 + half_lat) & (ds > 0)
-    g = ds - L / 2 - half_long
-    g = np.where(in_corr, g, np.inf)
+    g = np.where(in_corr, ds - L / 2 - half_long, np.inf)
     # nearest per tick: sort by (tick, gap) and take the first of each tick
     order = np.lexsort((g, tick))
-    first = np.ones(total, dtype=bool)
+    first = np.ones(order.size, dtype=bool)
     first[1:] = tick[order][1:] != tick[order][:-1]
     sel = order[first]
     sel = sel[np.isfinite(g[sel])]
     tk = tick[sel]
     gap[tk] = g[sel]
-    closing = v[tk] - track.v[row[sel]] * np.cos(track.rel_yaw[row[sel]])
+    closing = v[tk] - track.v[row[sel]] * np.cos(rel[sel])
     with np.errstate(divide="ignore", invalid="ignore"):
-        tt = np.where(closing > 1e-6, np.maximum(g[sel], 0.0) / closing, np.nan)
-    ttc[tk] = tt
-    return gap, ttc, coll
+        ttc[tk] = np.where(closing > 1e-6, np.maximum(g[sel], 0.0) / closing, np.nan)
+    return gap, ttc, coll, fault
 
 
 def red_violations(drive: Drive, t: np.ndarray, s: np.ndarray, vehicle: Vehicle) -> np.ndarray:
@@ -375,7 +386,7 @@ def red_violations(drive: Drive, t: np.ndarray, s: np.ndarray, vehicle: Vehicle)
 # Building the table
 
 def driver_table(trace: DriverTrace, drive: Drive, vehicle: Vehicle,
-                 track: ObstacleTrack) -> pl.DataFrame:
+                 track: ObstacleTrack | None = None) -> pl.DataFrame:
     """Measure a `DriverTrace` into rows of the results table (`SCHEMA`)."""
     n = len(trace)
     t, v, a, s = trace.t, trace.v, trace.a, trace.s
@@ -384,7 +395,8 @@ def driver_table(trace: DriverTrace, drive: Drive, vehicle: Vehicle,
     if n > 1:
         jerk[1:] = np.diff(a) / np.diff(t)
     split = power_split(v, a, grade, vehicle)
-    gap, ttc, coll = interaction(track, np.asarray(drive.obstacle_times, float), t, s, trace.l,
+    track = obstacle_track(drive) if track is None else track
+    gap, ttc, coll, fault = interaction(track, np.asarray(drive.obstacle_times, float), drive.route, t, s, trace.l,
                                  trace.x, trace.y, trace.yaw, v, vehicle)
     red = red_violations(drive, t, s, vehicle)
     cols: dict[str, Any] = {
@@ -394,7 +406,7 @@ def driver_table(trace: DriverTrace, drive: Drive, vehicle: Vehicle,
         "traction_w": split.traction_w, "regen_w": split.regen_w,
         "friction_w": split.friction_w, "aux_w": np.broadcast_to(split.aux_w, (n,)).copy(),
         "battery_w": split.battery_w, "gap_m": gap, "ttc_s": ttc, "collision": coll,
-        "red_violation": red, "fallback_rung": np.asarray(trace.fallback_rung, np.int64),
+        "collision_at_fault": fault, "red_violation": red, "fallback_rung": np.asarray(trace.fallback_rung, np.int64),
     }
     for name in TIMING_COLUMNS:
         cols[name] = np.asarray(trace.timings.get(name, np.full(n, np.nan)), float)
@@ -427,10 +439,8 @@ def logged_trace(drive: Drive) -> DriverTrace:
 
 def build_table(traces: list[DriverTrace], drive: Drive, vehicle: Vehicle,
                 logged: DriverTrace | None = None) -> pl.DataFrame:
-    """Results table of several drivers (rows ordered by driver as given, then tick)."""
-    ref = logged if logged is not None else next((tr for tr in traces if tr.driver == "logged"), None)
-    lt = ref.t if ref is not None else np.zeros(0)
-    ls = ref.s if ref is not None else np.zeros(0)
-    track = obstacle_track(drive, lt, ls)
+    """Results table of several drivers (rows ordered by driver as given, then tick).
+    ``logged`` is accepted for symmetry with the engines and unused."""
+    track = obstacle_track(drive)
     frames = [driver_table(tr, drive, vehicle, track) for tr in traces]
     return pl.concat(frames, how="vertical") if frames else pl.DataFrame(schema=SCHEMA)

@@ -158,10 +158,31 @@ def test_parked_car_gap_ttc_and_collision(tmp_path):
     k = int(np.argmax(coll))
     front = ego["s"].to_numpy() + VEH.length_m / 2
     assert front[k] >= 98.0 - 1e-9 and front[k - 1] < 98.0
+    assert ego["collision_at_fault"][k]  # seen since t = 0, straight ahead: the ego's fault
     # the logged ego stands still at s = 5: gap to the parked car 98 - 5 - L/2, never closing
     lg = table.filter(pl.col("driver") == "logged")
     assert lg["gap_m"].min() == pytest.approx(98.0 - 5.0 - VEH.length_m / 2, abs=1e-6)
     assert lg["ttc_s"].null_count() == lg.height
+
+
+def test_rear_end_by_recorded_traffic_is_not_the_egos_fault(tmp_path):
+    # a recorded car approaches from behind at 10 m/s and drives through the standing ego
+    path = tmp_path / "rear.mcap"
+    with DriveLogWriter(path) as w:
+        w.write_route([(x, 0.0) for x in np.arange(0, 401, 10.0)], speed_limits=[{"s_m": 0.0, "limit_mps": 15.0}])
+        for k in range(201):
+            t = k * 0.1
+            w.write_ego(t, 50.0, 0.0, 0.0, 0.0, 0.0)
+            w.write_obstacles(t, [{"id": "c", "kind": "vehicle", "x": 10.0 + 10.0 * t, "y": 0.0,
+                                   "yaw": 0.0, "v": 10.0, "length": 4.0, "width": 1.8}])
+    drive = read_drive(path)
+    tr, _, table = run(drive, DoublePlanner(v_set=0.0))
+    ego = table.filter(pl.col("driver") == "ehmpp")
+    assert ego["collision"].any()
+    assert not ego["collision_at_fault"].any()
+    from metrics.safety import safety
+    s = safety(table)["ehmpp"]
+    assert s["collisions"] == 0 and s["contacts_by_recorded_traffic"] == 1
 
 
 def test_too_slow_planner_reported_behind(tmp_path):

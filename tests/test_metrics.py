@@ -33,7 +33,8 @@ def table(driver: str, t, v, a, **extra) -> pl.DataFrame:
                        ("grade", 0.0), ("traction_w", 0.0), ("regen_w", 0.0), ("friction_w", 0.0),
                        ("aux_w", 0.0), ("battery_w", 0.0)):
         cols[c] = [default] * n
-    cols.update(phase=["cruise"] * n, collision=[False] * n, red_violation=[False] * n,
+    cols.update(phase=["cruise"] * n, collision=[False] * n, collision_at_fault=[False] * n,
+                red_violation=[False] * n,
                 fallback_rung=[0] * n)
     for k, val in extra.items():
         cols[k] = list(val)
@@ -107,12 +108,27 @@ def test_min_ttc_and_gap_closing_scenario():
     closing = 10.0
     ttc = [g / closing if g is not None else None for g in gaps]
     df = table("d", [0, 1, 2, 3], [15] * 4, [0] * 4, gap_m=gaps, ttc_s=ttc,
-               collision=[False, False, True, True], red_violation=[False, True, False, False])
+               collision=[False, False, True, True], collision_at_fault=[False, False, True, True],
+               red_violation=[False, True, False, False])
     s = safety(df)["d"]
     assert s["min_gap_m"] == pytest.approx(20.0)
     assert s["min_ttc_s"] == pytest.approx(2.0)
     assert s["collisions"] == 1 and s["collision_ticks"] == 2
     assert s["red_violations"] == 1
+    assert s["contacts_by_recorded_traffic"] == 0
+
+
+def test_collision_events_split_by_cause():
+    # two contact events: the first caused by recorded traffic (not at fault at its onset),
+    # the second by the ego; a second driver starting in contact counts from its own tick 0
+    coll = [True, True, False, True, True, False]
+    fault = [False, True, False, True, True, False]
+    a = table("a", range(6), [5] * 6, [0] * 6, collision=coll, collision_at_fault=fault)
+    b = table("b", range(2), [5] * 2, [0] * 2, collision=[True, True], collision_at_fault=[True, True])
+    s = safety(pl.concat([a, b]))
+    assert s["a"]["collisions"] == 1 and s["a"]["contacts_by_recorded_traffic"] == 1
+    assert s["a"]["collision_events"] == 2 and s["a"]["collision_ticks"] == 4
+    assert s["b"]["collisions"] == 1
 
 
 def test_comfort_jerk_by_hand():
