@@ -1,0 +1,289 @@
+"""Path DP (paper IV-A): a lattice of lateral samples at stations ahead, joined by quintics.
+
+Stations every ``clip(v * level_time_s, level_min_m, level_max_m)`` metres (``n_levels`` of them);
+lateral samples spread uniformly across the usable road (road edge + half ego width + margin),
+plus every lane centre in range. Nodes have l' = l'' = 0 except the start (the ego's l, l', l'').
+After the last station the path keeps its l to the end of the path horizon (that tail is costed
+too, so obstacles beyond the lattice still count).
+
+Edge cost (eq. 16): W_Obs C_obs + W_Sm C_sm + W_Re C_re, with C_sm, C_re integrated exactly
+(Gauss-Legendre, 6 nodes: exact for the degree <= 10 integrands of a quintic) and C_obs
+integrated by the trapezoid rule over samples every ``dp_sample_ds``. Collision and off-road are
+compared FIRST (lexicographic, as Apollo): the DP minimises the number of violating samples,
+then the cost; so a path always comes out, and ``ok`` says whether it is collision-free.
+
+Only static (and slow, |v| < ``static_speed_mps``) obstacles are considered here; moving ones are
+left to the speed planner (ST graph), as Apollo does: a path cannot dodge a car that is moving
+along it, the speed profile can.
+
+Ego footprint: a box of ``length`` x 2 ``half_width`` centred on the path point, aligned with the
+reference line (the (x, y) of the ego is taken as its footprint centre).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from planner.path_config import PathConfig
+from planner.route import Route
+from planner.sl_obstacles import SLBoxes
+
+__all__ = ["PathDPResult", "plan_path_dp", "quintic_coeffs", "eval_quintic", "obstacle_cost",
+           "path_knots", "lattice_stations", "lateral_samples"]
+
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
+
+
+@dataclass
+class PathDPResult:
+    """Output of :func:`plan_path_dp`. Arrays in the reference line's frame (s = route arc length)."""
+
+    ok: bool  # the chosen path is collision-free and on the road
+    lattice_s: np.ndarray  # (K,) stations
+    lattice_l: np.ndarray  # (K, M) lateral samples per station
+    node_index: np.ndarray  # (K,) chosen sample per station
+    s: np.ndarray  # dense path at the QP knots
+    l: np.ndarray
+    dl: np.ndarray
+    ddl: np.ndarray
+    cost: float  # eq. 16 total of the chosen path
+    violations: int  # samples of the chosen path in collision or off the road
+    n_edges: int
+    n_collision_edges: int  # edges (incl. tails) with at least one sample in collision
+    n_offroad_edges: int  # edges with at least one sample off the road
+    blocking_ids: list[str] = field(default_factory=list)  # static obstacles the path hits
+    level_step_m: float = 0.0
+    length_m: float = 0.0
+    dp_ms: float = 0.0
+    reason: str | None = None  # why ok is False
+
+
+def quintic_coeffs(l0: np.ndarray, dl0: np.ndarray, ddl0: np.ndarray, l1: np.ndarray,
+                   length: float) -> np.ndarray:
+    """Coefficients a0..a5 (last axis) of l(u), u in [0, length], from (l0, l0', l0'') to (l1, 0, 0)."""
+    l0, dl0, ddl0, l1 = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (l0, dl0, ddl0, l1)))
+    t = float(length)
+    h = l1 - l0
+    a3 = (20 * h - 12 * dl0 * t - 3 * ddl0 * t * t) / (2 * t ** 3)
+    a4 = (-30 * h + 16 * dl0 * t + 3 * ddl0 * t * t) / (2 * t ** 4)
+    a5 = (12 * h - 6 * dl0 * t - ddl0 * t * t) / (2 * t ** 5)
+    return np.stack([l0, dl0, 0.5 * ddl0, a3, a4, a5], axis=-1)
+
+
+def eval_quintic(c: np.ndarray, u: np.ndarray, deriv: int = 0) -> np.ndarray:
+    """d^deriv l / du^deriv at u for coefficients c (..., 6): result (..., len(u))."""
+    u = np.asarray(u, dtype=float)
+    k = np.arange(6)
+    fac = np.ones(6)
+    for j in range(deriv):
+        fac = fac * np.maximum(k - j, 0)
+    pw = np.maximum(k - deriv, 0)
+    basis = np.where(k[:, None] >= deriv, fac[:, None] * u[None, :] ** pw[:, None], 0.0)  # (6, U)
+    return c @ basis
+
+
+def lattice_stations(v: float, config: PathConfig) -> tuple[float, float]:
+    """(station spacing, path length) at ego speed v."""
+    step = float(np.clip(v * config.level_time_s, config.level_min_m, config.level_max_m))
+    length = float(np.clip(v * config.horizon_time_s, config.path_min_length_m, config.path_max_length_m))
+    return step, max(length, step * config.n_levels + config.dp_sample_ds)
+
+
+def lateral_samples(route: Route, half_width: float, config: PathConfig) -> np.ndarray:
+    """Sorted lateral samples: ``n_lateral`` uniform across the usable road plus lane centres."""
+    lo = route.right_bound_m + half_width + config.road_margin_m
+    hi = route.left_bound_m - half_width - config.road_margin_m
+    if hi < lo:  # road narrower than the car + margins: only the middle of it
+        return np.array([0.5 * (lo + hi)])
+    uni = np.linspace(lo, hi, max(config.n_lateral, 1)) if config.n_lateral > 1 else np.array([0.5 * (lo + hi)])
+    centres = route.lane_width_m * np.arange(-route.lanes_right, route.lanes_left + 1)
+    centres = centres[(centres >= lo - 1e-9) & (centres <= hi + 1e-9)]
+    # A uniform sample within 5 cm of a lane centre is replaced by the centre.
+    keep = np.all(np.abs(uni[:, None] - centres[None, :]) > 0.05, axis=1) if centres.size else np.ones(uni.size, bool)
+    return np.unique(np.concatenate([uni[keep], centres]))
+
+
+def path_knots(s0: float, length: float, config: PathConfig) -> np.ndarray:
+    """QP knots from s0 over ``length`` at ``qp_ds`` (coarser if more than qp_max_knots)."""
+    ds = max(config.qp_ds, length / max(config.qp_max_knots - 1, 1))
+    n = int(np.floor(length / ds + 1e-9)) + 1
+    return s0 + ds * np.arange(n)
+
+
+def obstacle_cost(s: np.ndarray, l: np.ndarray, boxes: SLBoxes, *, d1: float, d2: float,
+                  half_width: float, length: float, config: PathConfig
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Obstacle cost per metre and collision flags of ego footprints at (s, l).
+
+    ``s`` has shape (U,), ``l`` (..., U); results (..., U) and the per-obstacle collision array
+    (..., U, n_obs). Two terms per obstacle box:
+
+    * lateral, while the ego is ALONGSIDE the box (longitudinal gap <= lon_buffer_m): with g the
+      lateral body-to-box gap, 0 for g >= lat_d1_m, (lat_d1_m - g) / (g - lat_d2_m) in between
+      (capped at obs_cost_cap), collision for g < lat_d2_m. So passing 0.3 m beside a parked car
+      is allowed but costs more than 1 m beside, and 0.1 m is a collision.
+    * longitudinal (weight w_obs_lon), while the box is AHEAD and in line (g < lat_d2_m, i.e.
+      staying at this l would hit it): with g the bumper-to-box gap and d1 >= d2 the energy-optimal
+      and shortest stop distances at the ego speed (planner.targets.stop_distances), 0 for g >= d1,
+      ((d1 - g) / (d1 - d2))^2 below (1 at d2, growing to the cap): being lined up with an
+      obstacle closer than the regen-only stop distance is what forces friction braking.
+
+    Paper's eq. 10 writes C_obs = 2 d + b on [d2, d1], which GROWS with the distance d from the
+    obstacle: physically wrong (it rewards getting closer). We use costs that are 0 beyond d1,
+    rise as the gap shrinks, and are infinite (a collision, handled lexicographically) below d2.
+    """
+    s = np.asarray(s, dtype=float)
+    l = np.asarray(l, dtype=float)
+    n_obs = len(boxes)
+    if n_obs == 0:
+        return np.zeros(l.shape), np.zeros(l.shape + (0,), dtype=bool)
+    half_len = 0.5 * length
+    smin, smax = boxes.s_min[None, :], boxes.s_max[None, :]  # (1, O)
+    gap_s = np.maximum(np.maximum(smin - (s[:, None] + half_len), (s[:, None] - half_len) - smax), 0.0)  # (U, O)
+    alongside = gap_s <= config.lon_buffer_m
+    ahead_gap = smin - (s[:, None] + half_len)  # (U, O), > 0: box ahead of the bumper
+    lv = l[..., None]  # (..., U, 1)
+    gap_l = np.maximum(np.maximum(boxes.l_min - (lv + half_width), (lv - half_width) - boxes.l_max), 0.0)
+    d1l, d2l = config.lat_d1_m, config.lat_d2_m
+    lat_close = gap_l < d2l
+    collide = alongside & lat_close
+    band = alongside & ~lat_close & (gap_l < d1l)
+    lat_cost = np.where(band, np.minimum((d1l - gap_l) / np.maximum(gap_l - d2l, 1e-9), config.obs_cost_cap), 0.0)
+    cost = lat_cost.sum(-1)
+    if config.w_obs_lon > 0 and d1 > 0:
+        span = d1 - d2 if d1 - d2 > 1e-6 else d1
+        in_line = lat_close & (ahead_gap > config.lon_buffer_m)
+        g = ahead_gap
+        lon = np.where(in_line & (g < d1), np.minimum(((d1 - g) / span) ** 2, config.obs_cost_cap), 0.0)
+        cost = cost + config.w_obs_lon * lon.sum(-1)
+    return cost, collide
+
+
+def _trapz_weights(n: int, step: float) -> np.ndarray:
+    w = np.full(n, step)
+    w[0] = w[-1] = 0.5 * step
+    return w
+
+
+def plan_path_dp(start: tuple[float, float, float, float], v: float, route: Route, boxes: SLBoxes, *,
+                 d1: float, d2: float, half_width: float, length: float, config: PathConfig) -> PathDPResult:
+    """Run the path DP from the ego's Frenet state ``start`` = (s0, l0, l0', l0'') at speed ``v``.
+
+    ``boxes`` are SL boxes of the obstacles now (:func:`planner.sl_obstacles.sl_boxes`, t=None);
+    only static/slow ones are used. ``d1``, ``d2``: stop distances at the ego speed (m).
+    ``half_width``/``length``: ego footprint. Deterministic; never raises for a blocked road
+    (``ok`` False and ``reason`` instead).
+    """
+    t0 = time.perf_counter()
+    s0, l0, dl0, ddl0 = (float(x) for x in start)
+    dl0 = float(np.clip(dl0, -config.max_dl, config.max_dl))
+    ddl0 = float(np.clip(ddl0, -1.0, 1.0))
+    statics = boxes.select(boxes.static | (np.abs(boxes.v) < config.static_speed_mps)) if len(boxes) else boxes
+    step, path_len = lattice_stations(v, config)
+    K = max(int(config.n_levels), 1)
+    lat = lateral_samples(route, half_width, config)
+    M = lat.size
+    stations = s0 + step * np.arange(1, K + 1)
+    road_lo, road_hi = route.right_bound_m, route.left_bound_m
+
+    n_u = max(int(np.ceil(step / config.dp_sample_ds)) + 1, 2)
+    u = np.linspace(0.0, step, n_u)
+    w_u = _trapz_weights(n_u, step / (n_u - 1))
+    ug = 0.5 * step * (_GL_X + 1.0)
+    wg = 0.5 * step * _GL_W
+    kw = dict(d1=float(d1), d2=float(d2), half_width=half_width, length=length, config=config)
+
+    def edge_costs(c: np.ndarray, s_from: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Cost, violation count, any-collision, any-offroad for coefficient array c (..., 6)."""
+        l_s = eval_quintic(c, u)
+        obs, coll = obstacle_cost(s_from + u, l_s, statics, **kw)
+        offroad = (l_s - half_width < road_lo) | (l_s + half_width > road_hi)
+        coll_any = coll.any(-1) if coll.shape[-1] else np.zeros(l_s.shape, bool)
+        lg = eval_quintic(c, ug)
+        d1g, d2g, d3g = (eval_quintic(c, ug, k) for k in (1, 2, 3))
+        c_sm = ((config.w_dl * d1g ** 2 + config.w_ddl * d2g ** 2 + config.w_dddl * d3g ** 2) * wg).sum(-1)
+        c_re = (lg ** 2 * wg).sum(-1)
+        c_obs = (obs * w_u).sum(-1)
+        cost = config.w_obs * c_obs + config.w_sm * c_sm + config.w_re * c_re
+        viol = (coll_any | offroad).sum(-1)
+        return cost, viol, coll_any.any(-1), offroad.any(-1)
+
+    n_edges = n_coll = n_off = 0
+    # Level 1 from the start node.
+    c_first = quintic_coeffs(l0, dl0, ddl0, lat, step)  # (M, 6)
+    cost, viol, ca, oa = edge_costs(c_first, s0)
+    n_edges += M
+    n_coll += int(ca.sum())
+    n_off += int(oa.sum())
+    acc_c, acc_v = cost, viol.astype(np.int64)
+    back = np.zeros((K, M), dtype=np.int64)
+    c_between = quintic_coeffs(lat[:, None], 0.0, 0.0, lat[None, :], step)  # (M, M, 6), reused per level
+    for k in range(1, K):
+        cost, viol, ca, oa = edge_costs(c_between, stations[k - 1])  # (M, M)
+        n_edges += M * M
+        n_coll += int(ca.sum())
+        n_off += int(oa.sum())
+        tot_c = acc_c[:, None] + cost
+        tot_v = acc_v[:, None] + viol
+        best_v = tot_v.min(axis=0)
+        masked = np.where(tot_v == best_v[None, :], tot_c, np.inf)
+        back[k] = np.argmin(masked, axis=0)
+        acc_c = masked[back[k], np.arange(M)]
+        acc_v = best_v
+    # Tail at constant l from the last station to the end of the horizon.
+    tail_len = s0 + path_len - stations[-1]
+    if tail_len > 1e-6:
+        n_t = max(int(np.ceil(tail_len / config.dp_sample_ds)) + 1, 2)
+        st = np.linspace(stations[-1], s0 + path_len, n_t)
+        lt = np.broadcast_to(lat[:, None], (M, n_t))
+        obs, coll = obstacle_cost(st, lt, statics, **kw)
+        coll_any = coll.any(-1) if coll.shape[-1] else np.zeros(lt.shape, bool)
+        offroad = (lt - half_width < road_lo) | (lt + half_width > road_hi)
+        w_t = _trapz_weights(n_t, tail_len / (n_t - 1))
+        acc_c = acc_c + config.w_obs * (obs * w_t).sum(-1) + config.w_re * lat ** 2 * tail_len
+        acc_v = acc_v + (coll_any | offroad).sum(-1)
+        n_edges += M
+        n_coll += int(coll_any.any(-1).sum())
+        n_off += int(offroad.any(-1).sum())
+    best_v = acc_v.min()
+    masked = np.where(acc_v == best_v, acc_c, np.inf)
+    j = int(np.argmin(masked))
+    nodes = np.zeros(K, dtype=np.int64)
+    nodes[-1] = j
+    for k in range(K - 1, 0, -1):
+        nodes[k - 1] = back[k, nodes[k]]
+
+    # Dense path at the QP knots.
+    knots = path_knots(s0, path_len, config)
+    l_d = np.empty_like(knots)
+    dl_d = np.zeros_like(knots)
+    ddl_d = np.zeros_like(knots)
+    seg = np.clip(np.floor((knots - s0) / step).astype(int), 0, K)  # K = tail
+    for k in range(K + 1):
+        m = seg == k
+        if not m.any():
+            continue
+        if k == K:
+            l_d[m] = lat[nodes[-1]]
+            continue
+        c = c_first[nodes[0]] if k == 0 else c_between[nodes[k - 1], nodes[k]]
+        uu = knots[m] - (s0 + k * step)
+        l_d[m] = eval_quintic(c, uu)
+        dl_d[m] = eval_quintic(c, uu, 1)
+        ddl_d[m] = eval_quintic(c, uu, 2)
+    # Obstacles the chosen path runs into (for the QP corridor and the speed planner).
+    _, coll = obstacle_cost(knots, l_d, statics, **kw)
+    blocking = [statics.ids[i] for i in np.flatnonzero(coll.any(axis=0))] if coll.shape[-1] else []
+    ok = best_v == 0
+    reason = None
+    if not ok:
+        reason = (f"no collision-free path: {int(best_v)} samples in collision/off-road"
+                  + (f"; blocked by {', '.join(blocking)}" if blocking else ""))
+    return PathDPResult(
+        ok=bool(ok), lattice_s=stations, lattice_l=np.broadcast_to(lat, (K, M)).copy(), node_index=nodes,
+        s=knots, l=l_d, dl=dl_d, ddl=ddl_d, cost=float(acc_c[j]), violations=int(best_v), n_edges=n_edges,
+        n_collision_edges=n_coll, n_offroad_edges=n_off, blocking_ids=blocking, level_step_m=step,
+        length_m=path_len, dp_ms=(time.perf_counter() - t0) * 1e3, reason=reason)
