@@ -157,7 +157,8 @@ def quat(yaw: float) -> dict:
 
 def write_ros2_log(path: Path, *, twist: bool = True, imu: bool = False, accel: bool = False,
                    objects: str | None = None, odom_topics: tuple[str, ...] = ("/odom",),
-                   pitch: float = 0.0, noise_m: float = 0.0, duration_s: float = 200.0) -> dict:
+                   pitch: float = 0.0, noise_m: float = 0.0, duration_s: float = 200.0,
+                   imu_topics: tuple[str, ...] = ("/imu",)) -> dict:
     """Write a ROS 2 MCAP with the real writer; return the truth arrays."""
     t, v, s = udds(duration_s)
     a = np.gradient(v, t)
@@ -186,11 +187,14 @@ def write_ros2_log(path: Path, *, twist: bool = True, imu: bool = False, accel: 
                 # not change the gravity seen by the IMU, so a pitch-only orientation suffices
                 q = {"x": 0.0, "y": -math.sin(pitch / 2), "z": 0.0, "w": math.cos(pitch / 2)}
                 lin = {"x": float(a[i]) + g * math.sin(pitch), "y": 0.0, "z": g * math.cos(pitch)}
-                w.write_message("/imu", sch["sensor_msgs/Imu"], {
-                    "header": {"stamp": stamp(ti), "frame_id": "imu_link"}, "orientation": q,
-                    "orientation_covariance": [0.0] * 9, "angular_velocity": {"x": 0.0, "y": 0.0, "z": 0.0},
-                    "angular_velocity_covariance": [0.0] * 9, "linear_acceleration": lin,
-                    "linear_acceleration_covariance": [0.0] * 9}, log_time=lt, publish_time=lt)
+                for k, topic in enumerate(imu_topics):
+                    w.write_message(topic, sch["sensor_msgs/Imu"], {
+                        "header": {"stamp": stamp(ti), "frame_id": "imu_link"}, "orientation": q,
+                        "orientation_covariance": [0.0] * 9,
+                        "angular_velocity": {"x": 0.0, "y": 0.0, "z": 0.0},
+                        "angular_velocity_covariance": [0.0] * 9,
+                        "linear_acceleration": {**lin, "x": lin["x"] + 5.0 * k},  # the 2nd one is off
+                        "linear_acceleration_covariance": [0.0] * 9}, log_time=lt, publish_time=lt)
             if accel:
                 w.write_message("/accel", sch["geometry_msgs/AccelWithCovarianceStamped"], {
                     "header": hdr, "accel": {"accel": {"linear": {"x": float(a[i]), "y": 0.0, "z": 0.0},
@@ -248,7 +252,9 @@ def logs(tmp_path_factory) -> dict[str, tuple[Path, dict]]:
     for name, kw in {"odom": {}, "odom_notwist": {"twist": False, "noise_m": 0.02},
                      "imu": {"twist": True, "imu": True, "pitch": 0.05},
                      "predicted": {"objects": "predicted"}, "markers": {"objects": "markers"},
-                     "two_odom": {"odom_topics": ("/odom", "/odom_raw")}}.items():
+                     "two_odom": {"odom_topics": ("/odom", "/odom_raw")},
+                     "two_imu": {"imu": True, "imu_topics": ("/imu", "/imu_bad"), "duration_s": 60.0},
+                     "accel": {"imu": True, "accel": True, "pitch": 0.05, "duration_s": 60.0}}.items():
         p = d / f"{name}.mcap"
         out[name] = (p, write_ros2_log(p, **kw))
     return out
@@ -325,6 +331,26 @@ def test_imu_acceleration_with_gravity_removed(logs):
     err = a - truth["a"]
     assert abs(np.median(err)) < 0.02 and np.percentile(np.abs(err), 95) < 0.4
     assert any("ego acceleration taken from /imu" in s and "gravity removed" in s for s in drive.inferred)
+
+
+def test_several_imus_are_not_guessed_between_unless_mapped(logs, tmp_path):
+    path, truth = logs["two_imu"]
+    drive = read_drive(path)
+    assert any("several imu topics (/imu, /imu_bad)" in s for s in drive.inferred)
+    assert any("acceleration derived from the speed" in s for s in drive.inferred)
+    toml = tmp_path / "imu.toml"
+    toml.write_text('[topics]\nimu = "/imu"\n')
+    drive = amap.read_with(path, amap.read_setup(toml))
+    assert any("ego acceleration taken from /imu " in s for s in drive.inferred)
+    assert abs(np.median(drive.ego["a"].to_numpy() - truth["a"])) < 0.02
+
+
+def test_accel_topic_ranks_above_the_imu(logs):
+    path, truth = logs["accel"]
+    drive = read_drive(path)
+    assert any("ego acceleration taken from /accel" in s for s in drive.inferred)
+    # the accel topic holds the true acceleration (1 s moving average applies to IMUs only)
+    np.testing.assert_allclose(drive.ego["a"].to_numpy(), truth["a"], atol=1e-9)
 
 
 @pytest.mark.parametrize("name", ["predicted", "markers"])
