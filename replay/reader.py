@@ -31,7 +31,7 @@ import numpy as np
 import polars as pl
 import zstandard
 from mcap.data_stream import ReadDataStream
-from mcap.exceptions import McapError
+from mcap.exceptions import EndOfFile, McapError, RecordLengthLimitExceeded
 from mcap.records import Channel, Chunk, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 
@@ -69,6 +69,7 @@ class DriveRead:
     start_ns: int
     end_ns: int
     recovered: str | None = None  # what --recover salvaged, when it was used
+    topics: dict[str, str] = field(default_factory=dict)  # role -> topic read for it
 
 
 class _Sink:
@@ -152,37 +153,7 @@ def read_drive_details(path: str | Path, *, start_s: float | None = None,
     scan = _scan(path, _Sink(path, strict=True), options)
     assert scan.drive is not None
     return DriveRead(drive=scan.drive, topic_stats=scan.stats, start_ns=scan.start_ns,
-                     end_ns=scan.end_ns, recovered=scan.raw.salvage_note)
-
-
-def mapping_from_options(mapping_file: str | Path | None = None, **flags: str | None) -> dict[str, str] | None:
-    """Role -> topic mapping from a TOML file (``[topics]`` table, keys = roles) and flags
-    (``route=``, ``ego=``, ``obstacles=``, ``signals=``); flags win. ``None`` if neither is given."""
-    out: dict[str, str] = {}
-    if mapping_file is not None:
-        import tomllib
-        p = Path(mapping_file)
-        try:
-            data = tomllib.loads(p.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise UserError(p, "topic mapping file not found") from None
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
-            raise UserError(p, f"not a valid TOML file: {err}") from None
-        table = data.get("topics", data)
-        if not isinstance(table, dict):
-            raise UserError(p, "[topics] must be a table of role = \"topic\"")
-        for role, topic in table.items():
-            if role not in ROLES:
-                raise UserError(p, f"unknown role {role!r} in [topics]; roles: {', '.join(ROLES)}")
-            if not isinstance(topic, str):
-                raise UserError(p, f"[topics] {role} must be a topic name string")
-            out[role] = topic
-    for role, topic in flags.items():
-        if role not in ROLES:
-            raise ValueError(f"unknown role {role!r}")
-        if topic:
-            out[role] = topic
-    return out or None
+                     end_ns=scan.end_ns, recovered=scan.raw.salvage_note, topics=dict(scan.selection))
 
 
 def build_drive(parts: DriveParts, source: Path) -> Drive:
@@ -397,7 +368,8 @@ def _linear_pass(f: Any, sink: _Sink, options: ReadOptions, *, recovering: bool)
             else:
                 n_msgs += _linear_record(raw, rec, options)
     except _DAMAGE as err:
-        stopped = f"unreadable after byte {f.tell()} ({_err(err)})"
+        cut = isinstance(err, (EndOfFile, struct.error, RecordLengthLimitExceeded))
+        stopped = f"the file ends or is unreadable from byte {f.tell()}" + ("" if cut else f" ({_err(err)})")
         if not recovering:
             sink.report(f"file structure is damaged: {stopped}")
     if recovering:
