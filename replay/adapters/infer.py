@@ -90,7 +90,7 @@ def route_centerline_from_path(x: np.ndarray, y: np.ndarray, yaw0: float = 0.0,
     x = np.asarray(x, dtype=float)
     y = np.asarray(y, dtype=float)
     pts = _gated_path(x, y, GATE_M)
-    if len(pts) < 2 or np.hypot(*(pts[-1] - pts[0])) < 2.0 and len(pts) < 5:
+    if len(pts) < 5:  # fewer than 5 points 0.5 m apart: the ego moved less than ~2 m
         d = np.array([math.cos(yaw0), math.sin(yaw0)])
         p0 = np.array([x[0], y[0]])
         n = int(EXTEND_AHEAD_M / spacing_m)
