@@ -153,7 +153,7 @@ def test_inferred_stops(logs):
     lines = {r["id"]: r["s_m"] for r in drive.signals.iter_rows(named=True)}
     s2 = float(np.interp(125.0, truth["t"], truth["s"]))
     assert lines == pytest.approx({"inferred_stop_1": 10.0 + 4.0, "inferred_stop_2": 10.0 + s2 + 4.0},
-                                  abs=0.3)
+                                  abs=0.05)
 
 
 def test_ambiguous_and_missing_ego_are_clean_errors(logs):

@@ -296,8 +296,10 @@ def test_inferred_stops_sit_where_the_trace_stops(logs):
     s_stop2 = float(np.interp(125.0, truth["t"], truth["s"]))
     lines = {r["id"]: r["s_m"] for r in sig.iter_rows(named=True)}
     lead_in = 10.0  # the inferred route starts 10 m behind the first pose
-    assert lines["inferred_stop_1"] == pytest.approx(lead_in + 0.0 + 4.0, abs=0.3)
-    assert lines["inferred_stop_2"] == pytest.approx(lead_in + s_stop2 + 4.0, abs=0.3)
+    # 5 cm: 1 m chords of an 800 m arc shorten it by ~1e-7 relative; the standing position is
+    # the median over the standstill, so the few creeping samples (v < 0.3) do not move it
+    assert lines["inferred_stop_1"] == pytest.approx(lead_in + 0.0 + 4.0, abs=0.05)
+    assert lines["inferred_stop_2"] == pytest.approx(lead_in + s_stop2 + 4.0, abs=0.05)
     # red until the logged departure (last sample below 0.3 m/s), then green
     states = lambda t: {s.id: s.state for s in drive.signals_at(t)}  # noqa: E731
     assert states(5.0) == {"inferred_stop_1": "red", "inferred_stop_2": "red"}

@@ -146,9 +146,14 @@ def project_to_polyline(centerline: np.ndarray, x: np.ndarray, y: np.ndarray,
 
 
 def project_track(centerline: np.ndarray, x: np.ndarray, y: np.ndarray,
-                  step_m: float = 0.25) -> np.ndarray:
-    """:func:`project_to_polyline` for a dense track: projects only samples that moved at least
-    ``step_m`` since the last projected one and interpolates the rest (linear in sample index)."""
+                  step_m: float = 0.25, refine_segments: int = 8) -> np.ndarray:
+    """:func:`project_to_polyline` for a dense track (every sample projected exactly).
+
+    The samples that moved at least ``step_m`` since the last such one are projected with the
+    windowed search; their arc lengths, interpolated in sample index, are only a guess for the
+    others, which are then projected exactly onto the ``refine_segments`` segments around the
+    guess (vectorised). Standing samples thus get their own arc length, not an interpolation.
+    """
     x = np.asarray(x, dtype=float)
     y = np.asarray(y, dtype=float)
     if len(x) == 0:
@@ -160,7 +165,22 @@ def project_track(centerline: np.ndarray, x: np.ndarray, y: np.ndarray,
     if keep[-1] != len(x) - 1:
         keep.append(len(x) - 1)
     s_keep = project_to_polyline(centerline, x[keep], y[keep])
-    return np.interp(np.arange(len(x)), np.asarray(keep), s_keep)
+    guess = np.interp(np.arange(len(x)), np.asarray(keep), s_keep)
+    pts = np.asarray(centerline, dtype=float)
+    seg = np.diff(pts, axis=0)
+    seg_len = np.hypot(seg[:, 0], seg[:, 1])
+    s_nodes = np.concatenate([[0.0], np.cumsum(seg_len)])
+    first = np.searchsorted(s_nodes, guess, side="right") - 1 - refine_segments // 2
+    first = np.clip(first, 0, max(len(seg) - refine_segments, 0))
+    cand = np.minimum(first[:, None] + np.arange(refine_segments)[None, :], len(seg) - 1)
+    a = pts[cand]
+    d = seg[cand]
+    L2 = np.maximum(seg_len[cand] ** 2, 1e-12)
+    u = np.clip(((x[:, None] - a[..., 0]) * d[..., 0] + (y[:, None] - a[..., 1]) * d[..., 1]) / L2, 0, 1)
+    dist2 = (a[..., 0] + u * d[..., 0] - x[:, None]) ** 2 + (a[..., 1] + u * d[..., 1] - y[:, None]) ** 2
+    j = np.argmin(dist2, axis=1)
+    rows = np.arange(len(x))
+    return s_nodes[cand[rows, j]] + u[rows, j] * seg_len[cand[rows, j]]
 
 
 def infer_speed_limits(s_ego: np.ndarray, v: np.ndarray, route_length_m: float,
