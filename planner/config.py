@@ -46,25 +46,28 @@ class SpeedWeights:
 
     ``w_ref`` (v - v_target)^2, ``w_acc`` (a - a_target)^2 where a_target is the phase target
     (a_acc_opt / 0 / -a_dec_opt for EHMPP, 0 for the baseline), ``w_jerk`` jerk^2,
-    ``w_obs`` the obstacle cost scale A of eq. 18, ``w_over`` speed above the limit (DP only)."""
+    ``w_obs`` the obstacle cost scale A of eq. 18, ``w_over`` speed above the limit (DP only),
+    ``w_progress`` (QP only) pulls s toward the corridor's top min(s_hi(t), v_target t): without
+    it a v_ref term alone prefers crawling toward a stop line over arriving and waiting."""
 
     w_ref: float
     w_acc: float
     w_jerk: float
     w_obs: float = 50.0
     w_over: float = 200.0
+    w_progress: float = 0.0  # QP only: (s - min(s_hi, v_target t))^2, Apollo's "reach as far as allowed"
 
 
 def _ehmpp_dp() -> dict[str, SpeedWeights]:
     return {"accelerate": SpeedWeights(w_ref=2.0, w_acc=20.0, w_jerk=0.5),
             "cruise": SpeedWeights(w_ref=5.0, w_acc=1.0, w_jerk=0.5),
-            "decelerate": SpeedWeights(w_ref=0.2, w_acc=20.0, w_jerk=0.5)}
+            "decelerate": SpeedWeights(w_ref=2.0, w_acc=5.0, w_jerk=0.5)}
 
 
 def _ehmpp_qp() -> dict[str, SpeedWeights]:
     return {"accelerate": SpeedWeights(w_ref=2.0, w_acc=50.0, w_jerk=5.0),
             "cruise": SpeedWeights(w_ref=10.0, w_acc=2.0, w_jerk=5.0),
-            "decelerate": SpeedWeights(w_ref=0.2, w_acc=50.0, w_jerk=5.0)}
+            "decelerate": SpeedWeights(w_ref=5.0, w_acc=20.0, w_jerk=5.0)}
 
 
 @dataclass(frozen=True)
@@ -72,13 +75,14 @@ class PhaseConfig:
     """Phase selection thresholds (see `planner.phases` for the rule).
 
     ``band_mps``: below the target by more than this -> accelerate, above by more -> decelerate.
-    ``trigger_decel_mps2``: used only when the strategy is not energy aware: the deceleration
-    that defines the baseline's d1 (v^2 - v_f^2) / (2 b) for entering the decelerate phase.
+    ``trigger_decel_mps2``: used only when the strategy is not energy aware: the fixed comfort
+    deceleration b of the baseline: its d1 = (v^2 - v_f^2) / (2 b) for the decelerate phase and
+    its stopping envelope (`planner.phases.envelope_speed`).
     ``exit_factor``/``exit_margin_m``: hysteresis: once decelerating for a stop/lead, stay while
     gap <= d1 * exit_factor + exit_margin_m."""
 
     band_mps: float = 1.0
-    trigger_decel_mps2: float = 1.0
+    trigger_decel_mps2: float = 2.5
     exit_factor: float = 1.3
     exit_margin_m: float = 5.0
 
@@ -168,22 +172,20 @@ def ehmpp_config() -> PlannerConfig:
 
 def baseline_config() -> PlannerConfig:
     """Apollo-EM-like tuning of the same pipeline: cruise at the limit, accelerate/jerk toward 0,
-    fixed safety distances, no regen-aware target. In the decelerate phase (a stop or slower lead
-    within the comfort distance) the reference speed weight drops so the comfort terms (a^2, j^2)
-    shape the stop, as a traditional comfort-tuned planner does."""
+    fixed safety distances, no regen-aware target and no regen envelope: it brakes for a stop on
+    the hard s bounds (stop line, terminal stoppability) with comfort terms a^2, j^2, as Apollo's
+    piecewise-jerk speed optimizer does. Its phases only label the motion."""
     try:
         from planner.path_config import baseline_path_config
         path = baseline_path_config()
     except ImportError:
         path = None
     apollo = SpeedWeights(w_ref=100.0, w_acc=1.0, w_jerk=3.0)
+    dp = SpeedWeights(w_ref=5.0, w_acc=1.0, w_jerk=0.5)
     return PlannerConfig(
         name="baseline",
-        dp_weights={"accelerate": SpeedWeights(w_ref=5.0, w_acc=1.0, w_jerk=0.5),
-                    "cruise": SpeedWeights(w_ref=5.0, w_acc=1.0, w_jerk=0.5),
-                    "decelerate": SpeedWeights(w_ref=0.2, w_acc=1.0, w_jerk=0.5)},
-        qp_weights={"accelerate": apollo, "cruise": apollo,
-                    "decelerate": SpeedWeights(w_ref=0.5, w_acc=1.0, w_jerk=3.0)},
+        dp_weights={"accelerate": dp, "cruise": dp, "decelerate": dp},
+        qp_weights={"accelerate": apollo, "cruise": apollo, "decelerate": apollo},
         strategy=StrategyConfig(energy_aware=False),
         path=path,
     )

@@ -14,13 +14,13 @@ Ladder (the rung that produced a plan goes into `Diagnostics.fallback_rung` with
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
 
 from planner.piecewise_jerk import PiecewiseJerkSolution, bound_conflicts, solve_piecewise_jerk
-from planner.speed_qp import SpeedQpSetup
+from planner.speed_qp import SpeedQpSetup, terminal_speed_cap
 from planner.types import FallbackRung
 from planner.vehicle import Vehicle
 
@@ -93,8 +93,10 @@ def stop_decel(v0: float, room: float, vehicle: Vehicle) -> float:
 
 
 def solve_with_fallback(build: Callable[[int], SpeedQpSetup], v0: float, a0: float, vehicle: Vehicle,
-                        solver: str = "piqp") -> tuple[SpeedOutcome, SpeedQpSetup]:
-    """Run the ladder. ``build(relax)`` assembles the QP (relax 0 or 1)."""
+                        solver: str = "piqp", terminal_brake: float = 3.0) -> tuple[SpeedOutcome, SpeedQpSetup]:
+    """Run the ladder. ``build(relax)`` assembles the QP (relax 0 or 1). A solved profile whose
+    end state cannot stop before a stop-type bound at ``terminal_brake`` is re-solved once with
+    the end speed capped (`planner.speed_qp.terminal_speed_cap`)."""
     info: dict[str, dict] = {}
     reasons: list[str] = []
     setup = build(0)
@@ -112,6 +114,21 @@ def solve_with_fallback(build: Callable[[int], SpeedQpSetup], v0: float, a0: flo
         info["speed_qp" + ("_relaxed" if relax else "")] = _sol_info(sol)
         why = _valid(sol, setup)
         if why is None:
+            cap = terminal_speed_cap(setup, float(sol.x[-1]), terminal_brake)
+            if cap is not None and sol.dx[-1] > cap + 0.05:
+                p = setup.problem
+                v_lo, v_hi = p.dx_bounds
+                v_hi = np.array(v_hi, float)
+                v_hi[-1] = min(v_hi[-1], cap)
+                p2 = replace(p, dx_bounds=(v_lo, v_hi))
+                sol2 = solve_piecewise_jerk(p2, solver=solver)
+                info["speed_qp_terminal"] = _sol_info(sol2)
+                setup.problem = p2
+                if _valid(sol2, setup) is None:
+                    sol = sol2
+                else:
+                    setup.problem = p
+                    setup.notes.append(f"terminal re-solve failed ({sol2.status}): end speed kept")
             a = sol.ddx
             jerk = np.append(sol.dddx, sol.dddx[-1] if len(sol.dddx) else 0.0)
             reason = "; ".join(reasons + setup.notes) or None

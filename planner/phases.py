@@ -9,10 +9,12 @@ Rule (evaluated once per cycle at the ego's current state):
    a_dec_opt, i.e. regen only); baseline: (v^2 - v_f^2) / (2 b) with the fixed comfort
    deceleration ``phase.trigger_decel_mps2``.
    If any has gap <= d1 -> DECELERATE (final speed v_f). Hysteresis: if the previous cycle was
-   decelerating for that constraint, it holds while gap <= d1 * exit_factor + exit_margin_m.
+   decelerating for that constraint, a stop (v_f = 0) holds until the ego is (nearly) stopped
+   or the constraint goes away; a slower lead holds while gap <= d1 * exit_factor + exit_margin_m.
 2. Else if v > v_target + band -> DECELERATE (final speed v_target, e.g. a lower limit ahead or
    a downhill V_OPT).
-3. Else if v < v_target - band -> ACCELERATE.
+3. Else if v < v_target - band -> ACCELERATE, unless a stop ahead is within d1(v_target)
+   (speeding up would only have to be braked away again): then CRUISE (hold).
 4. Else CRUISE.
 
 v_target = min(V_OPT(grade), limit) for EHMPP, the limit for the baseline (per knot along the
@@ -24,6 +26,7 @@ and always 0 for the baseline.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -46,12 +49,50 @@ class PhaseDecision:
     d2: float = float("nan")
 
 
+_V_TAB = np.linspace(0.0, 60.0, 241)  # speed grid of the cached distance tables, m/s
+_GRADE_STEP = 0.002  # grade quantum of the caches (0.2 %)
+
+
+@lru_cache(maxsize=256)
+def _dist_tables(vehicle: Vehicle, grade_key: int) -> tuple[np.ndarray, np.ndarray]:
+    """D1(v), D2(v): distance to stop from v following a_dec_opt / a_dec_max on the grade
+    ``grade_key * _GRADE_STEP`` (`targets.stop_distances`, cached: the integral is additive, so
+    the distance from v to v_f is D(v) - D(v_f))."""
+    d1, d2 = targets.stop_distances(_V_TAB, vehicle, grade_key * _GRADE_STEP, 0.0)
+    return np.asarray(d1, float), np.asarray(d2, float)
+
+
+@lru_cache(maxsize=256)
+def _v_opt_cached(vehicle: Vehicle, grade_key: int) -> float:
+    return float(targets.v_opt(vehicle, grade_key * _GRADE_STEP))
+
+
+def v_opt_fast(vehicle: Vehicle, grade: np.ndarray) -> np.ndarray:
+    """V_OPT(grade) from a per-vehicle cache (grade quantised to 0.2 %)."""
+    g = np.atleast_1d(np.asarray(grade, float))
+    keys = np.round(g / _GRADE_STEP).astype(int)
+    uk, inv = np.unique(keys, return_inverse=True)
+    vals = np.array([_v_opt_cached(vehicle, int(k)) for k in uk])
+    return vals[inv].reshape(np.shape(grade)) if np.ndim(grade) else vals[inv]
+
+
+def stop_distances_fast(v: np.ndarray | float, v_final: np.ndarray | float, grade: float,
+                        vehicle: Vehicle) -> tuple[np.ndarray, np.ndarray]:
+    """`targets.stop_distances(v, vehicle, grade, v_final)` via the cached tables (one grade)."""
+    d1t, d2t = _dist_tables(vehicle, int(round(float(grade) / _GRADE_STEP)))
+    v = np.maximum(np.asarray(v, float), 0.0)
+    vf = np.maximum(np.asarray(v_final, float), 0.0)
+    d1 = np.interp(v, _V_TAB, d1t) - np.interp(vf, _V_TAB, d1t)
+    d2 = np.interp(v, _V_TAB, d2t) - np.interp(vf, _V_TAB, d2t)
+    return np.maximum(d1, 0.0), np.maximum(d2, 0.0)
+
+
 def v_target(v_limit: np.ndarray, grade: np.ndarray, vehicle: Vehicle, cfg: PlannerConfig) -> np.ndarray:
     """Reference speed: min(V_OPT(grade), limit) when energy aware, else the limit."""
     v_limit = np.asarray(v_limit, float)
     if not cfg.strategy.energy_aware:
         return v_limit
-    return np.minimum(np.asarray(targets.v_opt(vehicle, np.asarray(grade, float)), float), v_limit)
+    return np.minimum(v_opt_fast(vehicle, np.broadcast_to(np.asarray(grade, float), v_limit.shape)), v_limit)
 
 
 def slow_distances(v: float | np.ndarray, v_final: float | np.ndarray, grade: float | np.ndarray,
@@ -61,22 +102,20 @@ def slow_distances(v: float | np.ndarray, v_final: float | np.ndarray, grade: fl
     Energy aware: `targets.stop_distances` (a_dec_opt / a_dec_max). Otherwise FIXED distances
     ``safety.fixed_d1_m`` / ``fixed_d2_m`` (Apollo style), independent of speed."""
     if cfg.strategy.energy_aware:
-        d1, d2 = targets.stop_distances(np.asarray(v, float), vehicle, np.asarray(grade, float),
-                                        np.asarray(v_final, float))
-        return np.asarray(d1, float), np.asarray(d2, float)
+        return stop_distances_fast(v, v_final, float(np.mean(grade)), vehicle)
     shape = np.broadcast(np.asarray(v), np.asarray(v_final)).shape
     return np.full(shape, cfg.safety.fixed_d1_m), np.full(shape, cfg.safety.fixed_d2_m)
 
 
-def trigger_distance(v: float, v_final: float, grade: float, vehicle: Vehicle, cfg: PlannerConfig) -> float:
-    """d1 used by the phase rule (see module docstring)."""
-    if v <= v_final:
-        return 0.0
+def trigger_distance(v, v_final, grade: float, vehicle: Vehicle, cfg: PlannerConfig):
+    """d1 used by the phase rule (see module docstring); vectorised over v / v_final."""
+    v = np.maximum(np.asarray(v, float), 0.0)
+    vf = np.maximum(np.asarray(v_final, float), 0.0)
     if cfg.strategy.energy_aware:
-        d1, _ = targets.stop_distances(v, vehicle, grade, v_final)
-        return float(d1)
-    b = cfg.phase.trigger_decel_mps2
-    return (v * v - v_final * v_final) / (2.0 * b)
+        d1, _ = stop_distances_fast(v, vf, grade, vehicle)
+    else:
+        d1 = np.maximum(v * v - vf * vf, 0.0) / (2.0 * cfg.phase.trigger_decel_mps2)
+    return float(d1) if np.ndim(d1) == 0 else d1
 
 
 def select_phase(v0: float, graph: StGraph, vehicle: Vehicle, cfg: PlannerConfig,
@@ -85,9 +124,10 @@ def select_phase(v0: float, graph: StGraph, vehicle: Vehicle, cfg: PlannerConfig
     grade0 = float(graph.grade_at(np.array([0.0]))[0])
     lim0 = float(graph.speed_limit_at(np.array([0.0]))[0])
     vt = float(v_target(np.array([lim0]), np.array([grade0]), vehicle, cfg)[0])
-    d1_stop, d2_stop = (float(x) for x in targets.stop_distances(max(v0, 0.0), vehicle, grade0, 0.0))
+    d1_stop, d2_stop = (float(x) for x in stop_distances_fast(max(v0, 0.0), 0.0, grade0, vehicle))
     best: PhaseDecision | None = None
     best_margin = np.inf
+    stop_gaps: list[float] = []
     for reg in graph.regions:
         if reg.decision not in ("stop", "follow", "yield"):
             continue
@@ -101,10 +141,14 @@ def select_phase(v0: float, graph: StGraph, vehicle: Vehicle, cfg: PlannerConfig
         if v0 <= v_f + 0.2:
             continue
         gap = float(reg.lo[k0]) - reg.hard_gap(cfg)
-        d1 = trigger_distance(v0, v_f, grade0, vehicle, cfg)
-        limit = d1
+        d1 = float(trigger_distance(v0, v_f, grade0, vehicle, cfg))
+        limit = d1 * 1.05 + 2.0  # tracking the d1 envelope from just outside still counts
         if previous is not None and previous.phase == Phase.DECELERATE and previous.constraint_id == reg.id:
-            limit = d1 * cfg.phase.exit_factor + cfg.phase.exit_margin_m
+            # Hysteresis: a stop once started is finished (d1 shrinks with v, the gap with s; a
+            # profile slightly ahead of the envelope must not flip back to accelerate mid-stop).
+            limit = np.inf if v_f == 0.0 else d1 * cfg.phase.exit_factor + cfg.phase.exit_margin_m
+        if v_f == 0.0:
+            stop_gaps.append(gap)
         if gap <= limit and gap - limit < best_margin:
             best_margin = gap - limit
             best = PhaseDecision(Phase.DECELERATE, f"{reg.decision} {reg.id} within d1 ({gap:.1f} <= {limit:.1f} m)",
@@ -113,7 +157,13 @@ def select_phase(v0: float, graph: StGraph, vehicle: Vehicle, cfg: PlannerConfig
     if best is None and v0 > vt + band:
         best = PhaseDecision(Phase.DECELERATE, f"v {v0:.1f} above target {vt:.1f}", vt)
     if best is None and v0 < vt - band:
-        best = PhaseDecision(Phase.ACCELERATE, f"v {v0:.1f} below target {vt:.1f}", vt)
+        d1_vt = float(trigger_distance(vt, 0.0, grade0, vehicle, cfg))
+        if stop_gaps and min(stop_gaps) <= d1_vt:
+            # Accelerating to v_target would land inside the stop's d1 at once: hold the speed.
+            best = PhaseDecision(Phase.CRUISE, f"below target but a stop {min(stop_gaps):.1f} m ahead is "
+                                 f"within d1(v_target) {d1_vt:.1f} m", vt)
+        else:
+            best = PhaseDecision(Phase.ACCELERATE, f"v {v0:.1f} below target {vt:.1f}", vt)
     if best is None:
         best = PhaseDecision(Phase.CRUISE, f"v {v0:.1f} near target {vt:.1f}", vt)
     if not np.isfinite(best.d1):
@@ -123,8 +173,9 @@ def select_phase(v0: float, graph: StGraph, vehicle: Vehicle, cfg: PlannerConfig
     return best
 
 
-def accel_targets(phase: PhaseDecision, v: np.ndarray, v_tar: np.ndarray, grade: np.ndarray,
-                  vehicle: Vehicle, cfg: PlannerConfig) -> tuple[np.ndarray, np.ndarray]:
+def accel_targets(phase: PhaseDecision | Phase, v: np.ndarray, v_tar: np.ndarray, grade: np.ndarray,
+                  vehicle: Vehicle, cfg: PlannerConfig, v_final: np.ndarray | float | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
     """Per-knot acceleration target and an activity mask (1 where the phase target applies).
 
     The phase target applies while the profile is still short of the phase's goal (accelerate:
@@ -132,12 +183,79 @@ def accel_targets(phase: PhaseDecision, v: np.ndarray, v_tar: np.ndarray, grade:
     the reached speed). The baseline's target is 0 everywhere (comfort)."""
     v = np.asarray(v, float)
     zero = np.zeros_like(v)
-    if not cfg.strategy.energy_aware or phase.phase == Phase.CRUISE:
+    ph = phase.phase if isinstance(phase, PhaseDecision) else phase
+    if v_final is None:
+        v_final = phase.v_final if isinstance(phase, PhaseDecision) else 0.0
+    if not cfg.strategy.energy_aware or ph == Phase.CRUISE:
         return zero, np.ones_like(v)
-    if phase.phase == Phase.ACCELERATE:
+    if ph == Phase.ACCELERATE:
         active = v < np.asarray(v_tar) - 0.3
         a = np.asarray(targets.a_acc_opt(v, vehicle, grade), float)
         return np.where(active, a, 0.0), np.where(active, 1.0, 0.3)
-    active = v > phase.v_final + 0.3
+    active = v > np.asarray(v_final, float) + 0.3
     a = -np.asarray(targets.a_dec_opt(v, vehicle, grade), float)
     return np.where(active, a, 0.0), np.where(active, 1.0, 0.3)
+
+
+def knot_decel_zone(graph: StGraph, t_idx: np.ndarray, s: np.ndarray, v: np.ndarray, vehicle: Vehicle,
+                    cfg: PlannerConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Per point of a profile (times ``graph.t[t_idx]``, positions ``s``, speeds ``v``): is it in
+    the decelerate zone of some stop/follow/yield constraint (gap to the constraint's bound <= d1
+    from v to its final speed), and the final speed of the tightest such constraint (inf where
+    none). Applying the phase rule along the profile lets one horizon cruise first and then
+    decelerate from d1, as the paper's phases do over a drive."""
+    zone = np.zeros(np.shape(s), bool)
+    vfin = np.full(np.shape(s), np.inf)
+    grade0 = float(graph.grade_at(np.array([0.0]))[0])
+    for reg in graph.regions:
+        if reg.decision not in ("stop", "follow", "yield"):
+            continue
+        lo = reg.lo[t_idx]
+        ok = np.isfinite(lo)
+        if not np.any(ok):
+            continue
+        v_f = max(reg.v_along, 0.0) if reg.decision == "follow" else 0.0
+        gap = np.where(ok, lo - reg.hard_gap(cfg), np.inf) - s
+        d1 = trigger_distance(v, np.full(np.shape(v), v_f), grade0, vehicle, cfg)
+        z = ok & (gap <= d1) & (v > v_f + 0.2)
+        zone |= z
+        vfin = np.where(z, np.minimum(vfin, v_f), vfin)
+    return zone, vfin
+
+
+def envelope_speed(gap: np.ndarray, v_final: float, grade: float, vehicle: Vehicle,
+                   cfg: PlannerConfig) -> np.ndarray:
+    """EHMPP's regen envelope: the speed from which slowing to ``v_final`` following a_dec_opt
+    takes exactly ``gap`` metres (inverse of d1). Capping the reference speed by it makes the
+    speed costs cruise until d1 and then brake at a_dec_opt (inside the regen band).
+    Baseline: the kinematic envelope sqrt(v_f^2 + 2 b gap) at the fixed comfort deceleration
+    b = ``phase.trigger_decel_mps2`` (no vehicle model): it brakes later and harder. Without any
+    envelope a v_ref = limit term prefers crawling toward a stop line over arriving and waiting."""
+    gap = np.asarray(gap, float)
+    if not cfg.strategy.energy_aware:
+        b = cfg.phase.trigger_decel_mps2
+        return np.where(gap >= 0, np.sqrt(max(v_final, 0.0) ** 2 + 2.0 * b * np.maximum(gap, 0.0)), 0.0)
+    d1t, _ = _dist_tables(vehicle, int(round(float(grade) / _GRADE_STEP)))
+    base = np.interp(max(v_final, 0.0), _V_TAB, d1t)
+    return np.where(gap > 0, np.interp(np.maximum(gap, 0.0) + base, d1t, _V_TAB), max(v_final, 0.0) * (gap >= 0))
+
+
+def reference_cap(graph: StGraph, t_idx: np.ndarray, s: np.ndarray, vehicle: Vehicle,
+                  cfg: PlannerConfig) -> np.ndarray:
+    """min over stop/follow/yield constraints of `envelope_speed` at positions ``s`` (any shape,
+    first axis aligned with ``t_idx`` when ``s`` is 2-D: (T,) or (T, R))."""
+    s = np.asarray(s, float)
+    cap = np.full(s.shape, np.inf)
+    grade0 = float(graph.grade_at(np.array([0.0]))[0])
+    for reg in graph.regions:
+        if reg.decision not in ("stop", "follow", "yield"):
+            continue
+        lo = reg.lo[t_idx]
+        if not np.any(np.isfinite(lo)):
+            continue
+        v_f = max(reg.v_along, 0.0) if reg.decision == "follow" else 0.0
+        bound = lo - reg.hard_gap(cfg)
+        gap = (bound[:, None] if s.ndim == 2 else bound) - s
+        env = envelope_speed(np.where(np.isfinite(gap), gap, 1e9), v_f, grade0, vehicle, cfg)
+        cap = np.minimum(cap, np.where(np.isfinite(gap), env, np.inf))
+    return cap

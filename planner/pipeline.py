@@ -104,7 +104,7 @@ class Planner:
         tic = time.perf_counter()
         out, setup = solve_with_fallback(
             lambda relax: build_speed_qp(graph, dp, phase, v0, float(ego.a), veh, cfg, relax=relax),
-            v0, float(ego.a), veh, cfg.qp_solver)
+            v0, float(ego.a), veh, cfg.qp_solver, cfg.safety.terminal_brake_mps2)
         ms["speed_qp"] = (time.perf_counter() - tic) * 1e3
         if not dp.feasible:
             out.reason = "; ".join(x for x in ("speed DP found no violation-free profile", out.reason) if x)

@@ -35,8 +35,10 @@ from functools import lru_cache
 import numpy as np
 
 from planner.config import PlannerConfig, SpeedWeights
-from planner.phases import PhaseDecision, accel_targets, slow_distances, v_target
+from planner.phases import (PhaseDecision, accel_targets, reference_cap, slow_distances, trigger_distance,
+                            v_target)
 from planner.st_graph import StGraph, StRegion
+from planner.types import Phase
 from planner.vehicle import Vehicle
 
 BIG = 1e6  # "infinite": hard violations (inside an ST region / beyond a stop / over the limit)
@@ -47,10 +49,13 @@ BIG_D2 = 1e5  # "infinite" below d2 (cannot slow enough even at a_dec_max)
 class SpeedDpProblem:
     """A DP instance: grid, initial state and cost tables. Tables are in next-state indexing.
 
-    ``node_cost[k]`` (R, V) is added on arriving at column k (k = 1..K; index 0 unused);
-    ``acc_tar``/``acc_w`` (V,) the acceleration target and weight at each grid speed (taken at
-    the node's incoming speed); ``acc_tar0``/``acc_w0`` at the initial speed; ``top_cost`` (V,)
-    the cost per remaining column of continuing at constant speed after leaving the grid top."""
+    ``node_cost[k]`` (R, V) is added on arriving at column k (k = 1..K; index 0 unused).
+    ``zone[k]`` (R, V) marks nodes inside a decelerate zone (phase rule applied per node): the
+    acceleration term of the transition into such a node uses the decelerate phase's weights
+    and target. ``acc_base``/``acc_dec`` (A, V): acceleration-term cost of step da[i] into
+    incoming speed index v (target taken at the predecessor speed v - da[i]); ``acc1_base`` /
+    ``acc1_dec`` (R,): the same for the first step from (0, v0) to row n. ``top_cost`` (V,): cost
+    per remaining column of continuing at constant speed after leaving the grid top."""
 
     dt: float
     ds: float
@@ -63,10 +68,11 @@ class SpeedDpProblem:
     a_min: float
     a_max: float
     node_cost: np.ndarray  # (K + 1, R, V)
-    acc_tar: np.ndarray
-    acc_w: np.ndarray
-    acc_tar0: float
-    acc_w0: float
+    zone: np.ndarray  # (K + 1, R, V) bool
+    acc_base: np.ndarray  # (A, V)
+    acc_dec: np.ndarray  # (A, V)
+    acc1_base: np.ndarray  # (R,)
+    acc1_dec: np.ndarray  # (R,)
     w_jerk: float
     top_cost: np.ndarray
 
@@ -114,7 +120,7 @@ def solve_speed_dp(p: SpeedDpProblem) -> SpeedDpResult:
     R, V, K, dt, ds = p.R, p.V, p.K, p.dt, p.ds
     da = np.asarray(p.da)
     a_steps = da * ds / (dt * dt)
-    idx, vi_tab = _gather_index(R, V, tuple(int(x) for x in da))
+    idx, _ = _gather_index(R, V, tuple(int(x) for x in da))
     vg = p.speeds
     # Column 1 from (s = 0, v0): next row n has incoming speed index n.
     C = np.full((R, V), np.inf)
@@ -123,14 +129,15 @@ def solve_speed_dp(p: SpeedDpProblem) -> SpeedDpResult:
     a1 = (vg[n1] - p.v0) / dt
     ok1 = (a1 >= p.a_min - 1e-9) & (a1 <= p.a_max + 1e-9)
     if not np.any(ok1):  # initial speed off the grid's reach: take the nearest reachable speed
-        ok1 = np.abs(vg[n1] - np.clip(p.v0, 0, vg[n1[-1]])) == np.min(np.abs(vg[n1] - np.clip(p.v0, 0, vg[n1[-1]])))
-    c1 = (p.acc_w0 * (a1 - p.acc_tar0) ** 2 + p.w_jerk * ((a1 - p.a0) / dt) ** 2) * dt
+        err = np.abs(vg[n1] - np.clip(p.v0, 0, vg[n1[-1]]))
+        ok1 = err == np.min(err)
+    z1 = p.zone[1][n1, n1]
+    c1 = np.where(z1, p.acc1_dec[n1], p.acc1_base[n1]) + p.w_jerk * ((a1 - p.a0) / dt) ** 2 * dt
     C[n1[ok1], n1[ok1]] = c1[ok1] + p.node_cost[1][n1[ok1], n1[ok1]]
     Aacc[n1, n1] = a1
-    # Accel cost table (A, V) in next-state indexing: a = a_steps[da], taken at incoming speed vi.
-    acc_tab = p.acc_w[vi_tab] * (a_steps[:, None] - p.acc_tar[vi_tab]) ** 2 * dt
     a_ok = ((a_steps >= p.a_min - 1e-9) & (a_steps <= p.a_max + 1e-9))[:, None]
-    acc_tab = np.where(a_ok, acc_tab, np.inf)
+    acc_base = np.where(a_ok, p.acc_base, np.inf)[:, None, :]
+    acc_dec = np.where(a_ok, p.acc_dec, np.inf)[:, None, :]
     best_da = np.zeros((K + 1, R, V), dtype=np.int8)
     cand_cost = []  # (cost, column, flat state)
     rows_idx = np.arange(R)[:, None]
@@ -145,7 +152,8 @@ def solve_speed_dp(p: SpeedDpProblem) -> SpeedDpResult:
         Cext = np.append(C.ravel(), np.inf)
         Aext = np.append(Aacc.ravel(), 0.0)
         g = Cext[idx]
-        g += acc_tab[:, None, :]
+        z = p.zone[k + 1]
+        g += np.where(z[None], acc_dec, acc_base) if z.any() else acc_base
         if wj > 0:
             g += wj * (a_steps[:, None, None] - Aext[idx]) ** 2
         b = np.argmin(g, axis=0)
@@ -193,19 +201,21 @@ def profile_cost(p: SpeedDpProblem, rows: list[int]) -> float:
         if step < 0 or step >= p.V:
             return float("inf")
         v_out = vg[step]
+        z = bool(p.zone[k][n, step])
         if v_in is None:
             a = (v_out - p.v0) / p.dt
-            w, tar = p.acc_w0, p.acc_tar0
+            acc = p.acc1_dec[n] if z else p.acc1_base[n]
         else:
             a = (v_out - v_in) / p.dt
             vi = int(round(v_in * p.dt / p.ds))
-            w, tar = p.acc_w[vi], p.acc_tar[vi]
-            da = (step - vi)
-            if da not in set(int(x) for x in p.da):
+            da = step - vi
+            hits = np.flatnonzero(np.asarray(p.da) == da)
+            if len(hits) == 0:
                 return float("inf")
+            acc = (p.acc_dec if z else p.acc_base)[int(hits[0]), step]
         if a < p.a_min - 1e-9 or a > p.a_max + 1e-9:
             return float("inf")
-        total += (w * (a - tar) ** 2 + p.w_jerk * ((a - a_prev) / p.dt) ** 2) * p.dt
+        total += acc + p.w_jerk * ((a - a_prev) / p.dt) ** 2 * p.dt
         total += p.node_cost[k][n, step]
         prev_s, v_in, a_prev = n, v_out, a
     if k_len < p.K:
@@ -247,7 +257,10 @@ def build_dp_problem(graph: StGraph, phase: PhaseDecision, v0: float, a0: float,
         da = np.union1d(da, [0])
     sg = np.arange(R) * ds
     vg = np.arange(V) * ds / dt
-    w: SpeedWeights = cfg.dp_weights[phase.phase.value]
+    wdec: SpeedWeights = cfg.dp_weights["decelerate"]
+    base_phase = phase.phase if phase.phase != Phase.DECELERATE else Phase.CRUISE
+    over_speed = phase.phase == Phase.DECELERATE and phase.constraint_id is None
+    w: SpeedWeights = wdec if over_speed else cfg.dp_weights[base_phase.value]
     lim = graph.speed_limit_at(sg)
     grade = graph.grade_at(sg)
     vt = v_target(lim, grade, vehicle, cfg)
@@ -256,23 +269,67 @@ def build_dp_problem(graph: StGraph, phase: PhaseDecision, v0: float, a0: float,
     lim_edge = np.minimum(lim[:, None], lim[pred])
     over = np.maximum(vg[None, :] - lim_edge, 0.0)
     tol = ds / dt + np.maximum(v0 - lim_edge, 0.0)
-    speed = (w.w_ref * (vg[None, :] - vt[:, None]) ** 2 + w.w_over * over ** 2) * dt
-    speed = speed + np.where(over > tol, BIG * (1.0 + over), 0.0)
-    node = np.broadcast_to(speed, (K + 1, R, V)).copy()
-    # Obstacles.
     kk = np.arange(1, K + 1)
     t_idx = np.round(kk * dt / cfg.dt_s).astype(int)
+    # Reference speed per (column, row): v_target capped by EHMPP's regen envelope of every
+    # stop/lead constraint (`planner.phases.reference_cap`; no cap for the baseline).
+    vref = np.minimum(vt[None, :], reference_cap(graph, t_idx, np.broadcast_to(sg, (K, R)), vehicle, cfg))
+    vref = np.concatenate([vref[:1], vref])[:, :, None]  # (K + 1, R, 1)
+    over_c = w.w_over * over ** 2 * dt
+    hard = np.where(over > tol, BIG * (1.0 + over), 0.0)
+    speed = w.w_ref * (vg[None, None, :] - vref) ** 2 * dt + (over_c + hard)[None]
+    speed_d = wdec.w_ref * (vg[None, None, :] - vref) ** 2 * dt + (wdec.w_over * over ** 2 * dt + hard)[None]
+    node = speed.copy()
+    # Obstacles.
     half = int(round(0.5 * dt / cfg.dt_s))
     half_ot = half + int(round(cfg.safety.overtake_time_s / cfg.dt_s))
     grade0 = float(grade[0])
     for reg in graph.regions:
         _add_region_cost(node, reg, sg, vg, t_idx, half, half_ot, grade0, w, vehicle, cfg)
-    a_tar, act = accel_targets(phase, vg, np.full(V, vt[0]), np.full(V, grade0), vehicle, cfg)
-    a_tar0, act0 = accel_targets(phase, np.array([v0]), vt[:1], np.array([grade0]), vehicle, cfg)
+    zone = np.zeros((K + 1, R, V), bool)
+    if over_speed:
+        zone[:] = True  # decelerating toward a lower target speed: everywhere
+    for reg in graph.regions:
+        _add_zone(zone, reg, sg, vg, t_idx, grade0, vehicle, cfg)
+    wd = wdec
+    vfin = phase.v_final if phase.phase == Phase.DECELERATE else 0.0
+    vi_spd = vg[vi_tab_for(da, V)]  # (A, V) predecessor speeds
+    a_step = (da * ds / (dt * dt))[:, None]
+    gr = np.full(vi_spd.shape, grade0)
+    tb, mb = accel_targets(base_phase, vi_spd, np.full(vi_spd.shape, vt[0]), gr, vehicle, cfg)
+    td, md = accel_targets(Phase.DECELERATE, vi_spd, np.full(vi_spd.shape, vt[0]), gr, vehicle, cfg, v_final=vfin)
+    acc_base = w.w_acc * mb * (a_step - tb) ** 2 * dt
+    acc_dec = wd.w_acc * md * (a_step - td) ** 2 * dt
+    # The speed term inside the zone uses the decelerate phase's (small) reference weight.
+    node = np.where(zone, node - speed + speed_d, node) if zone.any() else node
+    a1 = (vg[np.minimum(np.arange(R), V - 1)] - v0) / dt
+    t0b, m0b = accel_targets(base_phase, np.array([v0]), vt[:1], np.array([grade0]), vehicle, cfg)
+    t0d, m0d = accel_targets(Phase.DECELERATE, np.array([v0]), vt[:1], np.array([grade0]), vehicle, cfg, v_final=vfin)
+    acc1_base = w.w_acc * m0b[0] * (a1 - t0b[0]) ** 2 * dt
+    acc1_dec = wd.w_acc * m0d[0] * (a1 - t0d[0]) ** 2 * dt
     top = w.w_ref * (vg - vt[-1]) ** 2 * dt
-    return SpeedDpProblem(dt, ds, K, R, V, da, v0, float(a0), g.a_min_mps2, g.a_max_mps2, node,
-                          a_tar, w.w_acc * act, float(a_tar0[0]), float(w.w_acc * act0[0]),
-                          w.w_jerk, top)
+    return SpeedDpProblem(dt, ds, K, R, V, da, v0, float(a0), g.a_min_mps2, g.a_max_mps2, node, zone,
+                          acc_base, acc_dec, acc1_base, acc1_dec, max(w.w_jerk, wd.w_jerk), top)
+
+
+def vi_tab_for(da: np.ndarray, V: int) -> np.ndarray:
+    """Predecessor speed index (A, V) of each (step, incoming speed), clipped to the grid."""
+    return np.clip(np.arange(V)[None, :] - np.asarray(da)[:, None], 0, V - 1)
+
+
+def _add_zone(zone: np.ndarray, reg: StRegion, sg: np.ndarray, vg: np.ndarray, t_idx: np.ndarray,
+              grade0: float, vehicle: Vehicle, cfg: PlannerConfig) -> None:
+    """Mark the nodes inside this constraint's decelerate zone (gap <= d1(v -> v_f))."""
+    if reg.decision not in ("stop", "follow", "yield"):
+        return
+    lo = reg.lo[t_idx]
+    if not np.any(np.isfinite(lo)):
+        return
+    v_f = max(reg.v_along, 0.0) if reg.decision == "follow" else 0.0
+    d1 = trigger_distance(vg, np.full(len(vg), v_f), grade0, vehicle, cfg)  # (V,)
+    gap = (lo - reg.hard_gap(cfg))[:, None] - sg[None, :]  # (K, R)
+    z = np.isfinite(gap)[:, :, None] & (gap[:, :, None] <= d1[None, None, :]) & (vg > v_f + 0.2)[None, None, :]
+    zone[1:] |= z
 
 
 def _add_region_cost(node: np.ndarray, reg: StRegion, sg: np.ndarray, vg: np.ndarray, t_idx: np.ndarray,

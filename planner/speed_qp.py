@@ -7,9 +7,11 @@ Bounds
       lower: every overtaken region: hi(t) + min gap; always 0 <= s <= path end.
   v   0 .. limit(s_dp(t)) (route and curvature limits along the DP's s(t)); when the ego starts
       above the limit the cap is ramped down from v0 at the vehicle's comfort deceleration
-      (initial state clipped into the feasible set, not an infeasible QP). At the last knot,
-      for every stop-type bound, v <= sqrt(2 b (bound - s_dp(T))) (b = terminal_brake): the end
-      of the horizon can still stop (avoids "terminal speed" late-braking traps).
+      (initial state clipped into the feasible set, not an infeasible QP). Terminal check after
+      the solve (`terminal_speed_cap`, used by `planner.fallback`): if the end state cannot stop
+      before a stop-type bound at b = terminal_brake, v at the last knot is capped at
+      sqrt(2 b (bound - s_end)) from the solved s_end and the QP solved once more (avoids the
+      "terminal speed" late-braking trap without tying the QP to the coarse DP's s(T)).
   a   upper min(max_accel, (P_max eta / v_dp - F_resist(v_dp)) / m) (traction power, linearised
       along the DP speed profile), lower -max_decel (braking limit).
   j   [jerk_min, jerk_max] (Apollo -4 / +2 m/s^3).
@@ -27,7 +29,8 @@ import numpy as np
 
 from planner.config import PlannerConfig
 from planner.energy import resist_force
-from planner.phases import PhaseDecision, accel_targets, v_target
+from planner.phases import PhaseDecision, accel_targets, knot_decel_zone, reference_cap, v_target
+from planner.types import Phase
 from planner.piecewise_jerk import PiecewiseJerkProblem
 from planner.speed_dp import SpeedDpResult
 from planner.st_graph import StGraph
@@ -44,6 +47,7 @@ class SpeedQpSetup:
     v_dp: np.ndarray
     v_limit: np.ndarray
     notes: list[str] = field(default_factory=list)
+    stop_bounds: list[float] = field(default_factory=list)  # stop-type s bounds at the horizon end
 
 
 def dp_profile_at(dp: SpeedDpResult, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -91,10 +95,6 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
         lim = np.maximum(lim, v0c - vehicle.comfort_decel_mps2 * t)
         notes.append(f"v0 {v0c:.2f} above limit {lim[0]:.2f}: limit ramped down")
     v_hi = lim.copy()
-    b = sf.terminal_brake_mps2
-    for sb in stop_bounds:
-        room = max(sb - s_dp[-1], 0.0)
-        v_hi[-1] = min(v_hi[-1], np.sqrt(2 * b * room))
     v_hi[0] = max(v_hi[0], v0c)
     vv = np.maximum(v_dp, 1.0)
     grade = graph.grade_at(s_dp)
@@ -117,12 +117,41 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
     if s_hi[0] < 0.0 or s_lo[0] > 0.0:
         notes.append(f"s bounds at t=0 [{s_lo[0]:.2f}, {s_hi[0]:.2f}] exclude the ego: opened at t=0")
         s_lo[0], s_hi[0] = 0.0, max(s_hi[0], 0.0)
-    w = cfg.qp_weights[phase.phase.value]
-    v_tar = v_target(graph.speed_limit_at(s_dp), grade, vehicle, cfg)
-    a_tar, act = accel_targets(phase, v_dp, v_tar, grade, vehicle, cfg)
+    # Phase per knot: the cycle's phase, switching to decelerate where the DP profile enters a
+    # constraint's d1 zone (and staying there), so one horizon can cruise and then brake from d1.
+    wd = cfg.qp_weights["decelerate"]
+    over_speed = phase.phase == Phase.DECELERATE and phase.constraint_id is None
+    base_phase = Phase.CRUISE if phase.phase == Phase.DECELERATE else phase.phase
+    wb = wd if over_speed else cfg.qp_weights[base_phase.value]
+    zone, vfin = knot_decel_zone(graph, np.arange(n), s_dp, v_dp, vehicle, cfg)
+    if over_speed:
+        zone[:] = True
+        vfin = np.minimum(vfin, phase.v_final)
+    zone = np.maximum.accumulate(zone)
+    vfin = np.minimum.accumulate(vfin)
+    vfin = np.where(np.isfinite(vfin), vfin, 0.0)
+    v_tar = np.minimum(v_target(graph.speed_limit_at(s_dp), grade, vehicle, cfg),
+                       reference_cap(graph, np.arange(n), s_dp, vehicle, cfg))
+    tb, mb = accel_targets(base_phase, v_dp, v_tar, grade, vehicle, cfg)
+    td, md = accel_targets(Phase.DECELERATE, v_dp, v_tar, grade, vehicle, cfg, v_final=vfin)
+    a_tar = np.where(zone, td, tb)
+    w_acc = np.where(zone, wd.w_acc * md, wb.w_acc * mb)
+    w_ref = np.where(zone, wd.w_ref, wb.w_ref)
+    w_jerk = max(wb.w_jerk, wd.w_jerk) if zone.any() else wb.w_jerk
     prob = PiecewiseJerkProblem(
         n=n, step=cfg.dt_s, x_init=(0.0, v0c, a0c),
         x_bounds=(s_lo, s_hi), dx_bounds=(np.zeros(n), v_hi), ddx_bounds=(a_lo, a_hi),
-        dddx_bounds=(jlo, jhi), w_dddx=w.w_jerk,
-        dx_ref=v_tar, w_dx_ref=w.w_ref, ddx_ref=a_tar, w_ddx_ref=w.w_acc * act)
-    return SpeedQpSetup(prob, t, s_dp, v_dp, np.minimum(lim, v_hi), notes)
+        dddx_bounds=(jlo, jhi), w_dddx=w_jerk,
+        dx_ref=v_tar, w_dx_ref=w_ref, ddx_ref=a_tar, w_ddx_ref=w_acc,
+        x_ref=np.minimum(s_hi, np.cumsum(np.concatenate([[0.0], v_tar[:-1]])) * cfg.dt_s),
+        w_x_ref=np.where(zone, wd.w_progress, wb.w_progress))
+    return SpeedQpSetup(prob, t, s_dp, v_dp, np.minimum(lim, v_hi), notes, stop_bounds)
+
+
+def terminal_speed_cap(setup: SpeedQpSetup, s_end: float, b: float) -> float | None:
+    """If the solved end state (s_end, v_end) cannot stop before a stop-type bound at ``b``,
+    the speed cap for the last knot that can (from the solved s_end); None when it can."""
+    if not setup.stop_bounds:
+        return None
+    room = min(setup.stop_bounds) - s_end
+    return float(np.sqrt(2.0 * b * max(room, 0.0)))
