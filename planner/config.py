@@ -101,6 +101,7 @@ class SafetyConfig:
     time_gap_s: float = 1.0
     stop_buffer_m: float = 1.0
     lateral_margin_m: float = 0.4
+    static_lateral_margin_m: float = 0.1  # statics: the path stage already keeps its clearance
     overtake_margin_m: float = 5.0  # pass ahead of a crossing obstacle only with this margin
     overtake_time_s: float = 1.0  # ... and be ahead of it this long before it arrives
     yellow_comfort_decel_mps2: float = 2.0  # yellow: stop only if this decel suffices

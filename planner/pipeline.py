@@ -223,9 +223,70 @@ def _plan_path(ref: ReferenceLine, req: PlanningRequest, s_ego: float, l_ego: fl
         ms["path_dp"] = ms["path_qp"] = 0.0
         diag.solver["path"] = {"status": "skipped: nothing static near the path ahead (l = 0)"}
         return _reference_path(ref, s_ego, length)
-    ms["path_dp"] = ms["path_qp"] = 0.0
-    diag.solver["path"] = {"status": "path stack unavailable: reference line (l = 0)"}
-    return _reference_path(ref, s_ego, length)
+    if cfg.path is None:
+        ms["path_dp"] = ms["path_qp"] = 0.0
+        diag.solver["path"] = {"status": "path stack unavailable: reference line (l = 0)"}
+        return _reference_path(ref, s_ego, length)
+    from planner.path_dp import plan_path_dp
+    from planner.path_qp import plan_path_qp
+    from planner.sl_obstacles import sl_boxes
+    ego = req.ego
+    pc = cfg.path
+    tic = time.perf_counter()
+    boxes = sl_boxes(ref, near, s_hint=s_ego)
+    start = ref.frenet_state(ego.x, ego.y, ego.yaw, ego.kappa, s_hint=s_ego)
+    v0 = max(float(ego.v), 0.0)
+    d1, d2 = targets.stop_distances(v0, vehicle, float(req.route.grade_at(s_ego)), 0.0)
+    ms["obstacles"] += (time.perf_counter() - tic) * 1e3
+    tic = time.perf_counter()
+    hw, ln = 0.5 * vehicle.width_m, vehicle.length_m
+    dp = plan_path_dp(start, v0, req.route, boxes, d1=float(d1), d2=float(d2), half_width=hw, length=ln,
+                      config=pc, max_curvature=vehicle.max_curvature, wheelbase=vehicle.wheelbase_m)
+    ms["path_dp"] = (time.perf_counter() - tic) * 1e3
+    diag.lattice_s, diag.lattice_l = dp.lattice_s, dp.lattice_l
+    diag.dp_path_s, diag.dp_path_l = dp.s, dp.l
+    tic = time.perf_counter()
+    qp = None
+    for relax in (0.0, 1.0):
+        qp = plan_path_qp(dp, start, v0, req.route, ref, boxes, half_width=hw, length=ln,
+                          max_curvature=vehicle.max_curvature, wheelbase=vehicle.wheelbase_m, config=pc,
+                          relax=relax, solver=cfg.qp_solver)
+        if qp.ok:
+            break
+    ms["path_qp"] = (time.perf_counter() - tic) * 1e3
+    diag.solver["path_dp"] = {"status": "ok" if dp.ok else f"violations: {dp.reason}", "iterations": dp.n_edges,
+                              "objective": dp.cost}
+    diag.solver["path_qp"] = {"status": qp.status, "iterations": qp.iterations, "objective": qp.objective,
+                              "relax": qp.relax, "conflicts": qp.conflicts[:5]}
+    diag.corridor_s, diag.corridor_lo, diag.corridor_hi = qp.s, qp.corridor_lo, qp.corridor_hi
+    if qp.ok:
+        s, l, dl, ddl = qp.s, qp.l, qp.dl, qp.ddl
+        diag.qp_path_s, diag.qp_path_l = qp.s, qp.l
+        diag.solver["path"] = {"status": "path DP + QP" + ("" if dp.ok else " (DP path not collision-free)")}
+    elif np.all(np.isfinite(dp.l)):
+        s, l, dl, ddl = dp.s, dp.l, dp.dl, dp.ddl
+        diag.solver["path"] = {"status": f"path QP failed ({qp.status}): DP path used"}
+    else:
+        return None
+    x, y, yaw, kappa = ref.frenet_to_cartesian_path(s, l, dl, ddl)
+    # Beyond the path horizon: keep the last lateral offset along the reference line.
+    if s[-1] < s_ego + length:
+        se = np.arange(s[-1] + 1.0, s_ego + length + 1.0, 1.0)
+        le = np.full(se.shape, l[-1])
+        xe, ye, yawe, ke = ref.frenet_to_cartesian_path(se, le, np.zeros_like(se), np.zeros_like(se))
+        s, l = np.concatenate([s, se]), np.concatenate([l, le])
+        x, y = np.concatenate([x, xe]), np.concatenate([y, ye])
+        yaw, kappa = np.concatenate([yaw, yawe]), np.concatenate([kappa, ke])
+    # Behind the ego (the path starts at it): a short stretch of the reference line for projection.
+    sb = np.arange(s[0] - 5.0, s[0] - 0.5, 1.0)
+    if len(sb):
+        xb, yb, yawb, kb, _ = ref.evaluate(sb)
+        xb = xb - l[0] * np.sin(yawb)
+        yb = yb + l[0] * np.cos(yawb)
+        s, l = np.concatenate([sb, s]), np.concatenate([np.full(sb.shape, l[0]), l])
+        x, y = np.concatenate([xb, x]), np.concatenate([yb, y])
+        yaw, kappa = np.concatenate([yawb, yaw]), np.concatenate([kb, kappa])
+    return _WorldPath(s, l, x, y, yaw, kappa)
 
 
 def make_planner(name: str, vehicle: Vehicle, config: PlannerConfig | None = None) -> Planner:

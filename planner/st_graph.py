@@ -197,7 +197,7 @@ def _obstacle_region(o: Obstacle, geom: PathGeom, t: np.ndarray, vehicle: Vehicl
     c, s = np.abs(np.cos(rel)), np.abs(np.sin(rel))
     lon_half = 0.5 * o.length * c + 0.5 * o.width * s
     lat_half = 0.5 * o.length * s + 0.5 * o.width * c
-    half_w = 0.5 * vehicle.width_m + cfg.safety.lateral_margin_m
+    half_w = 0.5 * vehicle.width_m + (cfg.safety.lateral_margin_m if moving else cfg.safety.static_lateral_margin_m)
     overlap = (l_c - lat_half <= half_w) & (l_c + lat_half >= -half_w)
     overlap &= (d_c >= geom.d[0] - lon_half) & (d_c <= geom.d[-1] + lon_half)
     if not np.any(overlap):
