@@ -244,9 +244,12 @@ def _scan(path: Path, sink: _Sink, options: ReadOptions, *, validating: bool = F
     if raw.salvage_note:
         metadata["recovered"] = raw.salvage_note
 
-    if hook is None and not validating:
-        for role in ("route", "ego"):  # fail before decoding anything
-            if role not in selection:
+    # A format-v1 log (or any log when no post-processing hook exists) must carry its route and
+    # ego itself: fail before decoding anything. Only third-party logs get them inferred.
+    is_v1 = metadata.get("format") == lf.FORMAT_NAME
+    if (hook is None or is_v1) and not validating:
+        for role in ("route", "ego"):
+            if role not in selection or not raw.messages.get(selection[role]):
                 raise UserError(path, _missing_message(role, schemas))
 
     parts, spans = _decode(path, raw, selection, sink, options, start_ns, validating)
