@@ -67,6 +67,12 @@ class PathConfig:
     max_road_wheel_rate: float = 0.45  # rad/s: 400 deg/s steering wheel / ratio 16
     jerk_speed_floor_mps: float = 2.0  # v used in the jerk bound never below this
     min_ddl_room: float = 0.02  # 1/m: l'' room kept even where |kappa_ref| ~ max_curvature
+    dp_kinematic_slack: float = 2.0  # DP flags a lattice edge only beyond this x the QP's l''/l''' bounds
+
+    def dddl_bound(self, v: float, wheelbase: float, relax: float = 0.0) -> float:
+        """Bound on |l'''| (1/m^2) at speed v: road-wheel rate / wheelbase / v (v floored),
+        relaxed by (1 + 2 relax): d(kappa)/dt = rate / wheelbase, d(kappa)/ds = that / v ~ l'''."""
+        return self.max_road_wheel_rate / wheelbase / max(v, self.jerk_speed_floor_mps) * (1.0 + 2.0 * relax)
 
     def with_(self, **changes: float) -> "PathConfig":
         """A copy with some fields changed."""

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -51,9 +52,11 @@ class PathDPResult:
     ddl: np.ndarray
     cost: float  # eq. 16 total of the chosen path
     violations: int  # samples of the chosen path in collision or off the road
+    kinematic_violations: int  # samples of the chosen path beyond the QP's l''/l''' bounds (if checked)
     n_edges: int
     n_collision_edges: int  # edges (incl. tails) with at least one sample in collision
     n_offroad_edges: int  # edges with at least one sample off the road
+    n_kinematic_edges: int  # edges with a sample beyond the l''/l''' bounds (0 if not checked)
     blocking_ids: list[str] = field(default_factory=list)  # static obstacles the path hits
     level_step_m: float = 0.0
     length_m: float = 0.0
@@ -162,6 +165,22 @@ def obstacle_cost(s: np.ndarray, l: np.ndarray, boxes: SLBoxes, *, d1: float, d2
     return cost, collide
 
 
+def _basis(u: np.ndarray, deriv: int) -> np.ndarray:
+    """(6, len(u)) matrix B with c @ B = d^deriv l / du^deriv at u (see eval_quintic)."""
+    return _basis_cached(tuple(np.round(np.asarray(u, dtype=float), 12)), deriv)
+
+
+@lru_cache(maxsize=256)
+def _basis_cached(u: tuple[float, ...], deriv: int) -> np.ndarray:
+    uu = np.asarray(u)
+    k = np.arange(6)
+    fac = np.ones(6)
+    for j in range(deriv):
+        fac = fac * np.maximum(k - j, 0)
+    pw = np.maximum(k - deriv, 0)
+    return np.where(k[:, None] >= deriv, fac[:, None] * uu[None, :] ** pw[:, None], 0.0)
+
+
 def _trapz_weights(n: int, step: float) -> np.ndarray:
     w = np.full(n, step)
     w[0] = w[-1] = 0.5 * step
@@ -169,13 +188,18 @@ def _trapz_weights(n: int, step: float) -> np.ndarray:
 
 
 def plan_path_dp(start: tuple[float, float, float, float], v: float, route: Route, boxes: SLBoxes, *,
-                 d1: float, d2: float, half_width: float, length: float, config: PathConfig) -> PathDPResult:
+                 d1: float, d2: float, half_width: float, length: float, config: PathConfig,
+                 max_curvature: float | None = None, wheelbase: float | None = None) -> PathDPResult:
     """Run the path DP from the ego's Frenet state ``start`` = (s0, l0, l0', l0'') at speed ``v``.
 
     ``boxes`` are SL boxes of the obstacles now (:func:`planner.sl_obstacles.sl_boxes`, t=None);
     only static/slow ones are used. ``d1``, ``d2``: stop distances at the ego speed (m).
-    ``half_width``/``length``: ego footprint. Deterministic; never raises for a blocked road
-    (``ok`` False and ``reason`` instead).
+    ``half_width``/``length``: ego footprint. With ``max_curvature`` and ``wheelbase`` the DP also
+    counts edge samples the path QP could hardly follow (|l''| or |l'''| above
+    ``dp_kinematic_slack`` times the QP's bounds, :meth:`PathConfig.dddl_bound`) and prefers,
+    among collision-free paths, those with fewest (lexicographic: collisions/off-road, then
+    kinematic violations, then cost). Deterministic;
+    never raises for a blocked road (``ok`` False and ``reason`` instead).
     """
     t0 = time.perf_counter()
     s0, l0, dl0, ddl0 = (float(x) for x in start)
@@ -188,50 +212,71 @@ def plan_path_dp(start: tuple[float, float, float, float], v: float, route: Rout
     M = lat.size
     stations = s0 + step * np.arange(1, K + 1)
     road_lo, road_hi = route.right_bound_m, route.left_bound_m
+    kw = dict(d1=float(d1), d2=float(d2), half_width=half_width, length=length, config=config)
+    # Obstacles within this reach of a stretch of path can affect its cost.
+    reach = 0.5 * length + config.lon_buffer_m + (max(float(d1), 0.0) if config.w_obs_lon > 0 else 0.0)
+
+    def obstacles_near(s_lo: float, s_hi: float) -> SLBoxes:
+        if not len(statics):
+            return statics
+        return statics.select((statics.s_max >= s_lo - reach) & (statics.s_min <= s_hi + reach))
 
     n_u = max(int(np.ceil(step / config.dp_sample_ds)) + 1, 2)
     u = np.linspace(0.0, step, n_u)
     w_u = _trapz_weights(n_u, step / (n_u - 1))
     ug = 0.5 * step * (_GL_X + 1.0)
     wg = 0.5 * step * _GL_W
-    kw = dict(d1=float(d1), d2=float(d2), half_width=half_width, length=length, config=config)
+    bu = [_basis(u, d) for d in (0, 2, 3)]
+    bg = [_basis(ug, d) for d in range(4)]
+    kin_check = max_curvature is not None and wheelbase is not None
+    # The QP smooths the lattice path, so only edges well beyond its bounds are flagged.
+    jerk_max = config.dddl_bound(v, wheelbase) * config.dp_kinematic_slack if kin_check else np.inf
+    kmax = float(max_curvature) * config.dp_kinematic_slack if kin_check else np.inf
 
-    def edge_costs(c: np.ndarray, s_from: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Cost, violation count, any-collision, any-offroad for coefficient array c (..., 6)."""
-        l_s = eval_quintic(c, u)
-        obs, coll = obstacle_cost(s_from + u, l_s, statics, **kw)
-        offroad = (l_s - half_width < road_lo) | (l_s + half_width > road_hi)
+    def static_terms(c: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Position-independent parts of edges c (..., 6): l at samples, smoothness + reference
+        cost, off-road sample count and any-flag, kinematic violation count."""
+        l_s = c @ bu[0]
+        c_sm = ((config.w_dl * (c @ bg[1]) ** 2 + config.w_ddl * (c @ bg[2]) ** 2
+                 + config.w_dddl * (c @ bg[3]) ** 2) * wg).sum(-1)
+        c_re = ((c @ bg[0]) ** 2 * wg).sum(-1)
+        off = (l_s - half_width < road_lo) | (l_s + half_width > road_hi)
+        kin = np.zeros(l_s.shape[:-1], dtype=np.int64)
+        if kin_check:
+            kin = ((np.abs(c @ bu[1]) > kmax + 1e-9) | (np.abs(c @ bu[2]) > jerk_max * (1 + 1e-9))).sum(-1)
+        return l_s, config.w_sm * c_sm + config.w_re * c_re, off, off.any(-1), kin
+
+    def moving_terms(l_s: np.ndarray, off: np.ndarray, s_from: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Obstacle cost, violation count (collision | off-road samples), any-collision flag."""
+        near = obstacles_near(s_from, s_from + step)
+        obs, coll = obstacle_cost(s_from + u, l_s, near, **kw)
         coll_any = coll.any(-1) if coll.shape[-1] else np.zeros(l_s.shape, bool)
-        lg = eval_quintic(c, ug)
-        d1g, d2g, d3g = (eval_quintic(c, ug, k) for k in (1, 2, 3))
-        c_sm = ((config.w_dl * d1g ** 2 + config.w_ddl * d2g ** 2 + config.w_dddl * d3g ** 2) * wg).sum(-1)
-        c_re = (lg ** 2 * wg).sum(-1)
-        c_obs = (obs * w_u).sum(-1)
-        cost = config.w_obs * c_obs + config.w_sm * c_sm + config.w_re * c_re
-        viol = (coll_any | offroad).sum(-1)
-        return cost, viol, coll_any.any(-1), offroad.any(-1)
+        return config.w_obs * (obs * w_u).sum(-1), (coll_any | off).sum(-1), coll_any.any(-1)
 
-    n_edges = n_coll = n_off = 0
-    # Level 1 from the start node.
+    # Lexicographic key of the integer tiers: violations first, kinematic violations second.
+    tier = 1_000_000
     c_first = quintic_coeffs(l0, dl0, ddl0, lat, step)  # (M, 6)
-    cost, viol, ca, oa = edge_costs(c_first, s0)
-    n_edges += M
-    n_coll += int(ca.sum())
-    n_off += int(oa.sum())
-    acc_c, acc_v = cost, viol.astype(np.int64)
+    l_f, cost_f, off_f, offany_f, kin_f = static_terms(c_first)
+    obs_f, viol_f, coll_f = moving_terms(l_f, off_f, s0)
+    acc_c = cost_f + obs_f
+    acc_v = viol_f.astype(np.int64) * tier + kin_f
+    n_edges, n_coll, n_off, n_kin = M, int(coll_f.sum()), int(offany_f.sum()), int((kin_f > 0).sum())
     back = np.zeros((K, M), dtype=np.int64)
-    c_between = quintic_coeffs(lat[:, None], 0.0, 0.0, lat[None, :], step)  # (M, M, 6), reused per level
+    c_between = quintic_coeffs(lat[:, None], 0.0, 0.0, lat[None, :], step)  # (M, M, 6), same every level
+    l_b, cost_b, off_b, offany_b, kin_b = static_terms(c_between)
+    cols = np.arange(M)
     for k in range(1, K):
-        cost, viol, ca, oa = edge_costs(c_between, stations[k - 1])  # (M, M)
+        obs_b, viol_b, coll_b = moving_terms(l_b, off_b, stations[k - 1])  # (M, M)
         n_edges += M * M
-        n_coll += int(ca.sum())
-        n_off += int(oa.sum())
-        tot_c = acc_c[:, None] + cost
-        tot_v = acc_v[:, None] + viol
+        n_coll += int(coll_b.sum())
+        n_off += int(offany_b.sum())
+        n_kin += int((kin_b > 0).sum())
+        tot_c = acc_c[:, None] + cost_b + obs_b
+        tot_v = acc_v[:, None] + viol_b.astype(np.int64) * tier + kin_b
         best_v = tot_v.min(axis=0)
         masked = np.where(tot_v == best_v[None, :], tot_c, np.inf)
         back[k] = np.argmin(masked, axis=0)
-        acc_c = masked[back[k], np.arange(M)]
+        acc_c = masked[back[k], cols]
         acc_v = best_v
     # Tail at constant l from the last station to the end of the horizon.
     tail_len = s0 + path_len - stations[-1]
@@ -239,12 +284,12 @@ def plan_path_dp(start: tuple[float, float, float, float], v: float, route: Rout
         n_t = max(int(np.ceil(tail_len / config.dp_sample_ds)) + 1, 2)
         st = np.linspace(stations[-1], s0 + path_len, n_t)
         lt = np.broadcast_to(lat[:, None], (M, n_t))
-        obs, coll = obstacle_cost(st, lt, statics, **kw)
+        obs, coll = obstacle_cost(st, lt, obstacles_near(stations[-1], s0 + path_len), **kw)
         coll_any = coll.any(-1) if coll.shape[-1] else np.zeros(lt.shape, bool)
         offroad = (lt - half_width < road_lo) | (lt + half_width > road_hi)
         w_t = _trapz_weights(n_t, tail_len / (n_t - 1))
         acc_c = acc_c + config.w_obs * (obs * w_t).sum(-1) + config.w_re * lat ** 2 * tail_len
-        acc_v = acc_v + (coll_any | offroad).sum(-1)
+        acc_v = acc_v + (coll_any | offroad).sum(-1).astype(np.int64) * tier
         n_edges += M
         n_coll += int(coll_any.any(-1).sum())
         n_off += int(offroad.any(-1).sum())
@@ -255,6 +300,7 @@ def plan_path_dp(start: tuple[float, float, float, float], v: float, route: Rout
     nodes[-1] = j
     for k in range(K - 1, 0, -1):
         nodes[k - 1] = back[k, nodes[k]]
+    viol_best, kin_best = divmod(int(best_v), tier)
 
     # Dense path at the QP knots.
     knots = path_knots(s0, path_len, config)
@@ -277,13 +323,14 @@ def plan_path_dp(start: tuple[float, float, float, float], v: float, route: Rout
     # Obstacles the chosen path runs into (for the QP corridor and the speed planner).
     _, coll = obstacle_cost(knots, l_d, statics, **kw)
     blocking = [statics.ids[i] for i in np.flatnonzero(coll.any(axis=0))] if coll.shape[-1] else []
-    ok = best_v == 0
+    ok = viol_best == 0
     reason = None
     if not ok:
-        reason = (f"no collision-free path: {int(best_v)} samples in collision/off-road"
+        reason = (f"no collision-free path: {viol_best} samples in collision/off-road"
                   + (f"; blocked by {', '.join(blocking)}" if blocking else ""))
     return PathDPResult(
         ok=bool(ok), lattice_s=stations, lattice_l=np.broadcast_to(lat, (K, M)).copy(), node_index=nodes,
-        s=knots, l=l_d, dl=dl_d, ddl=ddl_d, cost=float(acc_c[j]), violations=int(best_v), n_edges=n_edges,
-        n_collision_edges=n_coll, n_offroad_edges=n_off, blocking_ids=blocking, level_step_m=step,
-        length_m=path_len, dp_ms=(time.perf_counter() - t0) * 1e3, reason=reason)
+        s=knots, l=l_d, dl=dl_d, ddl=ddl_d, cost=float(acc_c[j]), violations=viol_best,
+        kinematic_violations=kin_best, n_edges=n_edges, n_collision_edges=n_coll, n_offroad_edges=n_off,
+        n_kinematic_edges=n_kin, blocking_ids=blocking, level_step_m=step, length_m=path_len,
+        dp_ms=(time.perf_counter() - t0) * 1e3, reason=reason)

@@ -108,7 +108,7 @@ def plan_path_qp(dp: PathDPResult, start: tuple[float, float, float, float], v: 
     s0, l0, dl0, ddl0 = (float(x) for x in start)
     lo, hi, decisions = path_corridor(s, dp.l, boxes, route, half_width=half_width, length=length,
                                       config=config, blocking_ids=dp.blocking_ids, relax=relax)
-    jerk = config.max_road_wheel_rate / wheelbase / max(v, config.jerk_speed_floor_mps) * (1.0 + 2.0 * relax)
+    jerk = config.dddl_bound(v, wheelbase, relax)
     # Start recovery: a bound the ego already violates begins at the ego (plus the drift its
     # initial slope would cause) and moves to nominal along a quintic smoothstep (zero slope and
     # curvature at the start), over a distance long enough for the jerk bound: the smoothstep

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.linalg import solveh_banded
+from scipy.spatial import cKDTree
 
 from planner.frenet import cartesian_to_frenet_state, frenet_to_cartesian_state
 from planner.route import Route
@@ -187,6 +188,7 @@ class ReferenceLine:
         self.heading = geometry.heading[sl]
         self.kappa = geometry.kappa[sl]
         self.dkappa = geometry.dkappa[sl]
+        self._kdtree: cKDTree | None = None  # built on the first unhinted projection
 
     # ----- construction -------------------------------------------------------------------
     @classmethod
@@ -214,6 +216,11 @@ class ReferenceLine:
         win = self.window(float(s[0]), p.behind_m if behind_m is None else behind_m,
                           p.ahead_m if ahead_m is None else ahead_m)
         return win, float(s[0]), float(l[0])
+
+    def _tree(self) -> cKDTree:
+        if self._kdtree is None:
+            self._kdtree = cKDTree(np.column_stack([self.x, self.y]))
+        return self._kdtree
 
     # ----- properties ---------------------------------------------------------------------
     @property
@@ -273,7 +280,8 @@ class ReferenceLine:
         behind the start get negative s relative to it), refined by Newton steps on the spline so
         that ``to_cartesian(*to_frenet(x, y))`` reproduces the point. ``s_hint`` (scalar or one
         per point) restricts the candidates to segments within ``hint_radius_m`` of it (if any):
-        use it on routes that come back near themselves.
+        use it on routes that come back near themselves. Without a (restricting) hint the search
+        uses a k-d tree of the window's samples (fast for thousands of points).
         """
         x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
         shape = x.shape
@@ -281,16 +289,20 @@ class ReferenceLine:
         hint = None
         if s_hint is not None:
             hint = np.broadcast_to(np.asarray(s_hint, dtype=float).ravel(), px.shape)
-        # Coarse pass over chords every _COARSE samples, then the fine segments of the best chord
-        # and its neighbours: O(M (K/_COARSE + 3 _COARSE)) instead of O(M K).
+        if hint is not None and np.all(hint - hint_radius_m <= self.s_start) and np.all(hint + hint_radius_m >= self.s_end):
+            hint = None  # the hint admits the whole window: no restriction
         nseg = len(self.s) - 1
-        cidx = np.arange(0, nseg, _COARSE)
-        cidx = np.append(cidx, nseg)
-        kc, _, _ = _nearest_segment(px, py, self.x[cidx], self.y[cidx], self.s[cidx], hint, hint_radius_m)
-        first = np.maximum(cidx[np.maximum(kc - 1, 0)], 0)
-        span = 3 * _COARSE
-        seg = first[:, None] + np.arange(span)[None, :]  # candidate fine segment indices (M, span)
-        seg = np.minimum(seg, nseg - 1)
+        if hint is None:
+            # Nearest vertex (k-d tree of the window, built once per window), then its two segments.
+            _, kv = self._tree().query(np.column_stack([px, py]))
+            seg = np.column_stack([np.maximum(kv - 1, 0), np.minimum(kv, nseg - 1)])
+        else:
+            # Coarse pass over chords every _COARSE samples (hint-restricted), then the fine
+            # segments of the best chord and its neighbours.
+            cidx = np.append(np.arange(0, nseg, _COARSE), nseg)
+            kc, _, _ = _nearest_segment(px, py, self.x[cidx], self.y[cidx], self.s[cidx], hint, hint_radius_m)
+            first = np.maximum(cidx[np.maximum(kc - 1, 0)], 0)
+            seg = np.minimum(first[:, None] + np.arange(3 * _COARSE)[None, :], nseg - 1)  # (M, span)
         ax, ay = self.x[seg], self.y[seg]
         ex, ey = self.x[seg + 1] - ax, self.y[seg + 1] - ay
         len2 = ex * ex + ey * ey
@@ -307,7 +319,7 @@ class ReferenceLine:
         tk = t[rows, j]
         s = self.s[k] + tk * (self.s[k + 1] - self.s[k])
         ds_max = float(self.s[1] - self.s[0])
-        for _ in range(4):  # Newton on f(s) = (p - c(s)) . c'(s) = 0
+        for _ in range(2):  # Newton on f(s) = (p - c(s)) . c'(s) = 0 (the chord guess is within ~1 mm)
             c, d1, dd, _ = self._eval(s)
             rxs, rys = px - c[:, 0], py - c[:, 1]
             f = rxs * d1[:, 0] + rys * d1[:, 1]

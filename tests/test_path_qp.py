@@ -24,7 +24,8 @@ def _stack(route: Route, obstacles: list[Obstacle], cfg: PathConfig, *, s_ego: f
     win, s0, l0 = ref.around(float(x), float(y))
     boxes = sl_boxes(win, obstacles)
     start = (s0, l0, 0.0, 0.0)
-    dp = plan_path_dp(start, v, route, boxes, d1=22.0, d2=6.0, half_width=HW, length=LEN, config=cfg)
+    dp = plan_path_dp(start, v, route, boxes, d1=22.0, d2=6.0, half_width=HW, length=LEN, config=cfg,
+                      max_curvature=KMAX, wheelbase=WB)
     qp = plan_path_qp(dp, start, v, route, win, boxes, half_width=HW, length=LEN, max_curvature=KMAX,
                       wheelbase=WB, config=cfg, relax=relax)
     return win, boxes, dp, qp
@@ -161,3 +162,29 @@ def test_ego_starting_outside_its_corridor_recovers():
     inside = qp.s - qp.s[0] >= 25.0  # the ramp length the jerk bound needs at 8 m/s: ~19 m
     assert np.all(qp.l[inside] >= nominal_lo - 1e-6)
     assert qp.corridor_lo[0] == pytest.approx(nominal_lo - 0.3)
+
+
+def test_obstacle_too_close_to_swerve_needs_relax():
+    """A parked car 12 m ahead, 0.95 m into the lane, at 12 m/s: the DP finds a collision-free lattice path, flags it as
+    beyond the jerk bound; the nominal QP is infeasible (ok False, no exception) and the relaxed
+    retry solves it, still clear of the car."""
+    route = Route(np.array([[0.0, 0.0], [400.0, 0.0]]), lanes_left=1)
+    car = Obstacle("close", "static", 32.0, -0.8, 0.0, 0.0, 4.5, 1.8)
+    cfg = ehmpp_path_config()
+    win, boxes, dp, qp = _stack(route, [car], cfg, v=12.0)
+    assert dp.ok and dp.kinematic_violations > 0 and dp.n_kinematic_edges > 0
+    assert not qp.ok and qp.status != "solved" and np.all(np.isnan(qp.l))
+    win, boxes, dp, qp = _stack(route, [car], cfg, v=12.0, relax=1.0)
+    assert qp.ok
+    _residuals_ok(qp)
+    assert _min_clearance(win, qp, car) > 0.0
+
+
+def test_kinematic_tier_prefers_a_followable_path():
+    """With the kinematic check, a car 30 m ahead at 12 m/s is passed by a path the nominal QP
+    can follow (no kinematic violations) and the QP solves without relaxing."""
+    route = Route(np.array([[0.0, 0.0], [400.0, 0.0]]), lanes_left=1)
+    car = Obstacle("ahead", "static", 50.0, 0.0, 0.0, 0.0, 4.5, 1.8)
+    win, boxes, dp, qp = _stack(route, [car], ehmpp_path_config(), v=12.0)
+    assert dp.ok and dp.kinematic_violations == 0
+    assert qp.ok and qp.decisions == {"ahead": "pass_left"}
