@@ -79,6 +79,14 @@ def ego_at(drive, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             np.interp(t, te, yaw))
 
 
+def signal_states(sig: pl.DataFrame, sid: str, t: np.ndarray) -> np.ndarray:
+    """State of signal ``sid`` at times ``t`` (latest snapshot at or before; green before any)."""
+    g = sig.filter(pl.col("id") == sid).sort("t")
+    i = np.searchsorted(g["t"].to_numpy(), t, side="right") - 1
+    states = np.array(g["state"].to_list() + ["green"], dtype=object)
+    return states[np.where(i >= 0, i, len(g))]
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_sample_log_is_valid(name):
     assert validate_log(SAMPLES / f"{name}.mcap") == []
@@ -114,7 +122,7 @@ def test_nobody_runs_a_red_signal(drives, name):
         pytest.skip("no signals in this log")
     for sid in sig["id"].unique().to_list():
         s_m = float(sig.filter(pl.col("id") == sid)["s_m"][0])
-        state = np.array([next((s.state for s in d.signals_at(tk) if s.id == sid), "green") for tk in t])
+        state = signal_states(sig, sid, t)
         crossing = (front[:-1] <= s_m) & (front[1:] > s_m)
         bad = crossing & (state[1:] == "red")
         assert not bad.any(), f"{name}: ego crosses red {sid} at t={t[1:][bad][0]}"
@@ -134,8 +142,7 @@ def test_nobody_runs_a_red_signal(drives, name):
                 s_m = float(sig.filter(pl.col("id") == sid)["s_m"][0])
                 cross = np.flatnonzero((fs[:-1] <= s_m) & (fs[1:] > s_m))
                 for k in cross:
-                    states = {s.id: s.state for s in d.signals_at(float(ts[k + 1]))}
-                    assert states.get(sid, "green") != "red", f"{oid} runs red {sid}"
+                    assert signal_states(sig, sid, ts[k + 1:k + 2])[0] != "red", f"{oid} runs red {sid}"
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -192,18 +199,25 @@ def test_urban_scenario_content(drives):
     lead = d.obstacles.filter(pl.col("id").str.starts_with("lead"))
     total = lead.group_by("id").agg((pl.col("t").max() - pl.col("t").min()).alias("dur"))["dur"].sum()
     assert total >= 150.0
-    # A red signal a few metres ahead of every standstill after the start.
+
+
+@pytest.mark.parametrize("name", ["urban_udds", "aggressive_us06", "hilly_wltc"])
+def test_a_red_signal_waits_ahead_of_every_standstill(drives, name):
+    d = drives[name]
+    proj = Projector(d.route)
     e = d.ego
     s, _ = proj(e["x"].to_numpy(), e["y"].to_numpy())
     v, t = e["v"].to_numpy(), e["t"].to_numpy()
     stopped = np.flatnonzero((v == 0) & (t < t[-1] - 5))
     new_run = np.concatenate([[True], np.diff(stopped) > 1])
     starts, ends = stopped[new_run], stopped[np.concatenate([new_run[1:], [True]])]
-    waits = [k0 for k0, k1 in zip(starts, ends) if t[k1] - t[k0] >= 1.0]  # not rolling touches
-    assert len(waits) >= 10
-    for k in waits[1:]:
-        ahead = [sg for sg in d.signals_at(float(t[k]) + 0.1) if 0 < sg.s_m - (s[k] + EGO_L / 2) < 10]
-        assert ahead and ahead[0].state == "red", f"no red signal ahead of the stop at t={t[k]}"
+    waits = [(k0, k1) for k0, k1 in zip(starts, ends) if t[k1] - t[k0] >= 1.0]  # not rolling touches
+    assert len(waits) >= 4
+    for k0, k1 in waits:
+        ahead = [sg for sg in d.signals_at(float(t[k0]) + 0.1) if 0 < sg.s_m - (s[k0] + EGO_L / 2) < 10]
+        assert ahead and ahead[0].state == "red", f"no red signal ahead of the stop at t={t[k0]}"
+        # ... and it is green again by the departure (a moment before the trace moves).
+        assert next(sg.state for sg in d.signals_at(float(t[k1])) if sg.id == ahead[0].id) == "green"
 
 
 def test_highway_and_hilly_content(drives):
