@@ -180,7 +180,11 @@ def test_cli_info_validate_replay_on_a_foxglove_log(logs, tmp_path):
     r = ehmpp("validate", str(path))
     assert r.returncode == 0, r.stdout + r.stderr
     out = tmp_path / "replay_out"
-    r = ehmpp("replay", str(path), "--start", "0", "--end", "60", "--out", str(out), "--json",
+    r = ehmpp("replay", str(path), "--start", "0", "--end", "60", "--out", str(out), "--json", "--no-rrd",
               timeout=600)
     assert r.returncode == 0, r.stderr
-    assert json.loads(r.stdout)
+    m = json.loads(r.stdout)
+    for d in ("ehmpp", "baseline", "logged"):
+        assert m["drivers"][d]["safety"]["collisions"] == 0
+        assert m["drivers"][d]["safety"]["red_violations"] == 0
+        assert m["drivers"][d]["energy"]["distance_m"] > 100

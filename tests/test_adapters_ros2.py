@@ -390,6 +390,9 @@ def test_ambiguous_ego_topics_are_a_clean_error_listing_candidates(logs):
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "/odom_raw" in lines[0] and "--ego-topic" in lines[0]
+    r = ehmpp("info", str(path), "--ego-topic", "/odom_raw", "--json")
+    assert r.returncode == 0, r.stderr
+    assert "/odom_raw" in r.stdout
 
 
 def test_mapping_file_and_flags_choose_the_topic(logs, tmp_path):
@@ -442,8 +445,11 @@ def test_cli_info_validate_replay_on_a_ros2_log(logs, tmp_path):
     r = ehmpp("validate", str(path))
     assert r.returncode == 0, r.stdout + r.stderr
     out = tmp_path / "replay_out"
-    r = ehmpp("replay", str(path), "--start", "0", "--end", "60", "--out", str(out), "--json",
+    r = ehmpp("replay", str(path), "--start", "0", "--end", "60", "--out", str(out), "--json", "--no-rrd",
               timeout=600)
     assert r.returncode == 0, r.stderr
-    res = json.loads(r.stdout)
-    assert res  # metrics for the planners
+    m = json.loads(r.stdout)
+    for d in ("ehmpp", "baseline", "logged"):
+        assert m["drivers"][d]["safety"]["collisions"] == 0
+        assert m["drivers"][d]["safety"]["red_violations"] == 0  # both inferred stops respected
+        assert m["drivers"][d]["energy"]["distance_m"] > 100

@@ -105,18 +105,26 @@ def test_written_log_is_valid_mcap_with_metadata(udds_200, tmp_path):
 @pytest.mark.parametrize("body, where", [
     ("time_s,speed_mps\n0,1\n1,abc\n", "row 2 (line 3): column 'speed_mps' value 'abc' is not a number"),
     ("time_s,speed_mps\n0,1\n1,nan\n", "row 2 (line 3): column 'speed_mps' value 'nan' is not a finite number"),
-    ("time_s,speed_mps\n0,1\n2,1\n2,3\n", "row 3 (line 4): time 2 does not increase"),
+    ("time_s,speed_mps\n0,1\n2,1\n2,3\n", "row 3 (line 4): time 2 does not increase (previous row: 2)"),
     ("time_s,speed_mps\n0,1\n1,-2\n", "row 2 (line 3): speed -2 is negative"),
     ("time,speed_mps\n0,1\n1,2\n", "no column 'time_s' (the time column); columns: time, speed_mps"),
     ("time_s,speed_mps\n0,1\n", "needs at least 2 data rows, has 1"),
-    ("", "empty CSV file"),
+    ("", "empty CSV file (no header row)"),
 ])
 def test_bad_csv_is_a_one_line_user_error(tmp_path, body, where):
     p = tmp_path / "bad.csv"
     p.write_text(body)
     with pytest.raises(UserError) as exc:
         read_speed_trace(p)
-    assert str(exc.value) == f"{p}: {where}" or where in str(exc.value)
+    assert str(exc.value) == f"{p}: {where}"
+
+
+@pytest.mark.parametrize("body", ["time_s,speed_mps\n0,1\n1,abc\n", "time_s,speed_mps\n0,1\n0,2\n"])
+def test_bad_csv_on_the_cli_is_one_line_exit_2_and_writes_nothing(tmp_path, body):
+    p = tmp_path / "bad.csv"
+    p.write_text(body)
+    with pytest.raises(UserError) as exc:
+        read_speed_trace(p)
     out = tmp_path / "bad.mcap"
     r = ehmpp("convert", str(p), str(out))
     assert r.returncode == 2
@@ -145,7 +153,9 @@ def test_converted_log_info_validate_replay(udds_200, tmp_path):
     assert r.returncode == 0, r.stderr
     r = ehmpp("validate", str(out))
     assert r.returncode == 0, r.stdout + r.stderr
-    r = ehmpp("replay", str(out), "--start", "0", "--end", "60", "--out", str(tmp_path / "o"),
+    r = ehmpp("replay", str(out), "--start", "0", "--end", "30", "--out", str(tmp_path / "o"), "--no-rrd",
               "--json", timeout=600)
     assert r.returncode == 0, r.stderr
-    assert json.loads(r.stdout)
+    m = json.loads(r.stdout)
+    # the trace stands still for the first 20 s at a red inferred stop: nobody runs it
+    assert all(m["drivers"][d]["safety"]["red_violations"] == 0 for d in ("ehmpp", "baseline"))
