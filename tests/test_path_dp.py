@@ -202,3 +202,19 @@ def test_prediction_constant_velocity_and_static():
     assert boxes.s_min.shape == (2, 3)
     np.testing.assert_allclose(boxes.l_min[0], [-2, 0, 3], atol=1e-9)
     assert list(boxes.static) == [False, True]
+
+
+def test_sl_boxes_of_rotated_obstacles():
+    """A 4 x 2 m box turned 90 degrees spans 2 m in s and 4 m in l; a 45 degree one spans
+    (4 + 2) / sqrt(2) in both. Empty input gives empty boxes."""
+    ref = ReferenceLine.for_route(_straight())
+    obs = [Obstacle("across", "static", 30.0, 1.0, np.pi / 2, 0.0, 4.0, 2.0),
+           Obstacle("diag", "static", 60.0, -1.0, np.pi / 4, 0.0, 4.0, 2.0)]
+    b = sl_boxes(ref, obs)
+    np.testing.assert_allclose([b.s_min[0], b.s_max[0], b.l_min[0], b.l_max[0]], [29, 31, -1, 3], atol=1e-6)
+    half = 3.0 / np.sqrt(2.0)
+    np.testing.assert_allclose([b.s_min[1], b.s_max[1], b.l_min[1], b.l_max[1]],
+                               [60 - half, 60 + half, -1 - half, -1 + half], atol=1e-6)
+    empty = sl_boxes(ref, [])
+    assert len(empty) == 0 and empty.s_min.shape == (0,)
+    assert len(b.select(np.array([False, True]))) == 1

@@ -188,3 +188,26 @@ def test_kinematic_tier_prefers_a_followable_path():
     win, boxes, dp, qp = _stack(route, [car], ehmpp_path_config(), v=12.0)
     assert dp.ok and dp.kinematic_violations == 0
     assert qp.ok and qp.decisions == {"ahead": "pass_left"}
+
+
+def test_parked_car_on_a_curve_world_frame_clearance():
+    """A 60 m radius left curve (vertices every 5 m) with a car parked 0.9 m into the lane on the
+    arc: the path passes it with the margin in the WORLD frame and respects the steering limit."""
+    th = np.linspace(0.0, np.pi / 2, 20)
+    arc = np.column_stack([60 * np.sin(th), 60 - 60 * np.cos(th)])
+    pre = np.column_stack([np.arange(-60.0, 0.0, 5.0), np.zeros(12)])
+    post = np.column_stack([np.full(12, 60.0), 60 + np.arange(5.0, 65.0, 5.0)])
+    route = Route(np.vstack([pre, arc, post]))
+    ref = ReferenceLine.for_route(route)
+    s_car = 60.0 + 15.0  # on the arc, 25 m ahead of the ego
+    x, y = ref.to_cartesian(s_car, -1.65)  # right side: l_max = -0.75
+    _, _, h, _, _ = ref.evaluate(s_car)
+    car = Obstacle("parked", "static", float(x), float(y), float(h[0]), 0.0, 4.5, 1.8)
+    cfg = ehmpp_path_config().with_(path_min_length_m=100.0)
+    win, boxes, dp, qp = _stack(route, [car], cfg, s_ego=50.0)
+    assert dp.ok and qp.ok and qp.decisions == {"parked": "pass_left"}
+    _residuals_ok(qp)
+    assert _min_clearance(win, qp, car) >= cfg.qp_obstacle_margin_m - 0.03
+    _, _, _, kappa = win.frenet_to_cartesian_path(qp.s, qp.l, qp.dl, qp.ddl)
+    assert np.max(np.abs(kappa)) <= KMAX + 1e-6
+    assert np.max(np.abs(qp.l[qp.s > s_car + 30])) < 0.1  # back on the lane centre
