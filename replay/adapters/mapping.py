@@ -177,3 +177,11 @@ def read_with(path: str | Path, setup: ReadSetup, *, details: bool = False, **re
     fn = reader.read_drive_details if details else reader.read_drive
     with use_settings(setup.settings):
         return fn(path, mapping=setup.mapping, **read_kwargs)
+
+
+def validate_with(path: str | Path, setup: ReadSetup) -> list:
+    """``replay.validate.validate_log`` with the setup's mapping and settings in force."""
+    from replay.validate import validate_log
+
+    with use_settings(setup.settings):
+        return validate_log(path, mapping=setup.mapping)
