@@ -23,6 +23,7 @@ import importlib
 import io
 import math
 import struct
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable
@@ -428,6 +429,10 @@ def _select(path: Path, raw: _Raw, sink: _Sink, options: ReadOptions, *, lenient
     """One topic per role: mapping first, else the unique best-priority candidate."""
     schemas = raw.topic_schemas()
     selection: dict[str, str] = {}
+    missing = [t for t in (options.topics or []) if t not in schemas]
+    if missing:
+        raise UserError(path, f"topic(s) {', '.join(missing)} not in this log; topics: "
+                              f"{', '.join(sorted(schemas)) or '(none)'}")
     for role, topic in (options.mapping or {}).items():
         if role not in ROLES:
             raise UserError(path, f"unknown role {role!r} in the topic mapping; roles: {', '.join(ROLES)}")
@@ -477,7 +482,11 @@ def _missing_message(role: str, schemas: dict[str, str]) -> str:
 
 
 def _postprocess_hook() -> Callable[[DriveParts, ReadOptions], None] | None:
-    adapters = importlib.import_module("replay.adapters")  # may register more adapters on import
+    try:
+        adapters = importlib.import_module("replay.adapters")  # may register more adapters on import
+    except ImportError as err:  # a broken adapters package must not stop format-v1 logs
+        warnings.warn(f"replay.adapters could not be imported ({err}); third-party schemas unsupported")
+        return None
     hook = getattr(adapters, "postprocess", None)
     return hook if callable(hook) else None
 

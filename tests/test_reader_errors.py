@@ -234,3 +234,8 @@ def test_bad_window(raw_log):
 def test_mapping_to_a_missing_topic(raw_log):
     err = error_of(raw_log(), mapping={"ego": "/odom"})
     assert "/odom is not in this log" in err.problem and "/ego/state" in err.problem
+
+
+def test_unknown_topic_in_selection(raw_log):
+    err = error_of(raw_log(), topics=["/route", "/ego/state", "/lidar"])
+    assert "/lidar not in this log" in err.problem
