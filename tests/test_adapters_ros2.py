@@ -409,6 +409,9 @@ def test_mapping_file_and_flags_choose_the_topic(logs, tmp_path):
     setup = amap.read_setup(None, ego_topic="/odom")
     drive = amap.read_with(path, setup)
     assert drive.signals.height > 0  # stops on by default
+    problems = [str(p) for p in amap.validate_with(path, amap.read_setup(None))]
+    assert len(problems) == 1 and "several topics could be the ego input" in problems[0]
+    assert amap.validate_with(path, setup) == []
 
 
 def test_missing_ego_is_a_clean_error(tmp_path):
