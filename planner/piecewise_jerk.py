@@ -161,7 +161,7 @@ def _structure(n: int, step: float) -> dict[str, np.ndarray]:
         "G_col": np.repeat(np.arange(3 * n), np.diff(G.indptr)),
         "p_rows": p_rows, "p_cols": p_cols,
     }
-    return out  # shared across calls: never mutated (sparse matrices below copy-free wrap them)
+    return out  # shared across calls: never mutated
 
 
 # Solver variables are y = z / d: Apollo's {1, 10, 100} scaling (x, 10 x', 100 x''). Measured on
@@ -258,11 +258,12 @@ def solve_piecewise_jerk(problem: PiecewiseJerkProblem, *, solver: str = "piqp",
     off = -2.0 * w_j * dd[:-1] * dd[1:]
     P = sp.csc_matrix((np.concatenate([pdiag, off, off]), (st["p_rows"], st["p_cols"])), shape=(3 * n, 3 * n))
     q = d * lin
-    A = sp.csc_matrix((st["A_data"] * d[st["A_col"]], st["A_indices"], st["A_indptr"]),
+    # Index arrays are copied: the cached structure must never be touched by scipy/solvers.
+    A = sp.csc_matrix((st["A_data"] * d[st["A_col"]], st["A_indices"].copy(), st["A_indptr"].copy()),
                       shape=(2 * (n - 1) + 3, 3 * n))
     b = np.zeros(2 * (n - 1) + 3)
     b[-3:] = (x0, dx0, ddx0)
-    G = sp.csc_matrix((st["G_data"] * d[st["G_col"]], st["G_indices"], st["G_indptr"]),
+    G = sp.csc_matrix((st["G_data"] * d[st["G_col"]], st["G_indices"].copy(), st["G_indptr"].copy()),
                       shape=(2 * (n - 1), 3 * n))
     jlo, jhi = (float(v) for v in problem.dddx_bounds)
     h = np.concatenate([np.full(n - 1, jhi * step), np.full(n - 1, -jlo * step)])
