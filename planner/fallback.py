@@ -2,7 +2,8 @@
 
 Ladder (the rung that produced a plan goes into `Diagnostics.fallback_rung` with the reason):
 
-0. NOMINAL: the QP as posed, after the initial state was clipped into the feasible set
+0. NOMINAL: the QP as posed (retried unscaled if PIQP fails on the scaled one), after the
+   initial state was clipped into the feasible set
    (`planner.speed_qp` clips a0 into [-max_decel, a_max(v0)] and ramps a speed cap the ego is
    above) and every bound checked (`bound_conflicts`) before solving.
 1. RELAXED: rebuilt once with relaxed bounds (s bounds widened into half the safety gap,
@@ -112,6 +113,13 @@ def solve_with_fallback(build: Callable[[int], SpeedQpSetup], v0: float, a0: flo
             continue
         sol = solve_piecewise_jerk(setup.problem, solver=solver)
         info["speed_qp" + ("_relaxed" if relax else "")] = _sol_info(sol)
+        if not sol.ok and sol.status != "bound_conflict":
+            # PIQP sometimes reports a scaled problem infeasible when the pinned initial state
+            # sits on a bound; the unscaled problem then solves. Same problem, same rung.
+            sol_u = solve_piecewise_jerk(setup.problem, solver=solver, scale=False)
+            info["speed_qp" + ("_relaxed" if relax else "") + "_unscaled"] = _sol_info(sol_u)
+            if sol_u.ok:
+                sol = sol_u
         why = _valid(sol, setup)
         if why is None:
             cap = terminal_speed_cap(setup, float(sol.x[-1]), terminal_brake)

@@ -6,14 +6,15 @@ Bounds
   s   upper: every stop / follow / yield region: lo(t) - hard gap (stop line: - stop buffer);
       lower: every overtaken region: hi(t) + min gap; always 0 <= s <= path end.
   v   0 .. limit(s_dp(t)) (route and curvature limits along the DP's s(t)); when the ego starts
-      above the limit the cap is ramped down from v0 at the vehicle's comfort deceleration
+      above the limit the cap is ramped down from v0 (after 0.5 s) at the middle of the regen band
       (initial state clipped into the feasible set, not an infeasible QP). Terminal check after
       the solve (`terminal_speed_cap`, used by `planner.fallback`): if the end state cannot stop
       before a stop-type bound at b = terminal_brake, v at the last knot is capped at
       sqrt(2 b (bound - s_end)) from the solved s_end and the QP solved once more (avoids the
       "terminal speed" late-braking trap without tying the QP to the coarse DP's s(T)).
   a   upper min(max_accel, (P_max eta / v_dp - F_resist(v_dp)) / m) (traction power, linearised
-      along the DP speed profile), lower -max_decel (braking limit).
+      along the DP speed profile), lower -max_decel (braking limit) when a stop/follow/yield
+      bound exists, else -regen_max_decel (no friction braking where regen suffices).
   j   [jerk_min, jerk_max] (Apollo -4 / +2 m/s^3).
 Cost per knot (the phase's `SpeedWeights`): w_ref (v - v_target)^2 + w_acc m_k (a - a_target,k)^2
   + w_jerk j^2 where a_target,k and the mask m_k come from `planner.phases.accel_targets` along
@@ -92,8 +93,10 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
     lim = graph.speed_limit_at(s_dp) + (1.0 if relax else 0.0)
     v0c = max(float(v0), 0.0)
     if v0c > lim[0]:
-        lim = np.maximum(lim, v0c - vehicle.comfort_decel_mps2 * t)
         notes.append(f"v0 {v0c:.2f} above limit {lim[0]:.2f}: limit ramped down")
+        # Ramp at the middle of the regen band: an over-speed is shed without friction brakes.
+        ramp = 0.5 * (vehicle.regen_min_decel_mps2 + vehicle.regen_max_decel_mps2)
+        lim = np.maximum(lim, v0c - ramp * np.maximum(t - 0.5, 0.0))
     v_hi = lim.copy()
     v_hi[0] = max(v_hi[0], v0c)
     vv = np.maximum(v_dp, 1.0)
@@ -101,7 +104,10 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
     p_wheel = vehicle.motor_power_w * vehicle.drivetrain_efficiency
     a_hi = np.minimum(vehicle.max_accel_mps2, (p_wheel / vv - resist_force(vv, grade, vehicle)) / vehicle.mass_kg)
     a_hi = np.maximum(a_hi, 0.1)
-    a_lo = np.full(n, -vehicle.max_decel_mps2)
+    # Braking beyond the regen band (friction) only where a hard s bound (stop, lead, yield) may
+    # need it; shedding an over-speed or tracking a target never does. Relaxed: full braking.
+    needs_brakes = relax > 0 or any(r.decision in ("stop", "follow", "yield") for r in graph.regions)
+    a_lo = np.full(n, -(vehicle.max_decel_mps2 if needs_brakes else vehicle.regen_max_decel_mps2))
     a0c = float(np.clip(a0, a_lo[0], a_hi[0]))
     if a0c != a0:
         notes.append(f"a0 {a0:.2f} clipped to {a0c:.2f}")
