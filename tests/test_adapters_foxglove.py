@@ -156,6 +156,27 @@ def test_inferred_stops(logs):
                                   abs=0.05)
 
 
+def test_json_encoded_foxglove_schemas_are_read_too(tmp_path):
+    """A generic SDK channel with a named JSON schema writes JSON messages; same adapters."""
+    t, v, s = udds(60.0)
+    path = tmp_path / "json.mcap"
+    ctx = foxglove.Context()
+    writer = foxglove.open_mcap(path, context=ctx)
+    schema = foxglove.Schema(name="foxglove.PoseInFrame", encoding="jsonschema", data=b"{}")
+    ch = foxglove.Channel("/pose_json", schema=schema, message_encoding="json", context=ctx)
+    for i, ti in enumerate(t):
+        lt = T0_NS + int(round(ti * 1e9))
+        x, y = 100.0 + s[i] * math.cos(HEADING), -50.0 + s[i] * math.sin(HEADING)
+        ch.log({"timestamp": {"sec": lt // 10**9, "nsec": lt % 10**9}, "frame_id": "map",
+                "pose": {"position": {"x": float(x), "y": float(y), "z": 0.0},
+                         "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(HEADING / 2),
+                                         "w": math.cos(HEADING / 2)}}}, log_time=lt)
+    writer.close()
+    drive = read_drive(path)
+    np.testing.assert_allclose(drive.ego["yaw"].to_numpy(), HEADING, atol=1e-9)
+    assert np.abs(drive.ego["v"].to_numpy() - v).max() < 0.2  # derived from poses, as above
+
+
 def test_ambiguous_and_missing_ego_are_clean_errors(logs):
     path, _ = logs["two_poses"]
     with pytest.raises(UserError) as exc:
