@@ -95,6 +95,17 @@ def _bounds_pair(pair: tuple[np.ndarray, np.ndarray], n: int) -> tuple[np.ndarra
     return lo, hi
 
 
+def _consistent_fast(problem: PiecewiseJerkProblem) -> bool:
+    """True if every bound pair is ordered and the initial state is inside (the common case)."""
+    n = problem.n
+    for pair, x0 in zip((problem.x_bounds, problem.dx_bounds, problem.ddx_bounds), problem.x_init):
+        lo, hi = _bounds_pair(pair, n)
+        if not (np.all(lo <= hi) and lo[0] - _INIT_TOL <= x0 <= hi[0] + _INIT_TOL):  # NaN fails too
+            return False
+    jlo, jhi = problem.dddx_bounds
+    return bool(jlo <= jhi)
+
+
 def bound_conflicts(problem: PiecewiseJerkProblem) -> list[str]:
     """Every inconsistency in the problem's bounds, as human-readable strings.
 
@@ -105,6 +116,8 @@ def bound_conflicts(problem: PiecewiseJerkProblem) -> list[str]:
     """
     out: list[str] = []
     n = problem.n
+    if _consistent_fast(problem):
+        return out
     names = ("x", "dx", "ddx")
     pairs = (problem.x_bounds, problem.dx_bounds, problem.ddx_bounds)
     for name, pair, x0 in zip(names, pairs, problem.x_init):
@@ -154,7 +167,11 @@ def _structure(n: int, step: float) -> dict[str, np.ndarray]:
     d = np.arange(3 * n)
     p_rows = np.concatenate([d, iddx, iddx + 1])
     p_cols = np.concatenate([d, iddx + 1, iddx])
+    # CSC order of those entries (column-major, rows ascending), so P is built without a COO sort.
+    p_perm = np.lexsort((p_rows, p_cols))
+    p_indptr = np.concatenate([[0], np.cumsum(np.bincount(p_cols, minlength=3 * n))])
     out = {
+        "p_perm": p_perm, "p_indices": p_rows[p_perm], "p_indptr": p_indptr,
         "A_data": A.data, "A_indices": A.indices, "A_indptr": A.indptr,
         "A_col": np.repeat(np.arange(3 * n), np.diff(A.indptr)),
         "G_data": G.data, "G_indices": G.indices, "G_indptr": G.indptr,
@@ -256,7 +273,8 @@ def solve_piecewise_jerk(problem: PiecewiseJerkProblem, *, solver: str = "piqp",
     pdiag = 2.0 * d * d * diag
     pdiag[2 * n:] += 2.0 * dd * dd * jdiag
     off = -2.0 * w_j * dd[:-1] * dd[1:]
-    P = sp.csc_matrix((np.concatenate([pdiag, off, off]), (st["p_rows"], st["p_cols"])), shape=(3 * n, 3 * n))
+    P = sp.csc_matrix((np.concatenate([pdiag, off, off])[st["p_perm"]], st["p_indices"].copy(), st["p_indptr"].copy()),
+                      shape=(3 * n, 3 * n))
     q = d * lin
     # Index arrays are copied: the cached structure must never be touched by scipy/solvers.
     A = sp.csc_matrix((st["A_data"] * d[st["A_col"]], st["A_indices"].copy(), st["A_indptr"].copy()),

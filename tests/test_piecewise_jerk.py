@@ -221,3 +221,16 @@ def test_degenerate_input_is_reported_not_raised():
     p = _speed_problem(n=1)
     sol = solve_piecewise_jerk(p)
     assert not sol.ok and sol.status.startswith("error")
+
+
+def test_nan_bounds_and_state_are_conflicts():
+    p = _speed_problem()
+    p.x_init = (0.0, float("nan"), 0.0)
+    assert bound_conflicts(p) == ["dx initial value nan is not finite"]
+    p = _speed_problem()
+    lo, hi = p.x_bounds
+    lo = lo.copy()
+    lo[5] = np.nan
+    p.x_bounds = (lo, hi)
+    assert bound_conflicts(p) == ["x[5]: NaN bound"]
+    assert solve_piecewise_jerk(p).status == "bound_conflict"
