@@ -189,6 +189,7 @@ class ReferenceLine:
         self.kappa = geometry.kappa[sl]
         self.dkappa = geometry.dkappa[sl]
         self._kdtree: cKDTree | None = None  # built on the first unhinted projection
+        self._s0, self._s1 = float(self.s[0]), float(self.s[-1])
 
     # ----- construction -------------------------------------------------------------------
     @classmethod
@@ -225,11 +226,11 @@ class ReferenceLine:
     # ----- properties ---------------------------------------------------------------------
     @property
     def s_start(self) -> float:
-        return float(self.s[0])
+        return self._s0
 
     @property
     def s_end(self) -> float:
-        return float(self.s[-1])
+        return self._s1
 
     @property
     def max_deviation_m(self) -> float:
@@ -245,8 +246,8 @@ class ReferenceLine:
     def _eval(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Point, d/ds, d2/ds2, d3/ds3 (each (M, 2)); straight extrapolation outside the window."""
         s = np.asarray(s, dtype=float).ravel()
-        s0, s1 = self.s_start, self.s_end
-        sc = np.clip(s, s0, s1)
+        s0, s1 = self._s0, self._s1
+        sc = np.minimum(np.maximum(s, s0), s1)
         p, d1, d2, d3 = self._g.eval_spline(sc)
         out = (s < s0) | (s > s1)
         if out.any():
@@ -319,17 +320,18 @@ class ReferenceLine:
         tk = t[rows, j]
         s = self.s[k] + tk * (self.s[k + 1] - self.s[k])
         ds_max = float(self.s[1] - self.s[0])
-        for _ in range(2):  # Newton on f(s) = (p - c(s)) . c'(s) = 0 (the chord guess is within ~1 mm)
+        # Newton on f(s) = (p - c(s)) . c'(s) = 0. The chord guess is within ~1 mm, so one step
+        # usually lands within 1e-9 m; the evaluation that confirms convergence gives l too.
+        for it in range(4):
             c, d1, dd, _ = self._eval(s)
             rxs, rys = px - c[:, 0], py - c[:, 1]
             f = rxs * d1[:, 0] + rys * d1[:, 1]
             fp = -(d1[:, 0] ** 2 + d1[:, 1] ** 2) + rxs * dd[:, 0] + rys * dd[:, 1]
             fp = np.where(fp < -1e-9, fp, -1.0)
-            step = np.clip(-f / fp, -ds_max, ds_max)
-            s = s + step
-            if np.max(np.abs(step)) < 1e-9:
+            step = np.minimum(np.maximum(-f / fp, -ds_max), ds_max)
+            if it == 3 or np.max(np.abs(step)) < 1e-7:
                 break
-        c, d1, _, _ = self._eval(s)
+            s = s + step
         tn = d1 / np.hypot(d1[:, 0], d1[:, 1])[:, None]
         l = (px - c[:, 0]) * (-tn[:, 1]) + (py - c[:, 1]) * tn[:, 0]
         return s.reshape(shape), l.reshape(shape)
