@@ -56,13 +56,14 @@ def postprocess(parts: Any, options: Any) -> None:
     settings = current_settings()
     _inferred_from_metadata(parts)
     ego_topic = parts.topics.get("ego")
-    ego_schema = parts.schemas.get(ego_topic, "") if ego_topic else ""
     if is_third_party(parts) and parts.ego.height:
-        _fill_ego(parts, settings, ego_topic, ego_schema)
+        _fill_ego(parts, settings, ego_topic)
     obs_topic = parts.topics.get("obstacles")
     if obs_topic and parts.schemas.get(obs_topic) not in _V1_SCHEMAS and parts.obstacles.height:
         _fill_obstacle_speeds(parts, obs_topic)
-    if parts.route is None and parts.ego.height:
+    # A format-v1 log without /route stays an error (the reader says so); only third-party
+    # logs get the route inferred.
+    if parts.route is None and parts.ego.height and is_third_party(parts):
         s_ego = _infer_route(parts, settings, ego_topic)
         if settings.infer_stops and "signals" not in parts.topics:
             _infer_stops(parts, s_ego)
@@ -83,7 +84,7 @@ def _inferred_from_metadata(parts: Any) -> None:
 
 # --- ego ------------------------------------------------------------------------------------------
 
-def _fill_ego(parts: Any, settings: AdapterSettings, ego_topic: str, ego_schema: str) -> None:
+def _fill_ego(parts: Any, settings: AdapterSettings, ego_topic: str) -> None:
     ego = parts.ego
     t = ego["t"].to_numpy()
     x, y = ego["x"].to_numpy(), ego["y"].to_numpy()
