@@ -585,14 +585,16 @@ def _decode(path: Path, raw: _Raw, selection: dict[str, str], sink: _Sink, optio
         ego_recs.append(rec)
         ego_t.append(t)
         ego_idx.append(i)
-    ego_cols = _columns(ego_recs, (), ("x", "y", "yaw", "v", "a"), ego_topic, ego_idx, sink)
+    ego_cols = _columns(ego_recs, (), ("x", "y", "yaw", "v", "a"), ego_topic, ego_idx.__getitem__, sink)
     bad = ~(np.isfinite(ego_cols["x"]) & np.isfinite(ego_cols["y"]) & np.isfinite(ego_cols["yaw"])) \
         | np.isinf(ego_cols["v"]) | np.isinf(ego_cols["a"])
     for j in np.flatnonzero(bad):
         sink.report("NaN or infinite pose, speed or acceleration", ego_topic, ego_idx[j])
     keep = ~bad
     ego_cols["t"] = (np.asarray(ego_t, dtype=np.int64) - start_ns) / 1e9
-    ego = pl.DataFrame({k: ego_cols[k][keep] for k in EGO_SCHEMA}, schema=EGO_SCHEMA)
+    ego = pl.DataFrame({k: ego_cols[k] for k in EGO_SCHEMA}, schema=EGO_SCHEMA)
+    if bad.any():
+        ego = ego.filter(pl.Series(keep))
 
     obs_topic = selection.get("obstacles")
     all_objs: list = []
@@ -604,7 +606,7 @@ def _decode(path: Path, raw: _Raw, selection: dict[str, str], sink: _Sink, optio
         all_objs.extend(objects)
     snap = np.repeat(np.arange(len(obs_t)), obs_counts)
     oc = _columns(all_objs, ("id", "kind"), ("x", "y", "yaw", "v", "length", "width"), obs_topic,
-                  [obs_idx[j] for j in snap], sink)
+                  lambda j: obs_idx[int(snap[j])], sink)
     bad_snaps: dict[int, str] = {}
     bad = ~(np.isfinite(oc["x"]) & np.isfinite(oc["y"]) & np.isfinite(oc["yaw"])
             & np.isfinite(oc["length"]) & np.isfinite(oc["width"])) | np.isinf(oc["v"])
@@ -622,8 +624,9 @@ def _decode(path: Path, raw: _Raw, selection: dict[str, str], sink: _Sink, optio
     keep_snap[list(bad_snaps)] = False
     keep = keep_snap[snap] if len(snap) else np.zeros(0, dtype=bool)
     oc["t"] = obs_times_all[snap] if len(snap) else np.zeros(0)
-    obstacles = pl.DataFrame({k: (oc[k][keep] if k in oc else np.zeros(0)) for k in OBSTACLE_SCHEMA},
-                             schema=OBSTACLE_SCHEMA)
+    obstacles = pl.DataFrame({k: oc[k] for k in OBSTACLE_SCHEMA}, schema=OBSTACLE_SCHEMA)
+    if not keep.all():
+        obstacles = obstacles.filter(pl.Series(keep))
     obs_times = obs_times_all[keep_snap]
 
     sig_cols: dict[str, list] = {k: [] for k in SIGNAL_SCHEMA}
@@ -662,12 +665,15 @@ def _decode(path: Path, raw: _Raw, selection: dict[str, str], sink: _Sink, optio
 
 
 def _columns(recs: list, str_keys: tuple[str, ...], num_keys: tuple[str, ...], topic: str | None,
-             index_of: list[int], sink: _Sink) -> dict[str, np.ndarray]:
-    """Columns of record dicts: strings as object arrays, numbers as float arrays."""
-    out: dict[str, np.ndarray] = {}
+             index_of: Callable[[int], int], sink: _Sink) -> dict[str, Any]:
+    """Columns of record dicts: strings as polars Series, numbers as float arrays."""
+    out: dict[str, Any] = {}
     try:
         for k in str_keys:
-            out[k] = np.array([r[k] if type(r[k]) is str else str(r[k]) for r in recs], dtype=object)
+            col = [r[k] for r in recs]
+            if not set(map(type, col)) <= {str}:  # e.g. integer ids from an adapter
+                col = [str(c) for c in col]
+            out[k] = pl.Series(k, col, dtype=pl.Utf8)
         for k in num_keys:
             out[k] = np.array([r[k] for r in recs], dtype=float)
     except (KeyError, TypeError, ValueError) as err:
@@ -677,7 +683,7 @@ def _columns(recs: list, str_keys: tuple[str, ...], num_keys: tuple[str, ...], t
                 [str(r[k]) for k in str_keys] + [float(r[k]) for k in num_keys]
             except (KeyError, TypeError, ValueError) as err2:
                 raise UserError(sink.path, f"adapter returned a bad record ({_err(err2)})",
-                                topic=topic, index=index_of[j]) from None
+                                topic=topic, index=index_of(j)) from None
         raise UserError(sink.path, f"adapter returned bad records ({_err(err)})", topic=topic) from None
     return out
 
