@@ -28,6 +28,7 @@ from scipy.interpolate import CubicSpline
 from scipy.linalg import solveh_banded
 from scipy.spatial import cKDTree
 
+from planner.errors import UserError
 from planner.frenet import cartesian_to_frenet_state, frenet_to_cartesian_state
 from planner.route import Route
 
@@ -97,6 +98,8 @@ class _Geometry:
     """Smoothed full-route geometry: stations, points, and a C2 cubic spline through them."""
 
     def __init__(self, route: Route, params: ReferenceLineParams) -> None:
+        if not route.length_m > 0.0:
+            raise UserError("route", "centerline has zero length: no reference line can be built")
         raw, s = _resample(route.centerline, params.ds)
         pts = smooth_polyline(raw, params.ds, params.smooth_length_m, params.max_deviation_m,
                               params.deviation_rounds)

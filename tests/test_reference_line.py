@@ -190,3 +190,13 @@ def test_state_formulas_are_inverse():
     dl2, ddl2 = cartesian_to_frenet_state(th, kr, dkr, l, theta, kappa)
     np.testing.assert_allclose(dl2, dl, atol=1e-12)
     np.testing.assert_allclose(ddl2, ddl, atol=1e-12)
+
+
+def test_degenerate_routes():
+    short = ReferenceLine.for_route(Route(np.array([[0.0, 0.0], [0.1, 0.0]])))
+    assert (float(short.to_frenet(0.5, 1.0)[0]), float(short.to_frenet(0.5, 1.0)[1])) == pytest.approx((0.5, 1.0))
+    dup = ReferenceLine.for_route(Route(np.array([[0.0, 0.0], [0.0, 0.0], [5.0, 0.0]])))
+    assert dup.s_end == pytest.approx(5.0)
+    from planner.errors import UserError
+    with pytest.raises(UserError, match="zero length"):
+        ReferenceLine.for_route(Route(np.array([[1.0, 1.0], [1.0, 1.0]])))
