@@ -35,7 +35,7 @@ class StGridConfig:
 
     dt_s: float = 1.0  # column spacing, s
     ds_m: float = 1.0  # row spacing (minimum), m
-    max_rows: int = 120  # rows cap (ds is enlarged to stay below it)
+    max_rows: int = 80  # rows cap (ds is enlarged to stay below it)
     a_min_mps2: float = -4.0  # DP acceleration range (Apollo: [-4, 2])
     a_max_mps2: float = 2.0
 

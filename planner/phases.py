@@ -50,7 +50,7 @@ class PhaseDecision:
 
 
 _V_TAB = np.linspace(0.0, 60.0, 241)  # speed grid of the cached distance tables, m/s
-_GRADE_STEP = 0.002  # grade quantum of the caches (0.2 %)
+_GRADE_STEP = 0.005  # grade quantum of the distance-table cache (0.5 %)
 
 
 @lru_cache(maxsize=256)
@@ -62,18 +62,18 @@ def _dist_tables(vehicle: Vehicle, grade_key: int) -> tuple[np.ndarray, np.ndarr
     return np.asarray(d1, float), np.asarray(d2, float)
 
 
-@lru_cache(maxsize=256)
-def _v_opt_cached(vehicle: Vehicle, grade_key: int) -> float:
-    return float(targets.v_opt(vehicle, grade_key * _GRADE_STEP))
+_G_TAB = np.linspace(-0.4, 0.4, 801)  # grade grid of the V_OPT table (0.1 % steps)
 
 
-def v_opt_fast(vehicle: Vehicle, grade: np.ndarray) -> np.ndarray:
-    """V_OPT(grade) from a per-vehicle cache (grade quantised to 0.2 %)."""
-    g = np.atleast_1d(np.asarray(grade, float))
-    keys = np.round(g / _GRADE_STEP).astype(int)
-    uk, inv = np.unique(keys, return_inverse=True)
-    vals = np.array([_v_opt_cached(vehicle, int(k)) for k in uk])
-    return vals[inv].reshape(np.shape(grade)) if np.ndim(grade) else vals[inv]
+@lru_cache(maxsize=16)
+def _v_opt_table(vehicle: Vehicle) -> np.ndarray:
+    """V_OPT over `_G_TAB` (one vectorised `targets.v_opt` call per vehicle)."""
+    return np.asarray(targets.v_opt(vehicle, _G_TAB), float)
+
+
+def v_opt_fast(vehicle: Vehicle, grade: np.ndarray | float) -> np.ndarray:
+    """V_OPT(grade) interpolated in a per-vehicle table (0.1 % grade steps, |grade| <= 40 %)."""
+    return np.interp(np.asarray(grade, float), _G_TAB, _v_opt_table(vehicle))
 
 
 def stop_distances_fast(v: np.ndarray | float, v_final: np.ndarray | float, grade: float,

@@ -25,7 +25,7 @@ import numpy as np
 from planner.config import PlannerConfig, baseline_config, ehmpp_config
 from planner.errors import UserError
 from planner.fallback import SpeedOutcome, closed_form_stop, solve_with_fallback
-from planner.phases import PhaseDecision, select_phase, v_target
+from planner.phases import PhaseDecision, select_phase, stop_distances_fast, v_opt_fast, v_target
 from planner.reference_line import ReferenceLine
 from planner.speed_dp import build_dp_problem, solve_speed_dp
 from planner.speed_qp import build_speed_qp, finalize_decisions
@@ -75,7 +75,7 @@ class Planner:
         v0 = max(float(ego.v), 0.0)
         # ---- 1. reference line ------------------------------------------------------------
         tic = time.perf_counter()
-        d1_now, _ = targets.stop_distances(v0, veh, float(req.route.grade_at(req.s_hint or 0.0)), 0.0)
+        d1_now, _ = stop_distances_fast(v0, 0.0, float(req.route.grade_at(req.s_hint or 0.0)), veh)
         length = min(max(cfg.path_length_min_m, v0 * cfg.horizon_s + 0.5 * veh.max_accel_mps2 * cfg.horizon_s ** 2,
                           float(d1_now) + 20.0), 400.0)
         full = ReferenceLine.for_route(req.route)
@@ -124,7 +124,7 @@ class Planner:
         lim0 = float(graph.speed_limit_at(np.array([0.0]))[0])
         diag.targets = {
             "v_target": float(v_target(np.array([lim0]), np.array([grade0]), veh, cfg)[0]),
-            "v_opt": float(targets.v_opt(veh, grade0)),
+            "v_opt": float(v_opt_fast(veh, grade0)),
             "a_acc_opt": float(targets.a_acc_opt(v0, veh, grade0)),
             "a_dec_opt": float(targets.a_dec_opt(v0, veh, grade0)),
             "d1": float(phase.d1), "d2": float(phase.d2), "v_final": float(phase.v_final),
@@ -236,7 +236,7 @@ def _plan_path(ref: ReferenceLine, req: PlanningRequest, s_ego: float, l_ego: fl
     boxes = sl_boxes(ref, near, s_hint=s_ego)
     start = ref.frenet_state(ego.x, ego.y, ego.yaw, ego.kappa, s_hint=s_ego)
     v0 = max(float(ego.v), 0.0)
-    d1, d2 = targets.stop_distances(v0, vehicle, float(req.route.grade_at(s_ego)), 0.0)
+    d1, d2 = stop_distances_fast(v0, 0.0, float(req.route.grade_at(s_ego)), vehicle)
     ms["obstacles"] += (time.perf_counter() - tic) * 1e3
     tic = time.perf_counter()
     hw, ln = 0.5 * vehicle.width_m, vehicle.length_m
