@@ -236,7 +236,8 @@ def test_sample_set_is_small():
 
 def test_generator_reproduces_the_shipped_bytes(tmp_path):
     subprocess.run([sys.executable, str(ROOT / "scripts" / "make_sample_logs.py"), "--out",
-                    str(tmp_path), "urban_udds"], check=True, capture_output=True)
-    new = hashlib.sha256((tmp_path / "urban_udds.mcap").read_bytes()).hexdigest()
-    old = hashlib.sha256((SAMPLES / "urban_udds.mcap").read_bytes()).hexdigest()
-    assert new == old
+                    str(tmp_path)], check=True, capture_output=True)
+    for n in NAMES:
+        new = hashlib.sha256((tmp_path / f"{n}.mcap").read_bytes()).hexdigest()
+        old = hashlib.sha256((SAMPLES / f"{n}.mcap").read_bytes()).hexdigest()
+        assert new == old, f"{n}.mcap differs from what scripts/make_sample_logs.py makes"
