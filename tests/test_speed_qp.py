@@ -82,3 +82,36 @@ def test_closed_form_stop() -> None:
     assert v[-1] == 0.0 and np.all(v >= 0) and a.min() >= -3.0 - 1e-12
     # Distance: ramp 3/8 s then constant 3 m/s^2 -> close to v^2 / (2 a) + ramp correction
     assert 10.0 ** 2 / 6.0 < s[-1] < 10.0 ** 2 / 6.0 + 10.0 * 3.0 / 8.0
+
+
+def test_load_config_toml(tmp_path) -> None:
+    from planner.config import load_config
+    p = tmp_path / "c.toml"
+    p.write_text('name = "baseline"\nhorizon_s = 8.0\n[safety]\nmin_gap_m = 6\n[qp_weights.cruise]\nw_ref = 42.0\n')
+    cfg = load_config(p)
+    assert cfg.name == "baseline" and not cfg.strategy.energy_aware
+    assert cfg.safety.min_gap_m == 6.0 and isinstance(cfg.safety.min_gap_m, float)
+    assert cfg.qp_weights["cruise"].w_ref == 42.0
+    assert cfg.qp_weights["accelerate"].w_ref == baseline_config().qp_weights["accelerate"].w_ref
+
+
+@pytest.mark.parametrize("text,key", [("bogus = 1\n", "bogus"), ("[safety]\nmin_gapm = 3\n", "safety.min_gapm"),
+                                      ("[qp_weights.coast]\nw_ref = 1\n", "qp_weights.coast"),
+                                      ("[strategy]\nenergy_aware = 3\n", "strategy.energy_aware")])
+def test_load_config_rejects_unknown_or_bad_keys(tmp_path, text, key) -> None:
+    from planner.config import load_config
+    from planner.errors import UserError
+    p = tmp_path / "c.toml"
+    p.write_text(text)
+    with pytest.raises(UserError) as err:
+        load_config(p)
+    assert key in str(err.value) and str(p) in str(err.value)
+
+
+def test_make_planner_names() -> None:
+    from planner.errors import UserError
+    from planner.pipeline import make_planner
+    assert make_planner("EHMPP", VEH).config.strategy.energy_aware
+    assert not make_planner("baseline", VEH).config.strategy.energy_aware
+    with pytest.raises(UserError):
+        make_planner("apollo", VEH)
