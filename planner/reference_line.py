@@ -283,10 +283,10 @@ class ReferenceLine:
         Nearest segment of the window's polyline (with the first/last segment extended, so points
         behind the start get negative s relative to it), refined by Newton steps on the spline so
         that ``to_cartesian(*to_frenet(x, y))`` reproduces the point. ``s_hint`` (scalar or one
-        per point) restricts the candidates to segments within ``hint_radius_m`` of it (if any):
-        use it on routes that come back near themselves. Without a (restricting) hint the search
-        uses a k-d tree of the window's samples (fast for thousands of points).
-        """
+        per point) restricts the search to the part of the line within ``hint_radius_m`` of it
+        (if that part exists in this window): use it on routes that come back near themselves.
+        Without a (restricting) hint the search uses a k-d tree of the window's samples (fast for
+        thousands of points)."""
         x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
         shape = x.shape
         px, py = x.ravel(), y.ravel()
@@ -295,14 +295,33 @@ class ReferenceLine:
             hint = np.broadcast_to(np.asarray(s_hint, dtype=float).ravel(), px.shape)
         if hint is not None and np.all(hint - hint_radius_m <= self.s_start) and np.all(hint + hint_radius_m >= self.s_end):
             hint = None  # the hint admits the whole window: no restriction
+        if hint is not None and px.size and float(np.ptp(hint)) == 0.0:
+            # One hint for all points (the usual case): search only that stretch of the line
+            # (a sub-window, k-d tree free), instead of masking the whole line.
+            h = float(hint[0])
+            a = int(np.searchsorted(self.s, h - hint_radius_m, side="right")) - 1
+            b = int(np.searchsorted(self.s, h + hint_radius_m, side="left"))
+            a, b = max(a, 0), min(b, len(self.s) - 1)
+            if b - a >= 1 and (a > 0 or b < len(self.s) - 1):
+                sub = ReferenceLine(self._g, self._i0 + a, self._i0 + b)
+                sub._s0, sub._s1 = self._s0, self._s1  # extrapolate only beyond THIS line's ends
+                s_sub, l_sub = sub._project(px, py, a == 0, b == len(self.s) - 1)
+                return s_sub.reshape(shape), l_sub.reshape(shape)
+        s_out, l_out = self._project(px, py, True, True, hint, hint_radius_m)
+        return s_out.reshape(shape), l_out.reshape(shape)
+
+    def _project(self, px: np.ndarray, py: np.ndarray, extend_first: bool, extend_last: bool,
+                 hint: np.ndarray | None = None, hint_radius_m: float = 50.0) -> tuple[np.ndarray, np.ndarray]:
+        """Projection core of :meth:`to_frenet` on flat arrays. ``extend_first``/``extend_last``:
+        whether the first/last segment extends beyond its end (true at the line's real ends)."""
         nseg = len(self.s) - 1
-        if hint is None:
+        if hint is None and (px.size > 32 or self._kdtree is not None or len(self.s) > 4000):
             # Nearest vertex (k-d tree of the window, built once per window), then its two segments.
             _, kv = self._tree().query(np.column_stack([px, py]))
             seg = np.column_stack([np.maximum(kv - 1, 0), np.minimum(kv, nseg - 1)])
         else:
-            # Coarse pass over chords every _COARSE samples (hint-restricted), then the fine
-            # segments of the best chord and its neighbours.
+            # Coarse pass over chords every _COARSE samples (hint-restricted if hinted), then the
+            # fine segments of the best chord and its neighbours.
             cidx = np.append(np.arange(0, nseg, _COARSE), nseg)
             kc, _, _ = _nearest_segment(px, py, self.x[cidx], self.y[cidx], self.s[cidx], hint, hint_radius_m)
             first = np.maximum(cidx[np.maximum(kc - 1, 0)], 0)
@@ -311,7 +330,8 @@ class ReferenceLine:
         ex, ey = self.x[seg + 1] - ax, self.y[seg + 1] - ay
         len2 = ex * ex + ey * ey
         t = ((px[:, None] - ax) * ex + (py[:, None] - ay) * ey) / len2
-        t = np.clip(t, np.where(seg == 0, -np.inf, 0.0), np.where(seg == nseg - 1, np.inf, 1.0))
+        t = np.clip(t, np.where((seg == 0) & extend_first, -np.inf, 0.0),
+                    np.where((seg == nseg - 1) & extend_last, np.inf, 1.0))
         d2 = (px[:, None] - ax - t * ex) ** 2 + (py[:, None] - ay - t * ey) ** 2
         if hint is not None:
             smid = 0.5 * (self.s[seg] + self.s[seg + 1])
@@ -337,7 +357,7 @@ class ReferenceLine:
             s = s + step
         tn = d1 / np.hypot(d1[:, 0], d1[:, 1])[:, None]
         l = (px - c[:, 0]) * (-tn[:, 1]) + (py - c[:, 1]) * tn[:, 0]
-        return s.reshape(shape), l.reshape(shape)
+        return s, l
 
     # ----- state / path conversions ---------------------------------------------------------
     def frenet_to_cartesian_path(self, s: np.ndarray, l: np.ndarray, dl: np.ndarray, ddl: np.ndarray
