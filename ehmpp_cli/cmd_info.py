@@ -92,7 +92,10 @@ def drive_info(read: DriveRead, path: Path) -> dict[str, Any]:
 
 
 def _fmt(x: float | None, spec: str = ".2f") -> str:
-    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        width = "".join(ch for ch in spec.split(".")[0] if ch.isdigit())
+        return "-".rjust(int(width) if width else 1)
+    return format(x, spec)
 
 
 def _text(info: dict[str, Any]) -> str:
@@ -148,6 +151,10 @@ def register(app: typer.Typer) -> None:
         obstacles_topic: Optional[str] = typer.Option(None, "--obstacles-topic", help="Topic to use as obstacles."),
         route_topic: Optional[str] = typer.Option(None, "--route-topic", help="Topic to use as the route."),
         signals_topic: Optional[str] = typer.Option(None, "--signals-topic", help="Topic to use as signals."),
+        speed_limit: Optional[float] = typer.Option(None, "--speed-limit",
+                                                    help="Speed limit (km/h) for logs without a route."),
+        no_infer_stops: bool = typer.Option(False, "--no-infer-stops",
+                                            help="Do not infer stops from standstills (logs without signals)."),
     ) -> None:
         """Summarise a drive log: format version, duration, distance, topics with counts and
         rates, ego speed and acceleration, obstacles, signals, route, metadata, inferred items.
@@ -157,7 +164,8 @@ def register(app: typer.Typer) -> None:
         from replay.adapters.mapping import read_setup, read_with
 
         setup = read_setup(mapping, ego_topic=ego_topic, obstacles_topic=obstacles_topic,
-                           route_topic=route_topic, signals_topic=signals_topic)
+                           route_topic=route_topic, signals_topic=signals_topic,
+                           speed_limit_kmh=speed_limit, infer_stops=False if no_infer_stops else None)
         read = read_with(log, setup, details=True, recover=recover)
         info = drive_info(read, log)
         typer.echo(json.dumps(info, indent=2) if as_json else _text(info))
