@@ -33,7 +33,7 @@ import polars as pl
 import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile, McapError, RecordLengthLimitExceeded
-from mcap.records import Channel, Chunk, Message, Metadata, Schema
+from mcap.records import Channel, Chunk, Message, MessageIndex, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from planner.errors import UserError
@@ -46,7 +46,6 @@ MAGIC = b"\x89MCAP0\r\n"
 _FOOTER_TAIL = 8 + 1 + 8 + 8 + 8 + 4  # magic + footer record (opcode, length, 2 offsets, crc)
 # Everything mcap/zstandard raise on damaged bytes (CRCValidationError is a ValueError).
 _DAMAGE = (McapError, zstandard.ZstdError, ValueError, struct.error, EOFError, MemoryError)
-ROLE_TOPIC = {role: topic for role, (topic, _, _) in lf.TOPICS.items()}
 
 
 @dataclass(frozen=True)
@@ -215,9 +214,9 @@ def _is_truncated(path: Path, size: int) -> bool:
         return f.read(len(MAGIC)) != MAGIC
 
 
-def _truncated_message(note: str | None = None) -> str:
-    return ("truncated file: the MCAP footer is missing (the recording was cut off)"
-            + (f" {note}" if note else "") + "; rerun with --recover to salvage what a linear read can reach")
+def _truncated_message() -> str:
+    return ("truncated file: the MCAP footer is missing (the recording was cut off); "
+            "rerun with --recover to salvage what a linear read can reach")
 
 
 def _scan(path: Path, sink: _Sink, options: ReadOptions, *, validating: bool = False) -> "_Scan":
@@ -235,7 +234,9 @@ def _scan(path: Path, sink: _Sink, options: ReadOptions, *, validating: bool = F
             raw = _seeking_pass(path, f, sink, options, validating)
         if raw is None:  # truncated (recover/validate) or no usable summary: read linearly
             f.seek(0)
-            raw = _linear_pass(f, sink, options, recovering=truncated)
+            raw = _linear_pass(f, sink, options,
+                               recovering=truncated or (options.recover and not validating),
+                               truncated=truncated)
 
     schemas = raw.topic_schemas()
     selection = _select(path, raw, sink, options, lenient=validating)
@@ -337,8 +338,9 @@ def _seeking_pass(path: Path, f: Any, sink: _Sink, options: ReadOptions,
             where = _chunk_where(ci.chunk_start_offset, ci.message_start_time, ci.message_end_time, raw.start_ns)
             if options.recover and not validating:
                 raw.salvage_note = (raw.salvage_note or "") + f"skipped damaged chunk {where}; "
-                continue
-            sink.report(f"damaged chunk {where}: {_err(err)}")
+            else:
+                sink.report(f"damaged chunk {where}: {_err(err)}")
+            _placeholders(f, ci, raw, keep_ids)
             continue
         for rec in records:
             if isinstance(rec, Message):
@@ -348,7 +350,25 @@ def _seeking_pass(path: Path, f: Any, sink: _Sink, options: ReadOptions,
     return raw
 
 
-def _linear_pass(f: Any, sink: _Sink, options: ReadOptions, *, recovering: bool) -> _Raw:
+def _placeholders(f: Any, ci: Any, raw: _Raw, keep_ids: set[int]) -> None:
+    """Stand-ins (data None) for the messages of a lost chunk, from its message indexes, so
+    the message indices of later messages stay right. Best effort: damaged indexes are skipped."""
+    for cid, offset in sorted(ci.message_index_offsets.items(), key=lambda kv: kv[1]):
+        ch = raw.channels.get(cid)
+        if ch is None or cid not in keep_ids:
+            continue
+        try:
+            f.seek(offset)
+            rec = next(StreamReader(f, skip_magic=True).records)
+        except (*_DAMAGE, StopIteration):
+            continue
+        if isinstance(rec, MessageIndex):
+            for t, _ in rec.records:
+                raw.messages.setdefault(ch.topic, []).append((t, None, cid))
+
+
+def _linear_pass(f: Any, sink: _Sink, options: ReadOptions, *, recovering: bool,
+                 truncated: bool) -> _Raw:
     """Read records front to back (file order) until the end or the first unreadable byte."""
     raw = _Raw(linear=True)
     n_msgs = 0
@@ -361,9 +381,8 @@ def _linear_pass(f: Any, sink: _Sink, options: ReadOptions, *, recovering: bool)
                     inner = breakup_chunk(rec, validate_crc=True)
                 except _DAMAGE as err:
                     where = _chunk_where(None, rec.message_start_time, rec.message_end_time, raw.start_ns)
-                    if recovering:
-                        stopped = stopped or f"damaged chunk {where}"
-                        # A cut-off last chunk is expected in a truncated file: skip it.
+                    if recovering and sink.strict:  # --recover: skip it, say so in the note
+                        stopped = stopped or f"skipped damaged chunk {where}"
                         continue
                     sink.report(f"damaged chunk {where}: {_err(err)}")
                     continue
@@ -380,7 +399,8 @@ def _linear_pass(f: Any, sink: _Sink, options: ReadOptions, *, recovering: bool)
         span = ""
         if raw.start_ns is not None and raw.end_ns is not None:
             span = f" up to t={(raw.end_ns - raw.start_ns) / 1e9:.1f} s"
-        raw.salvage_note = f"truncated log recovered by a linear pass: {n_msgs} messages{span}" + (
+        raw.salvage_note = (f"{'truncated ' if truncated else ''}log recovered by a linear pass: "
+                            f"{n_msgs} messages{span}") + (
             f"; {stopped}" if stopped else "")
     return raw
 
@@ -529,7 +549,10 @@ def _decode(path: Path, raw: _Raw, selection: dict[str, str], sink: _Sink, optio
         # Timestamps that go backwards (file order within the topic) are reported, skipped.
         bad = set()
         prev = None
-        for i, (t, _, _) in enumerate(msgs):
+        for i, (t, data, _) in enumerate(msgs):
+            if data is None:  # stand-in for a message of a damaged chunk
+                bad.add(i)
+                continue
             if prev is not None and t < prev:
                 sink.report(f"timestamp goes backwards: t={(t - start_ns) / 1e9:.3f} s after "
                             f"t={(prev - start_ns) / 1e9:.3f} s", topic, i)

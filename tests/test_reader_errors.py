@@ -89,8 +89,8 @@ def test_recover_salvages_the_readable_part(tmp_path):
     assert "recovered" in d.metadata and "linear pass" in d.metadata["recovered"]
 
 
-def _first_chunk_data_offset(data: bytes) -> tuple[int, int]:
-    """Byte offset and length of the compressed payload of the first Chunk record."""
+def _first_chunk_data_offset(data: bytes, k: int = 0) -> tuple[int, int]:
+    """Byte offset and length of the compressed payload of the k-th Chunk record."""
     pos = 8  # magic
     while True:
         op, length = data[pos], struct.unpack_from("<Q", data, pos + 1)[0]
@@ -99,7 +99,9 @@ def _first_chunk_data_offset(data: bytes) -> tuple[int, int]:
             clen = struct.unpack_from("<I", data, body + 28)[0]
             rec_len_at = body + 32 + clen
             rlen = struct.unpack_from("<Q", data, rec_len_at)[0]
-            return rec_len_at + 8, rlen
+            if k == 0:
+                return rec_len_at + 8, rlen
+            k -= 1
         pos = body + length
 
 
@@ -239,3 +241,30 @@ def test_mapping_to_a_missing_topic(raw_log):
 def test_unknown_topic_in_selection(raw_log):
     err = error_of(raw_log(), topics=["/route", "/ego/state", "/lidar"])
     assert "/lidar not in this log" in err.problem
+
+
+def _damage_a_middle_chunk(p: Path) -> None:
+    data = bytearray(p.read_bytes())
+    off, n = _first_chunk_data_offset(bytes(data), k=3)
+    for k in range(off + n // 3, off + n // 3 + 16):
+        data[k] ^= 0xFF
+    p.write_bytes(bytes(data))
+
+
+def test_recover_skips_a_damaged_chunk_and_reads_the_rest(tmp_path):
+    p = _long_log(tmp_path, "dmg.mcap")
+    n_full = read_drive(p).ego.height
+    _damage_a_middle_chunk(p)
+    d = read_drive(p, recover=True)
+    assert 0.5 * n_full < d.ego.height < n_full
+    assert "skipped damaged chunk" in d.metadata["recovered"]
+
+
+def test_validate_reports_a_damaged_chunk_and_keeps_checking(tmp_path):
+    from replay.validate import validate_log
+    msgs = replace_message(good_messages(n=600), "/ego/state", 590, {"x": 1.0, "y": 0.0, "yaw": 0.0, "v": -3.0})
+    p = write_raw_log(tmp_path / "dv.mcap", msgs, chunk_size=4096)
+    _damage_a_middle_chunk(p)
+    problems = validate_log(p)
+    assert any(pr.message.startswith("damaged chunk at byte") for pr in problems)
+    assert any((pr.topic, pr.index) == ("/ego/state", 590) for pr in problems)
