@@ -108,6 +108,17 @@ def test_ego_never_overlaps_an_obstacle(drives, name):
     assert o.height > 100
 
 
+@pytest.mark.parametrize("name", ["urban_udds", "highway_hwfet"])
+def test_obstacles_never_overlap_each_other(drives, name):
+    o = drives[name].obstacles.select("t", "id", "x", "y", "yaw", "length", "width")
+    pairs = o.join(o, on="t", suffix="_b").filter(pl.col("id") < pl.col("id_b"))
+    assert pairs.height > 1000
+    c = {k: pairs[k].to_numpy() for k in pairs.columns if k not in ("id", "id_b")}
+    hit = boxes_overlap(c["x"], c["y"], c["yaw"], c["length"], c["width"],
+                        c["x_b"], c["y_b"], c["yaw_b"], c["length_b"], c["width_b"])
+    assert not hit.any(), pairs.filter(pl.Series(hit)).head(3)
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_nobody_runs_a_red_signal(drives, name):
     d = drives[name]
