@@ -81,22 +81,42 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
     s_hi = np.full(n, max(graph.path_end_d, 1.0))
     s_lo = np.zeros(n)
     stop_bounds: list[float] = []
+    # Where the ego would be under full braking from its current state: a follow/yield bound is
+    # never put behind this (down to a 1 m bumper gap) -- a car cutting in closer than the
+    # time gap makes the time gap unreachable, not the plan infeasible (the DP cost still
+    # pushes the ego back to the full gap).
+    v0p = max(float(v0), 0.0)
+    a_b = np.maximum(min(float(a0), 0.0) + sf.jerk_min_mps3 * t, -vehicle.max_decel_mps2)
+    v_b = np.maximum(v0p + np.concatenate([[0.0], np.cumsum(0.5 * (a_b[1:] + a_b[:-1]) * cfg.dt_s)]), 0.0)
+    s_brake = np.concatenate([[0.0], np.cumsum(0.5 * (v_b[1:] + v_b[:-1]) * cfg.dt_s)]) + 0.3
     for reg in graph.regions:
         ex = reg.exists()
         if reg.decision in ("stop", "follow", "yield"):
             gap = reg.hard_gap(cfg) * (0.5 if relax else 1.0)
-            s_hi = np.where(ex, np.minimum(s_hi, reg.lo - gap), s_hi)
+            bound = reg.lo - gap
+            if reg.decision != "stop":
+                bound = np.maximum(bound, np.minimum(reg.lo - 1.0, s_brake))
+            s_hi = np.where(ex, np.minimum(s_hi, bound), s_hi)
             if reg.decision in ("stop",) or (reg.decision == "yield" and ex[-1]):
                 stop_bounds.append(float(reg.lo[-1] - gap))
         elif reg.decision == "overtake":
             s_lo = np.where(ex, np.maximum(s_lo, reg.hi + sf.min_gap_m * (0.5 if relax else 1.0)), s_lo)
     lim = graph.speed_limit_at(s_dp) + (1.0 if relax else 0.0)
     v0c = max(float(v0), 0.0)
-    if v0c > lim[0]:
-        notes.append(f"v0 {v0c:.2f} above limit {lim[0]:.2f}: limit ramped down")
-        # Ramp at the middle of the regen band: an over-speed is shed without friction brakes.
-        ramp = 0.5 * (vehicle.regen_min_decel_mps2 + vehicle.regen_max_decel_mps2)
-        lim = np.maximum(lim, v0c - ramp * np.maximum(t - 0.5, 0.0))
+    jlo0, jhi0 = sf.jerk_min_mps3, sf.jerk_max_mps3
+    # Initial-state clipping: at (nearly) standstill a negative a0 would drive v below 0 before
+    # the jerk bound can bring it back: a0 >= -sqrt(2 jmax v0).
+    a0 = max(float(a0), -np.sqrt(2.0 * jhi0 * v0c))
+    # The slowest the ego can be at each knot: a ramps from a0 down at the jerk bound to -ramp
+    # (the middle of the regen band). A speed cap below that is unreachable (an over-speed, or a
+    # positive a0 right at the limit): the cap is lifted onto it, shed without friction brakes.
+    ramp = 0.5 * (vehicle.regen_min_decel_mps2 + vehicle.regen_max_decel_mps2)
+    a_path = np.maximum(a0 + jlo0 * t, -ramp)
+    v_path = np.maximum(v0c + np.concatenate([[0.0], np.cumsum(0.5 * (a_path[1:] + a_path[:-1]) * cfg.dt_s)]), 0.0)
+    if np.any(v_path > lim + 1e-9):
+        notes.append(f"v0 {v0c:.2f} / a0 {a0:.2f} cannot stay under the limit {lim[0]:.2f}: cap lifted onto the "
+                     f"jerk-limited slowdown")
+        lim = np.maximum(lim, v_path + 0.02)
     v_hi = lim.copy()
     v_hi[0] = max(v_hi[0], v0c)
     vv = np.maximum(v_dp, 1.0)

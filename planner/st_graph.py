@@ -130,16 +130,20 @@ class StRegion:
     v_along: float = 0.0
     decision: str = "ignore"
     reason: str = ""
+    gap_speed: float | None = None  # speed the time gap is taken at (min of lead and ego speeds)
+    d_now: float = float("nan")  # obstacle centre's projection on the path now (t = 0)
 
     def exists(self) -> np.ndarray:
         """Mask of the time knots where the region is present."""
         return np.isfinite(self.lo)
 
     def hard_gap(self, cfg: PlannerConfig) -> float:
-        """Bumper-to-bumper gap that must be kept behind this region (m)."""
+        """Bumper-to-bumper gap that must be kept behind this region (m): stop lines the stop
+        buffer; obstacles min_gap + time_gap * min(v_obstacle, v_ego)."""
         if self.kind == "stop_line":
             return cfg.safety.stop_buffer_m
-        return cfg.safety.min_gap_m + cfg.safety.time_gap_s * max(self.v_along, 0.0)
+        v = max(self.v_along, 0.0) if self.gap_speed is None else self.gap_speed
+        return cfg.safety.min_gap_m + cfg.safety.time_gap_s * v
 
 
 @dataclass
@@ -218,7 +222,7 @@ def _obstacle_region(o: Obstacle, geom: PathGeom, t: np.ndarray, vehicle: Vehicl
         motion = "oncoming"
     else:
         motion = "crossing"
-    return StRegion(o.id, "obstacle", motion, lo, hi, v_along)
+    return StRegion(o.id, "obstacle", motion, lo, hi, v_along, d_now=float(d_c[0]))
 
 
 def _stop_line_region(sig: Signal, geom: PathGeom, ego: EgoState, s_ego: float, t: np.ndarray,
@@ -249,8 +253,8 @@ def _stop_line_region(sig: Signal, geom: PathGeom, ego: EgoState, s_ego: float, 
 
 
 def classify(reg: StRegion) -> None:
-    """Pre-DP decision from geometry: behind the ego -> ignore; static/stop line -> stop; moving
-    along the path ahead -> follow; crossing/oncoming -> yield (the speed DP may turn a yield into
+    """Pre-DP decision from geometry: behind the ego (its region, or for traffic moving along the
+    path its centre now) -> ignore; static/stop line -> stop; moving along the path ahead -> follow; crossing/oncoming -> yield (the speed DP may turn a yield into
     an overtake when passing ahead is clearly feasible)."""
     if reg.kind == "stop_line":
         return
@@ -259,6 +263,10 @@ def classify(reg: StRegion) -> None:
     centre0 = 0.5 * (reg.lo[k0] + reg.hi[k0])
     if np.all(reg.hi[ex] < 0.0) or (reg.lo[k0] < 0.0 and centre0 < 0.0 and reg.motion != "crossing"):
         reg.decision, reg.reason = "ignore", "behind the ego"
+    elif reg.motion in ("along", "static") and reg.d_now < 0.0:
+        # Rear / overtaking traffic (its centre is behind ours now): not ours to follow, even if
+        # its straight-line prediction enters our path ahead later (curves, merges ahead).
+        reg.decision, reg.reason = "ignore", "behind the ego now (rear traffic)"
     elif reg.motion == "static":
         reg.decision, reg.reason = "stop", "static obstacle on the path"
     elif reg.motion == "along":
@@ -279,6 +287,9 @@ def build_st_graph(geom: PathGeom, route, ego: EgoState, s_ego: float, obstacles
         reg = _obstacle_region(o, geom, t, vehicle, cfg)
         if reg is not None:
             classify(reg)
+            # Time headway at the slower of the two: a faster car that merges in ahead pulls
+            # away, the gap it needs is the ego's headway, not the one at its own speed.
+            reg.gap_speed = min(max(reg.v_along, 0.0), max(ego.v, 0.0))
             regions.append(reg)
     for sig in signals:
         reg = _stop_line_region(sig, geom, ego, s_ego, t, vehicle, cfg)
