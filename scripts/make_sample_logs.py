@@ -115,48 +115,51 @@ class RouteGeom:
 
 def build_route(length: float, vlim_at, rng: np.random.Generator, *, straight=(150.0, 400.0),
                 angle_deg=(25.0, 80.0), r_min: float = 30.0, first_straight: float = 120.0,
-                ds: float = 2.0) -> RouteGeom:
-    """Alternating straights and circular arcs, heading kept within +-80 deg (x increases along
-    the route, so it never crosses itself). Each arc's radius satisfies v_lim^2 / R <= A_LAT_MAX
-    for the speed limit over the arc."""
-    elems: list[tuple[float, float]] = [(first_straight, 0.0)]  # (length, curvature)
+                ds: float = 2.0, max_transition: float = 40.0) -> RouteGeom:
+    """Straights and curves, heading kept within +-80 deg (x increases along the route, so it
+    never crosses itself). A curve is a clothoid in (curvature ramping linearly from 0), a
+    circular arc and a clothoid out, so curvature and the logged yaw rate are continuous. The
+    arc radius satisfies v_lim^2 / R <= A_LAT_MAX for the speed limit over the whole curve."""
+    elems: list[tuple[float, float, float]] = [(first_straight, 0.0, 0.0)]  # (length, k0, k1)
     s, heading = first_straight, 0.0
     while s < length:
         theta = math.radians(rng.uniform(*angle_deg))
         sign = -np.sign(heading) if abs(heading) > math.radians(15) else rng.choice([-1.0, 1.0])
         theta = min(theta, math.radians(80) - sign * heading)  # keep |heading| <= 80 deg
         r = r_min
-        for _ in range(8):  # the limit over the arc depends on its length: iterate to a fixpoint
-            arc = r * theta
-            v = float(np.max(vlim_at(np.linspace(s, s + arc, 50))))
+        for _ in range(8):  # the limit over the curve depends on its length: iterate to a fixpoint
+            lc = min(max_transition, 0.3 * r * theta)
+            total = r * theta + lc  # heading theta = k * (arc + lc); length = arc + 2 lc
+            v = float(np.max(vlim_at(np.linspace(s, s + total, 60))))
             r = max(r_min, v * v / A_LAT_MAX * 1.02)
-        arc = r * theta
-        elems.append((arc, sign / r))
+        lc = min(max_transition, 0.3 * r * theta)
+        arc = r * theta - lc
+        k = sign / r
+        elems += [(lc, 0.0, k), (arc, k, k), (lc, k, 0.0)]
         heading += sign * theta
-        s += arc
+        s += arc + 2 * lc
         straight_len = rng.uniform(*straight)
-        elems.append((straight_len, 0.0))
+        elems.append((straight_len, 0.0, 0.0))
         s += straight_len
-    # Integrate heading and position exactly per element, sampled every ~ds metres.
-    pts, hs, ks = [[0.0, 0.0]], [0.0], [0.0]
-    x = y = h = 0.0
-    for seg_len, k in elems:
-        n = max(1, int(math.ceil(seg_len / ds)))
-        step = seg_len / n
-        for _ in range(n):
-            if k == 0.0:
-                x += step * math.cos(h)
-                y += step * math.sin(h)
-            else:
-                h2 = h + k * step
-                x += (math.sin(h2) - math.sin(h)) / k
-                y += (math.cos(h) - math.cos(h2)) / k
-                h = h2
-            pts.append([x, y])
-            hs.append(h)
-            ks.append(k)
-    pts_a = np.round(np.array(pts), 4)  # 0.1 mm: keeps the chord curvature clean
-    return RouteGeom(pts=pts_a, heading=np.array(hs), curv=np.array(ks))
+    # Curvature is piecewise linear in s: heading is its exact integral; positions integrate
+    # cos/sin(heading) on a 0.25 m grid (trapezoid), sampled every ds metres.
+    bounds = np.concatenate([[0.0], np.cumsum([e[0] for e in elems])])
+    fine = np.arange(0.0, bounds[-1], 0.25)
+    idx = np.clip(np.searchsorted(bounds, fine, side="right") - 1, 0, len(elems) - 1)
+    L = np.array([e[0] for e in elems])
+    k0 = np.array([e[1] for e in elems])
+    k1 = np.array([e[2] for e in elems])
+    h_start = np.concatenate([[0.0], np.cumsum(0.5 * (k0 + k1) * L)])
+    u = fine - bounds[idx]
+    kappa = k0[idx] + (k1[idx] - k0[idx]) * u / L[idx]
+    h = h_start[idx] + k0[idx] * u + 0.5 * (k1[idx] - k0[idx]) * u * u / L[idx]
+    step = np.diff(fine)
+    x = np.concatenate([[0.0], np.cumsum(0.5 * (np.cos(h[1:]) + np.cos(h[:-1])) * step)])
+    y = np.concatenate([[0.0], np.cumsum(0.5 * (np.sin(h[1:]) + np.sin(h[:-1])) * step)])
+    every = int(round(ds / 0.25))
+    sel = np.arange(0, len(fine), every)
+    pts_a = np.round(np.stack([x[sel], y[sel]], axis=1), 4)  # 0.1 mm: keeps chord curvature clean
+    return RouteGeom(pts=pts_a, heading=h[sel], curv=kappa[sel])
 
 
 # --- speed limits ------------------------------------------------------------------------------

@@ -178,6 +178,11 @@ def test_limits_and_curves_fit_the_logged_speed(drives, name):
     assert (v ** 2 * k_at_ego).max() <= 2.6
     assert (r.speed_limit_at(s_mid) ** 2 * kappa).max() <= 2.6
     assert kappa.max() > 1e-3  # the route does curve
+    # Curves enter through clothoids: the logged yaw rate has no steps (<= 0.5 rad/s^2).
+    yaw = np.unwrap(e["yaw"].to_numpy())
+    t = e["t"].to_numpy()
+    yaw_rate = np.diff(yaw) / np.diff(t)
+    assert np.abs(np.diff(yaw_rate) / np.diff(t)[1:]).max() <= 0.5
 
 
 @pytest.mark.parametrize("name", NAMES)
