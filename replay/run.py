@@ -28,6 +28,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+import numpy as np
 import polars as pl
 
 from planner.errors import UserError
@@ -137,16 +138,20 @@ def make_planner(name: str, vehicle: Vehicle, options: ReplayOptions) -> Any:
 # Engines
 
 def _run_one(drive: Drive, vehicle: Vehicle, name: str, options: ReplayOptions, logged: DriverTrace,
-             progress: Callable[[int, int], None] | None) -> tuple[DriverTrace, list[Any], pl.DataFrame | None]:
+             progress: Callable[[int, int], None] | None
+             ) -> tuple[DriverTrace, list[Any], pl.DataFrame | None, float]:
+    """Replay planner ``name``: (trace, plans, open-loop errors or None, engine wall seconds)."""
     planner = make_planner(name, vehicle, options)
+    t0 = time.perf_counter()
     if options.mode == "closed-loop":
         trace, plans = run_closed_loop(drive, planner, vehicle, name, hz=options.hz,
                                        logged_s_end=float(logged.s[-1]),
                                        keep_plans=options.keep_plans, progress=progress)
-        return trace, plans, None
-    trace, errors, plans = run_open_loop(drive, planner, vehicle, name, logged, hz=options.hz,
-                                         keep_plans=options.keep_plans, progress=progress)
-    return trace, plans, errors
+        errors = None
+    else:
+        trace, errors, plans = run_open_loop(drive, planner, vehicle, name, logged, hz=options.hz,
+                                             keep_plans=options.keep_plans, progress=progress)
+    return trace, plans, errors, time.perf_counter() - t0
 
 
 def _worker(conn: Any, counter: Any, drive: Drive, vehicle: Vehicle, name: str,
@@ -223,6 +228,11 @@ def replay_drive(drive: Drive, vehicle: Vehicle, options: ReplayOptions,
             cb = (lambda d, n, _name=name: progress(_name, d, n)) if progress else None
             outs[name] = _run_one(drive, vehicle, name, options, logged, cb)
     timing["planners_s"] = time.perf_counter() - t0
+    for n in options.planners:
+        # where a planner's wall time went: inside plan() vs the engine around it
+        cyc = float(np.nansum(outs[n][0].timings.get("cycle_ms", np.zeros(0)))) / 1e3
+        timing[f"{n}_loop_s"] = outs[n][3]
+        timing[f"{n}_plan_calls_s"] = cyc
     t1 = time.perf_counter()
     traces = [outs[n][0] for n in options.planners] + [logged]
     table = build_table(traces, drive, vehicle, logged=logged)
@@ -322,11 +332,17 @@ def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: boo
         info = dict(run.run_info)
         info["timing_s"] = {k: round(v, 4) for k, v in run.timing_s.items()}
         (tmp / "run.json").write_text(json.dumps(info, indent=2, allow_nan=False) + "\n")
+        t1 = time.perf_counter()
         figs = write_figures(run.result.table, run.metrics, run.vehicle, run.run_info, tmp)
         (tmp / "report.md").write_text(render(run.metrics, run.run_info, figs, "md"))
+        run.timing_s["report_figures_s"] = time.perf_counter() - t1
         if rrd and rrd_path is None and recording_available():
+            t1 = time.perf_counter()
             rec = importlib.import_module("replay.recording")
             rec.write_recording(tmp / "replay.rrd", run.drive, run.result, run.metrics)
+            run.timing_s["recording_s"] = time.perf_counter() - t1
+        for f in tmp.iterdir():  # temp files are private (mkstemp); outputs are for sharing
+            os.chmod(f, _umask_mode(0o666))
         run.timing_s["write_s"] = time.perf_counter() - t0
         m = dict(run.metrics)
         m["health"] = {"wall_s": {k: round(v, 4) for k, v in run.timing_s.items()}}
