@@ -371,8 +371,8 @@ class _Rows:
             return
         rows = np.asarray(self.rows)
         x, y, lens = self._display()
-        per_row = np.add.reduceat(lens, np.r_[0, np.cumsum(self.counts)[:-1]]) if lens.size else lens
-        per_row = np.where(np.asarray(self.counts) > 0, per_row, 0)
+        item_row = np.repeat(np.arange(len(self.counts)), self.counts)
+        per_row = np.bincount(item_row, weights=lens, minlength=len(self.counts)).astype(np.int64)
         rec.send_columns(entity, indexes=_indexes(t[rows], tick[rows]),
                          columns=rr.Points2D.columns(positions=np.column_stack([x, y])).partition(per_row))
 
@@ -635,10 +635,19 @@ def _log_plans(rec: rr.RecordingStream, d: str, part: pl.DataFrame, plans: Seque
     st_dp, st_qp = _Rows(scale=ST_T_SCALE), _Rows(scale=ST_T_SCALE)
     st_rows: list[int] = []
     regions: list[list[Mapping[str, Any]]] = []
+    every = (path, lattice, dp_path, corridor, qp_path, st_dp, st_qp)
+    has_diag = False
     for i, plan in enumerate(plans):
-        if plan is None or (i % stride and not (rung is not None and rung[i] > 0)):
+        if i % stride and not (rung is not None and rung[i] > 0):
+            continue
+        if plan is None:  # no plan this tick: clear what the previous one drew
+            for rows in every:
+                rows.add(i, [])
+            st_rows.append(i)
+            regions.append([])
             continue
         diag = getattr(plan, "diagnostics", None)
+        has_diag = has_diag or diag is not None
         s0 = float(s_ego[i])
         px, py = _get(plan, "x"), _get(plan, "y")
         path.add(i, [(px, py)] if px is not None and py is not None else [])
@@ -680,13 +689,13 @@ def _log_plans(rec: rr.RecordingStream, d: str, part: pl.DataFrame, plans: Seque
                                 (f"/{d}/sl/qp_path", qp_path, color, 0.08),
                                 (f"/{d}/st/dp", st_dp, light, 0.4),
                                 (f"/{d}/st/qp", st_qp, color, 0.6)):
-        if rows.rows:
+        if rows.a:  # entities no plan ever drew are left out (e.g. SL stages of snapshots)
             _style(rec, ent, col, rad)
             rows.send_strips(rec, ent, t, tick)
-    if lattice.rows:
+    if lattice.a:
         _style(rec, f"/{d}/sl/lattice", (150, 150, 150), 0.06, points=True)
         lattice.send_points(rec, f"/{d}/sl/lattice", t, tick)
-    if st_rows:
+    if has_diag:
         rec.log(f"/{d}/st/obstacles", rr.LineStrips2D.from_fields(radii=[0.4]), static=True)
         _send_st_regions(rec, f"/{d}/st/obstacles", st_rows, regions, t, tick)
 

@@ -1,0 +1,496 @@
+"""The Rerun recording of a replay, read back with rerun's own RrdReader and CLI (no viewer).
+
+Inputs are built by hand (a straight route along +x, one obstacle, one signal, a results table
+with hand-computable values, full Trajectory plans for ehmpp and the engine's compact
+PlanSnapshot plans for the baseline), so every expected value below is known in advance.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import polars as pl
+import pyarrow as pa
+import pytest
+import rerun as rr
+from rerun.chunk import RrdReader
+
+from planner.route import Route
+from planner.types import Diagnostics, FallbackRung, Phase, Trajectory
+from replay import recording
+from replay.drive import OBSTACLE_SCHEMA, SIGNAL_SCHEMA, Drive
+from replay.recording import ST_T_SCALE, recording_id_for, write_recording, write_replay_recording
+from replay.results import SCHEMA, snapshot
+
+DT = 0.1
+N = {"ehmpp": 12, "baseline": 12, "logged": 15}  # logged at its own rate: more rows
+EGO_BATTERY_W = 1000.0  # ehmpp draws a constant 1 kW: cumulative energy is 1000 * 0.1 * k / 3600 Wh
+
+
+def _rerun_cli() -> str:
+    here = Path(sys.executable).parent / "rerun"
+    exe = str(here) if here.is_file() else shutil.which("rerun")
+    if exe is None:
+        pytest.skip("rerun CLI not installed")
+    return exe
+
+
+def make_drive(path: Path | None = None) -> Drive:
+    """Straight 200 m route along +x with one lane to the left; car1 at x=30 (snapshots 0.0,
+    0.5 s), gone at 1.0 s; signal sig1 at s=100 red, green from 1.0 s."""
+    route = Route(np.array([[0.0, 0.0], [200.0, 0.0]]), lane_width_m=3.5, lanes_left=1)
+    obs = pl.DataFrame({"t": [0.0, 0.5], "id": ["car1", "car1"], "kind": ["vehicle", "vehicle"],
+                        "x": [30.0, 31.0], "y": [0.0, 0.0], "yaw": [0.0, 0.0], "v": [2.0, 2.0],
+                        "length": [4.0, 4.0], "width": [2.0, 2.0]}, schema=OBSTACLE_SCHEMA)
+    sig = pl.DataFrame({"t": [0.0, 1.0], "id": ["sig1", "sig1"], "s_m": [100.0, 100.0],
+                        "state": ["red", "green"]}, schema=SIGNAL_SCHEMA)
+    ego = pl.DataFrame({"t": np.arange(15) * DT, "x": np.arange(15) * 1.0, "y": np.zeros(15),
+                        "yaw": np.zeros(15), "v": np.full(15, 10.0), "a": np.zeros(15)})
+    return Drive(path=path or Path("hand_made.mcap"), route=route, ego=ego, obstacles=obs,
+                 obstacle_times=np.array([0.0, 0.5, 1.0]), signals=sig,
+                 signal_times=np.array([0.0, 1.0]), start_time_ns=1_700_000_000_000_000_000)
+
+
+def make_table() -> pl.DataFrame:
+    frames = []
+    for d, n in N.items():
+        k = np.arange(n)
+        v = 5.0 + 0.5 * k + (0.25 if d == "baseline" else 0.0)
+        cols = {
+            "driver": [d] * n, "tick": k, "t": k * DT, "s": 10.0 + v * k * DT, "l": np.zeros(n),
+            "x": 10.0 + v * k * DT, "y": np.full(n, 0.5), "yaw": np.zeros(n), "v": v,
+            "a": np.full(n, 0.5), "jerk": np.zeros(n), "grade": np.zeros(n),
+            "phase": ["accelerate"] * 4 + ["cruise"] * (n - 8) + ["decelerate"] * 4,
+            "traction_w": np.full(n, 800.0), "regen_w": np.where(k >= n - 4, 360.0, 0.0),
+            "friction_w": np.zeros(n), "aux_w": np.full(n, 250.0),
+            "battery_w": np.full(n, EGO_BATTERY_W) if d == "ehmpp" else np.full(n, 500.0),
+            "gap_m": np.where(k % 3 == 0, np.nan, 20.0 - k),  # null every third tick
+            "ttc_s": np.full(n, np.nan), "collision": np.zeros(n, bool),
+            "red_violation": k == 7 if d == "baseline" else np.zeros(n, bool),
+            "fallback_rung": np.where(k == 5, 1, 0) if d == "ehmpp" else np.zeros(n, np.int64),
+        }
+        for c in ("cycle_ms", "path_dp_ms", "path_qp_ms", "speed_dp_ms", "speed_qp_ms"):
+            cols[c] = np.full(n, np.nan) if d == "logged" else 10.0 + k
+        df = pl.DataFrame(cols)
+        df = df.with_columns([pl.lit(None, dtype=dt).alias(c) for c, dt in SCHEMA.items()
+                              if c not in df.columns]).select(list(SCHEMA)).cast(SCHEMA)
+        frames.append(df.with_columns([pl.col(c).fill_nan(None) for c in
+                                       ("gap_m", "ttc_s", "cycle_ms", "path_dp_ms", "path_qp_ms",
+                                        "speed_dp_ms", "speed_qp_ms")]))
+    return pl.concat(frames)
+
+
+def make_plan(row: dict, n: int = 81) -> Trajectory:
+    """A plan 2 m to the left of the route with every diagnostic stage filled."""
+    tau = np.arange(n) * DT
+    s = row["s"] + row["v"] * tau
+    diag = Diagnostics(
+        phase=Phase(row["phase"]), fallback_rung=FallbackRung(int(row["fallback_rung"])),
+        fallback_reason="speed QP infeasible at knot 3" if row["fallback_rung"] else None,
+        lattice_s=row["s"] + np.array([10.0, 20.0, 30.0]),
+        lattice_l=np.tile(np.array([-1.0, 0.0, 1.0, 2.0]), (3, 1)),
+        dp_path_s=row["s"] + np.array([0.0, 10.0, 20.0, 30.0]), dp_path_l=np.array([0.0, 1.0, 2.0, 2.0]),
+        corridor_s=row["s"] + np.array([0.0, 30.0]), corridor_lo=np.array([-1.75, -1.75]),
+        corridor_hi=np.array([5.25, 5.25]),
+        qp_path_s=row["s"] + np.array([0.0, 15.0, 30.0]), qp_path_l=np.array([0.0, 1.5, 2.0]),
+        st_obstacles=[{"id": "car1", "decision": "follow", "t": np.array([0.0, 1.0, 2.0]),
+                       "s_lo": np.array([20.0, 22.0, 24.0]), "s_hi": np.array([25.0, 27.0, np.inf])}],
+        speed_dp_t=np.array([0.0, 4.0, 8.0]), speed_dp_s=np.array([0.0, 30.0, 60.0]),
+        speed_qp_t=tau, speed_qp_s=row["v"] * tau)
+    return Trajectory(t=row["t"] + tau, s=s, l=np.full(n, 2.0), x=s, y=np.full(n, 2.0), yaw=np.zeros(n),
+                      kappa=np.zeros(n), v=np.full(n, row["v"]), a=np.zeros(n), jerk=np.zeros(n),
+                      phase=Phase(row["phase"]), diagnostics=diag)
+
+
+def make_plans(table: pl.DataFrame) -> dict[str, list]:
+    rows = {d: table.filter(pl.col("driver") == d).sort("tick").to_dicts() for d in ("ehmpp", "baseline")}
+    # ehmpp: full plans, none on the last tick (the engine stops planning on arrival)
+    ehmpp = [make_plan(r) for r in rows["ehmpp"][:-1]]
+    # baseline: the engine's compact snapshots; no plan at tick 2
+    base = [snapshot(make_plan(r), r["t"], 0) for r in rows["baseline"]]
+    base[2] = None
+    return {"ehmpp": ehmpp, "baseline": base}
+
+
+@pytest.fixture(scope="module")
+def inputs():
+    table = make_table()
+    return make_drive(), table, make_plans(table)
+
+
+@pytest.fixture(scope="module")
+def rrd(inputs, tmp_path_factory) -> Path:
+    drive, table, plans = inputs
+    return write_recording(tmp_path_factory.mktemp("rec") / "replay.rrd", drive, table, plans, None)
+
+
+def read_temporal(path: Path) -> dict[str, pa.Table]:
+    """entity path -> its temporal rows (all chunks concatenated, sorted by drive_time then tick)."""
+    parts: dict[str, list[pa.RecordBatch]] = {}
+    for ch in RrdReader(path).stream().to_chunks():
+        if not ch.is_static:
+            parts.setdefault(ch.entity_path, []).append(ch.to_record_batch())
+    out = {}
+    for ent, batches in parts.items():
+        tab = pa.Table.from_batches([b.select([n for n in b.schema.names if "RowId" not in n])
+                                     for b in batches]) if len({tuple(b.schema.names) for b in batches}) == 1 \
+            else pa.concat_tables([pa.Table.from_batches([b]) for b in batches], promote_options="default")
+        keys = [("drive_time", "ascending")] + ([("tick", "ascending")] if "tick" in tab.column_names else [])
+        out[ent] = tab.sort_by(keys)
+    return out
+
+
+def read_static(path: Path) -> dict[str, dict[str, list]]:
+    out: dict[str, dict[str, list]] = {}
+    for ch in RrdReader(path).stream().to_chunks():
+        if ch.is_static:
+            rb = ch.to_record_batch()
+            for n in rb.schema.names:
+                if "RowId" not in n:
+                    out.setdefault(ch.entity_path, {})[n] = rb.column(n).to_pylist()
+    return out
+
+
+def strips(tab: pa.Table, row: int) -> list[np.ndarray]:
+    return [np.asarray(s, float) for s in tab.column("LineStrips2D:strips")[row].as_py()]
+
+
+# ---------------------------------------------------------------------------------------------
+# Contents
+
+def test_expected_entities_for_every_driver(rrd):
+    temporal = read_temporal(rrd)
+    static = read_static(rrd)
+    ents = set(temporal) | set(static)
+    for world in ("/world/route/centerline", "/world/route/lane_edges", "/world/obstacles",
+                  "/world/signals", "/world/signals/stop_lines", "/summary/comparison"):
+        assert world in ents, world
+    for d in ("ehmpp", "baseline", "logged"):
+        for sub in ("ego/footprint", "ego/trace", "series/speed", "series/acceleration", "series/jerk",
+                    "series/battery_power", "series/net_energy", "series/regen_recovered",
+                    "series/gap", "series/phase", "events"):
+            assert f"/{d}/{sub}" in ents, f"/{d}/{sub}"
+        assert f"/summary/accel_histogram/{d}" in static
+    for d in ("ehmpp", "baseline"):
+        for sub in ("plan/path", "sl/qp_path", "st/qp", "series/cycle_ms"):
+            assert f"/{d}/{sub}" in temporal, f"/{d}/{sub}"
+    for sub in ("sl/lattice", "sl/dp_path", "sl/corridor", "st/obstacles", "st/dp"):
+        assert f"/ehmpp/{sub}" in temporal  # only full Trajectory plans carry these stages
+        assert f"/baseline/{sub}" not in temporal
+    assert "/logged/series/cycle_ms" not in ents  # no planner timings for the log
+    assert not any(e.startswith("/logged/plan") for e in ents)
+
+
+def test_series_rows_and_values_equal_the_table(rrd, inputs):
+    _, table, _ = inputs
+    temporal = read_temporal(rrd)
+    for d, n in N.items():
+        part = table.filter(pl.col("driver") == d).sort("tick")
+        for ent, col, scale in (("speed", "v", 1.0), ("acceleration", "a", 1.0), ("jerk", "jerk", 1.0),
+                                ("battery_power", "battery_w", 1e-3)):
+            tab = temporal[f"/{d}/series/{ent}"]
+            assert tab.num_rows == n
+            got = np.array([x[0] for x in tab.column("Scalars:scalars").to_pylist()])
+            np.testing.assert_allclose(got, part[col].to_numpy() * scale, rtol=1e-6)
+        tab = temporal[f"/{d}/series/speed"]
+        assert tab.column("tick").to_pylist() == list(range(n))
+        ns = np.array(tab.column("drive_time").cast(pa.int64()).to_pylist())
+        np.testing.assert_allclose(ns * 1e-9, part["t"].to_numpy(), atol=1e-9)
+        gap = temporal[f"/{d}/series/gap"]  # null gaps are not plotted
+        assert gap.num_rows == part["gap_m"].is_not_null().sum()
+        np.testing.assert_allclose([x[0] for x in gap.column("Scalars:scalars").to_pylist()],
+                                   part["gap_m"].drop_nulls().to_numpy())
+
+
+def test_cumulative_energy_is_the_hand_integral(rrd):
+    temporal = read_temporal(rrd)
+    net = [x[0] for x in temporal["/ehmpp/series/net_energy"].column("Scalars:scalars").to_pylist()]
+    np.testing.assert_allclose(net, EGO_BATTERY_W * DT * np.arange(N["ehmpp"]) / 3600.0, rtol=1e-9)
+    regen = [x[0] for x in temporal["/logged/series/regen_recovered"].column("Scalars:scalars").to_pylist()]
+    # 360 W over the last 4 ticks of 15; the energy up to tick k counts the steps before it
+    steps = np.where(np.arange(15) >= 11, 360.0, 0.0) * DT
+    np.testing.assert_allclose(regen, np.concatenate([[0.0], np.cumsum(steps)[:-1]]) / 3600.0)
+    phase = [x[0] for x in temporal["/ehmpp/series/phase"].column("Scalars:scalars").to_pylist()]
+    assert phase == [1.0] * 4 + [0.0] * 4 + [-1.0] * 4
+
+
+def test_series_are_named_and_coloured_per_driver(rrd):
+    static = read_static(rrd)
+    colors = {d: static[f"/{d}/series/speed"]["SeriesLines:colors"][0][0] for d in N}
+    assert len(set(colors.values())) == 3
+    assert colors["ehmpp"] == int.from_bytes(bytes((*recording.DRIVER_COLORS["ehmpp"], 255)), "big")
+    assert static["/baseline/series/speed"]["SeriesLines:names"][0] == ["Baseline speed [m/s]"]
+
+
+def test_world_geometry_in_display_coordinates(rrd):
+    temporal = read_temporal(rrd)
+    obs = temporal["/world/obstacles"]
+    assert obs.num_rows == 3  # snapshots 0.0, 0.5 and the empty one at 1.0 s
+    first = strips(obs, 0)
+    assert len(first) == 1 and strips(obs, 2) == []
+    # car1 at (30, 0), 4 x 2 m, yaw 0: corners (32, 1), (28, 1), (28, -1), (32, -1), y negated
+    np.testing.assert_allclose(first[0], [[32, -1], [28, -1], [28, 1], [32, 1], [32, -1]], atol=1e-5)
+    assert obs.column("LineStrips2D:labels")[0].as_py() == ["car1 (vehicle, 2.0 m/s)"]
+    sig = temporal["/world/signals"]
+    assert sig.num_rows == 2
+    np.testing.assert_allclose(sig.column("Points2D:positions")[0].as_py(), [[100.0, 0.0]])
+    assert sig.column("Points2D:labels").to_pylist() == [["sig1: red"], ["sig1: green"]]
+    red, green = (c[0] for c in sig.column("Points2D:colors").to_pylist())
+    assert red != green
+    lines = strips(temporal["/world/signals/stop_lines"], 0)[0]
+    np.testing.assert_allclose(lines, [[100.0, -5.25], [100.0, 1.75]], atol=1e-5)  # left edge is up
+    static = read_static(rrd)
+    edges = [np.asarray(s) for s in static["/world/route/lane_edges"]["LineStrips2D:strips"][0]]
+    np.testing.assert_allclose(edges[0][:, 1], -5.25)
+    np.testing.assert_allclose(edges[1][:, 1], 1.75)
+    # world snapshots are mapped onto the reference driver's ticks (first tick at or after them)
+    assert obs.column("tick").to_pylist() == [0, 5, 10]
+
+
+def test_plans_in_world_sl_and_st(rrd, inputs):
+    _, table, plans = inputs
+    temporal = read_temporal(rrd)
+    part = table.filter(pl.col("driver") == "ehmpp").sort("tick")
+    path = temporal["/ehmpp/plan/path"]
+    assert path.num_rows == N["ehmpp"] - 1  # no plan on the last tick
+    p3 = plans["ehmpp"][3]
+    np.testing.assert_allclose(strips(path, 3)[0], np.column_stack([p3.x, -p3.y]), rtol=1e-6)
+    s0 = part["s"][3]
+    qp = strips(temporal["/ehmpp/sl/qp_path"], 3)[0]
+    np.testing.assert_allclose(qp, [[0.0, 0.0], [15.0, -1.5], [30.0, -2.0]], atol=1e-4)
+    lat = np.asarray(temporal["/ehmpp/sl/lattice"].column("Points2D:positions")[3].as_py())
+    assert lat.shape == (12, 2)
+    np.testing.assert_allclose(lat[:4], [[10.0, 1.0], [10.0, 0.0], [10.0, -1.0], [10.0, -2.0]], atol=1e-4)
+    corr = strips(temporal["/ehmpp/sl/corridor"], 3)
+    np.testing.assert_allclose(corr[1], [[0.0, -5.25], [30.0, -5.25]], atol=1e-4)
+    # ST region: lo forward then hi backward, closed, through every ST_KNOT_STEP-th knot and the
+    # last (here knots 0 and 2 of 3); the unbounded knot (s_hi = inf) is dropped
+    st = temporal["/ehmpp/st/obstacles"]
+    region = strips(st, 3)[0]
+    assert recording.ST_KNOT_STEP >= 2
+    want = [[0, 20], [2, 24], [0, 25], [0, 20]]
+    np.testing.assert_allclose(region, [[t * ST_T_SCALE, -s] for t, s in want], atol=1e-4)
+    assert st.column("LineStrips2D:labels")[3].as_py() == ["car1: follow"]
+    dp = strips(temporal["/ehmpp/st/dp"], 3)[0]
+    np.testing.assert_allclose(dp, [[0, 0], [40, -30], [80, -60]], atol=1e-4)
+    # compact snapshots: ST from their own (t, s); the None plan at tick 2 is an empty row
+    bst = temporal["/baseline/st/qp"]
+    assert bst.num_rows == N["baseline"] and strips(bst, 2) == []
+    b5 = plans["baseline"][5]
+    np.testing.assert_allclose(strips(bst, 5)[0], np.column_stack([b5.t * ST_T_SCALE, -(b5.s - b5.s[0])]),
+                               rtol=1e-5, atol=1e-4)
+    assert abs(s0 - plans["ehmpp"][3].s[0]) < 1e-9
+
+
+def test_st_polygons_outline_every_region():
+    t = np.array([0.0, 1.0, 2.0, 0.0, 1.0])
+    lo = np.array([1.0, 2.0, 3.0, 10.0, 11.0])
+    hi = np.array([4.0, 5.0, 6.0, 12.0, 13.0])
+    pt, ps, plen = recording.st_polygons(t, lo, hi, np.array([3, 2]))
+    assert plen.tolist() == [7, 5]
+    assert pt.tolist() == [0, 1, 2, 2, 1, 0, 0, 0, 1, 1, 0, 0]
+    assert ps.tolist() == [1, 2, 3, 6, 5, 4, 1, 10, 11, 13, 12, 10]
+
+
+def test_events_carry_fallback_reasons_and_violations(rrd):
+    temporal = read_temporal(rrd)
+    ev = temporal["/ehmpp/events"]
+    rows = list(zip(ev.column("tick").to_pylist(), ev.column("TextLog:level").to_pylist(),
+                    ev.column("TextLog:text").to_pylist()))
+    warn = [r for r in rows if r[1] == ["WARN"]]
+    assert warn == [(5, ["WARN"], ["fallback rung 1 (relaxed QP bounds): speed QP infeasible at knot 3"])]
+    phases = [r[2][0] for r in rows if r[1] == ["INFO"]]
+    assert phases == ["phase: accelerate", "phase: accelerate -> cruise", "phase: cruise -> decelerate"]
+    bev = temporal["/baseline/events"]
+    errors = [(k, t[0]) for k, lv, t in zip(bev.column("tick").to_pylist(), bev.column("TextLog:level").to_pylist(),
+                                             bev.column("TextLog:text").to_pylist()) if lv == ["ERROR"]]
+    assert errors == [(7, "red-light violation: crossed a red stop line")]
+
+
+def test_summary_histogram_and_comparison(rrd):
+    static = read_static(rrd)
+    bar = static["/summary/accel_histogram/ehmpp"]
+    values = np.asarray(bar["BarChart:values"][0][0]["buffer"])  # % of time per bin
+    centers = np.asarray(bar["BarChart:abscissa"][0][0]["buffer"])
+    edges = np.asarray(recording.HIST_EDGES)
+    np.testing.assert_allclose(centers, 0.5 * (edges[1:] + edges[:-1]))
+    # every ehmpp row has a = 0.5 m/s^2: all of the time in the bin [0.5, 0.75)
+    want = np.zeros(values.size)
+    want[int(np.searchsorted(edges, 0.5, side="right")) - 1] = 100.0
+    np.testing.assert_allclose(values, want)
+    doc = static["/summary/comparison"]["TextDocument:text"][0][0]
+    assert "| from the results table | ehmpp | baseline | logged |" in doc
+    assert "| ticks | 12 | 12 | 15 |" in doc
+    assert "| red-light violations | 0 | 1 | 0 |" in doc
+
+
+def test_histogram_from_metrics_when_given(inputs):
+    _, table, _ = inputs
+    part = table.filter(pl.col("driver") == "ehmpp")
+    metrics = {"drivers": {"ehmpp": {"accel_histogram": {"edges": [-1.0, 0.0, 1.0], "shares": [0.25, 0.75]}}}}
+    edges, shares = recording.accel_shares("ehmpp", part, metrics)
+    assert edges.tolist() == [-1.0, 0.0, 1.0] and shares.tolist() == [0.25, 0.75]
+    # without metrics: every row has a = 0.5, all time in the [0.5, 0.75) bin
+    edges, shares = recording.accel_shares("ehmpp", part, None)
+    assert shares.sum() == pytest.approx(1.0)
+    assert shares[int(np.searchsorted(edges, 0.5, side="right")) - 1] == pytest.approx(1.0)
+
+
+def test_blueprint_embedded_with_side_by_side_and_overlaid_series(rrd):
+    reader = RrdReader(rrd)
+    assert len(reader.recordings()) == 1 and reader.recordings()[0].application_id == "ehmpp"
+    blueprints = reader.blueprints()
+    assert blueprints
+    queries, origins = [], []
+    for ch in reader.stream(store=blueprints[0]).to_chunks():
+        rb = ch.to_record_batch()
+        if "ViewContents:query" in rb.schema.names:
+            queries += rb.column("ViewContents:query").to_pylist()
+        if "ViewBlueprint:space_origin" in rb.schema.names:
+            origins += [o[0] for o in rb.column("ViewBlueprint:space_origin").to_pylist() if o]
+    assert ["/ehmpp/series/speed", "/baseline/series/speed", "/logged/series/speed"] in queries
+    assert ["/world/**", "/ehmpp/ego/**", "/ehmpp/plan/**", "/logged/ego/**"] in queries
+    assert ["/world/**", "/baseline/ego/**", "/baseline/plan/**", "/logged/ego/**"] in queries
+    assert "/ehmpp/sl" in origins and "/baseline/st" in origins
+
+
+# ---------------------------------------------------------------------------------------------
+# File-level behaviour
+
+def test_rerun_cli_verifies_the_file(rrd):
+    out = subprocess.run([_rerun_cli(), "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    # and rejects a truncated copy (the check can fail)
+    bad = rrd.with_name("truncated.rrd")
+    bad.write_bytes(rrd.read_bytes()[: rrd.stat().st_size // 2])
+    out = subprocess.run([_rerun_cli(), "rrd", "verify", str(bad)], capture_output=True, text=True, timeout=60)
+    assert out.returncode != 0
+
+
+def test_same_inputs_give_equal_recordings(inputs, tmp_path):
+    drive, table, plans = inputs
+    a = write_recording(tmp_path / "a.rrd", drive, table, plans, None)
+    b = write_recording(tmp_path / "b.rrd", drive, table, plans, None)
+    cli = _rerun_cli()
+    same = subprocess.run([cli, "rrd", "compare", str(a), str(b)], capture_output=True, text=True, timeout=60)
+    assert same.returncode == 0, same.stdout + same.stderr
+    assert RrdReader(a).recordings()[0].recording_id == RrdReader(b).recordings()[0].recording_id
+    changed = table.with_columns(pl.when((pl.col("driver") == "ehmpp") & (pl.col("tick") == 4))
+                                 .then(pl.col("v") + 1.0).otherwise(pl.col("v")).alias("v"))
+    c = write_recording(tmp_path / "c.rrd", drive, changed, plans, None, recording_id=RrdReader(a).recordings()[0].recording_id)
+    diff = subprocess.run([cli, "rrd", "compare", str(a), str(c)], capture_output=True, text=True, timeout=60)
+    assert diff.returncode != 0
+
+
+def test_interrupted_write_leaves_nothing(inputs, tmp_path, monkeypatch):
+    drive, table, plans = inputs
+    target = tmp_path / "replay.rrd"
+    calls = {"n": 0}
+    real = rr.RecordingStream.send_columns
+
+    def flaky(self, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 20:  # halfway through the per-driver series
+            raise KeyboardInterrupt
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(rr.RecordingStream, "send_columns", flaky)
+    with pytest.raises(KeyboardInterrupt):
+        write_recording(target, drive, table, plans, None)
+    assert calls["n"] == 20
+    assert list(tmp_path.iterdir()) == []  # neither the target nor a temp file
+    # an existing recording survives an interrupted rewrite untouched
+    monkeypatch.setattr(rr.RecordingStream, "send_columns", real)
+    write_recording(target, drive, table, plans, None)
+    before = target.read_bytes()
+    calls["n"] = 0
+    monkeypatch.setattr(rr.RecordingStream, "send_columns", flaky)
+    with pytest.raises(KeyboardInterrupt):
+        write_recording(target, drive, table, plans, None)
+    assert target.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["replay.rrd"]
+
+
+def test_plan_stride_thins_plans_but_keeps_fallback_ticks(inputs, tmp_path):
+    drive, table, plans = inputs
+    path = write_recording(tmp_path / "s.rrd", drive, table, plans, None, plan_stride=4)
+    temporal = read_temporal(path)
+    assert temporal["/ehmpp/plan/path"].column("tick").to_pylist() == [0, 4, 5, 8]  # 5 = fallback
+    assert temporal["/ehmpp/series/speed"].num_rows == N["ehmpp"]  # series stay at every tick
+    with pytest.raises(ValueError):
+        write_recording(tmp_path / "bad.rrd", drive, table, plans, None, plan_stride=0)
+
+
+def test_more_plans_than_ticks_is_an_error(inputs, tmp_path):
+    drive, table, plans = inputs
+    bad = dict(plans, ehmpp=list(plans["ehmpp"]) + [None, None])
+    with pytest.raises(ValueError, match="ehmpp"):
+        write_recording(tmp_path / "x.rrd", drive, table, bad, None)
+    assert not (tmp_path / "x.rrd").exists()
+
+
+def test_replay_engine_call_form(inputs, tmp_path):
+    """replay.run calls write_recording(path, drive, result, metrics) with a ReplayResult."""
+    drive, table, plans = inputs
+    result = SimpleNamespace(table=table, plans=plans)
+    metrics = {"drivers": {"ehmpp": {"accel_histogram": {"edges": [0.0, 1.0], "shares": [1.0]}}}}
+    a = write_recording(tmp_path / "a.rrd", drive, result, metrics)
+    b = write_replay_recording(tmp_path / "b.rrd", drive, result, metrics)
+    for p in (a, b):
+        static = read_static(p)
+        assert "/ehmpp/plan/path" in read_temporal(p)
+        assert "From metrics.json" in static["/summary/comparison"]["TextDocument:text"][0][0]
+
+
+def test_recording_id_is_stable_and_depends_on_content_and_options(tmp_path):
+    log = tmp_path / "drive.mcap"
+    log.write_bytes(b"one")
+    a = recording_id_for(log, {"mode": "closed-loop", "hz": 10.0})
+    assert a == recording_id_for(log, {"hz": 10.0, "mode": "closed-loop"})
+    assert a != recording_id_for(log, {"mode": "open-loop", "hz": 10.0})
+    log.write_bytes(b"two")
+    assert a != recording_id_for(log, {"mode": "closed-loop", "hz": 10.0})
+
+
+# ---------------------------------------------------------------------------------------------
+# ehmpp view
+
+def _ehmpp(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "ehmpp_cli", *args], capture_output=True, text=True,
+                          env=env, timeout=60, cwd=Path(__file__).resolve().parents[1])
+
+
+def _headless_env() -> dict:
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    if sys.platform == "darwin" or sys.platform.startswith("win"):
+        pytest.skip("a desktop platform always has a display")
+    return env
+
+
+def test_view_headless_prints_how_to_open(rrd, tmp_path):
+    out_root = tmp_path / "ehmpp_out"
+    (out_root / "urban").mkdir(parents=True)
+    shutil.copy(rrd, out_root / "urban" / "replay.rrd")
+    for target in (out_root, out_root / "urban", out_root / "urban" / "replay.rrd"):
+        res = _ehmpp("view", str(target), env=_headless_env())
+        assert res.returncode == 0, res.stderr
+        assert f"rerun {out_root / 'urban' / 'replay.rrd'}" in res.stdout
+        assert "rerun rrd stats" in res.stdout
+
+
+def test_view_missing_path_is_one_line_exit_2(tmp_path):
+    res = _ehmpp("view", str(tmp_path / "nope"), env=_headless_env())
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "nope" in lines[0] and "Traceback" not in res.stderr
+    (tmp_path / "empty").mkdir()
+    res = _ehmpp("view", str(tmp_path / "empty"), env=_headless_env())
+    assert res.returncode == 2 and "no replay.rrd" in res.stderr
+    res = _ehmpp("view", str(tmp_path), "--rrd", "missing.rrd", env=_headless_env())
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
