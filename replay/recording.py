@@ -36,6 +36,10 @@ Display conventions (geometry only; the series carry the table's values unchange
   around the origin instead of sliding along a multi-kilometre route.
 * ST time is stretched by `ST_T_SCALE` (10 units per second): the 2D view keeps a 1:1 aspect,
   and an 8 s horizon next to 100+ m of distance would otherwise be a sliver.
+* The path DP lattice, DP path, corridor, ST regions and speed DP profile exist only for plans
+  that are full `Trajectory` objects (engine option ``keep_plans="full"``). The engine's default
+  compact `PlanSnapshot` carries the executed plan only: the recording then draws its path,
+  its (s, l) in the SL space and its (t, s) in the ST space.
 * Oriented boxes are closed `LineStrips2D` outlines: `Boxes2D` in 0.41 has centres and half
   sizes but no rotation, and obstacles and the ego are rarely axis-aligned.
 """
@@ -153,12 +157,10 @@ def write_recording(path: str | Path, drive: Drive, table: Any,
     with a `ReplayResult` (anything with ``.table`` and ``.plans``) in place of ``table``.
     """
     if not isinstance(table, pl.DataFrame) and hasattr(table, "table"):
-        result = table
-        if metrics is None and (plans is None or isinstance(plans, Mapping) and "drivers" in plans):
-            metrics = plans
-        return write_recording(path, drive, result.table, getattr(result, "plans", None) or {},
-                               metrics, recording_id=recording_id, plan_stride=plan_stride,
-                               ego_size=ego_size)
+        # replay.run's form: (path, drive, result, metrics), so the third slot holds the metrics
+        return write_replay_recording(path, drive, table, metrics if metrics is not None else plans,
+                                      recording_id=recording_id, plan_stride=plan_stride,
+                                      ego_size=ego_size)
     if plan_stride < 1:
         raise ValueError(f"plan_stride must be >= 1, got {plan_stride}")
     plans = plans or {}
