@@ -11,6 +11,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -494,3 +495,28 @@ def test_view_missing_path_is_one_line_exit_2(tmp_path):
     assert res.returncode == 2 and "no replay.rrd" in res.stderr
     res = _ehmpp("view", str(tmp_path), "--rrd", "missing.rrd", env=_headless_env())
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_view_with_a_display_spawns_the_rerun_viewer(rrd, tmp_path, monkeypatch):
+    """With DISPLAY set, `ehmpp view` starts `rerun FILE` (a stand-in script records its args)."""
+    from typer.testing import CliRunner
+
+    from ehmpp_cli import cmd_view
+    from ehmpp_cli.main import app
+
+    if sys.platform.startswith("win"):
+        pytest.skip("shell stand-in")
+    seen = tmp_path / "args.txt"
+    fake = tmp_path / "rerun"
+    fake.write_text(f"#!/bin/sh\necho \"$@\" > {seen}\n")
+    fake.chmod(0o755)
+    monkeypatch.setattr(cmd_view, "rerun_executable", lambda: str(fake))
+    monkeypatch.setenv("DISPLAY", ":99")
+    res = CliRunner().invoke(app, ["view", str(rrd)])
+    assert res.exit_code == 0, res.output
+    assert f"Opening {rrd}" in res.output
+    for _ in range(100):  # the viewer is started detached; give the stand-in a moment
+        if seen.exists() and seen.read_text().strip():
+            break
+        time.sleep(0.05)
+    assert seen.read_text().strip() == str(rrd)
