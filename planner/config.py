@@ -65,9 +65,12 @@ def _ehmpp_dp() -> dict[str, SpeedWeights]:
 
 
 def _ehmpp_qp() -> dict[str, SpeedWeights]:
-    return {"accelerate": SpeedWeights(w_ref=2.0, w_acc=50.0, w_jerk=5.0),
-            "cruise": SpeedWeights(w_ref=10.0, w_acc=2.0, w_jerk=5.0),
-            "decelerate": SpeedWeights(w_ref=5.0, w_acc=20.0, w_jerk=5.0)}
+    # Paper eq. 24-26: cruise is (almost) only the reference-speed term; the small jerk weight
+    # lets the jerk BOUNDS shape the ramps, so decelerations start in the regen band instead of
+    # creeping in through 0..0.5 m/s^2.
+    return {"accelerate": SpeedWeights(w_ref=2.0, w_acc=50.0, w_jerk=1.0),
+            "cruise": SpeedWeights(w_ref=10.0, w_acc=0.2, w_jerk=1.0),
+            "decelerate": SpeedWeights(w_ref=5.0, w_acc=20.0, w_jerk=1.0)}
 
 
 @dataclass(frozen=True)

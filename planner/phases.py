@@ -259,3 +259,26 @@ def reference_cap(graph: StGraph, t_idx: np.ndarray, s: np.ndarray, vehicle: Veh
         env = envelope_speed(np.where(np.isfinite(gap), gap, 1e9), v_f, grade0, vehicle, cfg)
         cap = np.minimum(cap, np.where(np.isfinite(gap), env, np.inf))
     return cap
+
+
+def target_profile(d: np.ndarray, v_limit: np.ndarray, grade: np.ndarray, vehicle: Vehicle,
+                   cfg: PlannerConfig) -> np.ndarray:
+    """The reference speed along the path (positions ``d``, increasing): `v_target` made
+    reachable by slowing ahead of every drop (a lower limit or curve ahead, a lower V_OPT on a
+    downhill): v(d) = min over d' >= d of the speed from which one slows to v_target(d') within
+    d' - d, following a_dec_opt (EHMPP: D1 tables, regen only) or the fixed comfort deceleration
+    (baseline). In "distance to stop" space D this is a reverse running minimum of D(v_t(d')) + d'.
+    """
+    d = np.asarray(d, float)
+    vt = v_target(v_limit, grade, vehicle, cfg)
+    if cfg.strategy.energy_aware:
+        d1t, _ = _dist_tables(vehicle, int(round(float(np.mean(grade[: max(len(grade) // 4, 1)])) / _GRADE_STEP)))
+        D = np.interp(vt, _V_TAB, d1t)
+        U = np.minimum.accumulate((D + d)[::-1])[::-1] - d
+        env = np.interp(U, d1t, _V_TAB)
+    else:
+        b = cfg.phase.trigger_decel_mps2
+        D = vt * vt / (2.0 * b)
+        U = np.minimum.accumulate((D + d)[::-1])[::-1] - d
+        env = np.sqrt(2.0 * b * np.maximum(U, 0.0))
+    return np.minimum(vt, env)

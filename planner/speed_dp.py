@@ -263,7 +263,7 @@ def build_dp_problem(graph: StGraph, phase: PhaseDecision, v0: float, a0: float,
     w: SpeedWeights = wdec if over_speed else cfg.dp_weights[base_phase.value]
     lim = graph.speed_limit_at(sg)
     grade = graph.grade_at(sg)
-    vt = v_target(lim, grade, vehicle, cfg)
+    vt = graph.target_at(sg) if graph.target_v is not None else v_target(lim, grade, vehicle, cfg)
     # Speed terms (R, V): incoming edge from row n - v_idx to n.
     pred = np.clip(np.arange(R)[:, None] - np.arange(V)[None, :], 0, R - 1)
     lim_edge = np.minimum(lim[:, None], lim[pred])

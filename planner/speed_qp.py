@@ -150,14 +150,15 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
     base_phase = Phase.CRUISE if phase.phase == Phase.DECELERATE else phase.phase
     wb = wd if over_speed else cfg.qp_weights[base_phase.value]
     zone, vfin = knot_decel_zone(graph, np.arange(n), s_dp, v_dp, vehicle, cfg)
-    if over_speed:
-        zone[:] = True
-        vfin = np.minimum(vfin, phase.v_final)
     zone = np.maximum.accumulate(zone)
     vfin = np.minimum.accumulate(vfin)
     vfin = np.where(np.isfinite(vfin), vfin, 0.0)
-    v_tar = np.minimum(v_target(graph.speed_limit_at(s_dp), grade, vehicle, cfg),
-                       reference_cap(graph, np.arange(n), s_dp, vehicle, cfg))
+    v_ref0 = graph.target_at(s_dp)
+    # Above the (drop-anticipating) target profile: also a decelerate knot, toward that target.
+    above = (v_dp > v_ref0 + 0.3) | (over_speed & (v_dp > phase.v_final + 0.3))
+    vfin = np.where(above & ~zone, np.minimum(v_ref0, phase.v_final if over_speed else np.inf), vfin)
+    zone = zone | above
+    v_tar = np.minimum(v_ref0, reference_cap(graph, np.arange(n), s_dp, vehicle, cfg))
     tb, mb = accel_targets(base_phase, v_dp, v_tar, grade, vehicle, cfg)
     td, md = accel_targets(Phase.DECELERATE, v_dp, v_tar, grade, vehicle, cfg, v_final=vfin)
     a_tar = np.where(zone, td, tb)

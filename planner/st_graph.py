@@ -157,6 +157,13 @@ class StGraph:
     grade_d: np.ndarray
     path_end_d: float
     notes: list[str] = field(default_factory=list)
+    target_v: np.ndarray | None = None  # `planner.phases.target_profile` on limit_d
+
+    def target_at(self, d: np.ndarray) -> np.ndarray:
+        """Reference speed (v_target made reachable ahead of drops) at path positions ``d``."""
+        if self.target_v is None:
+            return self.speed_limit_at(d)
+        return np.interp(d, self.limit_d, self.target_v)
 
     def speed_limit_at(self, d: np.ndarray) -> np.ndarray:
         """Speed limit (route and curvature) at path positions ``d`` (piecewise linear samples)."""
@@ -296,4 +303,6 @@ def build_st_graph(geom: PathGeom, route, ego: EgoState, s_ego: float, obstacles
         if reg is not None:
             regions.append(reg)
     ld, lv, lg = _limits(geom, route, cfg)
-    return StGraph(t, regions, ld, lv, lg, geom.length_ahead)
+    from planner.phases import target_profile  # phases imports this module
+    vt = target_profile(ld, lv, lg, vehicle, cfg)
+    return StGraph(t, regions, ld, lv, lg, geom.length_ahead, target_v=vt)
