@@ -72,10 +72,12 @@ class Planner:
         ego = req.ego
         diag = Diagnostics()
         ms = diag.stage_ms
+        if not all(np.isfinite([ego.x, ego.y, ego.yaw, ego.v, ego.a])):
+            raise ValueError(f"non-finite ego state {ego}")
         v0 = max(float(ego.v), 0.0)
         # ---- 1. reference line ------------------------------------------------------------
         tic = time.perf_counter()
-        d1_now, _ = stop_distances_fast(v0, 0.0, float(req.route.grade_at(req.s_hint or 0.0)), veh)
+        d1_now, _ = stop_distances_fast(v0, 0.0, float(req.route.grade_at(req.s_hint if req.s_hint is not None else 0.0)), veh)
         length = min(max(cfg.path_length_min_m, v0 * cfg.horizon_s + 0.5 * veh.max_accel_mps2 * cfg.horizon_s ** 2,
                           float(d1_now) + 20.0), 400.0)
         full = ReferenceLine.for_route(req.route)
@@ -85,6 +87,8 @@ class Planner:
         path = _plan_path(ref, req, s_ego, l_ego, length, veh, cfg, self._path_state, diag)
         if path is None:  # path stage failed: last good path, else the reference line
             path = self._reuse_last_path(ref, s_ego, length, diag)
+        if diag.qp_path_s is None:  # skipped / reused: the chosen path is what the speed stage uses
+            diag.qp_path_s, diag.qp_path_l = path.s, path.l
         geom = PathGeom.from_arrays(path.s, path.l, path.x, path.y, path.yaw, path.kappa, (ego.x, ego.y))
         # ---- ST graph ---------------------------------------------------------------------
         tic = time.perf_counter()

@@ -72,3 +72,55 @@ def test_pipeline_dp_stops_before_wall() -> None:
     assert res.feasible
     assert res.s.max() <= 40.0 - cfg.safety.stop_buffer_m + 1e-9
     assert np.all(np.diff(res.s) >= 0)
+
+
+def _straight_geom():
+    from planner.st_graph import PathGeom
+    x = np.arange(-5.0, 200.0, 1.0)
+    z = np.zeros_like(x)
+    return PathGeom.from_arrays(x + 5.0, z, x, z, z, z, (0.0, 0.0))  # route s = x + 5
+
+
+def test_st_region_of_lead_hand_computed() -> None:
+    from planner.st_graph import build_st_graph
+    from planner.route import Route
+    from planner.types import EgoState, Obstacle
+    from planner.vehicle import load_vehicle
+    veh = load_vehicle()
+    cfg = ehmpp_config()
+    route = Route(centerline=np.array([[-5.0, 0.0], [300.0, 0.0]]))
+    lead = Obstacle("L", "vehicle", 30.0, 0.5, 0.0, 5.0, 4.0, 2.0)
+    far = Obstacle("F", "vehicle", 30.0, 0.5 + 1.0 + 0.5 * veh.width_m + cfg.safety.lateral_margin_m + 0.05, 0.0, 5.0, 4.0, 2.0)
+    g = build_st_graph(_straight_geom(), route, EgoState(0, 0, 0, 10.0), 0.0, [lead, far], [], veh, cfg)
+    assert [r.id for r in g.regions] == ["L"]  # F's footprint stays outside the ego half width + margin
+    r = g.regions[0]
+    t = g.t
+    # centre at 30 + 5 t, half length 2 (+ ego half length): [28 - L/2, 32 + L/2] + 5 t
+    assert np.allclose(r.lo, 28.0 + 5.0 * t - 0.5 * veh.length_m, atol=1e-9)
+    assert np.allclose(r.hi, 32.0 + 5.0 * t + 0.5 * veh.length_m, atol=1e-9)
+    assert r.decision == "follow" and r.v_along == pytest.approx(5.0)
+    assert r.hard_gap(cfg) == pytest.approx(cfg.safety.min_gap_m + cfg.safety.time_gap_s * 5.0)
+
+
+@pytest.mark.parametrize("dist,v,state,decision", [
+    (60.0, 10.0, "yellow", "stop"),      # 25 m needed at 2 m/s^2: stops
+    (15.0, 10.0, "yellow", "ignore"),    # cannot stop comfortably: go through
+    (15.0, 10.0, "red", "stop"),         # red: stops (7 m/s^2 suffices)
+    (3.5, 10.0, "red", "ignore"),        # cannot stop even at max braking
+    (40.0, 10.0, "green", None),
+])
+def test_stop_line_rules(dist, v, state, decision) -> None:
+    from planner.route import Route
+    from planner.st_graph import build_st_graph
+    from planner.types import EgoState, Signal
+    from planner.vehicle import load_vehicle
+    veh = load_vehicle()
+    cfg = ehmpp_config()
+    route = Route(centerline=np.array([[-5.0, 0.0], [300.0, 0.0]]))
+    line = 0.5 * veh.length_m + dist + 5.0  # route s of the line (route starts 5 m behind the ego)
+    g = build_st_graph(_straight_geom(), route, EgoState(0, 0, 0, v), 5.0, [], [Signal("x", line, state)], veh, cfg)
+    if decision is None:
+        assert g.regions == []
+    else:
+        assert g.regions[0].decision == decision
+        assert g.regions[0].lo[0] == pytest.approx(dist, abs=1e-6)  # front bumper at the line
