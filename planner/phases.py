@@ -138,9 +138,11 @@ def select_phase(v0: float, graph: StGraph, vehicle: Vehicle, cfg: PlannerConfig
         v_f = max(reg.v_along, 0.0) if reg.decision == "follow" else 0.0
         if reg.decision == "yield":
             v_f = 0.0
+        gap = float(reg.lo[k0]) - reg.hard_gap(cfg)
+        if v_f == 0.0 and v0 <= 0.2:
+            stop_gaps.append(gap)  # standing at a stop: it still vetoes "accelerate" (rule 3)
         if v0 <= v_f + 0.2:
             continue
-        gap = float(reg.lo[k0]) - reg.hard_gap(cfg)
         d1 = float(trigger_distance(v0, v_f, grade0, vehicle, cfg))
         limit = d1 * 1.05 + 2.0  # tracking the d1 envelope from just outside still counts
         if previous is not None and previous.phase == Phase.DECELERATE and previous.constraint_id == reg.id:
