@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parent.parent
 LOGS = ROOT / "sample_logs"
 URBAN = LOGS / "urban_udds.mcap"
 HILLY = LOGS / "hilly_wltc.mcap"
-END_S = "30"
+START_S, END_S = "195", "220"  # both drive; hilly climbs its first ramp (grade 0 -> 5 %)
 VEH = load_vehicle("bolt_2020")
 
 
@@ -35,9 +35,9 @@ def ehmpp(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
 
 @pytest.fixture(scope="module")
 def two_logs(tmp_path_factory):
-    """One CLI run over two logs (urban + hilly), window 0-40 s."""
+    """One CLI run over two logs (urban + hilly), window START_S-END_S."""
     out = tmp_path_factory.mktemp("out")
-    r = ehmpp("replay", str(URBAN), str(HILLY), "--start", "0", "--end", END_S, "--out", str(out),
+    r = ehmpp("replay", str(URBAN), str(HILLY), "--start", START_S, "--end", END_S, "--out", str(out),
               "--no-rrd")
     assert r.returncode == 0, r.stderr
     return out, r
@@ -82,6 +82,7 @@ def test_metrics_agree_with_numpy_recomputation(two_logs):
             assert M["energy"]["regen_kwh"] == pytest.approx(np.sum(sp.regen_w * dt) / 3.6e6, rel=1e-9, abs=1e-12)
             dist = np.sum(vm * dt)
             assert M["progress"]["distance_m"] == pytest.approx(dist, rel=1e-9)
+            assert dist > 50.0  # everybody drives in this window
             assert M["energy"]["wh_per_km"] == pytest.approx(net * 1e6 / dist, rel=1e-9)
             assert M["progress"]["duration_s"] == pytest.approx(tt[-1] - tt[0])
             # regen band: deceleration time = steps with a < -0.05
@@ -103,13 +104,17 @@ def test_logged_energy_is_the_energy_model_on_the_log(two_logs):
     out, _ = two_logs
     for log, name in ((URBAN, "urban_udds"), (HILLY, "hilly_wltc")):
         m = json.loads((out / name / "metrics.json").read_text())
-        drive = read_drive(log, start_s=0, end_s=float(END_S))
+        drive = read_drive(log)
         ego = drive.ego
         x, y = ego["x"].to_numpy(), ego["y"].to_numpy()
-        # station along the route: the log's own path length from the first sample (the sample
+        # station along the route: the log's own path length from its first sample (the sample
         # routes start at the ego), not the replay's projection
         s = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))])
-        e = trace_energy(ego["t"].to_numpy(), ego["v"].to_numpy(), None, drive.route.grade_at(s), VEH)
+        t = ego["t"].to_numpy()
+        w = (t >= float(START_S)) & (t < float(END_S))
+        assert s[w][-1] - s[w][0] > 50.0
+        e = trace_energy(t[w], ego["v"].to_numpy()[w], None, drive.route.grade_at(s[w]), VEH)
+        assert np.ptp(drive.route.grade_at(s[w])) > 0.04 or name == "urban_udds"
         L = m["drivers"]["logged"]["energy"]
         assert L["net_kwh"] == pytest.approx(e.net_kwh, rel=1e-3)
         assert L["traction_kwh"] == pytest.approx(e.traction_kwh, rel=1e-3)
@@ -128,7 +133,7 @@ def test_planners_safe_on_sample_windows(two_logs):
 
 def test_rerun_identical_json_only_and_refuses_overwrite(two_logs, tmp_path):
     out, _ = two_logs
-    r = ehmpp("replay", str(URBAN), "--start", "0", "--end", END_S, "--out", str(tmp_path), "--no-rrd", "--json")
+    r = ehmpp("replay", str(URBAN), "--start", START_S, "--end", END_S, "--out", str(tmp_path), "--no-rrd", "--json")
     assert r.returncode == 0, r.stderr
     m2 = json.loads(r.stdout)  # stdout is exactly one JSON document
     m1 = json.loads((out / "urban_udds" / "metrics.json").read_text())
@@ -139,7 +144,7 @@ def test_rerun_identical_json_only_and_refuses_overwrite(two_logs, tmp_path):
     assert t1.drop(timing).equals(t2.drop(timing))
     # the same folder again: refused, one line, exit 2, nothing touched
     before = (tmp_path / "urban_udds" / "metrics.json").stat().st_mtime_ns
-    r = ehmpp("replay", str(URBAN), "--start", "0", "--end", END_S, "--out", str(tmp_path), "--no-rrd")
+    r = ehmpp("replay", str(URBAN), "--start", START_S, "--end", END_S, "--out", str(tmp_path), "--no-rrd")
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and "--force" in r.stderr
     assert (tmp_path / "urban_udds" / "metrics.json").stat().st_mtime_ns == before
@@ -163,21 +168,19 @@ def test_report_rebuilds_from_saved_results(two_logs):
     out, _ = two_logs
     d = out / "urban_udds"
     md0 = (d / "report.md").read_text()
-    for fmt in ("md", "json", "html"):
+    for fmt in ("md", "html"):
         r = ehmpp("report", str(d), "--format", fmt)
         assert r.returncode == 0, r.stderr
         assert Path(r.stdout.strip()) == d / f"report.{fmt}"
     assert (d / "report.md").read_text() == md0  # same table in, same report out
-    rep = json.loads((d / "report.json").read_text())
-    assert rep["summary"] and rep["metrics"]["drivers"]["ehmpp"]
     html = (d / "report.html").read_text()
     assert "data:image/png;base64," in html and "http" not in html.replace("http-equiv", "")
-    r = ehmpp("report", str(d.parent / "nope"))
+    r = ehmpp("report", str(d.parent / "nope"), "--format", "json")
     assert r.returncode == 2 and r.stderr.strip().count("\n") == 0
 
 
 def test_open_loop_mode(tmp_path):
-    r = ehmpp("replay", str(URBAN), "--mode", "open-loop", "--start", "0", "--end", "15",
+    r = ehmpp("replay", str(URBAN), "--mode", "open-loop", "--start", START_S, "--end", "203",
               "--out", str(tmp_path), "--no-rrd", "--json")
     assert r.returncode == 0, r.stderr
     m = json.loads(r.stdout)

@@ -172,3 +172,22 @@ def test_compute_metrics_shape_and_valid_json():
     assert m["drivers"]["baseline"]["energy"]["proxy"] > m["drivers"]["ehmpp"]["energy"]["proxy"]
     assert math.isclose(m["drivers"]["baseline"]["energy"]["proxy"],
                         1.21 * m["drivers"]["ehmpp"]["energy"]["proxy"], rel_tol=1e-9)
+
+
+def test_report_renders_md_json_html_from_numbers():
+    from metrics.report import plain_summary, render, terminal_report
+
+    t = np.arange(0, 30, 0.1)
+    v = 8 + 2 * np.sin(t / 4)
+    a = np.gradient(v, t)
+    df = pl.concat([table(d, t, v * k, a * k) for d, k in (("ehmpp", 1.0), ("baseline", 1.2), ("logged", 1.1))])
+    m = compute_metrics(df, {"log": "x.mcap", "vehicle": "bolt_2020", "drivers": {}}, VEH)
+    lines = plain_summary(m)
+    e, b = m["drivers"]["ehmpp"]["energy"]["net_kwh"], m["drivers"]["baseline"]["energy"]["net_kwh"]
+    assert f"{abs(e - b) / b * 100:.1f}% less net battery energy" in lines[0]
+    md = render(m, {"log_name": "x", "route_length_m": 1000.0, "dt": 0.1}, ["fig_speed.png"], "md")
+    assert "| Energy (Wh/km) |" in md and "![Speed profiles](fig_speed.png)" in md
+    rep = json.loads(render(m, {}, [], "json"))
+    assert rep["summary"] == lines and rep["table"]["header"][-1] == "EHMPP vs baseline"
+    assert "<table>" in render(m, {}, [], "html", base=None)
+    assert "headline:" in terminal_report(m)
