@@ -123,6 +123,9 @@ class StrategyConfig:
     a_dec_opt, d1/d2 from the vehicle model)."""
 
     energy_aware: bool = True
+    # EHMPP's v_target = min(V_OPT(grade), limit) can sit far below the limit (V_OPT ~ 20 m/s on
+    # the flat, lower uphill): with a floor f > 0 it is max(that, f * limit). 0 = the paper.
+    v_target_floor_frac: float = 0.0
 
 
 @dataclass(frozen=True)

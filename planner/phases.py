@@ -17,8 +17,9 @@ Rule (evaluated once per cycle at the ego's current state):
    (speeding up would only have to be braked away again): then CRUISE (hold).
 4. Else CRUISE.
 
-v_target = min(V_OPT(grade), limit) for EHMPP, the limit for the baseline (per knot along the
-DP profile; here at the ego). The per-knot acceleration targets for the QP come from
+v_target = min(V_OPT(grade), limit) for EHMPP (optionally floored at
+``strategy.v_target_floor_frac`` x limit), the limit for the baseline (per knot along the DP
+profile; here at the ego). The per-knot acceleration targets for the QP come from
 `accel_targets`: a_acc_opt(v) in ACCELERATE, -a_dec_opt(v) in DECELERATE (EHMPP), 0 otherwise
 and always 0 for the baseline.
 """
@@ -92,7 +93,9 @@ def v_target(v_limit: np.ndarray, grade: np.ndarray, vehicle: Vehicle, cfg: Plan
     v_limit = np.asarray(v_limit, float)
     if not cfg.strategy.energy_aware:
         return v_limit
-    return np.minimum(v_opt_fast(vehicle, np.broadcast_to(np.asarray(grade, float), v_limit.shape)), v_limit)
+    vt = np.minimum(v_opt_fast(vehicle, np.broadcast_to(np.asarray(grade, float), v_limit.shape)), v_limit)
+    f = cfg.strategy.v_target_floor_frac
+    return np.maximum(vt, f * v_limit) if f > 0 else vt
 
 
 def slow_distances(v: float | np.ndarray, v_final: float | np.ndarray, grade: float | np.ndarray,
