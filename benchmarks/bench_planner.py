@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 import glob
-import math
+import os
 import time
 from pathlib import Path
 
@@ -75,8 +75,14 @@ def run(groups: list[list[PlanningRequest]], name: str) -> dict[str, np.ndarray]
     veh = load_vehicle()
     times: dict[str, list[float]] = {k: [] for k in STAGES}
     rungs = np.zeros(3, int)
+    cold: list[float] = []
     for reqs in groups:
         planner = make_planner(name, veh)
+        # The first cycle on a route smooths its whole reference line once (cached per route):
+        # timed separately as "cold" and not mixed into the per-cycle statistics.
+        c0 = time.perf_counter()
+        make_planner(name, veh).plan(reqs[0])
+        cold.append((time.perf_counter() - c0) * 1e3)
         for req in reqs:
             c0 = time.perf_counter()
             tr = planner.plan(req)
@@ -88,6 +94,7 @@ def run(groups: list[list[PlanningRequest]], name: str) -> dict[str, np.ndarray]
             rungs[int(tr.diagnostics.fallback_rung)] += 1
     out = {k: np.asarray(v) for k, v in times.items()}
     out["rungs"] = rungs
+    out["cold"] = np.asarray(cold)
     return out
 
 
@@ -102,10 +109,15 @@ def main() -> None:
     if not groups:
         groups = synthetic_frames(args.frames * 4)
         source = f"{len(groups[0])} synthetic frames"
-    print(f"ehmpp planner benchmark: {source}")
+    try:
+        load = os.getloadavg()[0]
+    except OSError:
+        load = float("nan")
+    print(f"ehmpp planner benchmark: {source}; {os.cpu_count()} CPUs, load average {load:.1f}")
     for name in ("ehmpp", "baseline"):
         res = run(groups, name)
-        print(f"\n{name}  (fallback rungs nominal/relaxed/stop: {res['rungs'].tolist()})")
+        print(f"\n{name}  (fallback rungs nominal/relaxed/stop: {res['rungs'].tolist()}; "
+              f"cold first cycle per route: {', '.join(f'{c:.0f}' for c in res['cold'])} ms)")
         print(f"  {'stage':<15}{'median ms':>11}{'p99 ms':>10}{'max ms':>10}")
         for k in STAGES:
             arr = res[k]
