@@ -520,3 +520,36 @@ def test_view_with_a_display_spawns_the_rerun_viewer(rrd, tmp_path, monkeypatch)
             break
         time.sleep(0.05)
     assert seen.read_text().strip() == str(rrd)
+
+
+def test_real_planner_trajectories_are_drawn(tmp_path):
+    """Plans of the real pipeline (not hand-made diagnostics): every ST region it reports is an
+    outline labelled with its decision, and its QP profile is drawn."""
+    from planner.pipeline import make_planner
+    from planner.types import EgoState, Obstacle, PlanningRequest, Signal
+    from planner.vehicle import load_vehicle
+
+    drive = make_drive()
+    table = make_table().filter(pl.col("driver") != "baseline")
+    part = table.filter(pl.col("driver") == "ehmpp").sort("tick")
+    planner = make_planner("ehmpp", load_vehicle(None))
+    plans = []
+    for r in part.iter_rows(named=True):
+        req = PlanningRequest(ego=EgoState(x=r["x"], y=0.0, yaw=0.0, v=r["v"]), route=drive.route,
+                              obstacles=[Obstacle("car1", "vehicle", 60.0, 0.0, 0.0, 2.0, 4.0, 2.0)],
+                              signals=[Signal("sig1", 100.0, "red")], t=r["t"], s_hint=r["s"])
+        plans.append(planner.plan(req))
+    path = write_recording(tmp_path / "real.rrd", drive, table, {"ehmpp": plans}, None)
+    temporal = read_temporal(path)
+    st = temporal["/ehmpp/st/obstacles"]
+    assert st.num_rows == part.height
+    for k, plan in enumerate(plans):
+        want = [f"{r['id']}: {r['decision']}" for r in plan.diagnostics.st_obstacles]
+        assert st.column("LineStrips2D:labels")[k].as_py() == want
+        qp = strips(temporal["/ehmpp/st/qp"], k)[0]
+        d = plan.diagnostics
+        np.testing.assert_allclose(qp, np.column_stack([np.asarray(d.speed_qp_t) * ST_T_SCALE,
+                                                        -np.asarray(d.speed_qp_s)]), rtol=1e-5, atol=1e-3)
+    assert any("stop:sig1" in lbl for row in st.column("LineStrips2D:labels").to_pylist() for lbl in row)
+    out = subprocess.run([_rerun_cli(), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
