@@ -68,9 +68,9 @@ def _ehmpp_qp() -> dict[str, SpeedWeights]:
     # Paper eq. 24-26: cruise is (almost) only the reference-speed term; the small jerk weight
     # lets the jerk BOUNDS shape the ramps, so decelerations start in the regen band instead of
     # creeping in through 0..0.5 m/s^2.
-    return {"accelerate": SpeedWeights(w_ref=2.0, w_acc=50.0, w_jerk=1.0),
-            "cruise": SpeedWeights(w_ref=10.0, w_acc=0.2, w_jerk=1.0),
-            "decelerate": SpeedWeights(w_ref=5.0, w_acc=20.0, w_jerk=1.0)}
+    return {"accelerate": SpeedWeights(w_ref=2.0, w_acc=50.0, w_jerk=0.1),
+            "cruise": SpeedWeights(w_ref=10.0, w_acc=0.2, w_jerk=0.1),
+            "decelerate": SpeedWeights(w_ref=5.0, w_acc=20.0, w_jerk=0.1)}
 
 
 @dataclass(frozen=True)

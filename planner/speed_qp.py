@@ -154,9 +154,13 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
     vfin = np.minimum.accumulate(vfin)
     vfin = np.where(np.isfinite(vfin), vfin, 0.0)
     v_ref0 = graph.target_at(s_dp)
-    # Above the (drop-anticipating) target profile: also a decelerate knot, toward that target.
-    above = (v_dp > v_ref0 + 0.3) | (over_speed & (v_dp > phase.v_final + 0.3))
-    vfin = np.where(above & ~zone, np.minimum(v_ref0, phase.v_final if over_speed else np.inf), vfin)
+    v_raw = v_target(graph.speed_limit_at(s_dp), grade, vehicle, cfg)
+    low_ahead = np.minimum.accumulate(v_ref0[::-1])[::-1]  # lowest target still ahead
+    # Decelerate knots also where the profile is above the (drop-anticipating) target, or on the
+    # slope of its envelope ahead of a drop (a lower limit, a curve, a lower V_OPT): toward the
+    # lowest target ahead, so the slowdown is one in-band deceleration, not a creeping bell.
+    above = (v_dp > v_ref0 + 0.3) | (v_ref0 < v_raw - 0.05) | (over_speed & (v_dp > phase.v_final + 0.3))
+    vfin = np.where(above & ~zone, np.minimum(low_ahead, phase.v_final if over_speed else np.inf), vfin)
     zone = zone | above
     v_tar = np.minimum(v_ref0, reference_cap(graph, np.arange(n), s_dp, vehicle, cfg))
     tb, mb = accel_targets(base_phase, v_dp, v_tar, grade, vehicle, cfg)
