@@ -11,19 +11,19 @@ from typing import Any
 
 import polars as pl
 
+from metrics.energy import by_driver
+
 
 def comfort(steps: pl.DataFrame) -> dict[str, dict[str, Any]]:
     """Per driver ``{max_abs_jerk, rms_jerk, max_accel, max_decel}``."""
     later = pl.col("tick") > 0
     j = pl.when(later).then(pl.col("jerk"))
     w = pl.when(later).then(pl.col("w")).otherwise(0.0)
-    agg = (steps.select("driver", "a", j.alias("j"), w.alias("wj"))
-           .group_by("driver", maintain_order=True)
-           .agg(pl.col("j").abs().max().alias("jmax"), (pl.col("j") ** 2 * pl.col("wj")).sum().alias("j2"),
-                pl.col("wj").sum().alias("wt"), pl.col("a").max().alias("amax"),
-                pl.col("a").min().alias("amin")))
+    rows = by_driver(steps, [j.abs().max().alias("jmax"), (j * j * w).sum().alias("j2"),
+                             w.sum().alias("wt"), pl.col("a").max().alias("amax"),
+                             pl.col("a").min().alias("amin")])
     out = {}
-    for r in agg.iter_rows(named=True):
+    for r in rows:
         wt = r["wt"] or 0.0
         out[r["driver"]] = {
             "max_abs_jerk": r["jmax"],

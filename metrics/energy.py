@@ -20,37 +20,64 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from planner.energy import trace_energy
+from planner.energy import power_split, trace_energy
 from planner.vehicle import Vehicle
 
 
 def with_steps(df: pl.DataFrame) -> pl.DataFrame:
-    """Add step columns ``w`` (s) and ``v_mean`` (m/s); ``df`` sorted by driver then tick."""
-    same = pl.col("driver").shift(-1) == pl.col("driver")
-    return df.with_columns(
+    """Add the integer driver key ``_d`` (0, 1, ... in order of appearance) and the step
+    columns ``w`` (s) and ``v_mean`` (m/s). ``df`` must be sorted by driver then tick (each
+    driver one contiguous block, as the engines write it). Grouping on ``_d`` instead of the
+    driver string keeps a million-row table well inside a second. Idempotent."""
+    if "_d" in df.columns:
+        return df
+    runs = df["driver"].rle()
+    lens = runs.struct.field("len").to_numpy()
+    key = pl.Series("_d", np.repeat(np.arange(lens.size, dtype=np.int32), lens))
+    same = pl.col("_d").shift(-1) == pl.col("_d")
+    return df.with_columns(key).with_columns(
         w=pl.when(same).then(pl.col("t").shift(-1) - pl.col("t")).otherwise(0.0),
         v_mean=pl.when(same).then(0.5 * (pl.col("v") + pl.col("v").shift(-1))).otherwise(pl.col("v")),
     )
 
 
+def by_driver(steps: pl.DataFrame, aggs: list[pl.Expr]) -> list[dict[str, Any]]:
+    """One row dict per driver (in table order, with ``driver``) of ``aggs`` over its rows.
+
+    Each driver is a contiguous block, so its aggregates are a plain ``select`` over a zero-copy
+    slice: several times faster than a ``group_by`` with filtered aggregations."""
+    steps = with_steps(steps)
+    out = []
+    for drv, sl in driver_slices(steps):
+        part = steps.slice(sl.start, sl.stop - sl.start)
+        row = part.select(aggs).row(0, named=True) if aggs else {}
+        row["driver"] = drv
+        out.append(row)
+    return out
+
+
+PHASES = ("accelerate", "cruise", "decelerate")
+
+
 def proxy_energy(steps: pl.DataFrame) -> dict[str, dict[str, Any]]:
     """Per driver: ``{"total": J/kg, "by_phase": {phase: J/kg}}`` of the paper's proxy."""
     p = (pl.col("a").abs() * pl.col("v_mean").clip(lower_bound=0.0) * pl.col("w"))
-    by = (steps.group_by("driver", "phase").agg(p.sum().alias("e"))
-          .sort("driver", "phase"))
+    aggs = [p.sum().alias("total")] + [p.filter(pl.col("phase") == ph).sum().alias(ph) for ph in PHASES]
     out: dict[str, dict[str, Any]] = {}
-    for drv, ph, e in by.iter_rows():
-        d = out.setdefault(drv, {"total": 0.0, "by_phase": {}})
-        d["by_phase"][ph] = float(e)
-        d["total"] += float(e)
+    for r in by_driver(steps, aggs):
+        by = {ph: float(r[ph]) for ph in PHASES if r[ph]}
+        other = float(r["total"]) - sum(by.values())
+        if abs(other) > 1e-9 * max(1.0, abs(float(r["total"]))):
+            by["other"] = other
+        out[r["driver"]] = {"total": float(r["total"]), "by_phase": by}
     return out
 
 
 def driver_slices(df: pl.DataFrame) -> list[tuple[str, slice]]:
     """(driver, row slice) of each driver's contiguous block; ``df`` sorted by driver, tick."""
-    counts = df.group_by("driver", maintain_order=True).agg(pl.len().alias("n"))
+    runs = df["driver"].rle()
     out, start = [], 0
-    for drv, n in counts.iter_rows():
+    for n, drv in zip(runs.struct.field("len").to_list(), runs.struct.field("value").to_list()):
         out.append((str(drv), slice(start, start + int(n))))
         start += int(n)
     return out
@@ -73,14 +100,38 @@ def physical_energy(df: pl.DataFrame, vehicle: Vehicle) -> dict[str, dict[str, f
     return out
 
 
+def same_distance(df: pl.DataFrame, vehicle: Vehicle) -> dict[str, Any]:
+    """Net battery energy and time of every driver over the distance they all covered (the
+    paper's Fig. 7 compares "same distance"): ``{distance_m, net_kwh: {d: kWh}, time_s: {d: s}}``.
+    Removes the bias of drivers that stop at different places or end at different speeds."""
+    t_all, v_all, g_all = (df[c].to_numpy() for c in ("t", "v", "grade"))
+    curves = {}
+    for drv, sl in driver_slices(df):
+        d, e = cumulative_energy_arrays(t_all[sl], v_all[sl], g_all[sl], vehicle)
+        curves[drv] = (d, e, t_all[sl])
+    ends = [c[0][-1] for c in curves.values() if c[0].size and c[0][-1] > 0]
+    if not ends:
+        return {"distance_m": None, "net_kwh": {}, "time_s": {}}
+    dist = float(min(ends))
+    out: dict[str, Any] = {"distance_m": dist, "net_kwh": {}, "time_s": {}}
+    for drv, (d, e, t) in curves.items():
+        # first index reaching ``dist`` (d is non-decreasing), linear inside that step
+        out["net_kwh"][drv] = float(np.interp(dist, d, e)) if d.size else None
+        i = int(np.searchsorted(d, dist, side="left"))
+        out["time_s"][drv] = float(t[min(i, t.size - 1)] - t[0]) if t.size else None
+    return out
+
+
 def cumulative_energy(part: pl.DataFrame, vehicle: Vehicle) -> tuple[np.ndarray, np.ndarray]:
     """(distance_m, cumulative net battery kWh) along one driver's trace, same rule as
     `physical_energy` (used by the figures)."""
-    from planner.energy import power_split
+    return cumulative_energy_arrays(part["t"].to_numpy(), part["v"].to_numpy(),
+                                    part["grade"].to_numpy(), vehicle)
 
-    t = part["t"].to_numpy()
-    v = part["v"].to_numpy()
-    g = part["grade"].to_numpy()
+
+def cumulative_energy_arrays(t: np.ndarray, v: np.ndarray, g: np.ndarray,
+                             vehicle: Vehicle) -> tuple[np.ndarray, np.ndarray]:
+    """`cumulative_energy` on arrays."""
     if t.size < 2:
         return np.zeros(t.size), np.zeros(t.size)
     dt = np.diff(t)

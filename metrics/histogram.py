@@ -13,6 +13,8 @@ from typing import Any
 import numpy as np
 import polars as pl
 
+from metrics.energy import by_driver, with_steps
+
 DEFAULT_LO, DEFAULT_HI, DEFAULT_WIDTH = -5.0, 3.0, 0.25
 
 
@@ -35,14 +37,16 @@ def accel_histogram(steps: pl.DataFrame, edges: list[float] | None = None) -> di
     for edge in e[1:-1]:
         idx = idx + (a >= float(edge)).cast(pl.Int32)
     b = (pl.when(a < lo).then(-1).when(a > hi).then(nb).otherwise(idx)).alias("bin")
-    grouped = (steps.select("driver", "w", b)
-               .group_by("driver", "bin").agg(pl.len().alias("n"), pl.col("w").sum().alias("ts")))
+    steps = with_steps(steps)
+    grouped = (steps.select("_d", "w", b)
+               .group_by("_d", "bin").agg(pl.len().alias("n"), pl.col("w").sum().alias("ts")))
+    names = [r["driver"] for r in by_driver(steps, [])]
     out: dict[str, dict[str, Any]] = {}
-    for drv in steps["driver"].unique(maintain_order=True).to_list():
+    for drv in names:
         out[drv] = {"edges": edges, "counts": [0] * nb, "time_s": [0.0] * nb,
                     "below_range": 0, "above_range": 0}
-    for drv, bi, n, ts in grouped.iter_rows():
-        d = out[drv]
+    for di, bi, n, ts in grouped.sort("_d", "bin").iter_rows():
+        d = out[names[di]]
         if bi < 0:
             d["below_range"] += int(n)
         elif bi >= nb:

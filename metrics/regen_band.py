@@ -20,6 +20,7 @@ from typing import Any
 
 import polars as pl
 
+from metrics.energy import by_driver
 from planner.vehicle import Vehicle
 
 DECEL_THRESHOLD_MPS2 = 0.05
@@ -36,9 +37,8 @@ def regen_band(steps: pl.DataFrame, vehicle: Vehicle,
     aggs = [pl.col("w").filter(dec).sum().alias("dec_t"), ke.filter(dec).sum().alias("dec_e")]
     for k, m in bands.items():
         aggs += [pl.col("w").filter(m).sum().alias(f"t_{k}"), ke.filter(m).sum().alias(f"e_{k}")]
-    agg = steps.group_by("driver", maintain_order=True).agg(aggs)
     out: dict[str, dict[str, Any]] = {}
-    for r in agg.iter_rows(named=True):
+    for r in by_driver(steps, aggs):
         tt, ee = r["dec_t"] or 0.0, r["dec_e"] or 0.0
         res: dict[str, Any] = {k: ((r[f"t_{k}"] or 0.0) / tt if tt > 0 else None) for k in bands}
         res["decel_time_s"] = tt

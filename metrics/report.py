@@ -142,6 +142,12 @@ def plain_summary(metrics: dict[str, Any]) -> list[str]:
             if bb > 0:
                 s += f", a relative change of {(be - bb) / bb * 100:+.1f}% (the paper reports -11.74%)"
             out.append(s + ".")
+        sd = metrics["comparison"].get("same_distance") or {}
+        if sd.get("distance_m") and sd["net_kwh"].get("ehmpp") is not None and sd["net_kwh"].get("baseline"):
+            se, sb = sd["net_kwh"]["ehmpp"], sd["net_kwh"]["baseline"]
+            out.append(f"Over the {sd['distance_m'] / 1e3:.2f} km every driver covered: EHMPP {se:.3f} kWh vs "
+                       f"baseline {sb:.3f} kWh ({(se - sb) / abs(sb) * 100:+.1f}%), in "
+                       f"{sd['time_s']['ehmpp']:.0f} vs {sd['time_s']['baseline']:.0f} s.")
         re_, rb = e["energy"]["regen_kwh"], b["energy"]["regen_kwh"]
         fe, fb = e["energy"]["friction_kwh"], b["energy"]["friction_kwh"]
         out.append(f"Regeneration recovered {re_:.3f} kWh with EHMPP vs {rb:.3f} kWh with the baseline; "

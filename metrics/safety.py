@@ -20,6 +20,8 @@ from typing import Any
 
 import polars as pl
 
+from metrics.energy import by_driver
+
 
 def safety(df: pl.DataFrame) -> dict[str, dict[str, Any]]:
     """Per driver safety numbers (see module docstring); ``df`` sorted by driver then tick."""
@@ -27,27 +29,25 @@ def safety(df: pl.DataFrame) -> dict[str, dict[str, Any]]:
     # a run starts where collision turns on, or on a driver's first tick (df sorted by driver, tick)
     start = c & ((pl.col("tick") == 0) | ~c.shift(1, fill_value=False))
     fault_start = start & pl.col("collision_at_fault")
-    agg = (df.group_by("driver", maintain_order=True)
-           .agg(start.sum().alias("events"), fault_start.sum().alias("fault"), c.sum().alias("ticks"),
-                pl.col("gap_m").min().alias("gap"), pl.col("ttc_s").min().alias("ttc"),
-                pl.col("red_violation").sum().alias("red")))
+    rows = by_driver(df, [start.sum().alias("events"), fault_start.sum().alias("fault"),
+                          c.sum().alias("ticks"), pl.col("gap_m").min().alias("gap"),
+                          pl.col("ttc_s").min().alias("ttc"), pl.col("red_violation").sum().alias("red")])
     return {r["driver"]: {"collisions": int(r["fault"]),
                           "contacts_by_recorded_traffic": int(r["events"]) - int(r["fault"]),
                           "collision_events": int(r["events"]), "collision_ticks": int(r["ticks"]),
                           "min_gap_m": r["gap"], "min_ttc_s": r["ttc"],
                           "red_violations": int(r["red"])}
-            for r in agg.iter_rows(named=True)}
+            for r in rows}
 
 
 def progress(steps: pl.DataFrame, run_info: dict[str, Any]) -> dict[str, dict[str, Any]]:
     """Per driver progress numbers (see module docstring)."""
-    agg = (steps.group_by("driver", maintain_order=True)
-           .agg((pl.col("v_mean").clip(lower_bound=0.0) * pl.col("w")).sum().alias("dist"),
-                (pl.col("t").max() - pl.col("t").min()).alias("dur"),
-                (pl.col("s").last() - pl.col("s").first()).alias("ds")))
+    rows = by_driver(steps, [(pl.col("v_mean").clip(lower_bound=0.0) * pl.col("w")).sum().alias("dist"),
+                             (pl.col("t").max() - pl.col("t").min()).alias("dur"),
+                             (pl.col("s").last() - pl.col("s").first()).alias("ds")])
     info = run_info.get("drivers", {})
     out: dict[str, dict[str, Any]] = {}
-    for r in agg.iter_rows(named=True):
+    for r in rows:
         d = info.get(r["driver"], {})
         dur = float(r["dur"])
         out[r["driver"]] = {

@@ -15,7 +15,7 @@ import polars as pl
 
 from metrics.comfort import comfort
 from metrics.compare import compare
-from metrics.energy import physical_energy, proxy_energy, with_steps
+from metrics.energy import by_driver, physical_energy, proxy_energy, same_distance, with_steps
 from metrics.histogram import accel_histogram
 from metrics.regen_band import DECEL_THRESHOLD_MPS2, regen_band
 from metrics.safety import progress, safety
@@ -26,16 +26,15 @@ DRIVER_ORDER = ("ehmpp", "baseline", "logged")
 
 def health(df: pl.DataFrame) -> dict[str, dict[str, Any]]:
     """Planner health per driver: fallbacks by rung and cycle time median/p99/max (ms)."""
-    agg = (df.group_by("driver", maintain_order=True)
-           .agg((pl.col("fallback_rung") == 0).sum().alias("nominal"),
-                (pl.col("fallback_rung") == 1).sum().alias("relaxed"),
-                (pl.col("fallback_rung") == 2).sum().alias("stop"),
-                pl.col("cycle_ms").median().alias("med"),
-                pl.col("cycle_ms").quantile(0.99, "linear").alias("p99"),
-                pl.col("cycle_ms").max().alias("mx"),
-                pl.col("cycle_ms").count().alias("n")))
+    rows = by_driver(df, [(pl.col("fallback_rung") == 0).sum().alias("nominal"),
+                          (pl.col("fallback_rung") == 1).sum().alias("relaxed"),
+                          (pl.col("fallback_rung") == 2).sum().alias("stop"),
+                          pl.col("cycle_ms").median().alias("med"),
+                          pl.col("cycle_ms").quantile(0.99, "linear").alias("p99"),
+                          pl.col("cycle_ms").max().alias("mx"),
+                          pl.col("cycle_ms").count().alias("n")])
     out = {}
-    for r in agg.iter_rows(named=True):
+    for r in rows:
         out[r["driver"]] = {
             "fallbacks": {"nominal": int(r["nominal"]), "relaxed": int(r["relaxed"]),
                           "fallback_stop": int(r["stop"]),
@@ -81,10 +80,10 @@ def compute_metrics(results: pl.DataFrame, run_info: dict[str, Any], vehicle: Ve
     proxy = proxy_energy(steps)
     band = regen_band(steps, vehicle, decel_threshold)
     hist = accel_histogram(steps, hist_edges)
-    saf = safety(df)
+    saf = safety(steps)
     prog = progress(steps, run_info)
     com = comfort(steps)
-    hea = health(df)
+    hea = health(steps)
     ol = open_loop_errors(open_loop) if open_loop is not None and open_loop.height else {}
     drivers: dict[str, Any] = {}
     for d in order:
@@ -107,6 +106,7 @@ def compute_metrics(results: pl.DataFrame, run_info: dict[str, Any], vehicle: Ve
         "drivers": drivers,
         "comparison": compare(drivers),
     }
+    out["comparison"]["same_distance"] = same_distance(df, vehicle)
     if run_info.get("mode") == "open-loop":
         out["note"] = ("open loop: planner rows carry the logged pose and speed; energy and "
                        "progress are the log's, accelerations are the planners' commands")

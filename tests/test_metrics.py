@@ -191,3 +191,21 @@ def test_report_renders_md_json_html_from_numbers():
     assert rep["summary"] == lines and rep["table"]["header"][-1] == "EHMPP vs baseline"
     assert "<table>" in render(m, {}, [], "html", base=None)
     assert "headline:" in terminal_report(m)
+
+
+def test_same_distance_energy_by_hand():
+    # A drives 10 m/s for 20 s (200 m), B 10 m/s for 10 s (100 m): common distance 100 m;
+    # flat constant speed: power = (drag + rolling) v / eta + aux, energy over 100 m known
+    from metrics.energy import same_distance
+    from planner.energy import air_drag_force, rolling_force
+
+    ta, tb = np.arange(0, 20.01, 0.1), np.arange(0, 10.01, 0.1)
+    df = pl.concat([table("a", ta, [10.0] * ta.size, [0.0] * ta.size),
+                    table("b", tb, [10.0] * tb.size, [0.0] * tb.size)])
+    r = same_distance(df, VEH)
+    assert r["distance_m"] == pytest.approx(100.0)
+    p = (float(air_drag_force(10.0, VEH)) + float(rolling_force(0.0, VEH))) * 10 / VEH.drivetrain_efficiency
+    expect = (p + VEH.aux_power_w) * 10.0 / 3.6e6
+    assert r["net_kwh"]["a"] == pytest.approx(expect, rel=1e-6)
+    assert r["net_kwh"]["b"] == pytest.approx(expect, rel=1e-6)
+    assert r["time_s"]["a"] == pytest.approx(10.0)
