@@ -336,10 +336,10 @@ def _add_region_cost(node: np.ndarray, reg: StRegion, sg: np.ndarray, vg: np.nda
                      half: int, half_ot: int, grade0: float, w: SpeedWeights, vehicle: Vehicle,
                      cfg: PlannerConfig) -> None:
     """Add one region's obstacle cost to ``node`` (K + 1, R, V) in place."""
-    if reg.decision not in ("stop", "follow", "yield"):
+    if reg.decision not in ("stop", "follow", "yield", "overtake"):
         return
     gap = reg.hard_gap(cfg)
-    two_sided = reg.decision == "yield"
+    two_sided = reg.decision in ("yield", "overtake")
     lo = _window_stats(reg.lo, t_idx, half_ot if two_sided else half, np.min)  # (K,)
     if not np.any(np.isfinite(lo)):
         return
@@ -353,6 +353,8 @@ def _add_region_cost(node: np.ndarray, reg: StRegion, sg: np.ndarray, vg: np.nda
     soft = w.w_obs * (1.0 / np.maximum(dd - d2 + 1.0, 1.0) - 1.0 / (d1 - d2 + 1.0))
     cost = np.where((dd >= d2) & (dd < d1) & closing, soft, 0.0)
     cost += np.where((dd < d2) & (dd >= 0) & closing, BIG_D2 * (1.0 + d2 - dd), 0.0)
+    if reg.decision == "overtake":  # pre-decided pass ahead: only the region itself is blocked
+        cost[:] = 0.0
     if two_sided:
         hi = _window_stats(reg.hi, t_idx, half_ot, np.max) + cfg.safety.overtake_margin_m
         inside = (sg[None, :] >= bound[:, None]) & (sg[None, :] <= hi[:, None])

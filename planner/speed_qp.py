@@ -60,13 +60,18 @@ def dp_profile_at(dp: SpeedDpResult, t: np.ndarray) -> tuple[np.ndarray, np.ndar
 
 
 def finalize_decisions(graph: StGraph, s_dp: np.ndarray) -> None:
-    """Turn a yield into an overtake when the DP profile passes ahead of the region (in place)."""
+    """Yield vs overtake as the DP profile actually passes the region (in place)."""
     for reg in graph.regions:
-        if reg.decision != "yield":
+        if reg.decision not in ("yield", "overtake"):
             continue
         ex = reg.exists()
-        if np.any(ex) and np.mean(s_dp[ex] >= reg.hi[ex]) > 0.5:
+        if not np.any(ex):
+            continue
+        ahead = np.mean(s_dp[ex] >= reg.hi[ex]) > 0.5
+        if reg.decision == "yield" and ahead:
             reg.decision, reg.reason = "overtake", reg.reason + "; DP passes ahead"
+        elif reg.decision == "overtake" and not ahead:
+            reg.decision, reg.reason = "yield", reg.reason + "; DP stays behind"
 
 
 def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: float, a0: float,

@@ -284,6 +284,17 @@ def classify(reg: StRegion) -> None:
         reg.decision, reg.reason = "yield", reg.motion
 
 
+def _clearly_ahead(reg: StRegion, t: np.ndarray, v0: float, cfg: PlannerConfig) -> bool:
+    """Overtake (pass ahead of a crossing/oncoming obstacle) is "clearly feasible" when holding
+    the current speed puts the ego ``overtake_margin_m`` ahead of the region already
+    ``overtake_time_s`` before each moment it exists."""
+    ex = reg.exists()
+    if not np.any(ex) or v0 <= 0.5:
+        return False
+    t_early = np.maximum(t[ex] - cfg.safety.overtake_time_s, 0.0)
+    return bool(np.all(v0 * t_early >= reg.hi[ex] + cfg.safety.overtake_margin_m))
+
+
 def build_st_graph(geom: PathGeom, route, ego: EgoState, s_ego: float, obstacles: Sequence[Obstacle],
                    signals: Sequence[Signal], vehicle: Vehicle, cfg: PlannerConfig) -> StGraph:
     """Regions of every obstacle and red/yellow stop line that touches the path within the
@@ -298,6 +309,9 @@ def build_st_graph(geom: PathGeom, route, ego: EgoState, s_ego: float, obstacles
             # away, the gap it needs is the ego's headway, not the one at its own speed.
             reg.gap_speed = min(max(reg.v_along, 0.0), max(ego.v, 0.0))
             regions.append(reg)
+    for reg in regions:
+        if reg.decision == "yield" and _clearly_ahead(reg, t, max(float(ego.v), 0.0), cfg):
+            reg.decision, reg.reason = "overtake", reg.reason + "; passes ahead at constant speed with margin"
     for sig in signals:
         reg = _stop_line_region(sig, geom, ego, s_ego, t, vehicle, cfg)
         if reg is not None:

@@ -141,3 +141,16 @@ def test_passes_parked_car_nudging_within_lane(name: str) -> None:
     assert log["y"].max() + 0.5 * VEH.width_m <= 1.75 + 1e-6  # stayed inside the lane
     assert log["y"][near].min() > 0.0  # nudged left while alongside
     assert log["x"][-1] > 70.0 and log["v"][-1] > 6.0  # passed without stopping
+
+
+@pytest.mark.parametrize("name", PLANNERS)
+def test_overtakes_crossing_vehicle_when_clearly_ahead(name: str) -> None:
+    """A car crossing at x = 60 that reaches the ego's lane only at t ~ 7.6 s: holding 14 m/s the
+    ego is past it (plus the 5 m / 1 s overtake margins) by t ~ 5 s, so it goes ahead
+    (decision overtake) without slowing down."""
+    route = straight()
+    p = make_planner(name, VEH)
+    obs = [Obstacle("c", "vehicle", 60.0, -38.0, np.pi / 2, 5.0, 4.5, 1.8)]
+    tr = p.plan(PlanningRequest(EgoState(0.0, 0.0, 0.0, 14.0, 0.0), route, obs, [], 0.0, 0.0))
+    assert tr.diagnostics.st_decisions.get("c") == "overtake"
+    assert tr.v[:40].min() > 13.0
