@@ -287,6 +287,45 @@ def _box_outlines(x: np.ndarray, y: np.ndarray, yaw: np.ndarray, length: np.ndar
     return np.stack([px, -py], axis=-1).astype(np.float32)
 
 
+# Rows per chunk: the viewer compacts chunks up to ~384 KiB or 4096 rows ("live" profile of
+# `rerun rrd optimize`); whole-column chunks of 13,700 plans (~9 MB) are far past that, and
+# `rerun rrd verify` time grows with rows x values per chunk (minutes for such a file).
+CHUNK_MAX_BYTES = 384 * 1024
+CHUNK_MAX_ROWS = 4096
+
+
+def _slice(v: Any, i0: int, i1: int) -> Any:
+    if isinstance(v, pa.Array):
+        return v.slice(i0, i1 - i0)
+    return v[i0:i1]
+
+
+def _send(rec: rr.RecordingStream, entity: str, archetype: Any, t: np.ndarray, tick: np.ndarray | None,
+          counts: Sequence[int] | np.ndarray | None = None, value_bytes: float = 8.0, **cols: Any) -> None:
+    """``send_columns`` of ``archetype.columns(**cols)`` over rows (times ``t``, ``tick``), row k
+    holding ``counts[k]`` instances (default 1), in chunks of at most `CHUNK_MAX_BYTES` (about
+    ``value_bytes`` per instance) and `CHUNK_MAX_ROWS` rows. Columns are sliced zero-copy."""
+    n = len(t)
+    if n == 0:
+        return
+    counts = np.ones(n, np.int64) if counts is None else np.asarray(counts, np.int64)
+    starts = np.zeros(n + 1, np.int64)
+    np.cumsum(counts, out=starts[1:])
+    row_bytes = max(1.0, value_bytes * float(starts[-1]) / n)
+    step = int(np.clip(CHUNK_MAX_BYTES // row_bytes, 1, CHUNK_MAX_ROWS))
+    for r0 in range(0, n, step):
+        r1 = min(n, r0 + step)
+        i0, i1 = int(starts[r0]), int(starts[r1])
+        part = archetype.columns(**{k: _slice(v, i0, i1) for k, v in cols.items()})
+        rec.send_columns(entity, indexes=_indexes(t[r0:r1], None if tick is None else tick[r0:r1]),
+                         columns=part.partition(counts[r0:r1]))
+
+
+def _strip_bytes(strips: pa.Array) -> float:
+    """Average bytes of one strip of a LineStrip2D array."""
+    return 8.0 * len(strips.flatten()) / max(1, len(strips))
+
+
 def _flat_strips(a: np.ndarray, b: np.ndarray, lens: np.ndarray) -> pa.Array:
     """A LineStrip2D arrow array from flat display coordinates and the length of each strip."""
     xy = np.empty(2 * a.size, np.float32)
@@ -364,8 +403,8 @@ class _Rows:
             kw["labels"] = self.labels
         if self.colors:
             kw["colors"] = np.asarray(self.colors, np.uint8)
-        rec.send_columns(entity, indexes=_indexes(t[rows], tick[rows]),
-                         columns=rr.LineStrips2D.columns(**kw).partition(self.counts))
+        _send(rec, entity, rr.LineStrips2D, t[rows], tick[rows], self.counts,
+              _strip_bytes(kw["strips"]), **kw)
 
     def send_points(self, rec: rr.RecordingStream, entity: str, t: np.ndarray, tick: np.ndarray) -> None:
         """One point set per row (the row's items are merged)."""
@@ -375,8 +414,8 @@ class _Rows:
         x, y, lens = self._display()
         item_row = np.repeat(np.arange(len(self.counts)), self.counts)
         per_row = np.bincount(item_row, weights=lens, minlength=len(self.counts)).astype(np.int64)
-        rec.send_columns(entity, indexes=_indexes(t[rows], tick[rows]),
-                         columns=rr.Points2D.columns(positions=np.column_stack([x, y])).partition(per_row))
+        _send(rec, entity, rr.Points2D, t[rows], tick[rows], per_row, 8.0,
+              positions=np.column_stack([x, y]))
 
 
 def _style(rec: rr.RecordingStream, entity: str, color: tuple[int, int, int], radius: float,
@@ -466,9 +505,8 @@ def _log_obstacles(rec: rr.RecordingStream, drive: Drive, grid: tuple[np.ndarray
     colors = np.asarray([KIND_COLORS.get(k, (31, 119, 180)) for k in kinds], np.uint8).reshape(-1, 3)
     labels = [f"{i} ({k}, {v:.1f} m/s)" for i, k, v in zip(obs["id"].to_list(), kinds, obs["v"].to_list())]
     _style(rec, "/world/obstacles", (31, 119, 180), 0.12)
-    rec.send_columns("/world/obstacles", indexes=_indexes(times, _world_ticks(times, grid)),
-                     columns=rr.LineStrips2D.columns(strips=_strips_array(outlines),
-                                                     colors=colors, labels=labels).partition(counts))
+    _send(rec, "/world/obstacles", rr.LineStrips2D, times, _world_ticks(times, grid), counts, 60.0,
+          strips=_strips_array(outlines), colors=colors, labels=labels)
 
 
 def _log_signals(rec: rr.RecordingStream, drive: Drive, grid: tuple[np.ndarray, np.ndarray] | None) -> None:
@@ -484,19 +522,17 @@ def _log_signals(rec: rr.RecordingStream, drive: Drive, grid: tuple[np.ndarray, 
     states = sig["state"].to_list()
     colors = np.asarray([STATE_COLORS.get(str(s), (128, 128, 128)) for s in states], np.uint8).reshape(-1, 3)
     labels = [f"{i}: {s}" for i, s in zip(sig["id"].to_list(), states)]
-    idx = _indexes(times, _world_ticks(times, grid))
+    ticks = _world_ticks(times, grid)
     rec.log("/world/signals", rr.Points2D.from_fields(radii=[0.8]), static=True)
-    rec.send_columns("/world/signals", indexes=idx,
-                     columns=rr.Points2D.columns(positions=to_display(xy[:, 0], xy[:, 1]), colors=colors,
-                                                 labels=labels).partition(counts))
+    _send(rec, "/world/signals", rr.Points2D, times, ticks, counts, 24.0,
+          positions=to_display(xy[:, 0], xy[:, 1]), colors=colors, labels=labels)
     route = drive.route
     a = xy + route.left_bound_m * nrm
     b = xy + route.right_bound_m * nrm
     lines = np.stack([to_display(a[:, 0], a[:, 1]), to_display(b[:, 0], b[:, 1])], axis=1)
     rec.log("/world/signals/stop_lines", rr.LineStrips2D.from_fields(radii=[0.3]), static=True)
-    rec.send_columns("/world/signals/stop_lines", indexes=idx,
-                     columns=rr.LineStrips2D.columns(strips=_strips_array(lines),
-                                                     colors=colors).partition(counts))
+    _send(rec, "/world/signals/stop_lines", rr.LineStrips2D, times, ticks, counts, 20.0,
+          strips=_strips_array(lines), colors=colors)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -546,8 +582,7 @@ def _log_driver(rec: rr.RecordingStream, d: str, part: pl.DataFrame, size: tuple
     n = part.height
     fp = _box_outlines(x, y, yaw, np.full(n, size[0]), np.full(n, size[1]))
     _style(rec, f"/{d}/ego/footprint", color, 0.12)
-    rec.send_columns(f"/{d}/ego/footprint", indexes=_indexes(t, tick),
-                     columns=rr.LineStrips2D.columns(strips=_strips_array(fp)))
+    _send(rec, f"/{d}/ego/footprint", rr.LineStrips2D, t, tick, None, 40.0, strips=_strips_array(fp))
     ok = np.isfinite(x) & np.isfinite(y)
     rec.log(f"/{d}/ego/trace", rr.LineStrips2D([to_display(x[ok], y[ok])], colors=[color], radii=[0.08],
                                                 labels=[f"{title} trace"]), static=True)
@@ -563,13 +598,11 @@ def _log_driver(rec: rr.RecordingStream, d: str, part: pl.DataFrame, size: tuple
         else:
             name = f"{title} {dict(STAGE_SERIES)[key.split('/')[1] + '_ms']} [ms]"
         rec.log(f"/{d}/series/{key}", rr.SeriesLines(colors=[color], names=[name], widths=[1.5]), static=True)
-        rec.send_columns(f"/{d}/series/{key}", indexes=_indexes(t[m], tick[m]),
-                         columns=rr.Scalars.columns(scalars=arr[m]))
+        _send(rec, f"/{d}/series/{key}", rr.Scalars, t[m], tick[m], None, 8.0, scalars=arr[m])
     rows, text, level = _events(part, reasons)
     if rows:
         r = np.asarray(rows)
-        rec.send_columns(f"/{d}/events", indexes=_indexes(t[r], tick[r]),
-                         columns=rr.TextLog.columns(text=text, level=level))
+        _send(rec, f"/{d}/events", rr.TextLog, t[r], tick[r], None, 64.0, text=text, level=level)
 
 
 def _events(part: pl.DataFrame, reasons: Mapping[int, str]) -> tuple[list[int], list[str], list[str]]:
@@ -763,11 +796,10 @@ def _send_st_regions(rec: rr.RecordingStream, entity: str, rows: list[int],
         item = np.repeat(np.arange(plen.size), plen)
         plen = np.bincount(item[ok], minlength=plen.size)
         x, y = x[ok], y[ok]
-    cols = rr.LineStrips2D.columns(strips=_flat_strips(x.astype(np.float32), y.astype(np.float32),
-                                                       np.asarray(plen, np.int32)),
-                                   labels=labels, colors=np.asarray(colors, np.uint8).reshape(-1, 3))
+    strips_arr = _flat_strips(x.astype(np.float32), y.astype(np.float32), np.asarray(plen, np.int32))
     r = np.asarray(rows)
-    rec.send_columns(entity, indexes=_indexes(t[r], tick[r]), columns=cols.partition(counts))
+    _send(rec, entity, rr.LineStrips2D, t[r], tick[r], counts, _strip_bytes(strips_arr) + 16.0,
+          strips=strips_arr, labels=labels, colors=np.asarray(colors, np.uint8).reshape(-1, 3))
 
 
 # ---------------------------------------------------------------------------------------------

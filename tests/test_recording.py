@@ -553,3 +553,20 @@ def test_real_planner_trajectories_are_drawn(tmp_path):
     assert any("stop:sig1" in lbl for row in st.column("LineStrips2D:labels").to_pylist() for lbl in row)
     out = subprocess.run([_rerun_cli(), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
+
+
+def test_columns_split_into_bounded_chunks_without_changing_content(rrd, inputs, tmp_path, monkeypatch):
+    drive, table, plans = inputs
+    monkeypatch.setattr(recording, "CHUNK_MAX_ROWS", 5)
+    monkeypatch.setattr(recording, "CHUNK_MAX_BYTES", 2000)  # a few plans per chunk
+    small = write_recording(tmp_path / "small.rrd", drive, table, plans, None)
+    per_entity: dict[str, int] = {}
+    for ch in RrdReader(small).stream().to_chunks():
+        if not ch.is_static:
+            assert ch.num_rows <= 5
+            per_entity[ch.entity_path] = per_entity.get(ch.entity_path, 0) + 1
+    assert per_entity["/ehmpp/series/speed"] == 3 and per_entity["/ehmpp/plan/path"] >= 3
+    a, b = read_temporal(rrd), read_temporal(small)
+    assert a.keys() == b.keys()
+    for ent in a:
+        assert a[ent].equals(b[ent]), ent
