@@ -352,6 +352,7 @@ def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: boo
         rec = importlib.import_module("replay.recording")
         with atomic_path(rrd_path) as p:
             rec.write_recording(p, run.drive, run.result, run.metrics)
+        os.chmod(rrd_path, _umask_mode(0o666))
     run.out_dir = target
     run.metrics = m
     return target
