@@ -13,6 +13,9 @@ import numpy as np
 import polars as pl
 import typer
 
+from ehmpp_cli.log_options import (EgoTopic, MappingFile, NoInferStops, ObstaclesTopic, RouteTopic,
+                                   SignalsTopic, SpeedLimit, log_setup)
+
 from replay import log_format as lf
 from replay.reader import DriveRead
 
@@ -146,26 +149,23 @@ def register(app: typer.Typer) -> None:
         as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of text."),
         recover: bool = typer.Option(False, "--recover",
                                      help="Salvage a truncated log by reading it linearly."),
-        mapping: Optional[Path] = typer.Option(None, "--mapping", help="Topic mapping file (TOML) for third-party logs."),
-        ego_topic: Optional[str] = typer.Option(None, "--ego-topic", help="Topic to use as the ego state."),
-        obstacles_topic: Optional[str] = typer.Option(None, "--obstacles-topic", help="Topic to use as obstacles."),
-        route_topic: Optional[str] = typer.Option(None, "--route-topic", help="Topic to use as the route."),
-        signals_topic: Optional[str] = typer.Option(None, "--signals-topic", help="Topic to use as signals."),
-        speed_limit: Optional[float] = typer.Option(None, "--speed-limit",
-                                                    help="Speed limit (km/h) for logs without a route."),
-        no_infer_stops: bool = typer.Option(False, "--no-infer-stops",
-                                            help="Do not infer stops from standstills (logs without signals)."),
+        mapping: MappingFile = None,
+        ego_topic: EgoTopic = None,
+        obstacles_topic: ObstaclesTopic = None,
+        route_topic: RouteTopic = None,
+        signals_topic: SignalsTopic = None,
+        speed_limit: SpeedLimit = None,
+        no_infer_stops: NoInferStops = False,
     ) -> None:
         """Summarise a drive log: format version, duration, distance, topics with counts and
         rates, ego speed and acceleration, obstacles, signals, route, metadata, inferred items.
 
         Example: ehmpp info sample_logs/urban_udds.mcap --json
         """
-        from replay.adapters.mapping import read_setup, read_with
+        from replay.adapters.mapping import read_with
 
-        setup = read_setup(mapping, ego_topic=ego_topic, obstacles_topic=obstacles_topic,
-                           route_topic=route_topic, signals_topic=signals_topic,
-                           speed_limit_kmh=speed_limit, infer_stops=False if no_infer_stops else None)
+        setup = log_setup(mapping, ego_topic, obstacles_topic, route_topic, signals_topic,
+                          speed_limit, no_infer_stops)
         read = read_with(log, setup, details=True, recover=recover)
         info = drive_info(read, log)
         typer.echo(json.dumps(info, indent=2) if as_json else _text(info))

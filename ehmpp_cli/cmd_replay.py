@@ -11,6 +11,9 @@ from typing import Optional
 
 import typer
 
+from ehmpp_cli.log_options import (EgoTopic, MappingFile, NoInferStops, ObstaclesTopic, RouteTopic,
+                                   SignalsTopic, SpeedLimit, log_setup)
+
 from planner.errors import UserError
 
 
@@ -70,6 +73,13 @@ def register(app: typer.Typer) -> None:
         force: bool = typer.Option(False, "--force", help="Overwrite existing output folders."),
         hz: float = typer.Option(10.0, "--hz", help="Replay rate, Hz."),
         workers: Optional[int] = typer.Option(None, "--workers", help="Planner processes (default: one per planner on a multi-core machine)."),
+        mapping: MappingFile = None,
+        ego_topic: EgoTopic = None,
+        obstacles_topic: ObstaclesTopic = None,
+        route_topic: RouteTopic = None,
+        signals_topic: SignalsTopic = None,
+        speed_limit: SpeedLimit = None,
+        no_infer_stops: NoInferStops = False,
     ) -> None:
         """Replay drive logs and compare energy, time, comfort and safety.
 
@@ -78,12 +88,17 @@ def register(app: typer.Typer) -> None:
         from metrics.report import terminal_report
         from replay.run import ReplayOptions, replay_logs
 
+        from replay.adapters.mapping import use_settings
+
+        setup = log_setup(mapping, ego_topic, obstacles_topic, route_topic, signals_topic,
+                          speed_limit, no_infer_stops)
         names = tuple(p.strip() for p in planners.split(",") if p.strip())
         if workers is not None and workers < 1:
             raise UserError("--workers", "must be >= 1")
         opts = ReplayOptions(mode=mode, planners=names, vehicle=vehicle,
                              config=str(config) if config is not None else None,
-                             start_s=start, end_s=end, hz=hz, workers=workers)
+                             start_s=start, end_s=end, hz=hz, workers=workers,
+                             mapping=setup.mapping)
         opts.validate()
         if vehicle is not None:
             from planner.vehicle import load_vehicle
@@ -101,8 +116,9 @@ def register(app: typer.Typer) -> None:
                 sys.stderr.write(f"replaying {p.name}\n")
 
         try:
-            runs = replay_logs(paths, out, opts, force=force, rrd=not no_rrd, rrd_path=rrd,
-                               progress=bar, on_log=on_log)
+            with use_settings(setup.settings):
+                runs = replay_logs(paths, out, opts, force=force, rrd=not no_rrd, rrd_path=rrd,
+                                   progress=bar, on_log=on_log)
         finally:
             if bar is not None:
                 bar.close()

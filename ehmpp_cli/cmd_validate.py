@@ -8,6 +8,9 @@ from typing import Optional
 
 import typer
 
+from ehmpp_cli.log_options import (EgoTopic, MappingFile, NoInferStops, ObstaclesTopic, RouteTopic,
+                                   SignalsTopic, SpeedLimit, log_setup)
+
 
 def register(app: typer.Typer) -> None:
     """Add the `validate` command to `app`."""
@@ -16,15 +19,13 @@ def register(app: typer.Typer) -> None:
     def _cmd(
         log: Path = typer.Argument(..., help="Drive log (.mcap) to check against format v1."),
         as_json: bool = typer.Option(False, "--json", help="Print {file, valid, problems: [...]} as JSON."),
-        mapping: Optional[Path] = typer.Option(None, "--mapping", help="Topic mapping file (TOML) for third-party logs."),
-        ego_topic: Optional[str] = typer.Option(None, "--ego-topic", help="Topic to use as the ego state."),
-        obstacles_topic: Optional[str] = typer.Option(None, "--obstacles-topic", help="Topic to use as obstacles."),
-        route_topic: Optional[str] = typer.Option(None, "--route-topic", help="Topic to use as the route."),
-        signals_topic: Optional[str] = typer.Option(None, "--signals-topic", help="Topic to use as signals."),
-        speed_limit: Optional[float] = typer.Option(None, "--speed-limit",
-                                                    help="Speed limit (km/h) for logs without a route."),
-        no_infer_stops: bool = typer.Option(False, "--no-infer-stops",
-                                            help="Do not infer stops from standstills (logs without signals)."),
+        mapping: MappingFile = None,
+        ego_topic: EgoTopic = None,
+        obstacles_topic: ObstaclesTopic = None,
+        route_topic: RouteTopic = None,
+        signals_topic: SignalsTopic = None,
+        speed_limit: SpeedLimit = None,
+        no_infer_stops: NoInferStops = False,
     ) -> None:
         """Check a drive log against format v1 (docs/log_format.md) and list EVERY problem:
         schema violations, NaN/infinite values, timestamps going backwards, damaged chunks,
@@ -35,11 +36,10 @@ def register(app: typer.Typer) -> None:
 
         Example: ehmpp validate sample_logs/urban_udds.mcap
         """
-        from replay.adapters.mapping import read_setup, validate_with
+        from replay.adapters.mapping import validate_with
 
-        setup = read_setup(mapping, ego_topic=ego_topic, obstacles_topic=obstacles_topic,
-                           route_topic=route_topic, signals_topic=signals_topic,
-                           speed_limit_kmh=speed_limit, infer_stops=False if no_infer_stops else None)
+        setup = log_setup(mapping, ego_topic, obstacles_topic, route_topic, signals_topic,
+                          speed_limit, no_infer_stops)
         problems = validate_with(log, setup)
         if as_json:
             typer.echo(json.dumps({"file": str(log), "valid": not problems,

@@ -456,3 +456,19 @@ def test_cli_info_validate_replay_on_a_ros2_log(logs, tmp_path):
         assert m["drivers"][d]["safety"]["collisions"] == 0
         assert m["drivers"][d]["safety"]["red_violations"] == 0  # both inferred stops respected
         assert m["drivers"][d]["energy"]["distance_m"] > 100
+
+
+def test_replay_takes_the_topic_and_inference_flags(logs, tmp_path):
+    path, _ = logs["two_odom"]
+    r = ehmpp("replay", str(path), "--end", "30", "--out", str(tmp_path / "a"), "--no-rrd")
+    assert r.returncode == 2
+    assert len(r.stderr.strip().splitlines()) == 1 and "--ego-topic" in r.stderr
+    r = ehmpp("replay", str(path), "--end", "30", "--out", str(tmp_path / "b"), "--no-rrd", "--json",
+              "--ego-topic", "/odom_raw", "--speed-limit", "40", "--no-infer-stops", timeout=600)
+    assert r.returncode == 0, r.stderr
+    run = json.loads((tmp_path / "b" / "two_odom" / "run.json").read_text())
+    assert run["options"]["mapping"] == {"ego": "/odom_raw"}
+    assert any("40 km/h" in s for s in run["inferred"])
+    assert not any("stop" in s.lower() for s in run["inferred"])
+    m = json.loads(r.stdout)
+    assert m["drivers"]["ehmpp"]["safety"]["red_violations"] == 0
