@@ -267,7 +267,9 @@ def _indexes(t: np.ndarray, tick: np.ndarray | None) -> list[rr.TimeColumn]:
 
 def _strips_array(strips: np.ndarray) -> pa.Array:
     """A LineStrip2D arrow array from an (n, k, 2) array of equal-length strips."""
-    strips = np.asarray(strips, np.float32).reshape(-1, strips.shape[1] if strips.ndim == 3 else 0, 2)
+    strips = np.asarray(strips, np.float32)
+    if strips.ndim != 3 or strips.shape[-1] != 2:
+        raise ValueError(f"expected (n, k, 2) strips, got shape {strips.shape}")
     lens = np.full(strips.shape[0], strips.shape[1], np.int32)
     return _flat_strips(strips[..., 0].reshape(-1), strips[..., 1].reshape(-1), lens)
 
