@@ -24,6 +24,7 @@ app = typer.Typer(
 )
 
 _state = {"debug": False}
+_INTERRUPTED = "ehmpp: interrupted; outputs are written atomically, so no partial file was kept"
 
 
 @app.callback()
@@ -48,8 +49,12 @@ def run() -> None:
         print(f"ehmpp: error: {err.one_line()}", file=sys.stderr)
         sys.exit(err.exit_code)
     except KeyboardInterrupt:
-        print("ehmpp: interrupted; no partial output was kept", file=sys.stderr)
+        print(_INTERRUPTED, file=sys.stderr)
         sys.exit(130)
+    except SystemExit as exc:
+        if exc.code == 130:  # Typer turns Ctrl-C inside a command into Exit(130), silently
+            print(_INTERRUPTED, file=sys.stderr)
+        raise
 
 
 if __name__ == "__main__":

@@ -1,0 +1,26 @@
+"""Ctrl-C during a replay: exit 130, one line on stderr, nothing half-written left behind."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+
+def test_sigint_mid_replay_leaves_no_output(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "ehmpp_cli", "replay", "--out", str(out), "--end", "600"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(6.0)  # imports + log read + some replay ticks
+    assert proc.poll() is None, "replay finished before it could be interrupted"
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130
+    lines = [ln for ln in err.strip().splitlines() if ln]
+    assert len(lines) == 1 and "interrupted" in lines[0], err
+    assert "Traceback" not in err
+    leftovers = list(out.rglob("*")) if out.exists() else []
+    assert leftovers == []
