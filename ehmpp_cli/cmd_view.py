@@ -43,7 +43,7 @@ def find_recording(target: Path, rrd: Path | None = None) -> Path:
         names = ", ".join(str(p.parent.name) for p in found[:5]) + (", ..." if len(found) > 5 else "")
         raise UserError(target, f"{len(found)} recordings here ({names}); give one log's folder "
                                 f"or --rrd FILE")
-    raise UserError(target, f"no {RRD_NAME} here (was the replay run with --no-rrd?)")
+    raise UserError(target, f"no {RRD_NAME} here (was the replay run with --no-rrd, or --rrd FILE elsewhere?)")
 
 
 def has_display(env: Mapping[str, str] | None = None, platform: str | None = None) -> bool:

@@ -49,6 +49,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -195,7 +196,14 @@ def write_recording(path: str | Path, drive: Drive, table: Any,
             rec.flush()
         finally:
             rec.disconnect()  # finishes the file (footer) before atomic_path renames or removes it
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp made it private; a recording is for sharing
     return path
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def write_replay_recording(path: str | Path, drive: Drive, result: Any,

@@ -570,3 +570,13 @@ def test_columns_split_into_bounded_chunks_without_changing_content(rrd, inputs,
     assert a.keys() == b.keys()
     for ent in a:
         assert a[ent].equals(b[ent]), ent
+
+
+def test_recording_gets_normal_file_permissions(inputs, tmp_path):
+    drive, table, plans = inputs
+    old = os.umask(0o022)
+    try:
+        path = write_recording(tmp_path / "perm.rrd", drive, table, plans, None)
+    finally:
+        os.umask(old)
+    assert path.stat().st_mode & 0o777 == 0o644
