@@ -18,6 +18,10 @@ the knot spacing into the weights) is
 The matrices are assembled vectorised from index arrays; the constant equality/jerk structure is
 cached per ``(n, step)``. Variables are scaled per block (x, 10 x', 100 x'', as Apollo) inside
 the solver; the answer is unscaled before it is returned.
+
+Backend: ``solver="piqp"`` (the default) calls PIQP's sparse API directly with one cached solver
+per (n, step, scale) updated in place (see `_solve_piqp_direct`); any other name goes through
+qpsolvers' ``solve_problem`` as before.
 """
 
 from __future__ import annotations
@@ -238,13 +242,60 @@ def _nan_solution(n: int, ok: bool, status: str, iterations: int, solve_ms: floa
                                  iterations, float("nan"), solve_ms, setup_ms, conflicts or [])
 
 
+# Direct PIQP fast path (solver="piqp"). qpsolvers stays the generic path for every other backend;
+# for PIQP it would build a Problem, check it and set a new solver up on every call. Here one
+# `piqp.SparseSolver` is kept per (n, step, scale): A and G (dynamics, jerk rows) are constant for
+# that key and the Hessian's sparsity pattern is fixed, so later calls only `update` P's values and
+# the vectors, which skips PIQP's symbolic setup. Same settings as qpsolvers' PIQP call (defaults),
+# same problem data and form (G z <= h, no lower h). One cache per process; not thread safe (as the
+# Planner). Set _PIQP_REUSE = False to set a fresh solver up on every call.
+_PIQP_REUSE = True
+_PIQP_CACHE: dict[tuple[int, float, bool], tuple[object, sp.csc_matrix]] = {}
+_PIQP_CACHE_MAX = 64
+
+
+def _solve_piqp_direct(n: int, step: float, scale: bool, d: np.ndarray, st: dict[str, np.ndarray],
+                       p_data: np.ndarray, q: np.ndarray, b: np.ndarray, h: np.ndarray, lb: np.ndarray,
+                       ub: np.ndarray) -> tuple[np.ndarray | None, str, int]:
+    """Solve with PIQP's sparse API directly: (x or None, status name, iterations)."""
+    import piqp
+
+    key = (n, step, scale)
+    entry = _PIQP_CACHE.get(key) if _PIQP_REUSE else None
+    if entry is None:
+        P = sp.csc_matrix((p_data.copy(), st["p_indices"].copy(), st["p_indptr"].copy()), shape=(3 * n, 3 * n))
+        A = sp.csc_matrix((st["A_data"] * d[st["A_col"]], st["A_indices"].copy(), st["A_indptr"].copy()),
+                          shape=(2 * (n - 1) + 3, 3 * n))
+        G = sp.csc_matrix((st["G_data"] * d[st["G_col"]], st["G_indices"].copy(), st["G_indptr"].copy()),
+                          shape=(2 * (n - 1), 3 * n))
+        solver = piqp.SparseSolver()
+        solver.settings.verbose = False
+        solver.setup(P, q, A, b, G, None, h, lb, ub)
+        if _PIQP_REUSE:
+            if len(_PIQP_CACHE) >= _PIQP_CACHE_MAX:
+                _PIQP_CACHE.pop(next(iter(_PIQP_CACHE)))
+            _PIQP_CACHE[key] = (solver, P)
+    else:
+        solver, P = entry
+        P.data[:] = p_data  # same pattern as at setup: only the values change
+        solver.update(P=P, c=q, b=b, h_u=h, x_l=lb, x_u=ub)
+    status = solver.solve()
+    res = solver.result
+    name = str(getattr(status, "name", status)).removeprefix("PIQP_").lower()
+    iters = int(getattr(res.info, "iter", -1))
+    if status != piqp.PIQP_SOLVED:
+        return None, name, iters
+    return np.array(res.x, dtype=float), name, iters
+
+
 def solve_piecewise_jerk(problem: PiecewiseJerkProblem, *, solver: str = "piqp",
                          scale: bool = True) -> PiecewiseJerkSolution:
     """Solve a piecewise-jerk QP. Never raises for a bad or infeasible problem: returns ok=False.
 
     If :func:`bound_conflicts` finds anything the QP is not attempted (status ``"bound_conflict"``,
     the list in ``conflicts``). ``scale`` turns the per-block variable scaling on/off. ``solver`` is
-    any qpsolvers backend name; iterations are reported for PIQP (-1 for others).
+    ``"piqp"`` (direct PIQP fast path) or any other qpsolvers backend name; iterations are reported
+    for PIQP (-1 for others).
     """
     t0 = time.perf_counter()
     n = int(problem.n)
@@ -273,16 +324,10 @@ def solve_piecewise_jerk(problem: PiecewiseJerkProblem, *, solver: str = "piqp",
     pdiag = 2.0 * d * d * diag
     pdiag[2 * n:] += 2.0 * dd * dd * jdiag
     off = -2.0 * w_j * dd[:-1] * dd[1:]
-    P = sp.csc_matrix((np.concatenate([pdiag, off, off])[st["p_perm"]], st["p_indices"].copy(), st["p_indptr"].copy()),
-                      shape=(3 * n, 3 * n))
+    p_data = np.concatenate([pdiag, off, off])[st["p_perm"]]
     q = d * lin
-    # Index arrays are copied: the cached structure must never be touched by scipy/solvers.
-    A = sp.csc_matrix((st["A_data"] * d[st["A_col"]], st["A_indices"].copy(), st["A_indptr"].copy()),
-                      shape=(2 * (n - 1) + 3, 3 * n))
     b = np.zeros(2 * (n - 1) + 3)
     b[-3:] = (x0, dx0, ddx0)
-    G = sp.csc_matrix((st["G_data"] * d[st["G_col"]], st["G_indices"].copy(), st["G_indptr"].copy()),
-                      shape=(2 * (n - 1), 3 * n))
     jlo, jhi = (float(v) for v in problem.dddx_bounds)
     h = np.concatenate([np.full(n - 1, jhi * step), np.full(n - 1, -jlo * step)])
     lb = np.concatenate([xlo, dlo, alo]) / d
@@ -297,23 +342,39 @@ def solve_piecewise_jerk(problem: PiecewiseJerkProblem, *, solver: str = "piqp",
         h[n - 1:] = np.inf
     t1 = time.perf_counter()
     setup_ms = (t1 - t0) * 1e3
-    try:
-        sol = solve_problem(Problem(P, q, G, h, A, b, lb, ub), solver=solver)
-    except Exception as exc:  # solver-level failure must not crash a planning cycle
-        return _nan_solution(n, False, f"error: {type(exc).__name__}: {exc}", 0,
-                             (time.perf_counter() - t1) * 1e3, setup_ms)
-    solve_ms = (time.perf_counter() - t1) * 1e3
-    info = (sol.extras or {}).get("info")
-    iterations = int(getattr(info, "iter", -1)) if info is not None else -1
-    if info is not None and hasattr(info, "status"):
-        status = str(getattr(info.status, "name", info.status)).removeprefix("PIQP_").lower()
+    if solver == "piqp":
+        try:
+            x_sol, status, iterations = _solve_piqp_direct(n, step, bool(scale), d, st, p_data, q, b, h, lb, ub)
+        except Exception as exc:  # solver-level failure must not crash a planning cycle
+            _PIQP_CACHE.pop((n, step, bool(scale)), None)
+            return _nan_solution(n, False, f"error: {type(exc).__name__}: {exc}", 0,
+                                 (time.perf_counter() - t1) * 1e3, setup_ms)
+        found = status == "solved"
     else:
-        status = "solved" if sol.found else "not_solved"
-    if not sol.found or sol.x is None or not np.all(np.isfinite(sol.x)):
+        P = sp.csc_matrix((p_data, st["p_indices"].copy(), st["p_indptr"].copy()), shape=(3 * n, 3 * n))
+        # Index arrays are copied: the cached structure must never be touched by scipy/solvers.
+        A = sp.csc_matrix((st["A_data"] * d[st["A_col"]], st["A_indices"].copy(), st["A_indptr"].copy()),
+                          shape=(2 * (n - 1) + 3, 3 * n))
+        G = sp.csc_matrix((st["G_data"] * d[st["G_col"]], st["G_indices"].copy(), st["G_indptr"].copy()),
+                          shape=(2 * (n - 1), 3 * n))
+        try:
+            sol = solve_problem(Problem(P, q, G, h, A, b, lb, ub), solver=solver)
+        except Exception as exc:  # solver-level failure must not crash a planning cycle
+            return _nan_solution(n, False, f"error: {type(exc).__name__}: {exc}", 0,
+                                 (time.perf_counter() - t1) * 1e3, setup_ms)
+        info = (sol.extras or {}).get("info")
+        iterations = int(getattr(info, "iter", -1)) if info is not None else -1
+        if info is not None and hasattr(info, "status"):
+            status = str(getattr(info.status, "name", info.status)).removeprefix("PIQP_").lower()
+        else:
+            status = "solved" if sol.found else "not_solved"
+        found, x_sol = bool(sol.found), sol.x
+    solve_ms = (time.perf_counter() - t1) * 1e3
+    if not found or x_sol is None or not np.all(np.isfinite(x_sol)):
         if status == "solved":
             status = "not_solved"
         return _nan_solution(n, False, status, iterations, solve_ms, setup_ms)
-    z = np.asarray(sol.x, dtype=float) * d
+    z = np.asarray(x_sol, dtype=float) * d
     x, dx, ddx = z[:n].copy(), z[n:2 * n].copy(), z[2 * n:].copy()
     obj = float(z @ (diag * z) + w_j * np.sum(np.diff(ddx) ** 2) + lin @ z + const)
     return PiecewiseJerkSolution(x, dx, ddx, np.diff(ddx) / step, True, "solved", iterations, obj,
