@@ -6,6 +6,12 @@ lattice, DP/QP paths and corridor, 3 ST regions, DP/QP speed profiles). Inputs a
 (seeded) but of that shape, so the number measures the recorder alone.
 
     python benchmarks/bench_recording.py [--ticks 13700] [--stride 1] [--compact] [--repeat 1]
+                                         [--replay-wall 60]
+
+Measured 2026-12-12 on the shared 2-core machine (load ~2-4): full Trajectory plans 1.6-3.0 s
+(43 MB), compact PlanSnapshot plans (the engine's default) 0.55-0.6 s (28 MB). The recording
+budget is 15% of the replay's wall time; ``--replay-wall`` (default: bench_replay's 60 s target
+for this log) prints the share.
 """
 
 from __future__ import annotations
@@ -137,6 +143,8 @@ def main() -> None:
     ap.add_argument("--stride", type=int, default=1)
     ap.add_argument("--compact", action="store_true", help="PlanSnapshot plans (the engine's default)")
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--replay-wall", type=float, default=60.0,
+                    help="replay wall time (s) to express the recording time against")
     args = ap.parse_args()
     t0 = time.perf_counter()
     drive, table, plans = make_inputs(args.ticks, compact=args.compact)
@@ -149,7 +157,8 @@ def main() -> None:
             write_recording(out, drive, table, plans, None, plan_stride=args.stride)
             dt = time.perf_counter() - t1
             print(f"write_recording: {dt:.2f} s, {out.stat().st_size / 1e6:.1f} MB "
-                  f"(stride {args.stride})")
+                  f"(stride {args.stride}); {100 * dt / args.replay_wall:.1f}% of a "
+                  f"{args.replay_wall:g} s replay (budget 15%)")
 
 
 if __name__ == "__main__":
