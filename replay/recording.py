@@ -152,7 +152,7 @@ def write_recording(path: str | Path, drive: Drive, table: Any,
     means no plan for the last ticks (the engine stops planning on arrival). ``metrics``: the
     metrics.json dict (comparison table and histograms), optional. ``plan_stride``: draw the
     plans of every n-th tick only (the series and footprints are always every tick).
-    ``ego_size``: (length, width) of the ego footprint in metres.
+    ``ego_size``: (length, width) of the ego footprint in metres (default: `ego_size_for`).
 
     Also accepts the replay engine's call form ``write_recording(path, drive, result, metrics)``
     with a `ReplayResult` (anything with ``.table`` and ``.plans``) in place of ``table``.
@@ -176,7 +176,7 @@ def write_recording(path: str | Path, drive: Drive, table: Any,
             "ticks": {d: p.height for d, p in parts.items()},
             "window": [float(table["t"].min()), float(table["t"].max())] if table.height else None,
             "plan_stride": plan_stride})
-    size = ego_size or DEFAULT_EGO_SIZE_M
+    size = ego_size or ego_size_for(metrics)
     drivers = list(parts)
     with atomic_path(path) as tmp:
         rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
@@ -206,6 +206,18 @@ def _umask() -> int:
     return mask
 
 
+def ego_size_for(metrics: Mapping[str, Any] | None) -> tuple[float, float]:
+    """(length, width) of the ego: the preset named by metrics.json's ``vehicle`` when it is one,
+    else the default preset's (`DEFAULT_EGO_SIZE_M`)."""
+    name = (metrics or {}).get("vehicle") if isinstance(metrics, Mapping) else None
+    if isinstance(name, str):
+        from planner.vehicle import PRESETS  # planner is below replay: allowed
+        veh = PRESETS.get(name)
+        if veh is not None:
+            return float(veh.length_m), float(veh.width_m)
+    return DEFAULT_EGO_SIZE_M
+
+
 def write_replay_recording(path: str | Path, drive: Drive, result: Any,
                            metrics: Mapping[str, Any] | None = None, **kwargs: Any) -> Path:
     """`write_recording` for a `replay.results.ReplayResult` (its ``.table`` and ``.plans``)."""
@@ -231,7 +243,7 @@ def build_blueprint(drivers: Sequence[str]) -> rrb.Blueprint:
                 rrb.Spatial2DView(origin=f"/{d}/sl", name=f"{DRIVER_TITLES[d]}: path SL (s from ego, l up)",
                                   visual_bounds=rrb.VisualBounds2D(x_range=[-10.0, 120.0], y_range=[-12.0, 12.0])),
                 rrb.Spatial2DView(origin=f"/{d}/st", name=f"{DRIVER_TITLES[d]}: speed ST (x = t x {ST_T_SCALE:g}, s up)",
-                                  visual_bounds=rrb.VisualBounds2D(x_range=[-5.0, 85.0], y_range=[-160.0, 10.0]))))
+                                  visual_bounds=rrb.VisualBounds2D(x_range=[-5.0, 85.0], y_range=[-250.0, 10.0]))))
         return rrb.Vertical(*views, row_shares=[3, 2][:len(views)], name=DRIVER_TITLES.get(d, d))
 
     def series_view(s: Series) -> rrb.TimeSeriesView:

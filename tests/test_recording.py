@@ -580,3 +580,19 @@ def test_recording_gets_normal_file_permissions(inputs, tmp_path):
     finally:
         os.umask(old)
     assert path.stat().st_mode & 0o777 == 0o644
+
+
+def test_ego_footprint_size_from_the_vehicle_preset(inputs, tmp_path):
+    from planner.vehicle import PRESETS
+
+    for name, veh in PRESETS.items():
+        assert recording.ego_size_for({"vehicle": name}) == (veh.length_m, veh.width_m)
+    assert recording.ego_size_for({"vehicle": "my_custom_toml_car"}) == recording.DEFAULT_EGO_SIZE_M
+    assert recording.ego_size_for(None) == recording.DEFAULT_EGO_SIZE_M
+    drive, table, plans = inputs
+    path = write_recording(tmp_path / "fp.rrd", drive, table, plans, None, ego_size=(6.0, 2.0))
+    fp = strips(read_temporal(path)["/ehmpp/ego/footprint"], 0)[0]
+    row = table.filter((pl.col("driver") == "ehmpp") & (pl.col("tick") == 0)).row(0, named=True)
+    x, y = row["x"], row["y"]  # yaw 0: corners at x +- 3, y +- 1, y negated for display
+    np.testing.assert_allclose(fp, [[x + 3, -(y + 1)], [x - 3, -(y + 1)], [x - 3, -(y - 1)],
+                                    [x + 3, -(y - 1)], [x + 3, -(y + 1)]], atol=1e-5)
