@@ -31,7 +31,7 @@ Display conventions (geometry only; the series carry the table's values unchange
 * Rerun's 2D view draws +y downwards (rerun-io/rerun#1387, open in 0.41). A map drawn that way is
   mirrored (left turns look like right turns), so every 2D entity is logged with its vertical
   coordinate negated: world ``(x, -y)``, SL ``(s - s_ego, -l)`` (left of travel is up), ST
-  ``(t * ST_T_SCALE, -s)`` (further along is up). `to_display` is the one place that does it.
+  ``(t * ST_T_SCALE, -s)`` (further along is up).
 * SL stations are relative to the ego's route station at that tick, so the SL space stays
   around the origin instead of sliding along a multi-kilometre route.
 * ST time is stretched by `ST_T_SCALE` (10 units per second): the 2D view keeps a 1:1 aspect,
@@ -40,8 +40,11 @@ Display conventions (geometry only; the series carry the table's values unchange
   that are full `Trajectory` objects (engine option ``keep_plans="full"``). The engine's default
   compact `PlanSnapshot` carries the executed plan only: the recording then draws its path,
   its (s, l) in the SL space and its (t, s) in the ST space.
+* ST region outlines go through every `ST_KNOT_STEP`-th knot and the last one.
 * Oriented boxes are closed `LineStrips2D` outlines: `Boxes2D` in 0.41 has centres and half
   sizes but no rotation, and obstacles and the ego are rarely axis-aligned.
+
+Columns are sent in chunks of at most `CHUNK_MAX_BYTES` / `CHUNK_MAX_ROWS` (see there).
 """
 
 from __future__ import annotations
