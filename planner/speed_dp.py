@@ -143,21 +143,33 @@ def solve_speed_dp(p: SpeedDpProblem) -> SpeedDpResult:
     rows_idx = np.arange(R)[:, None]
     vo_idx = np.arange(V)[None, :]
     top_mask = rows_idx + vo_idx >= R  # constant-speed continuation leaves the grid
+    # Flat states leaving the top (C order, so the first minimum is the same state as over the
+    # full masked array) and their speed index.
+    top_flat = np.flatnonzero(top_mask)
+    top_v = top_flat % V
     wj = p.w_jerk / dt
+    RV = R * V
+    Cext = np.empty(RV + 1)  # cost vector + the invalid-predecessor sentinel, reused per column
+    Cext[RV] = np.inf
+    Aext = np.empty(RV + 1)
+    Aext[RV] = 0.0
+    a_steps3 = a_steps[:, None, None]
+    flat_rv = np.arange(RV)
+    n_a = len(da)
     for k in range(1, K):
-        if np.any(top_mask):
-            tc = np.where(top_mask, C + (K - k) * p.top_cost[None, :], np.inf)
-            j = int(np.argmin(tc))
-            cand_cost.append((float(tc.flat[j]), k, j))
-        Cext = np.append(C.ravel(), np.inf)
-        Aext = np.append(Aacc.ravel(), 0.0)
+        if top_flat.size:
+            tc = C.ravel()[top_flat] + (K - k) * p.top_cost[top_v]
+            jt = int(np.argmin(tc))
+            cand_cost.append((float(tc[jt]), k, int(top_flat[jt])))
+        Cext[:RV] = C.ravel()
+        Aext[:RV] = Aacc.ravel()
         g = Cext[idx]
         z = p.zone[k + 1]
         g += np.where(z[None], acc_dec, acc_base) if z.any() else acc_base
         if wj > 0:
-            g += wj * (a_steps[:, None, None] - Aext[idx]) ** 2
+            g += wj * (a_steps3 - Aext[idx]) ** 2
         b = np.argmin(g, axis=0)
-        C = np.take_along_axis(g, b[None], axis=0)[0] + p.node_cost[k + 1]
+        C = g.reshape(n_a, RV)[b.ravel(), flat_rv].reshape(R, V) + p.node_cost[k + 1]
         Aacc = a_steps[b]
         best_da[k + 1] = b
     j = int(np.argmin(C))
