@@ -232,6 +232,33 @@ def _obstacle_region(o: Obstacle, geom: PathGeom, t: np.ndarray, vehicle: Vehicl
     return StRegion(o.id, "obstacle", motion, lo, hi, v_along, d_now=float(d_c[0]))
 
 
+def _maybe_near(obstacles: Sequence[Obstacle], geom: PathGeom, t: np.ndarray, vehicle: Vehicle,
+                cfg: PlannerConfig) -> np.ndarray:
+    """The cheap reject of `_obstacle_region` for all obstacles at once (one distance matrix
+    instead of one per obstacle): False where the obstacle is certainly rejected there. Kept
+    conservative by 1e-6 m, so the per-obstacle test decides every borderline case exactly as
+    before."""
+    n = len(obstacles)
+    if n == 0:
+        return np.zeros(0, bool)
+    ox = np.array([o.x for o in obstacles], float)
+    oy = np.array([o.y for o in obstacles], float)
+    v = np.array([o.v for o in obstacles], float)
+    yaw = np.array([o.yaw for o in obstacles], float)
+    moving = (np.abs(v) >= cfg.safety.static_speed_mps) & np.array([o.kind != "static" for o in obstacles])
+    reach = (0.5 * np.hypot([o.length for o in obstacles], [o.width for o in obstacles])
+             + 0.5 * vehicle.width_m + cfg.safety.lateral_margin_m)
+    vx = np.where(moving, v * np.cos(yaw), 0.0)
+    vy = np.where(moving, v * np.sin(yaw), 0.0)
+    tp = np.array([t[0], t[len(t) // 2], t[-1]])
+    px = ox[:, None] + vx[:, None] * tp[None, :]  # (n, 3) probes: start, middle, end of the motion
+    py = oy[:, None] + vy[:, None] * tp[None, :]
+    span = 0.5 * np.hypot(px[:, 2] - px[:, 0], py[:, 2] - py[:, 0])
+    d2 = (geom.x[None, :] - px.reshape(-1, 1)) ** 2 + (geom.y[None, :] - py.reshape(-1, 1)) ** 2
+    dmin = d2.min(axis=1).reshape(n, 3).min(axis=1)
+    return ~(np.sqrt(dmin) > reach + span + 2.0 + 1e-6)
+
+
 def _stop_line_region(sig: Signal, geom: PathGeom, ego: EgoState, s_ego: float, t: np.ndarray,
                       vehicle: Vehicle, cfg: PlannerConfig) -> StRegion | None:
     """A red/yellow signal as a static wall at its line (see the module docstring for the rule)."""
@@ -301,7 +328,10 @@ def build_st_graph(geom: PathGeom, route, ego: EgoState, s_ego: float, obstacles
     horizon, with their pre-DP decisions, and the speed limit along the path."""
     t = np.arange(cfg.n_knots) * cfg.dt_s
     regions: list[StRegion] = []
-    for o in obstacles:
+    maybe = _maybe_near(obstacles, geom, t, vehicle, cfg)
+    for o, keep in zip(obstacles, maybe):
+        if not keep:
+            continue
         reg = _obstacle_region(o, geom, t, vehicle, cfg)
         if reg is not None:
             classify(reg)
