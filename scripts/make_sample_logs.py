@@ -10,8 +10,9 @@ Each log uses a drive cycle (data/drive_cycles/*.csv, 1 Hz) as the logged ego sp
 to 10 Hz with a monotone cubic (PCHIP: smooth, never overshoots, so the speed stays >= 0 and
 standstills stay exactly 0), integrated to distance and placed on the route centerline (l = 0,
 yaw = route heading). Everything else is built around the trace so that the logged drive is
-plausible: curve radii and speed limits that the trace respects, signals that are red while the
-trace waits at them, and traffic it never touches.
+plausible: curve radii and speed limits that the trace respects, fixed-time signals that cycle
+over the whole log and are red whenever the trace waits at them (and green where it passes), and
+traffic it never touches.
 """
 
 from __future__ import annotations
@@ -197,64 +198,163 @@ def limit_fn(limits: list[dict[str, float]]):
 
 
 # --- signals -----------------------------------------------------------------------------------
+# Fixed-time signals: each repeats green, yellow, red with its own cycle over the whole log, so a
+# driver arriving at any time meets red with the signal's red share, not only the logged ego.
+# Everything is on the 10 Hz snapshot grid (integer ticks of DT), so phases are exact.
+
+YELLOW_REACTION_S = 1.0  # ITE kinematic change interval Y = t_pr + v / (2 a), v = approach limit
+YELLOW_DECEL = 3.05  # m/s^2 (10 ft/s^2)
+YELLOW_RANGE_S = (3.0, 8.0)  # Y rounded up to 0.5 s, clipped to this
+CYCLE_RANGE_S = (60.0, 90.0)  # drawn cycle length
+RED_SHARE_RANGE = (0.38, 0.52)  # drawn red share of the cycle
+MAX_RED_SHARE = 0.55  # a red stretched over a long logged wait lengthens the cycle to keep this
+MIN_GREEN_S = 15.0
+GREEN_LEAD_S = 1.0  # the light turns green this long before the logged ego departs
+YELLOW_STOP_DECEL = 3.0  # at the yellow onset before a logged stop, the ego can stop with <= this
+PASS_MARGIN_S = 6.0  # the logged ego passes a no-stop signal >= this far inside its green
+STATE_NAMES = np.array(["green", "yellow", "red"], dtype=object)
+
+
+def ticks(seconds: float) -> int:
+    return int(round(seconds / DT))
+
+
+def yellow_ticks(v_approach: float) -> int:
+    """ITE yellow change interval for the approach speed limit, rounded up to 0.5 s."""
+    y = YELLOW_REACTION_S + v_approach / (2 * YELLOW_DECEL)
+    y = min(max(math.ceil(y * 2 - 1e-9) / 2, YELLOW_RANGE_S[0]), YELLOW_RANGE_S[1])
+    return ticks(y)
+
 
 @dataclass
 class SignalPlan:
+    """A fixed-time signal: green ``green`` ticks, yellow ``yellow``, red for the rest of
+    ``cycle``; a green phase starts at tick ``offset`` (mod ``cycle``). ``wait`` is the logged
+    standstill (first, last tick) at its line, or None where the logged ego passes on green."""
+
     id: str
     s_m: float
-    events: list[tuple[int, str]]  # (snapshot index, new state)
+    cycle: int
+    green: int
+    yellow: int
+    offset: int
+    wait: tuple[int, int] | None = None
+
+    @property
+    def red(self) -> int:
+        return self.cycle - self.green - self.yellow
+
+    def codes(self, k: np.ndarray) -> np.ndarray:
+        """State at ticks ``k``: 0 green, 1 yellow, 2 red."""
+        ph = np.mod(np.asarray(k) - self.offset, self.cycle)
+        return (ph >= self.green).astype(np.int8) + (ph >= self.green + self.yellow)
+
+    def states(self, k: np.ndarray) -> np.ndarray:
+        return STATE_NAMES[self.codes(k)]
 
 
-def plan_signals(trace: Trace, *, merge_m: float = 15.0, yellow_s: float = 3.0,
-                 green_lead_s: float = 1.5) -> list[SignalPlan]:
-    """A signal at every standstill: red while the trace waits, green ``green_lead_s`` before it
-    departs, yellow ``yellow_s`` before red where there is room for it. Standstills closer than
-    ``merge_m`` share one signal (the trace creeps up to the line)."""
+def crossing_tick(trace: Trace, s_line: float) -> int | None:
+    """First tick at which the logged ego's front is past ``s_line`` (None: never)."""
+    past = np.nonzero(trace.s + FRONT > s_line)[0]
+    return int(past[0]) if len(past) else None
+
+
+def draw_cycle(rng: np.random.Generator) -> tuple[int, int]:
+    """(cycle, red) in ticks, whole seconds."""
+    c = round(rng.uniform(*CYCLE_RANGE_S))
+    return ticks(c), ticks(round(c * rng.uniform(*RED_SHARE_RANGE)))
+
+
+def stop_signal(trace: Trace, grp: list[tuple[int, int]], vlim, rng: np.random.Generator) -> SignalPlan:
+    """The signal the logged ego waits at over the standstills ``grp``: its whole wait lies in
+    one red phase (the red is stretched where the wait is longer than the drawn red), the light
+    turns green ``GREEN_LEAD_S`` before the departure, and at the yellow onset the ego could stop
+    with <= YELLOW_STOP_DECEL (it did stop, so it must not have been surprised)."""
+    i_stop, i_dep = grp[0][0], grp[-1][1]
+    line = round(float(trace.s[grp[-1][0]]) + FRONT + STOP_LINE_GAP, 2)
+    cycle, red = draw_cycle(rng)
+    yellow = yellow_ticks(float(vlim(max(line - 20.0, 0.0))))
+    g0 = max(i_stop + (i_dep - i_stop) // 2, i_dep - ticks(GREEN_LEAD_S))
+    r0 = min(i_stop, g0 - red)
+
+    def surprised(k: int) -> bool:  # k = yellow onset; before the log: the ego stood still
+        if k < 0:
+            return False
+        d = line - (trace.s[k] + FRONT)
+        return trace.v[k] ** 2 > 2 * YELLOW_STOP_DECEL * max(d, 1e-6)
+
+    while surprised(r0 - yellow):
+        r0 -= 1
+    red = g0 - r0
+    cycle = max(cycle, ticks(math.ceil(red * DT / MAX_RED_SHARE)), red + yellow + ticks(MIN_GREEN_S))
+    green = cycle - red - yellow
+    k_cross = crossing_tick(trace, line)
+    assert k_cross is not None and k_cross - g0 <= green - ticks(PASS_MARGIN_S), "departure past green"
+    return SignalPlan("", line, cycle, green, yellow, g0 % cycle, wait=(i_stop, i_dep))
+
+
+def pass_signals(trace: Trace, geom: RouteGeom, vlim, taken: list[float], rng: np.random.Generator, *,
+                 spacing: float = 650.0, clearance: float = 250.0, v_max_kmh: float = 60.0,
+                 v_pass_min: float = 5.0) -> list[SignalPlan]:
+    """Signals on long urban stretches (limit <= ``v_max_kmh``) that the logged ego passes on
+    green: one per ``spacing`` m of stretch, >= ``clearance`` m from other lines, on straight
+    road, where the ego passes at >= ``v_pass_min``; the green phase is placed so that the
+    ego's front crosses >= PASS_MARGIN_S inside it."""
+    bounds = sorted(taken) + [float(trace.s[-1])]
+    out: list[SignalPlan] = []
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        n = int((b - a) // spacing)
+        for j in range(1, n + 1):
+            target = a + (b - a) * j / (n + 1)
+            for delta in sorted(np.arange(-100.0, 100.1, 5.0), key=abs):
+                s = round(float(target + delta), 2)
+                if min(s - a, b - s) < clearance or any(abs(s - p.s_m) < clearance for p in out):
+                    continue
+                near = np.linspace(s - 100.0, s + 100.0, 41)
+                if np.max(vlim(np.clip(near, 0, None))) > v_max_kmh * KMH + 1e-9:
+                    continue
+                if np.any(geom.curvature_at(np.linspace(s - 30.0, s + 30.0, 25)) != 0.0):
+                    continue
+                k_cross = crossing_tick(trace, s)
+                if k_cross is None or trace.v[k_cross] < v_pass_min:
+                    continue
+                cycle, red = draw_cycle(rng)
+                yellow = yellow_ticks(float(vlim(s - 20.0)))
+                green = cycle - red - yellow
+                m = ticks(PASS_MARGIN_S)
+                u = int(rng.integers(m, green - m + 1))  # ticks from green onset to the crossing
+                out.append(SignalPlan("", s, cycle, green, yellow, (k_cross - u) % cycle))
+                break
+    return out
+
+
+def plan_signals(trace: Trace, geom: RouteGeom, vlim, rng: np.random.Generator, *,
+                 merge_m: float = 15.0, extra: bool = True) -> list[SignalPlan]:
+    """A signal at every standstill (standstills closer than ``merge_m`` share one: the trace
+    creeps up to the line) and, with ``extra``, signals the logged ego passes on green; ids
+    ``sig-01``... in route order."""
     groups: list[list[tuple[int, int]]] = []
     for i0, i1 in trace.stops():
         if groups and trace.s[i0] - trace.s[groups[-1][-1][1]] < merge_m:
             groups[-1].append((i0, i1))
         else:
             groups.append([(i0, i1)])
-    plans: list[SignalPlan] = []
-    prev_green = 0
-    for n, grp in enumerate(groups, 1):
-        i_stop, i_dep = grp[0][0], grp[-1][1]
-        line = float(trace.s[grp[-1][0]]) + FRONT + STOP_LINE_GAP
-        # Start of the final deceleration into the stop: last index before it with a >= -0.2.
-        j = i_stop
-        while j > 0 and trace.a[j - 1] < -0.2:
-            j -= 1
-        i_red = min(i_stop, j + int(round(1.0 / DT)))  # red 1 s into the braking (or at the stop)
-        i_yellow = i_red - int(round(yellow_s / DT))
-        i_green = max(i_stop + (i_dep - i_stop) // 2, i_dep - int(round(green_lead_s / DT)))
-        events: list[tuple[int, str]] = []
-        if i_stop == 0:  # waiting at the start: red from the first snapshot
-            events.append((0, "red"))
-        elif i_yellow > prev_green and i_yellow > 0:
-            events += [(i_yellow, "yellow"), (i_red, "red")]
-        else:
-            events.append((max(i_red, 1), "red"))
-        events.append((i_green, "green"))
-        plans.append(SignalPlan(id=f"sig-{n:02d}", s_m=round(line, 2), events=events))
-        prev_green = i_green
+    plans = [stop_signal(trace, grp, vlim, rng) for grp in groups]
+    if extra:
+        plans += pass_signals(trace, geom, vlim, [p.s_m for p in plans], rng)
+    plans.sort(key=lambda p: p.s_m)
+    for n, p in enumerate(plans, 1):
+        p.id = f"sig-{n:02d}"
     return plans
 
 
-def signal_snapshots(plans: list[SignalPlan]) -> list[tuple[int, list[dict]]]:
-    """Snapshots (index, all signals) at the first index and at every change."""
-    change_idx = sorted({0} | {k for p in plans for k, _ in p.events})
-    out = []
-    for k in change_idx:
-        sigs = []
-        for p in plans:
-            state = "green"
-            for ke, st in p.events:
-                if ke <= k:
-                    state = st
-            sigs.append({"id": p.id, "s_m": p.s_m, "state": state})
-        out.append((k, sigs))
-    return out
+def signal_snapshots(plans: list[SignalPlan], n: int) -> list[tuple[int, list[dict]]]:
+    """Snapshots (tick, all signals) at tick 0 and at every tick where any signal changes."""
+    k = np.arange(n)
+    codes = np.stack([p.codes(k) for p in plans])
+    change = np.concatenate([[True], np.any(codes[:, 1:] != codes[:, :-1], axis=0)])
+    return [(int(i), [{"id": p.id, "s_m": p.s_m, "state": str(STATE_NAMES[codes[j, i]])}
+                      for j, p in enumerate(plans)]) for i in np.nonzero(change)[0]]
 
 
 # --- obstacles ---------------------------------------------------------------------------------
@@ -290,9 +390,12 @@ def make_track(geom: RouteGeom, oid: str, kind: str, length: float, width: float
 
 
 def lead_tracks(trace: Trace, geom: RouteGeom, signals: list[SignalPlan], *, tau: float = 2.5,
-                t_range=(0.0, 700.0), min_gap: float = 12.0, min_len_s: float = 15.0) -> list[Track]:
+                t_range=(0.0, 700.0), min_gap: float = 12.0, appear_gap: float = 25.0,
+                min_len_s: float = 15.0) -> list[Track]:
     """A lead vehicle: the ego's own trace ``tau`` s ahead, present only where the bumper gap stays
-    >= ``min_gap`` and it never crosses a red stop line, in runs of at least ``min_len_s``."""
+    >= ``min_gap`` (and is >= ``appear_gap`` where it appears: a replayed ego that pulls away
+    faster than the logged one from a stop should not find it popping up on top of it) and it is
+    never near a line that is not green, in runs of at least ``min_len_s``."""
     shift = int(round(tau / DT))
     n = len(trace.t)
     k = np.arange(n - shift)
@@ -301,22 +404,21 @@ def lead_tracks(trace: Trace, geom: RouteGeom, signals: list[SignalPlan], *, tau
     ok = (gap >= min_gap) & (trace.t[k] >= t_range[0]) & (trace.t[k] <= t_range[1])
     front = s_lead + 2.25
     for p in signals:
-        state = np.full(n, "green", dtype=object)
-        for ke, st in p.events:
-            state[ke:] = st
-        # the lead may not be at or past a non-green line it has not yet crossed... simplest:
-        # never present while its front is within 30 m before a red/yellow line or past it early.
-        red = state[k] != "green"
+        # Never present while its front is within 30 m of a line that is not green (so it never
+        # crosses a line on yellow or red, nor approaches one without stopping).
         near = (front > p.s_m - 30.0) & (front < p.s_m + 30.0)
-        ok &= ~(red & near)
+        ok &= ~((p.codes(k) != 0) & near)
     runs, i = [], 0
     while i < len(ok):
         if ok[i]:
             j = i
             while j + 1 < len(ok) and ok[j + 1]:
                 j += 1
-            if (j - i) * DT >= min_len_s:
-                runs.append((i + 5, j - 5))  # a margin inside the run
+            i0, i1 = i + 5, j - 5  # a margin inside the run
+            while i0 < i1 and gap[i0] < appear_gap:
+                i0 += 1
+            if (i1 - i0) * DT >= min_len_s:
+                runs.append((i0, i1))
             i = j + 1
         else:
             i += 1
@@ -325,6 +427,10 @@ def lead_tracks(trace: Trace, geom: RouteGeom, signals: list[SignalPlan], *, tau
         idx = np.arange(i0, i1 + 1)
         tr = make_track(geom, f"lead-{m}", "vehicle", 4.5, 1.8, i0, trace.s[idx + shift], np.zeros(len(idx)))
         tr.v = trace.v[idx + shift].copy()  # exact speed along the centerline
+        f = trace.s[idx + shift] + 2.25
+        for p in signals:  # it crosses stop lines on green only
+            c = np.nonzero((f[:-1] <= p.s_m) & (f[1:] > p.s_m))[0] + 1
+            assert not p.codes(idx[c]).any(), f"{tr.id} crosses {p.s_m} off green"
         tracks.append(tr)
     return tracks
 
@@ -419,7 +525,7 @@ def write_log(path: Path, *, description: str, trace: Trace, geom: RouteGeom,
               limits: list[dict], lane_width: float, lanes_left: int, lanes_right: int,
               grade: list[dict] | None, signals: list[SignalPlan], tracks: list[Track]) -> None:
     x, y, h = geom.pose(trace.s)
-    sig_snaps = dict(signal_snapshots(signals)) if signals else {}
+    sig_snaps = dict(signal_snapshots(signals, len(trace.t))) if signals else {}
     by_k: dict[int, list[tuple[Track, int]]] = {}
     for tr in tracks:
         for i in range(len(tr.x)):
@@ -455,11 +561,12 @@ def make_urban(out: Path) -> None:
     length = float(trace.s[-1]) + 300.0
     limits = limits_from_trace(trace, stop_bounds(trace), URBAN_LIMITS, length)
     geom = build_route(length, limit_fn(limits), rng, straight=(120.0, 350.0), angle_deg=(30.0, 80.0))
-    signals = plan_signals(trace)
+    signals = plan_signals(trace, geom, limit_fn(limits), np.random.default_rng(20240201))
     tracks = parked_cars(trace, geom, signals, rng, n_groups=8, lane_width=3.5)
     tracks += lead_tracks(trace, geom, signals)
-    write_log(out / "urban_udds.mcap", description="UDDS city drive: curves, signals at every stop, "
-              "parked cars narrowing the lane, a lead vehicle for part of the drive",
+    write_log(out / "urban_udds.mcap", description="UDDS city drive: curves, fixed-time signals "
+              "(red at every logged stop, more passed on green), parked cars narrowing the lane, "
+              "a lead vehicle for part of the drive",
               trace=trace, geom=geom, limits=limits, lane_width=3.5, lanes_left=0, lanes_right=0,
               grade=None, signals=signals, tracks=tracks)
 
@@ -487,8 +594,9 @@ def make_aggressive(out: Path) -> None:
     limits = limits_from_trace(trace, stop_bounds(trace), FAST_LIMITS, length)
     geom = build_route(length, limit_fn(limits), rng, straight=(200.0, 600.0), angle_deg=(15.0, 60.0))
     write_log(out / "aggressive_us06.mcap", description="US06 aggressive drive: hard accelerations "
-              "and stops at signals", trace=trace, geom=geom, limits=limits, lane_width=3.5,
-              lanes_left=0, lanes_right=0, grade=None, signals=plan_signals(trace), tracks=[])
+              "and stops at fixed-time signals", trace=trace, geom=geom, limits=limits, lane_width=3.5,
+              lanes_left=0, lanes_right=0, grade=None, tracks=[],
+              signals=plan_signals(trace, geom, limit_fn(limits), np.random.default_rng(20240203)))
 
 
 def grade_profile(length: float) -> list[dict[str, float]]:
@@ -519,9 +627,10 @@ def make_hilly(out: Path) -> None:
     limits = limits_from_trace(trace, stop_bounds(trace), FAST_LIMITS, length)
     geom = build_route(length, limit_fn(limits), rng, straight=(250.0, 700.0), angle_deg=(15.0, 60.0))
     write_log(out / "hilly_wltc.mcap", description="WLTC class 3b on a hilly route (grades of 4-8 %), "
-              "signals at stops", trace=trace, geom=geom, limits=limits, lane_width=3.5,
+              "fixed-time signals (red at the stops)", trace=trace, geom=geom, limits=limits, lane_width=3.5,
               lanes_left=0, lanes_right=0, grade=grade_profile(geom.length),
-              signals=plan_signals(trace), tracks=[])
+              signals=plan_signals(trace, geom, limit_fn(limits), np.random.default_rng(20240204)),
+              tracks=[])
 
 
 MAKERS = {"urban_udds": make_urban, "highway_hwfet": make_highway,

@@ -119,41 +119,155 @@ def test_obstacles_never_overlap_each_other(drives, name):
     assert not hit.any(), pairs.filter(pl.Series(hit)).head(3)
 
 
+def signal_lines(sig: pl.DataFrame) -> list[tuple[str, float]]:
+    return [(sid, float(s_m)) for sid, s_m in sig.select("id", "s_m").unique().sort("s_m").iter_rows()]
+
+
+def phases(sig: pl.DataFrame, sid: str, t_end: float) -> list[tuple[str, float, float]]:
+    """(state, start, end) of each phase of signal ``sid`` within [0, t_end]; consecutive equal
+    snapshots merged (the first and last phase are cut by the log)."""
+    g = sig.filter(pl.col("id") == sid).sort("t")
+    out: list[list] = []
+    for t, st in zip(g["t"].to_list(), g["state"].to_list()):
+        if out and out[-1][0] == st:
+            continue
+        if out:
+            out[-1][2] = t
+        out.append([st, t, t_end])
+    return [tuple(p) for p in out]
+
+
+def ego_front_s(drive) -> tuple[np.ndarray, np.ndarray]:
+    proj = Projector(drive.route)
+    e = drive.ego
+    s, l = proj(e["x"].to_numpy(), e["y"].to_numpy())
+    assert np.abs(l).max() < 0.05  # logged ego on the centerline
+    return e["t"].to_numpy(), s + EGO_L / 2
+
+
+def logged_waits(drive) -> list[tuple[int, int]]:
+    """(first, last) ego sample index of every standstill of >= 1 s the ego departs from."""
+    e = drive.ego
+    v, t = e["v"].to_numpy(), e["t"].to_numpy()
+    stopped = np.flatnonzero((v == 0) & (t < t[-1] - 5))
+    new_run = np.concatenate([[True], np.diff(stopped) > 1])
+    starts, ends = stopped[new_run], stopped[np.concatenate([new_run[1:], [True]])]
+    return [(k0, k1) for k0, k1 in zip(starts, ends) if t[k1] - t[k0] >= 1.0]  # not rolling touches
+
+
 @pytest.mark.parametrize("name", NAMES)
-def test_nobody_runs_a_red_signal(drives, name):
+def test_logged_ego_crosses_stop_lines_on_green_only(drives, name):
     d = drives[name]
-    proj = Projector(d.route)
-    e = d.ego
-    s_ego, l_ego = proj(e["x"].to_numpy(), e["y"].to_numpy())
-    assert np.abs(l_ego).max() < 0.05  # logged ego on the centerline
-    front = s_ego + EGO_L / 2
-    t = e["t"].to_numpy()
     sig = d.signals
     if sig.height == 0:
         pytest.skip("no signals in this log")
-    for sid in sig["id"].unique().to_list():
-        s_m = float(sig.filter(pl.col("id") == sid)["s_m"][0])
+    t, front = ego_front_s(d)
+    assert (np.diff(front) >= -1e-3).all()  # it only drives forwards: each line is crossed once
+    crossed = 0
+    for sid, s_m in signal_lines(sig):
         state = signal_states(sig, sid, t)
-        crossing = (front[:-1] <= s_m) & (front[1:] > s_m)
-        bad = crossing & (state[1:] == "red")
-        assert not bad.any(), f"{name}: ego crosses red {sid} at t={t[1:][bad][0]}"
-        # While red, the ego's front stays behind the line (it only turns red before the ego).
-        assert (front[state == "red"] <= s_m + 1e-6).all()
-    # Moving obstacles in the ego lane do not cross red lines either.
+        k = np.flatnonzero((front[:-1] <= s_m) & (front[1:] > s_m)) + 1
+        assert len(k) <= 1
+        crossed += len(k)
+        for i in k:  # neither red nor yellow, on the crossing sample and the one before
+            assert state[i] == "green" and state[i - 1] == "green", f"{name}: ego crosses {sid} on {state[i]} at t={t[i]}"
+        # While not green, the ego's front is behind the line whenever it has not yet crossed it.
+        if len(k):
+            assert (front[:k[0]][state[:k[0]] != "green"] <= s_m + 1e-6).all()
+    assert crossed == sum(1 for _, s_m in signal_lines(sig) if s_m < front[-1])
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_moving_traffic_crosses_stop_lines_on_green_only(drives, name):
+    d = drives[name]
+    sig = d.signals
     o = d.obstacles.filter(pl.col("kind") != "static")
-    if o.height:
-        s_o, l_o = proj(o["x"].to_numpy(), o["y"].to_numpy())
-        o = o.with_columns(s=s_o + o["length"].to_numpy() / 2, l=l_o)
-        for oid in o["id"].unique().to_list():
-            tr = o.filter((pl.col("id") == oid) & (pl.col("l").abs() < d.route.lane_width_m / 2))
-            if tr.height < 2:
-                continue
-            fs, ts = tr["s"].to_numpy(), tr["t"].to_numpy()
-            for sid in sig["id"].unique().to_list():
-                s_m = float(sig.filter(pl.col("id") == sid)["s_m"][0])
-                cross = np.flatnonzero((fs[:-1] <= s_m) & (fs[1:] > s_m))
-                for k in cross:
-                    assert signal_states(sig, sid, ts[k + 1:k + 2])[0] != "red", f"{oid} runs red {sid}"
+    if sig.height == 0 or o.height == 0:
+        pytest.skip("no signals or no moving traffic in this log")
+    proj = Projector(d.route)
+    s_o, l_o = proj(o["x"].to_numpy(), o["y"].to_numpy())
+    o = o.with_columns(s=s_o + o["length"].to_numpy() / 2, l=l_o)
+    crossings = 0
+    for oid in o["id"].unique().to_list():
+        tr = o.filter((pl.col("id") == oid) & (pl.col("l").abs() < d.route.lane_width_m / 2)).sort("t")
+        if tr.height < 2:
+            continue
+        fs, ts = tr["s"].to_numpy(), tr["t"].to_numpy()
+        for sid, s_m in signal_lines(sig):
+            for k in np.flatnonzero((fs[:-1] <= s_m) & (fs[1:] > s_m)):
+                crossings += 1
+                st = signal_states(sig, sid, ts[k:k + 2])
+                assert (st == "green").all(), f"{oid} crosses {sid} on {st} at t={ts[k + 1]}"
+    if name == "urban_udds":
+        assert crossings >= 1  # the lead vehicle does pass a signal (the check is not vacuous)
+
+
+@pytest.mark.parametrize("name", ["urban_udds", "aggressive_us06", "hilly_wltc"])
+def test_every_signal_cycles_over_the_whole_log(drives, name):
+    d = drives[name]
+    sig = d.signals
+    t, front = ego_front_s(d)
+    t_end = float(t[-1])
+    ids = [sid for sid, _ in signal_lines(sig)]
+    # Snapshot on change: every snapshot holds every signal, and each differs from the one before.
+    snaps = sig.group_by("t", maintain_order=True).agg(pl.col("id"), pl.col("state")).sort("t")
+    assert snaps["t"][0] == 0.0
+    assert all(sorted(i) == sorted(ids) for i in snaps["id"].to_list())
+    prev = None
+    for i, st in zip(snaps["id"].to_list(), snaps["state"].to_list()):
+        cur = dict(zip(i, st))
+        assert prev is None or cur != prev
+        prev = cur
+    waits = logged_waits(d)
+    nxt = {"green": "yellow", "yellow": "red", "red": "green"}
+    for sid, s_m in signal_lines(sig):
+        ph = phases(sig, sid, t_end)
+        assert all(nxt[a[0]] == b[0] for a, b in zip(ph[:-1], ph[1:])), f"{sid}: not green-yellow-red"
+        inner = ph[1:-1]  # complete phases
+        dur = {st: {round(p[2] - p[1], 6) for p in inner if p[0] == st} for st in ("green", "yellow", "red")}
+        assert all(len(v) == 1 for v in dur.values()), f"{sid}: not a fixed-time cycle {dur}"
+        cycle = sum(next(iter(v)) for v in dur.values())
+        assert 55.0 <= cycle <= 130.0
+        assert next(iter(dur["yellow"])) >= 3.0 and next(iter(dur["green"])) >= 15.0
+        # It runs over the whole log: its first and last phases are cut by the log, no longer.
+        assert ph[0][2] - ph[0][1] <= cycle and ph[-1][2] - ph[-1][1] <= cycle
+        assert len(ph) >= 3 * int(t_end // cycle)
+        # Red phases in which nobody waits at this line in the log: the signal is red for others too.
+        at_line = [(t[k0], t[k1]) for k0, k1 in waits if 0 < s_m - front[k0] < 10]
+        reds = [(p[1], p[2]) for p in ph if p[0] == "red"]
+        free = [r for r in reds if not any(r[0] < w1 and w0 < r[1] for w0, w1 in at_line)]
+        assert len(free) >= max(1, int(t_end // cycle) - 2), f"{sid}: only the logged stops are red"
+
+
+@pytest.mark.parametrize("name", ["urban_udds", "aggressive_us06", "hilly_wltc"])
+def test_red_share_of_each_signal_is_realistic(drives, name):
+    d = drives[name]
+    sig = d.signals
+    t_end = float(d.ego["t"][-1])
+    shares = []
+    for sid, _ in signal_lines(sig):
+        red = sum(e - s for st, s, e in phases(sig, sid, t_end) if st == "red")
+        shares.append(red / t_end)
+        assert 0.30 <= shares[-1] <= 0.60, f"{sid}: red {shares[-1]:.0%} of the time"
+    assert 0.4 <= np.mean(shares) <= 0.55
+
+
+def test_urban_has_signals_the_logged_ego_passes_on_green(drives):
+    """Signals without a logged stop: the logged ego passes well inside the green (>= 5 s from
+    the yellow and from the red before), so a slightly different timing also meets green."""
+    d = drives["urban_udds"]
+    sig = d.signals
+    t, front = ego_front_s(d)
+    waits = logged_waits(d)
+    passed = 0
+    for sid, s_m in signal_lines(sig):
+        if any(0 < s_m - front[k0] < 10 for k0, _ in waits):
+            continue
+        passed += 1
+        k = int(np.flatnonzero(front > s_m)[0])
+        around = signal_states(sig, sid, np.linspace(t[k] - 5.0, t[k] + 5.0, 101))
+        assert (around == "green").all(), f"{sid} not green within 5 s of the logged pass at t={t[k]}"
+    assert passed >= 4
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -220,20 +334,23 @@ def test_urban_scenario_content(drives):
 @pytest.mark.parametrize("name", ["urban_udds", "aggressive_us06", "hilly_wltc"])
 def test_a_red_signal_waits_ahead_of_every_standstill(drives, name):
     d = drives[name]
-    proj = Projector(d.route)
-    e = d.ego
-    s, _ = proj(e["x"].to_numpy(), e["y"].to_numpy())
-    v, t = e["v"].to_numpy(), e["t"].to_numpy()
-    stopped = np.flatnonzero((v == 0) & (t < t[-1] - 5))
-    new_run = np.concatenate([[True], np.diff(stopped) > 1])
-    starts, ends = stopped[new_run], stopped[np.concatenate([new_run[1:], [True]])]
-    waits = [(k0, k1) for k0, k1 in zip(starts, ends) if t[k1] - t[k0] >= 1.0]  # not rolling touches
+    t, front = ego_front_s(d)
+    v = d.ego["v"].to_numpy()
+    waits = logged_waits(d)
     assert len(waits) >= 4
     for k0, k1 in waits:
-        ahead = [sg for sg in d.signals_at(float(t[k0]) + 0.1) if 0 < sg.s_m - (s[k0] + EGO_L / 2) < 10]
+        ahead = [sg for sg in d.signals_at(float(t[k0]) + 0.1) if 0 < sg.s_m - front[k0] < 10]
         assert ahead and ahead[0].state == "red", f"no red signal ahead of the stop at t={t[k0]}"
-        # ... and it is green again by the departure (a moment before the trace moves).
-        assert next(sg.state for sg in d.signals_at(float(t[k1])) if sg.id == ahead[0].id) == "green"
+        sid, s_m = ahead[0].id, ahead[0].s_m
+        # The whole wait is one red phase (up to the green a moment before the departure) ...
+        ph = next(p for p in phases(d.signals, sid, float(t[-1])) if p[1] <= t[k0] < p[2])
+        assert ph[0] == "red" and t[k1] - 1.5 - 1e-6 <= ph[2] <= t[k1] + 1e-6, (sid, ph, t[k0], t[k1])
+        assert next(sg.state for sg in d.signals_at(float(t[k1])) if sg.id == sid) == "green"
+        # ... and at the yellow before it the logged ego could still stop comfortably (<= 3 m/s^2).
+        y = [p for p in phases(d.signals, sid, float(t[-1])) if p[0] == "yellow" and p[2] <= ph[1] + 1e-6]
+        if y and y[-1][1] > 0:
+            ky = int(np.searchsorted(t, y[-1][1] - 1e-6))
+            assert v[ky] ** 2 <= 2 * 3.0 * (s_m - front[ky]) + 1e-6, (sid, t[ky], v[ky], s_m - front[ky])
 
 
 def test_highway_and_hilly_content(drives):
