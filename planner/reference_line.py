@@ -108,6 +108,7 @@ class _Geometry:
         self.params = params
         spline = CubicSpline(s, pts, axis=0, bc_type="natural")
         self.coef = spline.c  # (4, K-1, 2): p(t) = c0 t^3 + c1 t^2 + c2 t + c3, t = s - s_i
+        self._coef_rows = np.ascontiguousarray(self.coef.transpose(1, 0, 2))  # (K-1, 4, 2)
         self.max_deviation_m = float(np.max(np.hypot(*(pts - raw).T)))
         x, d1, d2, d3 = self.eval_spline(s)
         self.x, self.y = x[:, 0], x[:, 1]
@@ -118,9 +119,10 @@ class _Geometry:
 
     def eval_spline(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Point and first three derivatives w.r.t. s, (M, 2) each, inside [s0, s_end]."""
-        i = np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self.s) - 2)
+        i = np.minimum(np.maximum(np.searchsorted(self.s, s, side="right") - 1, 0), len(self.s) - 2)
         t = (s - self.s[i])[:, None]
-        c0, c1, c2, c3 = self.coef[0, i], self.coef[1, i], self.coef[2, i], self.coef[3, i]
+        c = self._coef_rows[i]  # (M, 4, 2): one gather instead of four
+        c0, c1, c2, c3 = c[:, 0], c[:, 1], c[:, 2], c[:, 3]
         p = ((c0 * t + c1) * t + c2) * t + c3
         d1 = (3 * c0 * t + 2 * c1) * t + c2
         d2 = 6 * c0 * t + 2 * c1
@@ -158,7 +160,7 @@ def _nearest_segment(px: np.ndarray, py: np.ndarray, vx: np.ndarray, vy: np.ndar
     hi = np.ones_like(len2)
     lo[0] = -np.inf
     hi[-1] = np.inf
-    t = np.clip(t, lo, hi)
+    t = np.minimum(np.maximum(t, lo), hi)  # = np.clip (lo <= hi), without its Python-level overhead
     d2 = (rx - t * ex) ** 2 + (ry - t * ey) ** 2
     if hint is not None:
         smid = 0.5 * (vs[:-1] + vs[1:])
@@ -208,8 +210,8 @@ class ReferenceLine:
     def window(self, s_center: float, behind_m: float = 30.0, ahead_m: float = 200.0) -> "ReferenceLine":
         """A view covering [s_center - behind_m, s_center + ahead_m], clipped to the route."""
         g = self._g
-        i0 = int(np.clip(np.searchsorted(g.s, s_center - behind_m, side="right") - 1, 0, len(g.s) - 2))
-        i1 = int(np.clip(np.searchsorted(g.s, s_center + ahead_m, side="left"), i0 + 1, len(g.s) - 1))
+        i0 = min(max(int(np.searchsorted(g.s, s_center - behind_m, side="right")) - 1, 0), len(g.s) - 2)
+        i1 = min(max(int(np.searchsorted(g.s, s_center + ahead_m, side="left")), i0 + 1), len(g.s) - 1)
         return ReferenceLine(g, i0, i1)
 
     def around(self, x: float, y: float, s_hint: float | None = None, behind_m: float | None = None,
@@ -330,8 +332,8 @@ class ReferenceLine:
         ex, ey = self.x[seg + 1] - ax, self.y[seg + 1] - ay
         len2 = ex * ex + ey * ey
         t = ((px[:, None] - ax) * ex + (py[:, None] - ay) * ey) / len2
-        t = np.clip(t, np.where((seg == 0) & extend_first, -np.inf, 0.0),
-                    np.where((seg == nseg - 1) & extend_last, np.inf, 1.0))
+        t = np.minimum(np.maximum(t, np.where((seg == 0) & extend_first, -np.inf, 0.0)),
+                       np.where((seg == nseg - 1) & extend_last, np.inf, 1.0))
         d2 = (px[:, None] - ax - t * ex) ** 2 + (py[:, None] - ay - t * ey) ** 2
         if hint is not None:
             smid = 0.5 * (self.s[seg] + self.s[seg + 1])
