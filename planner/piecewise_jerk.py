@@ -93,10 +93,15 @@ class PiecewiseJerkSolution:
     conflicts: list[str] = field(default_factory=list)
 
 
+def _as_knots(v: np.ndarray | float, n: int) -> np.ndarray:
+    """``v`` as a float array of shape (n,) (a read-only broadcast view unless it already is one)."""
+    if type(v) is np.ndarray and v.dtype == np.float64 and v.shape == (n,):
+        return v  # the common case: no broadcast_to round trip
+    return np.broadcast_to(np.asarray(v, dtype=float), (n,))
+
+
 def _bounds_pair(pair: tuple[np.ndarray, np.ndarray], n: int) -> tuple[np.ndarray, np.ndarray]:
-    lo = np.broadcast_to(np.asarray(pair[0], dtype=float), (n,))
-    hi = np.broadcast_to(np.asarray(pair[1], dtype=float), (n,))
-    return lo, hi
+    return _as_knots(pair[0], n), _as_knots(pair[1], n)
 
 
 def _consistent_fast(problem: PiecewiseJerkProblem) -> bool:
@@ -104,7 +109,7 @@ def _consistent_fast(problem: PiecewiseJerkProblem) -> bool:
     n = problem.n
     for pair, x0 in zip((problem.x_bounds, problem.dx_bounds, problem.ddx_bounds), problem.x_init):
         lo, hi = _bounds_pair(pair, n)
-        if not (np.all(lo <= hi) and lo[0] - _INIT_TOL <= x0 <= hi[0] + _INIT_TOL):  # NaN fails too
+        if not ((lo <= hi).all() and lo[0] - _INIT_TOL <= x0 <= hi[0] + _INIT_TOL):  # NaN fails too
             return False
     jlo, jhi = problem.dddx_bounds
     return bool(jlo <= jhi)
@@ -194,7 +199,7 @@ _SCALE = (1.0, 0.1, 0.01)
 
 
 def _weights(w: float | np.ndarray, n: int) -> np.ndarray:
-    return np.broadcast_to(np.asarray(w, dtype=float), (n,))
+    return _as_knots(w, n)
 
 
 def _cost_terms(problem: PiecewiseJerkProblem) -> tuple[np.ndarray, np.ndarray, float, float]:
@@ -212,7 +217,7 @@ def _cost_terms(problem: PiecewiseJerkProblem) -> tuple[np.ndarray, np.ndarray, 
         wv = _weights(w, n)
         if ref is None or not np.any(wv):
             continue
-        r = np.broadcast_to(np.asarray(ref, dtype=float), (n,))
+        r = _as_knots(ref, n)
         diag[k * n:(k + 1) * n] += wv
         lin[k * n:(k + 1) * n] -= 2.0 * wv * r
         const += float(np.sum(wv * r * r))
