@@ -107,7 +107,11 @@ class SafetyConfig:
     static_lateral_margin_m: float = 0.1  # statics: the path stage already keeps its clearance
     overtake_margin_m: float = 5.0  # pass ahead of a crossing obstacle only with this margin
     overtake_time_s: float = 1.0  # ... and be ahead of it this long before it arrives
-    yellow_comfort_decel_mps2: float = 2.0  # yellow: stop only if this decel suffices
+    # Yellow: stop only if this deceleration suffices, otherwise go through. 3.05 m/s^2 is the
+    # deceleration the ITE yellow-interval formula (1 s + v / (2 * 3.05)) assumes, so a driver
+    # that cannot stop at it can clear the line within a yellow timed that way (no dilemma zone:
+    # with 2.0 a fast approach went through, then met red short of the line and braked at 7 m/s^2).
+    yellow_comfort_decel_mps2: float = 3.05
     terminal_brake_mps2: float = 3.0  # end of the horizon must be able to stop at this decel
     fixed_d1_m: float = 20.0
     fixed_d2_m: float = 0.0
@@ -126,6 +130,13 @@ class StrategyConfig:
     # EHMPP's v_target = min(V_OPT(grade), limit) can sit far below the limit (V_OPT ~ 20 m/s on
     # the flat, lower uphill): with a floor f > 0 it is max(that, f * limit). 0 = the paper.
     v_target_floor_frac: float = 0.0
+    # The paper's V_OPT balances P_opt against the road load INCLUDING F_slope, so on a climb it
+    # collapses (Bolt: 6.4 m/s at +5%). Physically the climbing work m g dh is the same at any
+    # speed; slowing down saves only drag while auxiliary energy per km grows, so the grade-aware
+    # target loses energy per km (measured on hilly_wltc). With this on (default), climbs keep the
+    # flat-road V_OPT, descents keep the paper's higher V_OPT(grade) (store energy as speed
+    # instead of braking). False = the paper's V_OPT(grade) everywhere.
+    climb_at_flat_v_opt: bool = True
 
 
 @dataclass(frozen=True)

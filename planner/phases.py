@@ -89,11 +89,15 @@ def stop_distances_fast(v: np.ndarray | float, v_final: np.ndarray | float, grad
 
 
 def v_target(v_limit: np.ndarray, grade: np.ndarray, vehicle: Vehicle, cfg: PlannerConfig) -> np.ndarray:
-    """Reference speed: min(V_OPT(grade), limit) when energy aware, else the limit."""
+    """Reference speed: min(V_OPT(grade), limit) when energy aware (V_OPT floored at its flat-road
+    value on climbs unless ``strategy.climb_at_flat_v_opt`` is off), else the limit."""
     v_limit = np.asarray(v_limit, float)
     if not cfg.strategy.energy_aware:
         return v_limit
-    vt = np.minimum(v_opt_fast(vehicle, np.broadcast_to(np.asarray(grade, float), v_limit.shape)), v_limit)
+    v_opt = v_opt_fast(vehicle, np.broadcast_to(np.asarray(grade, float), v_limit.shape))
+    if cfg.strategy.climb_at_flat_v_opt:  # see StrategyConfig: no crawling up hills
+        v_opt = np.maximum(v_opt, v_opt_fast(vehicle, 0.0))
+    vt = np.minimum(v_opt, v_limit)
     f = cfg.strategy.v_target_floor_frac
     return np.maximum(vt, f * v_limit) if f > 0 else vt
 

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, T0_NS, good_messages, write_raw_log
+from replay.reader import read_drive
 
 URBAN = ROOT / "sample_logs" / "urban_udds.mcap"
 
@@ -45,7 +46,14 @@ def test_info_json_matches_the_udds_trace(urban_info):
     assert topics["/ego/state"]["messages"] == 13691 and topics["/ego/state"]["rate_hz"] == pytest.approx(10.0)
     assert topics["/obstacles"]["rate_hz"] == pytest.approx(10.0) and topics["/route"]["messages"] == 1
     assert topics["/ego/state"]["role"] == "ego"
-    assert info["signals"]["red_phases"] == info["signals"]["distinct_ids"] >= 10
+    # Fixed-time cycles: count red onsets per signal from the decoded snapshots, independently.
+    sig = read_drive(ROOT / "sample_logs" / "urban_udds.mcap").signals.sort(["id", "t"])
+    onsets = 0
+    for _, grp in sig.group_by("id", maintain_order=True):
+        red = (grp["state"] == "red").to_numpy()
+        onsets += int(red[0]) + int(np.count_nonzero(red[1:] & ~red[:-1]))
+    assert info["signals"]["distinct_ids"] >= 10
+    assert info["signals"]["red_phases"] == onsets >= 10 * info["signals"]["distinct_ids"]
     assert info["obstacles"]["by_kind"]["static"] >= 5 and info["obstacles"]["by_kind"]["vehicle"] >= 1
     assert info["route"]["lanes_left"] == 0 and info["route"]["lane_width_m"] == 3.5
     assert info["route"]["length_m"] > info["distance_m"]["path_length"]
