@@ -713,19 +713,21 @@ def _log_plans(rec: rr.RecordingStream, d: str, part: pl.DataFrame, plans: Seque
         path.add(i, [(px, py)] if px is not None and py is not None else [])
         if diag is not None:
             lat_s, lat_l = _get(diag, "lattice_s"), _get(diag, "lattice_l")
+            # a stage this plan did not run (e.g. the path DP on a reused path) is an empty row,
+            # so the view never shows an older plan's lattice as this one's
             if lat_s is not None and lat_l is not None and np.ndim(lat_l) == 2 and len(lat_l) == len(lat_s):
                 lattice.add(i, [(lat_s, np.reshape(lat_l, -1))], off=s0, rep=np.shape(lat_l)[1])
+            else:
+                lattice.add(i, [])
             ds, dl = _get(diag, "dp_path_s"), _get(diag, "dp_path_l")
-            if ds is not None and dl is not None:
-                dp_path.add(i, [(ds, dl)], off=s0)
+            dp_path.add(i, [(ds, dl)] if ds is not None and dl is not None else [], off=s0)
             cs, lo, hi = _get(diag, "corridor_s"), _get(diag, "corridor_lo"), _get(diag, "corridor_hi")
-            if cs is not None and lo is not None and hi is not None:
-                corridor.add(i, [(cs, lo), (cs, hi)], off=s0)
+            corridor.add(i, [(cs, lo), (cs, hi)] if cs is not None and lo is not None and hi is not None else [],
+                         off=s0)
             st_rows.append(i)
             regions.append(list(getattr(diag, "st_obstacles", None) or []))
             dt_, dss = _get(diag, "speed_dp_t"), _get(diag, "speed_dp_s")
-            if dt_ is not None and dss is not None:
-                st_dp.add(i, [(dt_, dss)])
+            st_dp.add(i, [(dt_, dss)] if dt_ is not None and dss is not None else [])
         # SL: the QP path from the diagnostics, else the trajectory's own (s, l)
         qs, ql = (_get(diag, "qp_path_s"), _get(diag, "qp_path_l")) if diag is not None else (None, None)
         if qs is None or ql is None:

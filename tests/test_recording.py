@@ -111,8 +111,11 @@ def make_plan(row: dict, n: int = 81) -> Trajectory:
 
 def make_plans(table: pl.DataFrame) -> dict[str, list]:
     rows = {d: table.filter(pl.col("driver") == d).sort("tick").to_dicts() for d in ("ehmpp", "baseline")}
-    # ehmpp: full plans, none on the last tick (the engine stops planning on arrival)
+    # ehmpp: full plans, none on the last tick (the engine stops planning on arrival); the plan
+    # of tick 6 reused its path (no path DP ran: no lattice, DP path or corridor)
     ehmpp = [make_plan(r) for r in rows["ehmpp"][:-1]]
+    for name in ("lattice_s", "lattice_l", "dp_path_s", "dp_path_l", "corridor_s", "corridor_lo", "corridor_hi"):
+        setattr(ehmpp[6].diagnostics, name, None)
     # baseline: the engine's compact snapshots; no plan at tick 2
     base = [snapshot(make_plan(r), r["t"], 0) for r in rows["baseline"]]
     base[2] = None
@@ -270,6 +273,10 @@ def test_plans_in_world_sl_and_st(rrd, inputs):
     np.testing.assert_allclose(lat[:4], [[10.0, 1.0], [10.0, 0.0], [10.0, -1.0], [10.0, -2.0]], atol=1e-4)
     corr = strips(temporal["/ehmpp/sl/corridor"], 3)
     np.testing.assert_allclose(corr[1], [[0.0, -5.25], [30.0, -5.25]], atol=1e-4)
+    # tick 6 ran no path DP: its lattice, DP path and corridor rows are empty (not the old ones)
+    assert temporal["/ehmpp/sl/lattice"].column("Points2D:positions")[6].as_py() == []
+    assert strips(temporal["/ehmpp/sl/dp_path"], 6) == [] and strips(temporal["/ehmpp/sl/corridor"], 6) == []
+    assert len(strips(temporal["/ehmpp/sl/qp_path"], 6)) == 1
     # ST region: lo forward then hi backward, closed, through every ST_KNOT_STEP-th knot and the
     # last (here knots 0 and 2 of 3); the unbounded knot (s_hi = inf) is dropped
     st = temporal["/ehmpp/st/obstacles"]
