@@ -22,7 +22,8 @@ from planner.types import EgoState, PlanningRequest
 from planner.vehicle import Vehicle
 from replay.drive import Drive
 from replay.longitudinal import command_from_plan, step
-from replay.results import STAGE_KEYS, TIMING_COLUMNS, DriverTrace, _phase_str, project_path, snapshot
+from replay.results import (DETAIL_EVERY, STAGE_KEYS, TIMING_COLUMNS, DriverTrace, _phase_str, project_path,
+                            snapshot)
 
 ProgressFn = Callable[[int, int], None]
 
@@ -112,7 +113,7 @@ def run_closed_loop(drive: Drive, planner: Any, vehicle: Vehicle, driver: str, *
         last_phase = _phase_str(plan.phase)
         phase.append(last_phase)
         if keep_plans == "compact":
-            plans.append(snapshot(plan, t, rung[k]))
+            plans.append(snapshot(plan, t, rung[k], detail=k % DETAIL_EVERY == 0 or rung[k] > 0))
         elif keep_plans == "full":
             plans.append(plan)
         tau = np.asarray(plan.t, float)

@@ -23,7 +23,7 @@ from planner.vehicle import Vehicle
 from replay.closed_loop import tick_times
 from replay.drive import Drive
 from replay.longitudinal import command_from_plan
-from replay.results import STAGE_KEYS, TIMING_COLUMNS, DriverTrace, _phase_str, snapshot
+from replay.results import DETAIL_EVERY, STAGE_KEYS, TIMING_COLUMNS, DriverTrace, _phase_str, snapshot
 
 HORIZONS_S = (1.0, 3.0, 5.0)
 
@@ -85,7 +85,7 @@ def run_open_loop(drive: Drive, planner: Any, vehicle: Vehicle, driver: str, log
                              ("speed_err_mps", pv - lv)):
                 err_rows[key].append(val)
         if keep_plans == "compact":
-            plans.append(snapshot(plan, t, rung[k]))
+            plans.append(snapshot(plan, t, rung[k], detail=k % DETAIL_EVERY == 0 or rung[k] > 0))
         elif keep_plans == "full":
             plans.append(plan)
         if progress is not None:

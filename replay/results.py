@@ -23,7 +23,7 @@ import polars as pl
 
 from planner.energy import power_split
 from planner.route import Route
-from planner.types import Phase
+from planner.types import Diagnostics, Phase
 from planner.vehicle import Vehicle
 from replay.drive import Drive
 
@@ -96,6 +96,14 @@ class PlanSnapshot:
     fallback_rung: int
     fallback_reason: str | None = None
     decisions: dict[str, str] = field(default_factory=dict)
+    # float32 copy of the plan's Diagnostics (lattice, DP path, corridor, ST regions, DP/QP speed
+    # profiles) on every `DETAIL_EVERY`-th tick and every fallback tick; None on the others.
+    diagnostics: Diagnostics | None = None
+
+
+# Ticks between plans kept with their full diagnostics (the Rerun recording shows the latest).
+# Every tick would cost ~6 KB x 27k plans for the default log; every 5th (0.5 s) is ~30 MB.
+DETAIL_EVERY = 5
 
 
 @dataclass
@@ -117,16 +125,38 @@ class ReplayResult:
     timing_s: dict[str, float] = field(default_factory=dict)
 
 
-def snapshot(traj: Any, t0: float, rung: int) -> PlanSnapshot:
-    """Compact float32 copy of a `planner.types.Trajectory`."""
-    f = lambda arr: np.asarray(arr, dtype=np.float32).copy()  # noqa: E731
+def _f32(arr: Any) -> np.ndarray | None:
+    return None if arr is None else np.asarray(arr, dtype=np.float32).copy()
+
+
+_DIAG_ARRAYS = ("lattice_s", "lattice_l", "dp_path_s", "dp_path_l", "corridor_s", "corridor_lo",
+                "corridor_hi", "qp_path_s", "qp_path_l", "speed_dp_t", "speed_dp_s", "speed_qp_t",
+                "speed_qp_s", "speed_limit")
+
+
+def compact_diagnostics(diag: Diagnostics) -> Diagnostics:
+    """float32 copy of what the recording draws (no solver internals, no stage timings: those
+    are in the results table)."""
+    arrays = {name: _f32(getattr(diag, name, None)) for name in _DIAG_ARRAYS}
+    regions = [{k: (_f32(v) if isinstance(v, np.ndarray) else v) for k, v in r.items()}
+               for r in (diag.st_obstacles or [])]
+    return Diagnostics(phase=diag.phase, fallback_rung=diag.fallback_rung,
+                       fallback_reason=diag.fallback_reason, st_obstacles=regions,
+                       st_decisions=dict(diag.st_decisions or {}), targets=dict(diag.targets or {}),
+                       **arrays)
+
+
+def snapshot(traj: Any, t0: float, rung: int, *, detail: bool = False) -> PlanSnapshot:
+    """Compact float32 copy of a `planner.types.Trajectory`; with ``detail`` also of its
+    diagnostics (`compact_diagnostics`)."""
     diag = traj.diagnostics
     tt = np.asarray(traj.t, dtype=float)
-    return PlanSnapshot(t0=t0, t=f(tt - tt[0]), s=f(traj.s), l=f(traj.l), x=f(traj.x), y=f(traj.y),
-                        yaw=f(traj.yaw), v=f(traj.v), a=f(traj.a),
+    return PlanSnapshot(t0=t0, t=_f32(tt - tt[0]), s=_f32(traj.s), l=_f32(traj.l), x=_f32(traj.x),
+                        y=_f32(traj.y), yaw=_f32(traj.yaw), v=_f32(traj.v), a=_f32(traj.a),
                         phase=_phase_str(traj.phase), fallback_rung=int(rung),
                         fallback_reason=getattr(diag, "fallback_reason", None),
-                        decisions=dict(getattr(diag, "st_decisions", {}) or {}))
+                        decisions=dict(getattr(diag, "st_decisions", {}) or {}),
+                        diagnostics=compact_diagnostics(diag) if detail and diag is not None else None)
 
 
 def _phase_str(phase: Any) -> str:

@@ -19,7 +19,6 @@ The two planners are independent, so with ``workers >= 2`` each runs in its own 
 from __future__ import annotations
 
 import importlib
-import importlib.util
 import json
 import multiprocessing as mp
 import os
@@ -303,12 +302,13 @@ def check_writable(target: Path, force: bool) -> None:
         raise UserError(target, "output folder already exists; use --force to overwrite it")
 
 
-def recording_available() -> bool:
-    """Whether the Rerun recording module (another engineer's) is installed."""
-    try:
-        return importlib.util.find_spec("replay.recording") is not None
-    except (ImportError, ValueError):
-        return False
+def _write_rrd(path: Path, run: "RunOutput") -> None:
+    """The Rerun recording of ``run`` at ``path`` (id stable for the same log and options)."""
+    from replay.recording import recording_id_for, write_recording
+
+    write_recording(path, run.drive, run.result.table, run.result.plans, run.metrics,
+                    recording_id=recording_id_for(run.drive.path, run.run_info["options"]),
+                    ego_size=(run.vehicle.length_m, run.vehicle.width_m))
 
 
 def _umask_mode(mode: int) -> int:
@@ -337,10 +337,9 @@ def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: boo
         figs = write_figures(run.result.table, run.metrics, run.vehicle, run.run_info, tmp)
         (tmp / "report.md").write_text(render(run.metrics, run.run_info, figs, "md"))
         run.timing_s["report_figures_s"] = time.perf_counter() - t1
-        if rrd and rrd_path is None and recording_available():
+        if rrd and rrd_path is None:
             t1 = time.perf_counter()
-            rec = importlib.import_module("replay.recording")
-            rec.write_recording(tmp / "replay.rrd", run.drive, run.result, run.metrics)
+            _write_rrd(tmp / "replay.rrd", run)
             run.timing_s["recording_s"] = time.perf_counter() - t1
         for f in tmp.iterdir():  # temp files are private (mkstemp); outputs are for sharing
             os.chmod(f, _umask_mode(0o666))
@@ -348,11 +347,10 @@ def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: boo
         m = dict(run.metrics)
         m["health"] = {"wall_s": {k: round(v, 4) for k, v in run.timing_s.items()}}
         (tmp / "metrics.json").write_text(json.dumps(m, indent=2, allow_nan=False) + "\n")
-    if rrd and rrd_path is not None and recording_available():
+    if rrd and rrd_path is not None:
         from replay.atomic import atomic_path
-        rec = importlib.import_module("replay.recording")
         with atomic_path(rrd_path) as p:
-            rec.write_recording(p, run.drive, run.result, run.metrics)
+            _write_rrd(p, run)
         os.chmod(rrd_path, _umask_mode(0o666))
     run.out_dir = target
     run.metrics = m

@@ -603,3 +603,26 @@ def test_ego_footprint_size_from_the_vehicle_preset(inputs, tmp_path):
     x, y = row["x"], row["y"]  # yaw 0: corners at x +- 3, y +- 1, y negated for display
     np.testing.assert_allclose(fp, [[x + 3, -(y + 1)], [x - 3, -(y + 1)], [x - 3, -(y - 1)],
                                     [x + 3, -(y - 1)], [x + 3, -(y + 1)]], atol=1e-5)
+
+
+def test_cli_replay_records_every_stage_of_the_real_planners(tmp_path):
+    """`ehmpp replay` end to end: the .rrd holds each planner's SL and ST stages (from the plans
+    kept with diagnostics) and one speed sample per tick of the results table."""
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parent.parent
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "ehmpp_cli", "replay", str(root / "sample_logs" / "urban_udds.mcap"),
+                        "--start", "0", "--end", "40", "--out", str(out)], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    rrd_path = out / "urban_udds" / "replay.rrd"
+    table = pl.read_parquet(out / "urban_udds" / "results.parquet")
+    temporal = read_temporal(rrd_path)
+    for d in ("ehmpp", "baseline"):
+        for ent in ("plan/path", "sl/lattice", "sl/dp_path", "sl/corridor", "sl/qp_path", "st/obstacles",
+                    "st/dp", "st/qp"):
+            assert f"/{d}/{ent}" in temporal and temporal[f"/{d}/{ent}"].num_rows > 0, (d, ent)
+        speed = temporal[f"/{d}/series/speed"]
+        assert speed.num_rows == table.filter(pl.col("driver") == d).height
