@@ -289,8 +289,8 @@ def build_dp_problem(graph: StGraph, phase: PhaseDecision, v0: float, a0: float,
     vref = np.concatenate([vref[:1], vref])[:, :, None]  # (K + 1, R, 1)
     over_c = w.w_over * over ** 2 * dt
     hard = np.where(over > tol, BIG * (1.0 + over), 0.0)
-    speed = w.w_ref * (vg[None, None, :] - vref) ** 2 * dt + (over_c + hard)[None]
-    speed_d = wdec.w_ref * (vg[None, None, :] - vref) ** 2 * dt + (wdec.w_over * over ** 2 * dt + hard)[None]
+    dv2 = (vg[None, None, :] - vref) ** 2
+    speed = w.w_ref * dv2 * dt + (over_c + hard)[None]
     node = speed.copy()
     # Obstacles.
     half = int(round(0.5 * dt / cfg.dt_s))
@@ -313,7 +313,9 @@ def build_dp_problem(graph: StGraph, phase: PhaseDecision, v0: float, a0: float,
     acc_base = w.w_acc * mb * (a_step - tb) ** 2 * dt
     acc_dec = wd.w_acc * md * (a_step - td) ** 2 * dt
     # The speed term inside the zone uses the decelerate phase's (small) reference weight.
-    node = np.where(zone, node - speed + speed_d, node) if zone.any() else node
+    if zone.any():
+        speed_d = wdec.w_ref * dv2 * dt + (wdec.w_over * over ** 2 * dt + hard)[None]
+        node = np.where(zone, node - speed + speed_d, node)
     a1 = (vg[np.minimum(np.arange(R), V - 1)] - v0) / dt
     t0b, m0b = accel_targets(base_phase, np.array([v0]), vt[:1], np.array([grade0]), vehicle, cfg)
     t0d, m0d = accel_targets(Phase.DECELERATE, np.array([v0]), vt[:1], np.array([grade0]), vehicle, cfg, v_final=vfin)
