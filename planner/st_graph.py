@@ -239,8 +239,8 @@ def _maybe_near(obstacles: Sequence[Obstacle], geom: PathGeom, t: np.ndarray, ve
     conservative by 1e-6 m, so the per-obstacle test decides every borderline case exactly as
     before."""
     n = len(obstacles)
-    if n == 0:
-        return np.zeros(0, bool)
+    if n <= 2:  # the per-obstacle test is as cheap as this set-up for one or two obstacles
+        return np.ones(n, bool)
     ox = np.array([o.x for o in obstacles], float)
     oy = np.array([o.y for o in obstacles], float)
     v = np.array([o.v for o in obstacles], float)
