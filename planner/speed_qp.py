@@ -12,7 +12,7 @@ Bounds
       before a stop-type bound at b = terminal_brake, v at the last knot is capped at
       sqrt(2 b (bound - s_end)) from the solved s_end and the QP solved once more (avoids the
       "terminal speed" late-braking trap without tying the QP to the coarse DP's s(T)).
-  a   upper min(max_accel, (P_max eta / v_dp - F_resist(v_dp)) / m) (traction power, linearised
+  a   upper min(a_max, max_accel, (P_max eta / v_dp - F_resist(v_dp)) / m) (traction power, linearised
       along the DP speed profile), lower -max_decel (braking limit) when a stop/follow/yield
       bound exists, else -regen_max_decel (no friction braking where regen suffices).
   j   [jerk_min, jerk_max] (Apollo -4 / +2 m/s^3).
@@ -127,7 +127,10 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
     vv = np.maximum(v_dp, 1.0)
     grade = graph.grade_at(s_dp)
     p_wheel = vehicle.motor_power_w * vehicle.drivetrain_efficiency
-    a_hi = np.minimum(vehicle.max_accel_mps2, (p_wheel / vv - resist_force(vv, grade, vehicle)) / vehicle.mass_kg)
+    # The planning limit (Apollo: 2 m/s^2, as in the DP) below the vehicle's own capability; the
+    # traction power limit P_max / (m v) linearised along the DP profile.
+    a_cap = min(vehicle.max_accel_mps2, cfg.st_grid.a_max_mps2)
+    a_hi = np.minimum(a_cap, (p_wheel / vv - resist_force(vv, grade, vehicle)) / vehicle.mass_kg)
     a_hi = np.maximum(a_hi, 0.1)
     # Braking beyond the regen band (friction) only where a hard s bound (stop, lead, yield) may
     # need it; shedding an over-speed or tracking a target never does. Relaxed: full braking.

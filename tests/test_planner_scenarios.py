@@ -85,6 +85,16 @@ def test_holds_speed_limit(name: str) -> None:
 
 
 @pytest.mark.parametrize("name", PLANNERS)
+def test_launch_from_standstill_within_the_planning_accel_limit(name: str) -> None:
+    """The vehicle could do 4 m/s^2; both planners plan within the 2 m/s^2 planning limit
+    (Apollo's) that their speed DP also uses."""
+    log = simulate(name, straight(limit=25.0), 0.0, 10.0)
+    assert VEH.max_accel_mps2 > 3.0
+    assert log["plan_a_max"].max() <= 2.0 + 1e-6
+    assert log["v"][-1] > 8.0
+
+
+@pytest.mark.parametrize("name", PLANNERS)
 def test_passes_parked_car_changing_lanes(name: str) -> None:
     parked = lambda t: [Obstacle("p", "static", 60.0, 0.0, 0.0, 0.0, 4.5, 1.8)]
     log = simulate(name, straight(limit=12.0, lanes_left=1), 10.0, 13.0, obstacles=parked)
