@@ -249,8 +249,8 @@ def _nan_solution(n: int, ok: bool, status: str, iterations: int, solve_ms: floa
 
 # Direct PIQP fast path (solver="piqp"). qpsolvers stays the generic path for every other backend;
 # for PIQP it would build a Problem, check it and set a new solver up on every call. Here one
-# `piqp.SparseSolver` is kept per (n, step, scale): A and G (dynamics, jerk rows) are constant for
-# that key and the Hessian's sparsity pattern is fixed, so later calls only `update` P's values and
+# `piqp.SparseSolver` is kept per (n, step, scale) (finite jerk bounds only): A and G (dynamics,
+# jerk rows) are constant for that key and the Hessian's sparsity pattern is fixed, so later calls only `update` P's values and
 # the vectors, which skips PIQP's symbolic setup. Same settings as qpsolvers' PIQP call (defaults),
 # same problem data and form (G z <= h, no lower h). One cache per process; not thread safe (as the
 # Planner). Set _PIQP_REUSE = False to set a fresh solver up on every call.
@@ -265,8 +265,12 @@ def _solve_piqp_direct(n: int, step: float, scale: bool, d: np.ndarray, st: dict
     """Solve with PIQP's sparse API directly: (x or None, status name, iterations)."""
     import piqp
 
+    # PIQP zeroes the G rows of an infinite h at setup (and keeps them zero on later updates), and
+    # reusing such a solver was measured to drift from a fresh set-up (1e-8, +-1 iteration): an
+    # unbounded jerk block (never used by the planners) always gets a fresh solver, not cached.
+    reuse = _PIQP_REUSE and bool(np.isfinite(h[0]) and np.isfinite(h[-1]))
     key = (n, step, scale)
-    entry = _PIQP_CACHE.get(key) if _PIQP_REUSE else None
+    entry = _PIQP_CACHE.get(key) if reuse else None
     if entry is None:
         P = sp.csc_matrix((p_data.copy(), st["p_indices"].copy(), st["p_indptr"].copy()), shape=(3 * n, 3 * n))
         A = sp.csc_matrix((st["A_data"] * d[st["A_col"]], st["A_indices"].copy(), st["A_indptr"].copy()),
@@ -276,7 +280,7 @@ def _solve_piqp_direct(n: int, step: float, scale: bool, d: np.ndarray, st: dict
         solver = piqp.SparseSolver()
         solver.settings.verbose = False
         solver.setup(P, q, A, b, G, None, h, lb, ub)
-        if _PIQP_REUSE:
+        if reuse:
             if len(_PIQP_CACHE) >= _PIQP_CACHE_MAX:
                 _PIQP_CACHE.pop(next(iter(_PIQP_CACHE)))
             _PIQP_CACHE[key] = (solver, P)
@@ -351,7 +355,7 @@ def solve_piecewise_jerk(problem: PiecewiseJerkProblem, *, solver: str = "piqp",
         try:
             x_sol, status, iterations = _solve_piqp_direct(n, step, bool(scale), d, st, p_data, q, b, h, lb, ub)
         except Exception as exc:  # solver-level failure must not crash a planning cycle
-            _PIQP_CACHE.pop((n, step, bool(scale)), None)
+            _PIQP_CACHE.clear()  # a solver in an unknown state is never reused
             return _nan_solution(n, False, f"error: {type(exc).__name__}: {exc}", 0,
                                  (time.perf_counter() - t1) * 1e3, setup_ms)
         found = status == "solved"
