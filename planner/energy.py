@@ -73,13 +73,16 @@ class PowerSplit:
 def power_split(v: ArrayLike, a: ArrayLike, grade: ArrayLike, vehicle: Vehicle) -> PowerSplit:
     """Split the wheel power of motion (v, a, grade) into traction, regen, friction and aux.
 
-    Regen model (paper section V, docs/ARCHITECTURE.md): a braking demand (wheel power < 0) is
-    regenerated only when the deceleration magnitude -a is >= ``regen_min_decel_mps2`` (the
-    paper's premise that regen cannot engage below 0.5 m/s^2). The regenerative force is capped at
+    Regen model (paper section V, docs/ARCHITECTURE.md): a braking demand (wheel force < 0) is
+    regenerated only when the deceleration the brakes must supply, F_brake / m, is at least
+    ``regen_min_decel_mps2`` (the paper: regen cannot engage below 0.5 m/s^2). The paper states
+    its band on the vehicle's deceleration; on a flat road the two differ only by the road-load
+    deceleration (~0.1 m/s^2), but holding speed down a 5 % hill needs ~0.4 m/s^2 of braking at
+    a = 0, which the motor regenerates: reading the band on the vehicle's deceleration would book
+    every descent as friction loss, which is physically wrong. The regenerative force is capped at
     ``m * regen_max_decel_mps2`` and at ``max_regen_power_w / v``; the excess goes to friction.
-    Consequence of that premise, kept deliberately: a braking demand with -a below the band
-    (e.g. holding speed on a downhill, or gentle braking) is all friction, although a production EV
-    would regenerate there. Traction and regen are mutually exclusive (paper eq. 4-5).
+    Gentle braking below the band is all friction, as the paper assumes. Traction and regen are
+    mutually exclusive (paper eq. 4-5).
     Nothing here enforces the motor power or braking limits: the motion is accounted as given.
     """
     v = np.maximum(np.asarray(v, dtype=float), 0.0)
@@ -91,7 +94,7 @@ def power_split(v: ArrayLike, a: ArrayLike, grade: ArrayLike, vehicle: Vehicle) 
     traction_w = np.maximum(wheel_w, 0.0) / vehicle.drivetrain_efficiency
 
     braking_force = np.maximum(-wheel_force, 0.0)  # N the wheels must absorb
-    in_band = (-a >= vehicle.regen_min_decel_mps2) & (wheel_w < 0.0)
+    in_band = (braking_force >= m * vehicle.regen_min_decel_mps2) & (wheel_w < 0.0)
     power_cap_force = np.where(v > 0.0, vehicle.max_regen_power_w / np.where(v > 0, v, 1.0), np.inf)
     regen_force = np.minimum(np.minimum(braking_force, m * vehicle.regen_max_decel_mps2),
                              power_cap_force)

@@ -74,12 +74,25 @@ def test_below_band_is_all_friction() -> None:
     assert float(s.battery_w) == pytest.approx(AUX)
 
 
-def test_gentle_downhill_braking_is_friction() -> None:
-    # Holding speed downhill (a = -0.2 m/s^2, 6 % down): negative wheel power, but -a < 0.5.
+def test_holding_speed_downhill_is_regenerated() -> None:
+    # 6 % down at 15 m/s, a = -0.2 m/s^2: the vehicle barely decelerates, but the brakes must
+    # supply -(m a + F_resist) / m ~ 0.65 m/s^2 against the slope's pull: inside the band.
     th = math.atan(-0.06)
     f = 0.5 * RHO * CD * AREA * 225 + CRR * M * G * math.cos(th) + M * G * math.sin(th)
+    braking_force = -(M * -0.2 + f)
+    assert braking_force / M > 0.5
     s = power_split(15.0, -0.2, -0.06, BOLT)
-    assert float(s.friction_w) == pytest.approx(-(M * -0.2 + f) * 15.0)
+    assert float(s.regen_wheel_w) == pytest.approx(braking_force * 15.0)
+    assert float(s.regen_w) == pytest.approx(ETA_R * braking_force * 15.0)
+    assert float(s.friction_w) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_gentle_braking_below_the_band_is_friction() -> None:
+    # Flat, 10 m/s, a = -0.4: the brakes supply 0.4 - F_resist/m ~ 0.30 m/s^2 < 0.5: no regen.
+    braking_force = 0.4 * M - f_flat(10.0)
+    assert 0 < braking_force / M < 0.5
+    s = power_split(10.0, -0.4, 0.0, BOLT)
+    assert float(s.friction_w) == pytest.approx(braking_force * 10.0)
     assert float(s.regen_w) == 0.0
 
 
@@ -111,7 +124,7 @@ def test_power_split_invariants_vectorised() -> None:
     assert np.all(s.traction_w >= 0) and np.all(s.regen_w >= 0) and np.all(s.friction_w >= 0)
     assert np.all(s.traction_w * s.regen_w == 0)  # mutually exclusive
     assert np.all(s.regen_wheel_w <= np.minimum(3.0 * M * v, P_REGEN_MAX) + 1e-6)
-    assert np.all(s.regen_wheel_w[-a < 0.5] == 0)
+    assert np.all(s.regen_wheel_w[-s.wheel_w / np.maximum(v, 1e-9) < 0.5 * M] == 0)
     np.testing.assert_allclose(s.traction_w * ETA_D - s.regen_wheel_w - s.friction_w, s.wheel_w,
                                atol=1e-6)
     np.testing.assert_allclose(s.battery_w, s.traction_w + AUX - s.regen_w)
