@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from planner.errors import UserError
+from planner.path_config import PathConfig, baseline_path_config, ehmpp_path_config
 
 
 @dataclass(frozen=True)
@@ -150,15 +151,6 @@ class SkipConfig:
     ego_l_m: float = 0.3
 
 
-def _default_path_config() -> Any:
-    """The path engineer's PathConfig (imported lazily: planner.path_config is theirs)."""
-    try:
-        from planner.path_config import ehmpp_path_config
-    except ImportError:  # module not landed yet: straight l = 0 path only
-        return None
-    return ehmpp_path_config()
-
-
 @dataclass(frozen=True)
 class PlannerConfig:
     """Everything one planner needs besides the vehicle."""
@@ -175,7 +167,7 @@ class PlannerConfig:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     strategy: StrategyConfig = field(default_factory=StrategyConfig)
     skip: SkipConfig = field(default_factory=SkipConfig)
-    path: Any = field(default_factory=_default_path_config)
+    path: PathConfig = field(default_factory=ehmpp_path_config)
 
     @property
     def n_knots(self) -> int:
@@ -193,11 +185,6 @@ def baseline_config() -> PlannerConfig:
     fixed safety distances, no regen-aware target and no regen envelope: it brakes for a stop on
     the hard s bounds (stop line, terminal stoppability) with comfort terms a^2, j^2, as Apollo's
     piecewise-jerk speed optimizer does. Its phases only label the motion."""
-    try:
-        from planner.path_config import baseline_path_config
-        path = baseline_path_config()
-    except ImportError:
-        path = None
     apollo = SpeedWeights(w_ref=100.0, w_acc=1.0, w_jerk=3.0)
     dp = SpeedWeights(w_ref=5.0, w_acc=1.0, w_jerk=0.5)
     return PlannerConfig(
@@ -205,7 +192,7 @@ def baseline_config() -> PlannerConfig:
         dp_weights={"accelerate": dp, "cruise": dp, "decelerate": dp},
         qp_weights={"accelerate": apollo, "cruise": apollo, "decelerate": apollo},
         strategy=StrategyConfig(energy_aware=False),
-        path=path,
+        path=baseline_path_config(),
     )
 
 
@@ -262,8 +249,6 @@ def load_config(path: str | Path, base: PlannerConfig | None = None) -> PlannerC
         raise UserError(p, f"invalid TOML: {exc}") from None
     if base is None:
         base = baseline_config() if data.get("name") == "baseline" else ehmpp_config()
-    if "path" in data and base.path is None:
-        raise UserError(p, "config key 'path' given but the path stack (planner.path_config) is not available")
     cfg = _apply(base, data, str(p), "")
     if cfg.horizon_s <= 0 or cfg.dt_s <= 0 or cfg.st_grid.dt_s <= 0 or cfg.st_grid.ds_m <= 0:
         raise UserError(p, "horizon_s, dt_s, st_grid.dt_s and st_grid.ds_m must be > 0")

@@ -26,7 +26,10 @@ from planner.config import PlannerConfig, baseline_config, ehmpp_config
 from planner.errors import UserError
 from planner.fallback import SpeedOutcome, closed_form_stop, solve_with_fallback
 from planner.phases import PhaseDecision, select_phase, stop_distances_fast, v_opt_fast, v_target
+from planner.path_dp import plan_path_dp
+from planner.path_qp import plan_path_qp
 from planner.reference_line import ReferenceLine
+from planner.sl_obstacles import sl_boxes
 from planner.speed_dp import build_dp_problem, solve_speed_dp
 from planner.speed_qp import build_speed_qp, finalize_decisions
 from planner.st_graph import PathGeom, build_st_graph
@@ -227,13 +230,6 @@ def _plan_path(ref: ReferenceLine, req: PlanningRequest, s_ego: float, l_ego: fl
         ms["path_dp"] = ms["path_qp"] = 0.0
         diag.solver["path"] = {"status": "skipped: nothing static near the path ahead (l = 0)"}
         return _reference_path(ref, s_ego, length)
-    if cfg.path is None:
-        ms["path_dp"] = ms["path_qp"] = 0.0
-        diag.solver["path"] = {"status": "path stack unavailable: reference line (l = 0)"}
-        return _reference_path(ref, s_ego, length)
-    from planner.path_dp import plan_path_dp
-    from planner.path_qp import plan_path_qp
-    from planner.sl_obstacles import sl_boxes
     ego = req.ego
     pc = cfg.path
     tic = time.perf_counter()
