@@ -234,3 +234,34 @@ def test_nan_bounds_and_state_are_conflicts():
     p.x_bounds = (lo, hi)
     assert bound_conflicts(p) == ["x[5]: NaN bound"]
     assert solve_piecewise_jerk(p).status == "bound_conflict"
+
+
+def test_cached_piqp_solver_equals_a_fresh_setup(monkeypatch):
+    """The direct PIQP path reuses one solver per (n, step) and only updates its data; a run of
+    differently bounded problems (infinite x / x' bounds, an unbounded jerk side) must give what
+    a solver set up from scratch gives, status and iterations included."""
+    import dataclasses
+
+    from planner import piecewise_jerk as pj
+
+    rng = np.random.default_rng(3)
+    base = [_speed_problem(), _path_problem()]
+    for i in range(24):
+        p = base[i % 2]
+        lo, hi = (np.array(a, float) for a in p.x_bounds)
+        dlo, dhi = (np.array(a, float) for a in p.dx_bounds)
+        if i % 3 == 1:
+            hi[rng.integers(5, p.n - 1, 8)] = np.inf
+        if i % 4 == 2:
+            dhi[p.n // 2:] = np.inf
+        jb = (p.dddx_bounds[0], np.inf) if i % 5 == 4 else p.dddx_bounds
+        q = dataclasses.replace(p, x_bounds=(lo, hi), dx_bounds=(dlo, dhi), dddx_bounds=jb,
+                                w_x_ref=float(rng.uniform(0.5, 2.0)))
+        monkeypatch.setattr(pj, "_PIQP_REUSE", True)
+        a = pj.solve_piecewise_jerk(q)
+        monkeypatch.setattr(pj, "_PIQP_REUSE", False)
+        b = pj.solve_piecewise_jerk(q)
+        assert (a.ok, a.status, a.iterations) == (b.ok, b.status, b.iterations), i
+        if a.ok:
+            for u, w in ((a.x, b.x), (a.dx, b.dx), (a.ddx, b.ddx)):
+                np.testing.assert_allclose(u, w, atol=1e-8)
