@@ -91,8 +91,8 @@ def run_closed_loop(drive: Drive, planner: Any, vehicle: Vehicle, driver: str, *
         for name, val in (("t", t), ("s", s), ("l", l), ("x", x), ("y", y), ("yaw", yaw), ("v", v)):
             cols[name][k] = val
         n = k + 1
-        if arrived:
-            cols["a"][k] = 0.0
+        if arrived:  # no plan on the arrival tick: the car still has the acceleration it had
+            cols["a"][k] = a
             phase.append(last_phase)
             end_reason = "route_end"
             break

@@ -130,6 +130,16 @@ def test_cruise_to_route_end_energy_and_limits(tmp_path):
     assert ego["gap_m"].null_count() == ego.height  # nothing ahead
 
 
+def test_arrival_while_accelerating_is_no_jerk_event(tmp_path):
+    drive = read_drive(write_log(tmp_path / "a.mcap", duration=80.0))
+    tr, _, table = run(drive, DoublePlanner(v_set=60.0, acc=0.5))
+    assert tr.end_reason == "route_end"
+    ego = table.filter(pl.col("driver") == "ehmpp")
+    assert ego["a"][-2] == pytest.approx(0.5)  # still accelerating when it reaches the end
+    assert ego["a"][-1] == pytest.approx(0.5)  # the arrival row keeps that acceleration
+    assert np.abs(ego["jerk"].to_numpy()[1:]).max() <= 1e-6
+
+
 def test_red_light_obeyed_and_violated(tmp_path):
     drive = read_drive(write_log(tmp_path / "r.mcap", duration=60.0, red=(150.0, 40.0)))
     tr, _, table = run(drive, DoublePlanner(obey_red=True))
