@@ -19,12 +19,12 @@ Any unknown key raises `UserError` naming it.
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from planner.errors import UserError
+from planner.toml_file import read_toml
 from planner.path_config import PathConfig, baseline_path_config, ehmpp_path_config
 
 
@@ -239,14 +239,7 @@ def load_config(path: str | Path, base: PlannerConfig | None = None) -> PlannerC
     file sets ``name = "baseline"``). Unknown keys, wrong types or unreadable files raise
     `UserError` naming the file and the key."""
     p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise UserError(p, "config file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise UserError(p, f"cannot read config: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise UserError(p, f"invalid TOML: {exc}") from None
+    data = read_toml(p, "config file")
     if base is None:
         base = baseline_config() if data.get("name") == "baseline" else ehmpp_config()
     cfg = _apply(base, data, str(p), "")

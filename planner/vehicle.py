@@ -25,12 +25,12 @@ gives no values. They are chosen here per preset so the derived targets are sens
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
 from planner.errors import UserError
+from planner.toml_file import read_toml
 
 G = 9.81  # m/s^2, standard gravity (FASTSim uses 9.81)
 
@@ -229,14 +229,7 @@ def load_vehicle(spec: str | Path | None = None) -> Vehicle:
 
 
 def _load_toml(path: Path) -> Vehicle:
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise UserError(path, "vehicle file not found") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise UserError(path, f"cannot read vehicle file: {err}") from None
-    except tomllib.TOMLDecodeError as err:
-        raise UserError(path, f"invalid TOML: {err}") from None
+    data = read_toml(path, "vehicle file")
 
     unknown = sorted(set(data) - set(_FIELD_NAMES) - {"base"})
     if unknown:

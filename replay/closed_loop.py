@@ -13,7 +13,6 @@ behind at the log's end is reported (``completed`` False, ``behind_m``), not cut
 from __future__ import annotations
 
 import math
-import time
 from typing import Any, Callable
 
 import numpy as np
@@ -22,8 +21,7 @@ from planner.types import EgoState, PlanningRequest
 from planner.vehicle import Vehicle
 from replay.drive import Drive
 from replay.longitudinal import command_from_plan, step
-from replay.results import (DETAIL_EVERY, STAGE_KEYS, TIMING_COLUMNS, DriverTrace, _phase_str, project_path,
-                            snapshot)
+from replay.results import TIMING_COLUMNS, DriverTrace, _phase_str, plan_tick, project_path
 
 ProgressFn = Callable[[int, int], None]
 
@@ -99,23 +97,9 @@ def run_closed_loop(drive: Drive, planner: Any, vehicle: Vehicle, driver: str, *
         req = PlanningRequest(ego=EgoState(x=x, y=y, yaw=yaw, v=v, a=a, kappa=kappa),
                               route=route, obstacles=drive.obstacles_at(t),
                               signals=drive.signals_at(t), t=t, s_hint=s)
-        c0 = time.perf_counter()
-        try:
-            plan = planner.plan(req)
-        except Exception as err:  # a planner crash is a bug: say where it happened
-            raise RuntimeError(f"planner {driver!r} failed at tick {k} (t={t:.2f} s): {err!r}") from err
-        timings["cycle_ms"][k] = (time.perf_counter() - c0) * 1e3
-        diag = plan.diagnostics
-        for col, key in STAGE_KEYS.items():
-            if key in diag.stage_ms:
-                timings[col][k] = float(diag.stage_ms[key])
-        rung[k] = int(diag.fallback_rung)
+        plan = plan_tick(planner, req, driver, k, timings, rung, plans, keep_plans)
         last_phase = _phase_str(plan.phase)
         phase.append(last_phase)
-        if keep_plans == "compact":
-            plans.append(snapshot(plan, t, rung[k], detail=k % DETAIL_EVERY == 0 or rung[k] > 0))
-        elif keep_plans == "full":
-            plans.append(plan)
         tau = np.asarray(plan.t, float)
         tau = tau - tau[0]
         st = step(v, command_from_plan(tau, np.asarray(plan.v, float), v, dt), dt,

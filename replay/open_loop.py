@@ -12,7 +12,6 @@ regen-band shares describe the planner's commands; energy and progress are the l
 
 from __future__ import annotations
 
-import time
 from typing import Any, Callable
 
 import numpy as np
@@ -23,7 +22,7 @@ from planner.vehicle import Vehicle
 from replay.closed_loop import tick_times
 from replay.drive import Drive
 from replay.longitudinal import command_from_plan
-from replay.results import DETAIL_EVERY, STAGE_KEYS, TIMING_COLUMNS, DriverTrace, _phase_str, snapshot
+from replay.results import TIMING_COLUMNS, DriverTrace, _phase_str, plan_tick
 
 HORIZONS_S = (1.0, 3.0, 5.0)
 
@@ -59,17 +58,7 @@ def run_open_loop(drive: Drive, planner: Any, vehicle: Vehicle, driver: str, log
                                            v=max(float(v[k]), 0.0), a=float(acc[k])),
                               route=drive.route, obstacles=drive.obstacles_at(t),
                               signals=drive.signals_at(t), t=t, s_hint=float(s[k]))
-        c0 = time.perf_counter()
-        try:
-            plan = planner.plan(req)
-        except Exception as err:
-            raise RuntimeError(f"planner {driver!r} failed at tick {k} (t={t:.2f} s): {err!r}") from err
-        timings["cycle_ms"][k] = (time.perf_counter() - c0) * 1e3
-        diag = plan.diagnostics
-        for col, key in STAGE_KEYS.items():
-            if key in diag.stage_ms:
-                timings[col][k] = float(diag.stage_ms[key])
-        rung[k] = int(diag.fallback_rung)
+        plan = plan_tick(planner, req, driver, k, timings, rung, plans, keep_plans)
         phase.append(_phase_str(plan.phase))
         tau = np.asarray(plan.t, float)
         tau = tau - tau[0]
@@ -84,10 +73,6 @@ def run_open_loop(drive: Drive, planner: Any, vehicle: Vehicle, driver: str, log
                              ("disp_err_m", float(np.hypot(px - lx, py - ly))),
                              ("speed_err_mps", pv - lv)):
                 err_rows[key].append(val)
-        if keep_plans == "compact":
-            plans.append(snapshot(plan, t, rung[k], detail=k % DETAIL_EVERY == 0 or rung[k] > 0))
-        elif keep_plans == "full":
-            plans.append(plan)
         if progress is not None:
             progress(k + 1, n)
     trace = DriverTrace(driver=driver, t=times, s=s, l=l, x=x, y=y, yaw=yaw, v=v, a=a_cmd,

@@ -15,6 +15,7 @@ world frame with an oriented-box separating-axis test.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -474,3 +475,26 @@ def build_table(traces: list[DriverTrace], drive: Drive, vehicle: Vehicle,
     track = obstacle_track(drive)
     frames = [driver_table(tr, drive, vehicle, track) for tr in traces]
     return pl.concat(frames, how="vertical") if frames else pl.DataFrame(schema=SCHEMA)
+
+
+def plan_tick(planner: Any, request: Any, driver: str, k: int, timings: dict[str, np.ndarray],
+              rung: np.ndarray, plans: list[Any], keep_plans: str) -> Any:
+    """Plan tick ``k`` (shared by the closed- and open-loop engines): time the call, record the
+    stage timings and fallback rung in row ``k``, keep the plan as ``keep_plans`` asks
+    (compact snapshot, the full Trajectory or nothing), and return the Trajectory."""
+    c0 = time.perf_counter()
+    try:
+        plan = planner.plan(request)
+    except Exception as err:  # a planner crash is a bug: say where it happened
+        raise RuntimeError(f"planner {driver!r} failed at tick {k} (t={request.t:.2f} s): {err!r}") from err
+    timings["cycle_ms"][k] = (time.perf_counter() - c0) * 1e3
+    diag = plan.diagnostics
+    for col, key in STAGE_KEYS.items():
+        if key in diag.stage_ms:
+            timings[col][k] = float(diag.stage_ms[key])
+    rung[k] = int(diag.fallback_rung)
+    if keep_plans == "compact":
+        plans.append(snapshot(plan, request.t, int(rung[k]), detail=k % DETAIL_EVERY == 0 or rung[k] > 0))
+    elif keep_plans == "full":
+        plans.append(plan)
+    return plan

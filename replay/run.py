@@ -118,11 +118,9 @@ def planner_config(name: str, config_path: str | None) -> Any:
     if config_path is None:
         return None
     from planner.config import baseline_config, ehmpp_config, load_config
-    import tomllib
-    try:
-        named = tomllib.loads(Path(config_path).read_text(encoding="utf-8")).get("name")
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
-        named = None  # load_config reports it properly below
+    from planner.toml_file import read_toml
+
+    named = read_toml(config_path, "config file").get("name")
     target = "baseline" if named == "baseline" else "ehmpp"
     if name != target:
         return None

@@ -31,12 +31,12 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator
 
 from planner.errors import UserError
+from planner.toml_file import read_toml
 from replay.decoders import ROLES
 
 SUPPLEMENT_ROLES = ("twist", "accel", "imu")
@@ -90,14 +90,7 @@ def _positive(source: Any, name: str, value: Any) -> float:
 def load_mapping_file(path: str | Path) -> tuple[dict[str, str], dict[str, Any]]:
     """Parse a mapping file: (role/supplement -> topic, settings keys). UserError on bad input."""
     p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise UserError(p, "topic mapping file not found") from None
-    except IsADirectoryError:
-        raise UserError(p, "is a directory, not a topic mapping file") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
-        raise UserError(p, f"not a valid TOML file: {err}") from None
+    data = read_toml(p, "topic mapping file")
     unknown = set(data) - {"topics", "route", "infer"}
     if unknown:
         raise UserError(p, f"unknown table(s) {', '.join(sorted(unknown))}; expected [topics], "
