@@ -73,6 +73,8 @@ def register(app: typer.Typer) -> None:
         force: bool = typer.Option(False, "--force", help="Overwrite existing output folders."),
         hz: float = typer.Option(10.0, "--hz", help="Replay rate, Hz."),
         workers: Optional[int] = typer.Option(None, "--workers", help="Planner processes (default: one per planner on a multi-core machine)."),
+        recover: bool = typer.Option(False, "--recover",
+                                     help="Salvage a truncated log by reading it linearly."),
         mapping: MappingFile = None,
         ego_topic: EgoTopic = None,
         obstacles_topic: ObstaclesTopic = None,
@@ -98,7 +100,7 @@ def register(app: typer.Typer) -> None:
         opts = ReplayOptions(mode=mode, planners=names, vehicle=vehicle,
                              config=str(config) if config is not None else None,
                              start_s=start, end_s=end, hz=hz, workers=workers,
-                             mapping=setup.mapping)
+                             mapping=setup.mapping, recover=recover)
         opts.validate()
         if vehicle is not None:
             from planner.vehicle import load_vehicle

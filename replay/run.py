@@ -64,6 +64,7 @@ class ReplayOptions:
     keep_plans: str = "compact"
     planner_factory: str = DEFAULT_FACTORY
     mapping: dict[str, str] | None = None  # role -> topic, for logs with several candidates
+    recover: bool = False  # salvage a truncated/damaged log by a linear read
 
     def validate(self) -> None:
         """Raise `UserError` on options that cannot work (before any log is read)."""
@@ -271,7 +272,8 @@ def run_replay(log: str | Path, options: ReplayOptions, progress: Progress | Non
     vehicle = load_vehicle(options.vehicle)
     timing: dict[str, float] = {}
     t0 = time.perf_counter()
-    drive = read_drive(log, start_s=options.start_s, end_s=options.end_s, mapping=options.mapping)
+    drive = read_drive(log, start_s=options.start_s, end_s=options.end_s, mapping=options.mapping,
+                       recover=options.recover)
     timing["read_s"] = time.perf_counter() - t0
     if drive.ego.height < 2:
         raise UserError(log, "the ego track has fewer than 2 samples in the chosen window")

@@ -188,3 +188,14 @@ def test_open_loop_mode(tmp_path):
     assert set(ol) == {"1s", "3s", "5s"}
     assert ol["1s"]["disp_mean_m"] >= 0 and ol["1s"]["n"] > 0
     assert (tmp_path / "urban_udds" / "open_loop.parquet").is_file()
+
+
+def test_truncated_log_suggests_recover_and_recover_replays(tmp_path):
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(URBAN.read_bytes()[:300_000])
+    r = ehmpp("replay", str(cut), "--end", "20", "--out", str(tmp_path / "a"), "--no-rrd")
+    assert r.returncode == 2 and "--recover" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    r = ehmpp("replay", str(cut), "--end", "20", "--out", str(tmp_path / "b"), "--no-rrd", "--recover", "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["drivers"]["logged"]["progress"]["duration_s"] > 15
+    assert json.loads((tmp_path / "b" / "cut" / "run.json").read_text())["options"]["recover"] is True
