@@ -13,7 +13,7 @@ import numpy as np
 import polars as pl
 import typer
 
-from ehmpp_cli.log_options import (EgoTopic, MappingFile, NoInferStops, ObstaclesTopic, RouteTopic,
+from ehmpp_cli.log_options import (EgoTopic, MappingFile, NoInferStops, ObstaclesTopic, Recover, RouteTopic,
                                    SignalsTopic, SpeedLimit, log_setup)
 
 from replay import log_format as lf
@@ -147,8 +147,7 @@ def register(app: typer.Typer) -> None:
     def _cmd(
         log: Path = typer.Argument(..., help="Drive log (.mcap)."),
         as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of text."),
-        recover: bool = typer.Option(False, "--recover",
-                                     help="Salvage a truncated log by reading it linearly."),
+        recover: Recover = False,
         mapping: MappingFile = None,
         ego_topic: EgoTopic = None,
         obstacles_topic: ObstaclesTopic = None,

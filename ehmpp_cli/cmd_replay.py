@@ -11,7 +11,7 @@ from typing import Optional
 
 import typer
 
-from ehmpp_cli.log_options import (EgoTopic, MappingFile, NoInferStops, ObstaclesTopic, RouteTopic,
+from ehmpp_cli.log_options import (EgoTopic, MappingFile, NoInferStops, ObstaclesTopic, Recover, RouteTopic,
                                    SignalsTopic, SpeedLimit, log_setup)
 
 from planner.errors import UserError
@@ -73,8 +73,7 @@ def register(app: typer.Typer) -> None:
         force: bool = typer.Option(False, "--force", help="Overwrite existing output folders."),
         hz: float = typer.Option(10.0, "--hz", help="Replay rate, Hz."),
         workers: Optional[int] = typer.Option(None, "--workers", help="Planner processes (default: one per planner on a multi-core machine)."),
-        recover: bool = typer.Option(False, "--recover",
-                                     help="Salvage a truncated log by reading it linearly."),
+        recover: Recover = False,
         mapping: MappingFile = None,
         ego_topic: EgoTopic = None,
         obstacles_topic: ObstaclesTopic = None,

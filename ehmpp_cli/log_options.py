@@ -10,6 +10,8 @@ import typer
 
 from replay.adapters.mapping import ReadSetup, read_setup
 
+Recover = Annotated[bool, typer.Option(
+    "--recover", help="Salvage a truncated or damaged log by reading it linearly.")]
 MappingFile = Annotated[Optional[Path], typer.Option(
     "--mapping", help="Topic mapping file (TOML) for third-party logs.")]
 EgoTopic = Annotated[Optional[str], typer.Option("--ego-topic", help="Topic to use as the ego state.")]
