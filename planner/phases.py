@@ -136,13 +136,13 @@ def select_phase(v0: float, graph: StGraph, vehicle: Vehicle, cfg: PlannerConfig
     best_margin = np.inf
     stop_gaps: list[float] = []
     for reg in graph.regions:
-        if reg.decision not in ("stop", "follow", "yield"):
+        if not reg.slows_ego:
             continue
         ex = reg.exists()
         if not np.any(ex):
             continue
         k0 = int(np.argmax(ex))
-        v_f = max(reg.v_along, 0.0) if reg.decision == "follow" else 0.0
+        v_f = reg.final_speed()
         if reg.decision == "yield":
             v_f = 0.0
         gap = float(reg.lo[k0]) - reg.hard_gap(cfg)
@@ -217,13 +217,13 @@ def knot_decel_zone(graph: StGraph, t_idx: np.ndarray, s: np.ndarray, v: np.ndar
     vfin = np.full(np.shape(s), np.inf)
     grade0 = float(graph.grade_at(np.array([0.0]))[0])
     for reg in graph.regions:
-        if reg.decision not in ("stop", "follow", "yield"):
+        if not reg.slows_ego:
             continue
         lo = reg.lo[t_idx]
         ok = np.isfinite(lo)
         if not np.any(ok):
             continue
-        v_f = max(reg.v_along, 0.0) if reg.decision == "follow" else 0.0
+        v_f = reg.final_speed()
         gap = np.where(ok, lo - reg.hard_gap(cfg), np.inf) - s
         d1 = trigger_distance(v, np.full(np.shape(v), v_f), grade0, vehicle, cfg)
         z = ok & (gap <= d1) & (v > v_f + 0.2)
@@ -257,12 +257,12 @@ def reference_cap(graph: StGraph, t_idx: np.ndarray, s: np.ndarray, vehicle: Veh
     cap = np.full(s.shape, np.inf)
     grade0 = float(graph.grade_at(np.array([0.0]))[0])
     for reg in graph.regions:
-        if reg.decision not in ("stop", "follow", "yield"):
+        if not reg.slows_ego:
             continue
         lo = reg.lo[t_idx]
         if not np.any(np.isfinite(lo)):
             continue
-        v_f = max(reg.v_along, 0.0) if reg.decision == "follow" else 0.0
+        v_f = reg.final_speed()
         bound = lo - reg.hard_gap(cfg)
         gap = (bound[:, None] if s.ndim == 2 else bound) - s
         env = envelope_speed(np.where(np.isfinite(gap), gap, 1e9), v_f, grade0, vehicle, cfg)

@@ -102,7 +102,6 @@ class Planner:
         tic = time.perf_counter()
         dp_prob = build_dp_problem(graph, phase, v0, float(ego.a), veh, cfg)
         dp = solve_speed_dp(dp_prob)
-        n = cfg.n_knots
         tt = graph.t
         s_dp_knots = np.interp(tt, dp.t, dp.s)
         finalize_decisions(graph, s_dp_knots)

@@ -334,12 +334,12 @@ def vi_tab_for(da: np.ndarray, V: int) -> np.ndarray:
 def _add_zone(zone: np.ndarray, reg: StRegion, sg: np.ndarray, vg: np.ndarray, t_idx: np.ndarray,
               grade0: float, vehicle: Vehicle, cfg: PlannerConfig) -> None:
     """Mark the nodes inside this constraint's decelerate zone (gap <= d1(v -> v_f))."""
-    if reg.decision not in ("stop", "follow", "yield"):
+    if not reg.slows_ego:
         return
     lo = reg.lo[t_idx]
     if not np.any(np.isfinite(lo)):
         return
-    v_f = max(reg.v_along, 0.0) if reg.decision == "follow" else 0.0
+    v_f = reg.final_speed()
     d1 = trigger_distance(vg, np.full(len(vg), v_f), grade0, vehicle, cfg)  # (V,)
     gap = (lo - reg.hard_gap(cfg))[:, None] - sg[None, :]  # (K, R)
     z = np.isfinite(gap)[:, :, None] & (gap[:, :, None] <= d1[None, None, :]) & (vg > v_f + 0.2)[None, None, :]
@@ -358,7 +358,7 @@ def _add_region_cost(node: np.ndarray, reg: StRegion, sg: np.ndarray, vg: np.nda
     if not np.any(np.isfinite(lo)):
         return
     bound = lo - gap
-    v_f = max(reg.v_along, 0.0) if reg.decision == "follow" else 0.0
+    v_f = reg.final_speed()
     d1, d2 = slow_distances(vg, np.full(len(vg), v_f), grade0, vehicle, cfg)  # (V,)
     closing = vg > v_f + 0.1
     d = bound[:, None] - sg[None, :]  # (K, R)

@@ -96,7 +96,7 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
     s_brake = np.concatenate([[0.0], np.cumsum(0.5 * (v_b[1:] + v_b[:-1]) * cfg.dt_s)]) + 0.3
     for reg in graph.regions:
         ex = reg.exists()
-        if reg.decision in ("stop", "follow", "yield"):
+        if reg.slows_ego:
             gap = reg.hard_gap(cfg) * (0.5 if relax else 1.0)
             bound = reg.lo - gap
             if reg.decision != "stop":
@@ -134,7 +134,7 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
     a_hi = np.maximum(a_hi, 0.1)
     # Braking beyond the regen band (friction) only where a hard s bound (stop, lead, yield) may
     # need it; shedding an over-speed or tracking a target never does. Relaxed: full braking.
-    needs_brakes = relax > 0 or any(r.decision in ("stop", "follow", "yield") for r in graph.regions)
+    needs_brakes = relax > 0 or any(r.slows_ego for r in graph.regions)
     a_lo = np.full(n, -(vehicle.max_decel_mps2 if needs_brakes else vehicle.regen_max_decel_mps2))
     a0c = float(np.clip(a0, a_lo[0], a_hi[0]))
     if a0c != a0:

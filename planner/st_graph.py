@@ -137,6 +137,16 @@ class StRegion:
         """Mask of the time knots where the region is present."""
         return np.isfinite(self.lo)
 
+    @property
+    def slows_ego(self) -> bool:
+        """Whether the ego must end up behind this region (stop, follow or yield)."""
+        return self.decision in ("stop", "follow", "yield")
+
+    def final_speed(self) -> float:
+        """Speed the ego must be down to when it reaches the region: the lead's speed along the
+        path when following, 0 for a stop or a yield."""
+        return max(self.v_along, 0.0) if self.decision == "follow" else 0.0
+
     def hard_gap(self, cfg: PlannerConfig) -> float:
         """Bumper-to-bumper gap that must be kept behind this region (m): stop lines the stop
         buffer; obstacles min_gap + time_gap * min(v_obstacle, v_ego)."""
