@@ -516,14 +516,19 @@ def _log_world(rec: rr.RecordingStream, drive: Drive, grid: tuple[np.ndarray, np
     _log_signals(rec, drive, grid)
 
 
+def _by_snapshot(frame: pl.DataFrame, times: np.ndarray) -> tuple[pl.DataFrame, np.ndarray]:
+    """``frame`` sorted by time and the number of its rows in each snapshot of ``times``."""
+    frame = frame.sort("t", maintain_order=True)
+    snap = np.clip(np.searchsorted(times, frame["t"].to_numpy().astype(float) - 1e-9, side="left"),
+                   0, times.size - 1)
+    return frame, np.bincount(snap, minlength=times.size)
+
+
 def _log_obstacles(rec: rr.RecordingStream, drive: Drive, grid: tuple[np.ndarray, np.ndarray] | None) -> None:
     times = np.asarray(drive.obstacle_times, float)
     if times.size == 0:
         return
-    obs = drive.obstacles.sort("t", maintain_order=True)
-    t = obs["t"].to_numpy().astype(float)
-    snap = np.clip(np.searchsorted(times, t - 1e-9, side="left"), 0, times.size - 1)
-    counts = np.bincount(snap, minlength=times.size)
+    obs, counts = _by_snapshot(drive.obstacles, times)
     outlines = _box_outlines(obs["x"].to_numpy(), obs["y"].to_numpy(), obs["yaw"].to_numpy(),
                              obs["length"].to_numpy(), obs["width"].to_numpy())
     kinds = obs["kind"].to_list()
@@ -538,10 +543,7 @@ def _log_signals(rec: rr.RecordingStream, drive: Drive, grid: tuple[np.ndarray, 
     times = np.asarray(drive.signal_times, float)
     if times.size == 0:
         return
-    sig = drive.signals.sort("t", maintain_order=True)
-    t = sig["t"].to_numpy().astype(float)
-    snap = np.clip(np.searchsorted(times, t - 1e-9, side="left"), 0, times.size - 1)
-    counts = np.bincount(snap, minlength=times.size)
+    sig, counts = _by_snapshot(drive.signals, times)
     s_m = sig["s_m"].to_numpy().astype(float)
     xy, nrm = _point_on_route(drive, s_m)
     states = sig["state"].to_list()
