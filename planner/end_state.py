@@ -1,0 +1,35 @@
+"""End-state normalisation: credit a driver for the kinetic energy it still carries at the end.
+
+A replay ends with each driver at its own speed. A driver that stops at the end has already
+turned its kinetic energy back into battery energy (or lost it to friction); one that "arrives"
+at 30 m/s still holds it. Comparing raw net energy would book that held energy as spent. The
+normalised net energy subtracts what the final kinetic energy would return to the battery if the
+car then braked to a stop by regeneration alone, at the vehicle's regen efficiency:
+
+    net_kwh_normalised = net_kwh - regen_efficiency * 0.5 * m * v_end^2
+
+One definition, used by the metrics, the sweep and the oracle, so all of them score a driver the
+same way.
+"""
+
+from __future__ import annotations
+
+from planner.vehicle import Vehicle
+
+_J_PER_KWH = 3.6e6
+
+
+def end_kinetic_kwh(v_end_mps: float, vehicle: Vehicle) -> float:
+    """Kinetic energy 0.5 m v^2 at the end of a drive, kWh (speeds below 0 count as 0)."""
+    v = max(float(v_end_mps), 0.0)
+    return 0.5 * vehicle.mass_kg * v * v / _J_PER_KWH
+
+
+def recoverable_end_kwh(v_end_mps: float, vehicle: Vehicle) -> float:
+    """Battery energy a regenerative stop from ``v_end_mps`` would return, kWh."""
+    return vehicle.regen_efficiency * end_kinetic_kwh(v_end_mps, vehicle)
+
+
+def normalised_net_kwh(net_kwh: float, v_end_mps: float, vehicle: Vehicle) -> float:
+    """Net battery energy minus what the final kinetic energy would return through regen, kWh."""
+    return float(net_kwh) - recoverable_end_kwh(v_end_mps, vehicle)
