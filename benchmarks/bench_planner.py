@@ -5,7 +5,12 @@ ego state, obstacles and signals at evenly spaced times (open loop: each planner
 stateful planner over the frames of one log in time order). Without logs, frames are synthesised
 (straight road, random lead / parked car / red light).
 
-    python benchmarks/bench_planner.py [--frames N] [--logs DIR] [--synthetic]
+    python benchmarks/bench_planner.py [--frames N] [--logs DIR] [--synthetic] [--compare]
+
+``--compare`` times the numpy references of the compiled kernels (planner/kernels/, "ref") and the
+kernels ("jit") back to back in one run: two planners of each kind over the same frames, the
+two modes alternating frame by frame, so both see the same machine load. It prints both
+profiles, the ratios ref / jit, and the largest trajectory difference between the modes.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from planner import kernels
 from planner.pipeline import make_planner
 from planner.route import Route
 from planner.types import EgoState, Obstacle, PlanningRequest, Signal
@@ -98,11 +104,51 @@ def run(groups: list[list[PlanningRequest]], name: str) -> dict[str, np.ndarray]
     return out
 
 
+def compare(groups: list[list[PlanningRequest]], name: str) -> dict[str, dict[str, np.ndarray]]:
+    """Kernels off ("ref") and on ("jit"), alternating frame by frame; per-stage times per mode,
+    plus the largest |difference| of the trajectories (x, y, s in m; v in m/s) between modes."""
+    veh = load_vehicle()
+    modes = {"ref": False, "jit": True}
+    times = {m: {k: [] for k in STAGES} for m in modes}
+    diff = {"pos_m": 0.0, "v_mps": 0.0, "decisions": 0}
+    for reqs in groups:
+        planners = {}
+        for m, on in modes.items():
+            kernels.set_enabled(on)
+            make_planner(name, veh).plan(reqs[0])  # cold cycle (route smoothing, kernel load)
+            planners[m] = make_planner(name, veh)
+        for i, req in enumerate(reqs):
+            out = {}
+            order = list(modes) if i % 2 == 0 else list(modes)[::-1]
+            for m in order:
+                kernels.set_enabled(modes[m])
+                c0 = time.perf_counter()
+                tr = planners[m].plan(req)
+                wall = (time.perf_counter() - c0) * 1e3
+                ms = tr.diagnostics.stage_ms
+                for k in STAGES[:-1]:
+                    times[m][k].append(float(ms.get(k, 0.0)))
+                times[m]["total"].append(wall)
+                out[m] = tr
+            a, b = out["ref"], out["jit"]
+            diff["pos_m"] = max(diff["pos_m"], *(float(np.max(np.abs(getattr(a, k) - getattr(b, k))))
+                                                 for k in ("x", "y", "s")))
+            diff["v_mps"] = max(diff["v_mps"], float(np.max(np.abs(a.v - b.v))))
+            diff["decisions"] += int(a.diagnostics.st_decisions != b.diagnostics.st_decisions
+                                     or a.diagnostics.fallback_rung != b.diagnostics.fallback_rung)
+    kernels.set_enabled(True)
+    res = {m: {k: np.asarray(v) for k, v in t.items()} for m, t in times.items()}
+    res["diff"] = diff  # type: ignore[assignment]
+    return res
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=150, help="frames per log (default 150)")
     ap.add_argument("--logs", type=Path, default=Path(__file__).resolve().parent.parent / "sample_logs")
     ap.add_argument("--synthetic", action="store_true", help="synthesise frames instead of reading logs")
+    ap.add_argument("--compare", action="store_true",
+                    help="numpy references vs compiled kernels, alternating frame by frame")
     args = ap.parse_args()
     groups = [] if args.synthetic else frames_from_logs(args.logs, args.frames)
     source = f"{sum(map(len, groups))} frames from {len(groups)} logs in {args.logs}"
@@ -114,6 +160,19 @@ def main() -> None:
     except OSError:
         load = float("nan")
     print(f"ehmpp planner benchmark: {source}; {os.cpu_count()} CPUs, load average {load:.1f}")
+    if args.compare:
+        for name in ("ehmpp", "baseline"):
+            res = compare(groups, name)
+            d = res.pop("diff")
+            print(f"\n{name}: ref = numpy references, jit = compiled kernels (alternating); max |diff| "
+                  f"{d['pos_m']:.2e} m, {d['v_mps']:.2e} m/s; frames with other decisions/rung: {d['decisions']}")
+            print(f"  {'stage':<15}{'ref med':>9}{'jit med':>9}{'ratio':>7}{'ref p99':>9}{'jit p99':>9}{'ratio':>7}")
+            for k in STAGES:
+                r, j = res["ref"][k], res["jit"][k]
+                mr, mj, pr, pj = np.median(r), np.median(j), np.percentile(r, 99), np.percentile(j, 99)
+                print(f"  {k:<15}{mr:>9.3f}{mj:>9.3f}{mr / max(mj, 1e-9):>7.2f}{pr:>9.3f}{pj:>9.3f}{pr / max(pj, 1e-9):>7.2f}")
+        print(f"\nload average after: {os.getloadavg()[0]:.1f}")
+        return
     for name in ("ehmpp", "baseline"):
         res = run(groups, name)
         print(f"\n{name}  (fallback rungs nominal/relaxed/stop: {res['rungs'].tolist()}; "

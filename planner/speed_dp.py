@@ -35,6 +35,7 @@ from functools import lru_cache
 import numpy as np
 
 from planner.config import PlannerConfig, SpeedWeights
+from planner.kernels import speed_dp_forward
 from planner.phases import (PhaseDecision, accel_targets, reference_cap, slow_distances, trigger_distance,
                             v_target)
 from planner.st_graph import StGraph, StRegion
@@ -136,42 +137,15 @@ def solve_speed_dp(p: SpeedDpProblem) -> SpeedDpResult:
     C[n1[ok1], n1[ok1]] = c1[ok1] + p.node_cost[1][n1[ok1], n1[ok1]]
     Aacc[n1, n1] = a1
     a_ok = ((a_steps >= p.a_min - 1e-9) & (a_steps <= p.a_max + 1e-9))[:, None]
-    acc_base = np.where(a_ok, p.acc_base, np.inf)[:, None, :]
-    acc_dec = np.where(a_ok, p.acc_dec, np.inf)[:, None, :]
-    best_da = np.zeros((K + 1, R, V), dtype=np.int8)
-    cand_cost = []  # (cost, column, flat state)
-    rows_idx = np.arange(R)[:, None]
-    vo_idx = np.arange(V)[None, :]
-    top_mask = rows_idx + vo_idx >= R  # constant-speed continuation leaves the grid
-    # Flat states leaving the top (C order, so the first minimum is the same state as over the
-    # full masked array) and their speed index.
-    top_flat = np.flatnonzero(top_mask)
-    top_v = top_flat % V
-    wj = p.w_jerk / dt
-    RV = R * V
-    Cext = np.empty(RV + 1)  # cost vector + the invalid-predecessor sentinel, reused per column
-    Cext[RV] = np.inf
-    Aext = np.empty(RV + 1)
-    Aext[RV] = 0.0
-    a_steps3 = a_steps[:, None, None]
-    flat_rv = np.arange(RV)
-    n_a = len(da)
-    for k in range(1, K):
-        if top_flat.size:
-            tc = C.ravel()[top_flat] + (K - k) * p.top_cost[top_v]
-            jt = int(np.argmin(tc))
-            cand_cost.append((float(tc[jt]), k, int(top_flat[jt])))
-        Cext[:RV] = C.ravel()
-        Aext[:RV] = Aacc.ravel()
-        g = Cext[idx]
-        z = p.zone[k + 1]
-        g += np.where(z[None], acc_dec, acc_base) if z.any() else acc_base
-        if wj > 0:
-            g += wj * (a_steps3 - Aext[idx]) ** 2
-        b = np.argmin(g, axis=0)
-        C = g.reshape(n_a, RV)[b.ravel(), flat_rv].reshape(R, V) + p.node_cost[k + 1]
-        Aacc = a_steps[b]
-        best_da[k + 1] = b
+    acc_base = np.where(a_ok, p.acc_base, np.inf)
+    acc_dec = np.where(a_ok, p.acc_dec, np.inf)
+    # States whose constant-speed continuation leaves the grid top (C order, so the first
+    # minimum is the same state as over the full masked array) and their speed index.
+    top_flat = np.flatnonzero(np.arange(R)[:, None] + np.arange(V)[None, :] >= R)
+    C, best_da, top_c, top_s = speed_dp_forward.forward(C, Aacc, idx, acc_base, acc_dec, p.zone, p.node_cost,
+                                                        a_steps, p.w_jerk / dt, top_flat,
+                                                        p.top_cost[top_flat % V], K)
+    cand_cost = [(float(top_c[k]), k, int(top_s[k])) for k in range(1, K)] if top_flat.size else []
     j = int(np.argmin(C))
     cand_cost.append((float(C.flat[j]), K, j))
     cost, k_end, j_end = min(cand_cost, key=lambda c: c[0])

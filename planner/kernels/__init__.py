@@ -1,0 +1,56 @@
+"""Compiled kernels for the planner's hot loops, each beside its plain-numpy reference.
+
+Every kernel module holds one loop in two versions with one signature: ``*_reference`` (numpy,
+the definition; tests compare against it) and the same loop written element by element and
+compiled with numba (`jit`). The planner calls the module's dispatcher, which runs the compiled
+version when kernels are enabled and the reference otherwise.
+
+Kernels are on by default. ``EHMPP_KERNELS=0`` in the environment, or `set_enabled(False)`,
+switches every dispatcher to the numpy reference (benchmarks time both in one run; tests compare
+them). numba is imported on the first kernel call, not when the planner is imported, so a CLI
+command that never plans does not pay for it; compiled code is cached on disk (``cache=True``),
+so only the first process after an install compiles.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any, Callable
+
+__all__ = ["enabled", "jit", "set_enabled"]
+
+_ENABLED = os.environ.get("EHMPP_KERNELS", "1").strip() not in ("0", "false", "no", "off")
+
+
+def enabled() -> bool:
+    """Whether the dispatchers run the compiled kernels (else the numpy references)."""
+    return _ENABLED
+
+
+def set_enabled(flag: bool) -> bool:
+    """Switch the compiled kernels on or off for this process; returns the previous setting."""
+    global _ENABLED
+    previous, _ENABLED = _ENABLED, bool(flag)
+    return previous
+
+
+class _LazyJit:
+    """A Python function compiled with ``numba.njit(cache=True)`` on its first call."""
+
+    def __init__(self, fn: Callable[..., Any]) -> None:
+        self.py_func = fn
+        self._compiled: Callable[..., Any] | None = None
+        self.__doc__ = fn.__doc__
+        self.__name__ = fn.__name__
+
+    def __call__(self, *args: Any) -> Any:
+        if self._compiled is None:
+            import numba  # deferred: importing numba costs ~0.5 s of CLI start-up
+
+            self._compiled = numba.njit(cache=True, nogil=True)(self.py_func)
+        return self._compiled(*args)
+
+
+def jit(fn: Callable[..., Any]) -> _LazyJit:
+    """Decorator: compile ``fn`` with numba (no-python mode, on-disk cache) on its first call."""
+    return _LazyJit(fn)

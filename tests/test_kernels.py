@@ -1,0 +1,147 @@
+"""Compiled kernels (planner/kernels/) against their numpy references: bit-identical results on
+random inputs and on the inputs the planners pass them on frames of the sample logs; and the
+whole planner giving the same trajectories with the kernels on and off."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from planner import kernels
+from planner.kernels import speed_dp_forward
+from planner.pipeline import make_planner
+from planner.types import EgoState, PlanningRequest
+from planner.vehicle import load_vehicle
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# name -> (module, reference function name, compiled function name)
+KERNELS = {
+    "speed_dp_forward": (speed_dp_forward, "forward_reference", "_forward_compiled"),
+}
+
+
+def _same(a, b) -> bool:
+    """Bitwise equality of nested results (arrays compared with NaN == NaN)."""
+    if isinstance(a, tuple):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    a, b = np.asarray(a), np.asarray(b)
+    return a.shape == b.shape and a.dtype == b.dtype and np.array_equal(a, b, equal_nan=True)
+
+
+def _frames(n: int = 40) -> list[list[PlanningRequest]]:
+    """Requests at ``n`` logged ego states spread over the urban sample log (signals, leads,
+    parked cars), with the ego's s from the route projection as the replay engine passes it."""
+    from replay.reader import read_drive
+    from replay.results import project_path
+
+    drive = read_drive(ROOT / "sample_logs" / "urban_udds.mcap")
+    ego = drive.ego
+    t = ego["t"].to_numpy()
+    x, y, yaw, v = (ego[c].to_numpy() for c in ("x", "y", "yaw", "v"))
+    a = np.nan_to_num(ego["a"].to_numpy())
+    s_hint, _ = project_path(drive.route, x, y)
+    return [[PlanningRequest(EgoState(float(x[i]), float(y[i]), float(yaw[i]), float(v[i]), float(a[i])), drive.route,
+                             drive.obstacles_at(float(t[i])), drive.signals_at(float(t[i])), float(t[i]),
+                             float(s_hint[i]))
+             for i in np.linspace(0, len(t) - 1, n).astype(int)]]
+
+
+def _run(frames, name: str) -> list:
+    veh = load_vehicle()
+    out = []
+    for reqs in frames:
+        planner = make_planner(name, veh)
+        out.extend(planner.plan(r) for r in reqs)
+    return out
+
+
+@pytest.fixture(scope="module")
+def frames():
+    return _frames()
+
+
+@pytest.fixture(scope="module")
+def recorded(frames):
+    """The arguments each kernel's reference is called with by both planners (kernels off)."""
+    calls: dict[str, list[tuple]] = {k: [] for k in KERNELS}
+    saved = {}
+    for key, (mod, ref_name, _) in KERNELS.items():
+        fn = getattr(mod, ref_name)
+        saved[key] = fn
+
+        def rec(*args, _fn=fn, _key=key):
+            calls[_key].append(tuple(a.copy() if isinstance(a, np.ndarray) else a for a in args))
+            return _fn(*args)
+        setattr(mod, ref_name, rec)
+    prev = kernels.set_enabled(False)
+    try:
+        for name in ("ehmpp", "baseline"):
+            _run(frames, name)
+    finally:
+        kernels.set_enabled(prev)
+        for key, (mod, ref_name, _) in KERNELS.items():
+            setattr(mod, ref_name, saved[key])
+    return calls
+
+
+@pytest.mark.parametrize("key", sorted(KERNELS))
+def test_kernel_equals_reference_on_recorded_inputs(recorded, key):
+    mod, ref_name, jit_name = KERNELS[key]
+    calls = recorded[key]
+    assert len(calls) >= 40, "the planners should call every kernel on these frames"
+    ref, jit = getattr(mod, ref_name), getattr(mod, jit_name)
+    for args in calls:
+        assert _same(ref(*args), jit(*args))
+
+
+def _random_dp(seed: int, w_jerk: float):
+    rng = np.random.default_rng(seed)
+    R, V, K = int(rng.integers(5, 40)), int(rng.integers(3, 15)), int(rng.integers(2, 9))
+    da = np.arange(-int(rng.integers(1, 4)), int(rng.integers(1, 3)) + 1)
+    n, vo, d = np.arange(R)[None, :, None], np.arange(V)[None, None, :], da[:, None, None]
+    ok = (n - vo >= 0) & (vo - d >= 0) & (vo - d < V)
+    idx = np.where(ok, (n - vo) * V + vo - d, R * V)  # predecessor flat index, R*V = none
+    C = rng.uniform(0, 10, (R, V))
+    C[rng.uniform(size=C.shape) < 0.4] = np.inf  # unreachable states
+    Aacc = rng.uniform(-3, 2, (R, V))
+    acc_b = rng.uniform(0, 5, (len(da), V))
+    acc_b[0] = np.inf  # a disallowed step
+    acc_d = rng.uniform(0, 5, (len(da), V))
+    zone = rng.uniform(size=(K + 1, R, V)) < 0.3
+    node = rng.uniform(0, 100, (K + 1, R, V))
+    node[rng.uniform(size=node.shape) < 0.1] = 1e6
+    node[..., 0] = 0.0  # exact ties between candidates
+    a_steps = da * 1.0
+    top_flat = np.flatnonzero(np.arange(R)[:, None] + np.arange(V)[None, :] >= R)
+    top_v = rng.uniform(0, 3, V)[top_flat % V]
+    return C, Aacc, idx, acc_b, acc_d, zone, node, a_steps, w_jerk, top_flat, top_v, K
+
+
+@pytest.mark.parametrize("seed", range(25))
+@pytest.mark.parametrize("w_jerk", [0.0, 0.35])
+def test_speed_dp_forward_equals_reference_on_random_grids(seed, w_jerk):
+    args = _random_dp(seed, w_jerk)
+    assert _same(speed_dp_forward.forward_reference(*args), speed_dp_forward._forward_compiled(*args))
+
+
+def test_planners_give_the_same_trajectories_with_kernels_on_and_off(frames):
+    sub = [reqs[::2] for reqs in frames]
+    for name in ("ehmpp", "baseline"):
+        prev = kernels.set_enabled(False)
+        try:
+            ref = _run(sub, name)
+        finally:
+            kernels.set_enabled(prev)
+        kernels.set_enabled(True)
+        try:
+            new = _run(sub, name)
+        finally:
+            kernels.set_enabled(prev)
+        for a, b in zip(ref, new):
+            for k in ("x", "y", "s", "v", "a"):
+                np.testing.assert_allclose(getattr(b, k), getattr(a, k), rtol=0, atol=1e-9)
+            assert a.diagnostics.st_decisions == b.diagnostics.st_decisions
+            assert a.diagnostics.fallback_rung == b.diagnostics.fallback_rung
