@@ -35,15 +35,16 @@ from functools import lru_cache
 import numpy as np
 
 from planner.config import PlannerConfig, SpeedWeights
-from planner.kernels import speed_dp_forward
+from planner.kernels import speed_dp_forward, speed_dp_tables
+from planner.kernels.speed_dp_tables import BIG, BIG_D2
 from planner.phases import (PhaseDecision, accel_targets, reference_cap, slow_distances, trigger_distance,
                             v_target)
 from planner.st_graph import StGraph, StRegion
 from planner.types import Phase
 from planner.vehicle import Vehicle
 
-BIG = 1e6  # "infinite": hard violations (inside an ST region / beyond a stop / over the limit)
-BIG_D2 = 1e5  # "infinite" below d2 (cannot slow enough even at a_dec_max)
+# BIG: "infinite" for hard violations (inside an ST region / beyond a stop / over the limit);
+# BIG_D2: "infinite" below d2 (cannot slow enough even at a_dec_max). Defined with the kernel.
 
 
 @dataclass
@@ -260,23 +261,23 @@ def build_dp_problem(graph: StGraph, phase: PhaseDecision, v0: float, a0: float,
     # Reference speed per (column, row): v_target capped by EHMPP's regen envelope of every
     # stop/lead constraint (`planner.phases.reference_cap`; no cap for the baseline).
     vref = np.minimum(vt[None, :], reference_cap(graph, t_idx, np.broadcast_to(sg, (K, R)), vehicle, cfg))
-    vref = np.concatenate([vref[:1], vref])[:, :, None]  # (K + 1, R, 1)
-    over_c = w.w_over * over ** 2 * dt
+    vref = np.concatenate([vref[:1], vref])  # (K + 1, R)
+    over2 = over ** 2
     hard = np.where(over > tol, BIG * (1.0 + over), 0.0)
-    dv2 = (vg[None, None, :] - vref) ** 2
-    speed = w.w_ref * dv2 * dt + (over_c + hard)[None]
-    node = speed.copy()
-    # Obstacles.
+    # Obstacles and decelerate zones: small per-region vectors here, the (K + 1, R, V) tables in
+    # one kernel (`planner.kernels.speed_dp_tables`).
     half = int(round(0.5 * dt / cfg.dt_s))
     half_ot = half + int(round(cfg.safety.overtake_time_s / cfg.dt_s))
     grade0 = float(grade[0])
-    for reg in graph.regions:
-        _add_region_cost(node, reg, sg, vg, t_idx, half, half_ot, grade0, w, vehicle, cfg)
-    zone = np.zeros((K + 1, R, V), bool)
-    if over_speed:
-        zone[:] = True  # decelerating toward a lower target speed: everywhere
-    for reg in graph.regions:
-        _add_zone(zone, reg, sg, vg, t_idx, grade0, vehicle, cfg)
+    rc = [r for r in (_region_inputs(reg, vg, t_idx, half, half_ot, grade0, vehicle, cfg) for reg in graph.regions)
+          if r is not None]
+    zn = [z for z in (_zone_inputs(reg, vg, t_idx, grade0, vehicle, cfg) for reg in graph.regions) if z is not None]
+    node, zone = speed_dp_tables.tables(
+        vg, sg, vref, w.w_over * over2 * dt, wdec.w_over * over2 * dt, hard, w.w_ref, wdec.w_ref, dt, w.w_obs,
+        _stack([r[0] for r in rc], K), _stack([r[1] for r in rc], K), _stack([r[2] for r in rc], V),
+        _stack([r[3] for r in rc], V), _stack([r[4] for r in rc], V, bool), _stack([r[5] for r in rc], V),
+        np.array([r[6] for r in rc], np.int64), np.array([r[7] for r in rc], np.bool_), over_speed,
+        _stack([z[0] for z in zn], K), _stack([z[1] for z in zn], V), _stack([z[2] for z in zn], V, bool))
     wd = wdec
     vfin = phase.v_final if phase.phase == Phase.DECELERATE else 0.0
     vi_spd = vg[vi_tab_for(da, V)]  # (A, V) predecessor speeds
@@ -286,10 +287,6 @@ def build_dp_problem(graph: StGraph, phase: PhaseDecision, v0: float, a0: float,
     td, md = accel_targets(Phase.DECELERATE, vi_spd, np.full(vi_spd.shape, vt[0]), gr, vehicle, cfg, v_final=vfin)
     acc_base = w.w_acc * mb * (a_step - tb) ** 2 * dt
     acc_dec = wd.w_acc * md * (a_step - td) ** 2 * dt
-    # The speed term inside the zone uses the decelerate phase's (small) reference weight.
-    if zone.any():
-        speed_d = wdec.w_ref * dv2 * dt + (wdec.w_over * over ** 2 * dt + hard)[None]
-        node = np.where(zone, node - speed + speed_d, node)
     a1 = (vg[np.minimum(np.arange(R), V - 1)] - v0) / dt
     t0b, m0b = accel_targets(base_phase, np.array([v0]), vt[:1], np.array([grade0]), vehicle, cfg)
     t0d, m0d = accel_targets(Phase.DECELERATE, np.array([v0]), vt[:1], np.array([grade0]), vehicle, cfg, v_final=vfin)
@@ -305,58 +302,51 @@ def vi_tab_for(da: np.ndarray, V: int) -> np.ndarray:
     return np.clip(np.arange(V)[None, :] - np.asarray(da)[:, None], 0, V - 1)
 
 
-def _add_zone(zone: np.ndarray, reg: StRegion, sg: np.ndarray, vg: np.ndarray, t_idx: np.ndarray,
-              grade0: float, vehicle: Vehicle, cfg: PlannerConfig) -> None:
-    """Mark the nodes inside this constraint's decelerate zone (gap <= d1(v -> v_f))."""
+def _stack(rows: list[np.ndarray], n: int, dtype=np.float64) -> np.ndarray:
+    """Rows (each (n,)) as one C-contiguous (len(rows), n) array (also when there are none)."""
+    if not rows:
+        return np.zeros((0, n), dtype)
+    return np.ascontiguousarray(np.array(rows, dtype))
+
+
+def _zone_inputs(reg: StRegion, vg: np.ndarray, t_idx: np.ndarray, grade0: float, vehicle: Vehicle,
+                 cfg: PlannerConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """This constraint's decelerate zone (gap <= d1(v -> v_f)) for the tables kernel: the gap
+    bound per column (K,), d1 per speed (V,) and the speeds still closing on it (V,); None when
+    it has no zone."""
     if not reg.slows_ego:
-        return
+        return None
     lo = reg.lo[t_idx]
     if not np.any(np.isfinite(lo)):
-        return
+        return None
     v_f = reg.final_speed()
     d1 = trigger_distance(vg, np.full(len(vg), v_f), grade0, vehicle, cfg)  # (V,)
-    gap = (lo - reg.hard_gap(cfg))[:, None] - sg[None, :]  # (K, R)
-    z = np.isfinite(gap)[:, :, None] & (gap[:, :, None] <= d1[None, None, :]) & (vg > v_f + 0.2)[None, None, :]
-    zone[1:] |= z
+    return lo - reg.hard_gap(cfg), np.asarray(d1, float), vg > v_f + 0.2
 
 
-def _add_region_cost(node: np.ndarray, reg: StRegion, sg: np.ndarray, vg: np.ndarray, t_idx: np.ndarray,
-                     half: int, half_ot: int, grade0: float, w: SpeedWeights, vehicle: Vehicle,
-                     cfg: PlannerConfig) -> None:
-    """Add one region's obstacle cost to ``node`` (K + 1, R, V) in place."""
+def _region_inputs(reg: StRegion, vg: np.ndarray, t_idx: np.ndarray, half: int, half_ot: int, grade0: float,
+                   vehicle: Vehicle, cfg: PlannerConfig) -> tuple | None:
+    """One region's obstacle-cost inputs for the tables kernel (see
+    `planner.kernels.speed_dp_tables`): bound and hi per column (K,), d1, d2, closing and the
+    terminal stopping need per speed (V,), mode and whether the terminal check applies; None
+    when the region costs nothing."""
     if reg.decision not in ("stop", "follow", "yield", "overtake"):
-        return
+        return None
     gap = reg.hard_gap(cfg)
     two_sided = reg.decision in ("yield", "overtake")
     lo = _window_stats(reg.lo, t_idx, half_ot if two_sided else half, np.min)  # (K,)
     if not np.any(np.isfinite(lo)):
-        return
+        return None
     bound = lo - gap
     v_f = reg.final_speed()
     d1, d2 = slow_distances(vg, np.full(len(vg), v_f), grade0, vehicle, cfg)  # (V,)
     closing = vg > v_f + 0.1
-    d = bound[:, None] - sg[None, :]  # (K, R)
-    valid = np.isfinite(d)
-    dd = np.where(valid, d, np.inf)[:, :, None]
-    soft = w.w_obs * (1.0 / np.maximum(dd - d2 + 1.0, 1.0) - 1.0 / (d1 - d2 + 1.0))
-    cost = np.where((dd >= d2) & (dd < d1) & closing, soft, 0.0)
-    cost += np.where((dd < d2) & (dd >= 0) & closing, BIG_D2 * (1.0 + d2 - dd), 0.0)
-    if reg.decision == "overtake":  # pre-decided pass ahead: only the region itself is blocked
-        cost[:] = 0.0
-    if two_sided:
-        hi = _window_stats(reg.hi, t_idx, half_ot, np.max) + cfg.safety.overtake_margin_m
-        inside = (sg[None, :] >= bound[:, None]) & (sg[None, :] <= hi[:, None])
-        depth = np.minimum(sg[None, :] - bound[:, None], hi[:, None] - sg[None, :])
-        cost += np.where(inside, BIG * (1.0 + depth), 0.0)[:, :, None]
-        ahead = sg[None, :] > hi[:, None]
-        cost = np.where(ahead[:, :, None], 0.0, cost)
-    else:
-        cost += np.where(dd < 0, BIG * (1.0 - dd), 0.0)
+    hi = (_window_stats(reg.hi, t_idx, half_ot, np.max) + cfg.safety.overtake_margin_m if two_sided
+          else np.full(len(bound), np.nan))
     # Terminal: at the end of the horizon the ego must still be able to stop (or match a lead's
     # speed) before the bound at the terminal braking deceleration.
     b = cfg.safety.terminal_brake_mps2
     need = np.maximum(vg * vg - v_f * v_f, 0.0) / (2 * b)
-    dend = dd[-1]
-    if np.isfinite(bound[-1]) and not two_sided:
-        cost[-1] += np.where((dend >= 0) & (need[None, :] > dend), BIG_D2 * (1.0 + need[None, :] - dend), 0.0)
-    node[1:] += cost
+    mode = {"yield": 1, "overtake": 2}.get(reg.decision, 0)
+    terminal = bool(np.isfinite(bound[-1]) and not two_sided)
+    return bound, hi, np.broadcast_to(d1, vg.shape), np.broadcast_to(d2, vg.shape), closing, need, mode, terminal

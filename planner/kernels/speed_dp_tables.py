@@ -1,0 +1,160 @@
+"""Speed DP node-cost and decelerate-zone tables (`planner.speed_dp.build_dp_problem`).
+
+Tables are (K + 1, R, V): column k (index 0 unused), row s = sg[r], incoming speed v = vg[v].
+
+speed      w_ref (v - vref[k, r])^2 dt + (over_c + hard)[r, v]
+obstacles  per region i (mode 0: stop/follow, one-sided; 1: yield; 2: overtake), for k >= 1 with
+           dd = bound[i, k-1] - s (inf where not finite), d1/d2/closing at speed v:
+             soft eq. 18   w_obs (1 / max(dd - d2 + 1, 1) - 1 / (d1 - d2 + 1)) in [d2, d1) closing
+             below d2      BIG_D2 (1 + d2 - dd) in [0, d2) closing      (both zeroed for mode 2)
+             one-sided     + BIG (1 - dd) behind the bound (dd < 0)
+             two-sided     + BIG (1 + depth) inside [bound, hi]; nothing ahead of hi
+             terminal      last column, one-sided with a finite bound: + BIG_D2 (1 + need - dd)
+                           where the stop/matching distance ``need`` exceeds dd >= 0
+zone       True everywhere when ``zone_all``; else per zone j: gap[j, k-1] - s finite, <= d1[j, v]
+           and vmask[j, v]
+node       speed + obstacle costs (regions in order); inside the zone the speed term is swapped
+           for the decelerate one: node - speed + (w_ref_dec (v - vref)^2 dt + (over_cd + hard)).
+
+Both versions do the same float operations in the same order (bit-identical results,
+tests/test_kernels.py).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planner import kernels
+
+BIG = 1e6  # the same "infinite" costs as planner.speed_dp (which imports them from here)
+BIG_D2 = 1e5
+
+
+def tables_reference(vg, sg, vref, over_c, over_cd, hard, w_ref, w_ref_dec, dt, w_obs, rc_bound, rc_hi, rc_d1,
+                     rc_d2, rc_closing, rc_need, rc_mode, rc_terminal, zone_all, zn_gap, zn_d1, zn_vmask):
+    """The tables in numpy (the definition). Region arrays are stacked, one row per region:
+    ``rc_bound``/``rc_hi`` (m, K), ``rc_d1``/``rc_d2``/``rc_closing``/``rc_need`` (m, V),
+    ``rc_mode``/``rc_terminal`` (m,); zone arrays ``zn_gap`` (z, K), ``zn_d1``/``zn_vmask`` (z, V).
+    Returns (node, zone)."""
+    K1 = vref.shape[0]
+    dv2 = (vg[None, None, :] - vref[:, :, None]) ** 2
+    speed = w_ref * dv2 * dt + (over_c + hard)[None]
+    node = speed.copy()
+    for i in range(len(rc_mode)):
+        bound, d1, d2, closing = rc_bound[i], rc_d1[i], rc_d2[i], rc_closing[i]
+        two_sided = rc_mode[i] != 0
+        d = bound[:, None] - sg[None, :]  # (K, R)
+        dd = np.where(np.isfinite(d), d, np.inf)[:, :, None]
+        soft = w_obs * (1.0 / np.maximum(dd - d2 + 1.0, 1.0) - 1.0 / (d1 - d2 + 1.0))
+        cost = np.where((dd >= d2) & (dd < d1) & closing, soft, 0.0)
+        cost += np.where((dd < d2) & (dd >= 0) & closing, BIG_D2 * (1.0 + d2 - dd), 0.0)
+        if rc_mode[i] == 2:  # pre-decided pass ahead: only the region itself is blocked
+            cost[:] = 0.0
+        if two_sided:
+            hi = rc_hi[i]
+            inside = (sg[None, :] >= bound[:, None]) & (sg[None, :] <= hi[:, None])
+            depth = np.minimum(sg[None, :] - bound[:, None], hi[:, None] - sg[None, :])
+            cost += np.where(inside, BIG * (1.0 + depth), 0.0)[:, :, None]
+            ahead = sg[None, :] > hi[:, None]
+            cost = np.where(ahead[:, :, None], 0.0, cost)
+        else:
+            cost += np.where(dd < 0, BIG * (1.0 - dd), 0.0)
+        if rc_terminal[i]:
+            need, dend = rc_need[i], dd[-1]
+            cost[-1] += np.where((dend >= 0) & (need[None, :] > dend), BIG_D2 * (1.0 + need[None, :] - dend), 0.0)
+        node[1:] += cost
+    zone = np.zeros(node.shape, bool)
+    if zone_all:
+        zone[:] = True
+    for j in range(len(zn_gap)):
+        gap = zn_gap[j][:, None] - sg[None, :]  # (K, R)
+        zone[1:] |= np.isfinite(gap)[:, :, None] & (gap[:, :, None] <= zn_d1[j][None, None, :]) & zn_vmask[j][None, None, :]
+    if zone.any():
+        speed_d = w_ref_dec * dv2 * dt + (over_cd + hard)[None]
+        node = np.where(zone, node - speed + speed_d, node)
+    assert node.shape[0] == K1
+    return node, zone
+
+
+@kernels.jit
+def _tables_compiled(vg, sg, vref, over_c, over_cd, hard, w_ref, w_ref_dec, dt, w_obs, rc_bound, rc_hi, rc_d1,
+                     rc_d2, rc_closing, rc_need, rc_mode, rc_terminal, zone_all, zn_gap, zn_d1,
+                     zn_vmask):  # pragma: no cover - compiled; checked against the reference
+    K1, R = vref.shape
+    V = vg.shape[0]
+    K = K1 - 1
+    node = np.empty((K1, R, V))
+    zone = np.zeros((K1, R, V), np.bool_)
+    for k in range(K1):
+        for r in range(R):
+            for v in range(V):
+                dv = vg[v] - vref[k, r]
+                node[k, r, v] = w_ref * (dv * dv) * dt + (over_c[r, v] + hard[r, v])
+    for i in range(rc_mode.shape[0]):
+        mode = rc_mode[i]
+        for k in range(K):
+            b = rc_bound[i, k]
+            hi = rc_hi[i, k]
+            for r in range(R):
+                s = sg[r]
+                d = b - s
+                dd = d if np.isfinite(d) else np.inf
+                inside = s >= b and s <= hi
+                depth = min(s - b, hi - s) if inside else 0.0
+                for v in range(V):
+                    d1 = rc_d1[i, v]
+                    d2 = rc_d2[i, v]
+                    closing = rc_closing[i, v]
+                    c = 0.0
+                    if dd >= d2 and dd < d1 and closing:
+                        x = dd - d2 + 1.0
+                        c = w_obs * (1.0 / (x if not x < 1.0 else 1.0) - 1.0 / (d1 - d2 + 1.0))
+                    c = c + (BIG_D2 * (1.0 + d2 - dd) if (dd < d2 and dd >= 0 and closing) else 0.0)
+                    if mode == 2:
+                        c = 0.0
+                    if mode != 0:
+                        c = c + (BIG * (1.0 + depth) if inside else 0.0)
+                        if s > hi:
+                            c = 0.0
+                    else:
+                        c = c + (BIG * (1.0 - dd) if dd < 0 else 0.0)
+                    if k == K - 1 and rc_terminal[i]:
+                        need = rc_need[i, v]
+                        c = c + (BIG_D2 * (1.0 + need - dd) if (dd >= 0 and need > dd) else 0.0)
+                    node[k + 1, r, v] += c
+    any_zone = False
+    if zone_all:
+        zone[:] = True
+        any_zone = True
+    for j in range(zn_gap.shape[0]):
+        for k in range(K):
+            for r in range(R):
+                g = zn_gap[j, k] - sg[r]
+                if not np.isfinite(g):
+                    continue
+                for v in range(V):
+                    if g <= zn_d1[j, v] and zn_vmask[j, v]:
+                        zone[k + 1, r, v] = True
+                        any_zone = True
+    if any_zone:
+        for k in range(K1):
+            for r in range(R):
+                for v in range(V):
+                    if zone[k, r, v]:
+                        dv = vg[v] - vref[k, r]
+                        dv2 = dv * dv
+                        sp = w_ref * dv2 * dt + (over_c[r, v] + hard[r, v])
+                        sd = w_ref_dec * dv2 * dt + (over_cd[r, v] + hard[r, v])
+                        node[k, r, v] = node[k, r, v] - sp + sd
+    return node, zone
+
+
+def tables(vg, sg, vref, over_c, over_cd, hard, w_ref, w_ref_dec, dt, w_obs, rc_bound, rc_hi, rc_d1, rc_d2,
+           rc_closing, rc_need, rc_mode, rc_terminal, zone_all, zn_gap, zn_d1, zn_vmask):
+    """The tables (compiled when `planner.kernels.enabled`, else the reference); see the module
+    docstring and `tables_reference` for the arguments."""
+    args = (vg, sg, vref, over_c, over_cd, hard, float(w_ref), float(w_ref_dec), float(dt), float(w_obs), rc_bound,
+            rc_hi, rc_d1, rc_d2, rc_closing, rc_need, rc_mode, rc_terminal, bool(zone_all), zn_gap, zn_d1, zn_vmask)
+    if not kernels.enabled():
+        return tables_reference(*args)
+    return _tables_compiled(*args)
