@@ -26,6 +26,7 @@ from typing import Sequence
 import numpy as np
 
 from planner.config import PlannerConfig
+from planner.kernels import polyline_projection
 from planner.types import EgoState, Obstacle, Signal
 from planner.vehicle import Vehicle
 
@@ -88,30 +89,10 @@ def project_points(geom: PathGeom, qx: np.ndarray, qy: np.ndarray) -> tuple[np.n
     """Project points on the path polyline: (arc length of the foot point in ``geom.d`` units
     when called on a built geom (raw arc length while building), signed lateral distance, left +).
 
-    Vectorised brute force over segments (paths are ~100-300 points and callers pass few points);
-    beyond either end the end segment is extended."""
-    x, y = geom.x, geom.y
-    px, py = x[:-1], y[:-1]
-    ex, ey = np.diff(x), np.diff(y)
-    seg_len2 = np.maximum(ex * ex + ey * ey, 1e-12)
-    qx = np.asarray(qx, float)[:, None]
-    qy = np.asarray(qy, float)[:, None]
-    u = ((qx - px) * ex + (qy - py) * ey) / seg_len2  # (Q, M)
-    last = len(px) - 1
-    lo = np.zeros_like(u)
-    hi = np.ones_like(u)
-    lo[:, 0] = -np.inf
-    hi[:, last] = np.inf
-    uc = np.clip(u, lo, hi)
-    fx = px + uc * ex
-    fy = py + uc * ey
-    dist2 = (qx - fx) ** 2 + (qy - fy) ** 2
-    j = np.argmin(dist2, axis=1)
-    rows = np.arange(len(j))
-    seg_len = np.sqrt(seg_len2[j])
-    along = geom.d[j] + uc[rows, j] * seg_len
-    cross = (ex[j] * (qy[:, 0] - py[j]) - ey[j] * (qx[:, 0] - px[j])) / seg_len
-    return along, cross
+    Brute force over segments (paths are ~100-300 points and callers pass few points; the
+    compiled kernel `planner.kernels.polyline_projection`); beyond either end the end segment is
+    extended."""
+    return polyline_projection.project(geom.x, geom.y, geom.d, np.asarray(qx, float), np.asarray(qy, float))
 
 
 @dataclass

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from planner import kernels
-from planner.kernels import speed_dp_forward, speed_dp_tables
+from planner.kernels import polyline_projection, speed_dp_forward, speed_dp_tables
 from planner.pipeline import make_planner
 from planner.types import EgoState, PlanningRequest
 from planner.vehicle import load_vehicle
@@ -21,6 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 KERNELS = {
     "speed_dp_forward": (speed_dp_forward, "forward_reference", "_forward_compiled"),
     "speed_dp_tables": (speed_dp_tables, "tables_reference", "_tables_compiled"),
+    "polyline_projection": (polyline_projection, "project_reference", "_project_compiled"),
 }
 
 
@@ -153,6 +154,22 @@ def _random_tables(seed: int):
 def test_speed_dp_tables_equal_reference_on_random_inputs(seed):
     args = _random_tables(seed)
     assert _same(speed_dp_tables.tables_reference(*args), speed_dp_tables._tables_compiled(*args))
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_polyline_projection_equals_reference_on_random_paths(seed):
+    rng = np.random.default_rng(seed)
+    m = int(rng.integers(2, 60))
+    heading = np.cumsum(rng.normal(0, 0.2, m))
+    step = rng.uniform(0.0, 2.0, m)
+    step[rng.uniform(size=m) < 0.1] = 0.0  # repeated vertices (zero-length segments)
+    x, y = np.cumsum(step * np.cos(heading)), np.cumsum(step * np.sin(heading))
+    d = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))]) - rng.uniform(0, 5)
+    q = int(rng.integers(1, 90))
+    qx = rng.uniform(x.min() - 10, x.max() + 10, q)  # beyond both ends too
+    qy = rng.uniform(y.min() - 10, y.max() + 10, q)
+    assert _same(polyline_projection.project_reference(x, y, d, qx, qy),
+                 polyline_projection._project_compiled(x, y, d, qx, qy))
 
 
 def test_planners_give_the_same_trajectories_with_kernels_on_and_off(frames):
