@@ -29,7 +29,9 @@ from scipy.linalg import solveh_banded
 from scipy.spatial import cKDTree
 
 from planner.errors import UserError
+from planner import kernels
 from planner.frenet import cartesian_to_frenet_state, frenet_to_cartesian_state
+from planner.kernels import spline_projection
 from planner.route import Route
 
 __all__ = ["ReferenceLine", "ReferenceLineParams", "smooth_polyline"]
@@ -317,7 +319,12 @@ class ReferenceLine:
         """Projection core of :meth:`to_frenet` on flat arrays. ``extend_first``/``extend_last``:
         whether the first/last segment extends beyond its end (true at the line's real ends)."""
         nseg = len(self.s) - 1
-        if hint is None and (px.size > 32 or self._kdtree is not None or len(self.s) > 4000):
+        tree = px.size > 32 or self._kdtree is not None or len(self.s) > 4000
+        if hint is None and not tree and nseg >= 1 and kernels.enabled():
+            # This branch compiled (`planner.kernels.spline_projection`): the code below is its reference.
+            return spline_projection.project(px, py, self.s, self.x, self.y, self._g.s, self._g._coef_rows,
+                                             self._s0, self._s1, extend_first, extend_last, _COARSE)
+        if hint is None and tree:
             # Nearest vertex (k-d tree of the window, built once per window), then its two segments.
             _, kv = self._tree().query(np.column_stack([px, py]))
             seg = np.column_stack([np.maximum(kv - 1, 0), np.minimum(kv, nseg - 1)])

@@ -172,6 +172,40 @@ def test_polyline_projection_equals_reference_on_random_paths(seed):
                  polyline_projection._project_compiled(x, y, d, qx, qy))
 
 
+@pytest.mark.parametrize("seed", range(12))
+def test_reference_line_projection_same_with_kernel_on_and_off(seed):
+    """to_frenet / around on a winding route (points near it, far off it, beyond both ends, with
+    and without a hint) give bit-identical (s, l) with the compiled projection and without."""
+    from planner.reference_line import ReferenceLine
+    from planner.route import Route
+
+    rng = np.random.default_rng(seed)
+    th = np.linspace(0, rng.uniform(1, 4) * np.pi, int(rng.integers(50, 400)))
+    centre = np.column_stack([rng.uniform(20, 90) * th, rng.uniform(5, 70) * np.sin(th)])
+    ref = ReferenceLine.for_route(Route(centerline=centre, lanes_left=1, speed_limit_mps=np.array([15.0])))
+    n = int(rng.integers(1, 33))
+    x = rng.uniform(centre[:, 0].min() - 30, centre[:, 0].max() + 30, n)
+    y = rng.uniform(centre[:, 1].min() - 30, centre[:, 1].max() + 30, n)
+    hint = float(rng.uniform(0, ref.s_end))
+    win = ref.window(hint, 40.0, 150.0)
+    cases = [(ref, None), (ref, hint), (win, None), (win, hint)]
+    for line, h in cases:
+        on = line.to_frenet(x, y, s_hint=h)
+        prev = kernels.set_enabled(False)
+        try:
+            off = line.to_frenet(x, y, s_hint=h)
+        finally:
+            kernels.set_enabled(prev)
+        assert _same(on, off)
+    on = ref.around(float(x[0]), float(y[0]), s_hint=hint, behind_m=10.0, ahead_m=120.0)
+    prev = kernels.set_enabled(False)
+    try:
+        off = ref.around(float(x[0]), float(y[0]), s_hint=hint, behind_m=10.0, ahead_m=120.0)
+    finally:
+        kernels.set_enabled(prev)
+    assert on[1:] == off[1:] and _same(on[0].s, off[0].s)
+
+
 def test_planners_give_the_same_trajectories_with_kernels_on_and_off(frames):
     sub = [reqs[::2] for reqs in frames]
     for name in ("ehmpp", "baseline"):
