@@ -5,7 +5,7 @@ ego state, obstacles and signals at evenly spaced times (open loop: each planner
 stateful planner over the frames of one log in time order). Without logs, frames are synthesised
 (straight road, random lead / parked car / red light).
 
-    python benchmarks/bench_planner.py [--frames N] [--logs DIR] [--synthetic] [--compare]
+    python benchmarks/bench_planner.py [--frames N] [--logs DIR] [--synthetic] [--repeat N] [--compare]
 
 ``--compare`` times the numpy references of the compiled kernels (planner/kernels/, "ref") and the
 kernels ("jit") back to back in one run: two planners of each kind over the same frames, the
@@ -16,6 +16,7 @@ profiles, the ratios ref / jit, and the largest trajectory difference between th
 from __future__ import annotations
 
 import argparse
+import copy
 import glob
 import os
 import time
@@ -77,7 +78,26 @@ def synthetic_frames(n: int, seed: int = 0) -> list[list[PlanningRequest]]:
     return [reqs]
 
 
-def run(groups: list[list[PlanningRequest]], name: str) -> dict[str, np.ndarray]:
+def timed_plan(planner, req: PlanningRequest, repeat: int):
+    """Plan one frame; with ``repeat`` > 1 the frame is also planned on repeat - 1 copies of the
+    planner's state and each stage's minimum is kept (robust to a loaded machine). Returns the
+    trajectory of the real planner and {stage: ms} ("total" is the wall time of plan())."""
+    best: dict[str, float] = {}
+    tr = None
+    for r in range(max(repeat, 1)):
+        p = planner if r == 0 else copy.deepcopy(planner)
+        c0 = time.perf_counter()
+        out = p.plan(req)
+        wall = (time.perf_counter() - c0) * 1e3
+        ms = {k: float(out.diagnostics.stage_ms.get(k, 0.0)) for k in STAGES[:-1]}
+        ms["total"] = wall
+        best = ms if not best else {k: min(best[k], ms[k]) for k in STAGES}
+        if r == 0:
+            tr = out
+    return tr, best
+
+
+def run(groups: list[list[PlanningRequest]], name: str, repeat: int = 1) -> dict[str, np.ndarray]:
     veh = load_vehicle()
     times: dict[str, list[float]] = {k: [] for k in STAGES}
     rungs = np.zeros(3, int)
@@ -90,13 +110,9 @@ def run(groups: list[list[PlanningRequest]], name: str) -> dict[str, np.ndarray]
         make_planner(name, veh).plan(reqs[0])
         cold.append((time.perf_counter() - c0) * 1e3)
         for req in reqs:
-            c0 = time.perf_counter()
-            tr = planner.plan(req)
-            wall = (time.perf_counter() - c0) * 1e3
-            ms = tr.diagnostics.stage_ms
-            for k in STAGES[:-1]:
-                times[k].append(float(ms.get(k, 0.0)))
-            times["total"].append(wall)
+            tr, ms = timed_plan(planner, req, repeat)
+            for k in STAGES:
+                times[k].append(ms[k])
             rungs[int(tr.diagnostics.fallback_rung)] += 1
     out = {k: np.asarray(v) for k, v in times.items()}
     out["rungs"] = rungs
@@ -104,7 +120,7 @@ def run(groups: list[list[PlanningRequest]], name: str) -> dict[str, np.ndarray]
     return out
 
 
-def compare(groups: list[list[PlanningRequest]], name: str) -> dict[str, dict[str, np.ndarray]]:
+def compare(groups: list[list[PlanningRequest]], name: str, repeat: int = 1) -> dict[str, dict[str, np.ndarray]]:
     """Kernels off ("ref") and on ("jit"), alternating frame by frame; per-stage times per mode,
     plus the largest |difference| of the trajectories (x, y, s in m; v in m/s) between modes."""
     veh = load_vehicle()
@@ -122,13 +138,9 @@ def compare(groups: list[list[PlanningRequest]], name: str) -> dict[str, dict[st
             order = list(modes) if i % 2 == 0 else list(modes)[::-1]
             for m in order:
                 kernels.set_enabled(modes[m])
-                c0 = time.perf_counter()
-                tr = planners[m].plan(req)
-                wall = (time.perf_counter() - c0) * 1e3
-                ms = tr.diagnostics.stage_ms
-                for k in STAGES[:-1]:
-                    times[m][k].append(float(ms.get(k, 0.0)))
-                times[m]["total"].append(wall)
+                tr, ms = timed_plan(planners[m], req, repeat)
+                for k in STAGES:
+                    times[m][k].append(ms[k])
                 out[m] = tr
             a, b = out["ref"], out["jit"]
             diff["pos_m"] = max(diff["pos_m"], *(float(np.max(np.abs(getattr(a, k) - getattr(b, k))))
@@ -147,6 +159,9 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=150, help="frames per log (default 150)")
     ap.add_argument("--logs", type=Path, default=Path(__file__).resolve().parent.parent / "sample_logs")
     ap.add_argument("--synthetic", action="store_true", help="synthesise frames instead of reading logs")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="plan each frame N times (on copies of the planner state) and keep each stage's "
+                         "minimum: robust timings on a loaded machine (default 1)")
     ap.add_argument("--compare", action="store_true",
                     help="numpy references vs compiled kernels, alternating frame by frame")
     args = ap.parse_args()
@@ -159,10 +174,11 @@ def main() -> None:
         load = os.getloadavg()[0]
     except OSError:
         load = float("nan")
-    print(f"ehmpp planner benchmark: {source}; {os.cpu_count()} CPUs, load average {load:.1f}")
+    rep = f"; each stage the minimum of {args.repeat} runs per frame" if args.repeat > 1 else ""
+    print(f"ehmpp planner benchmark: {source}; {os.cpu_count()} CPUs, load average {load:.1f}{rep}")
     if args.compare:
         for name in ("ehmpp", "baseline"):
-            res = compare(groups, name)
+            res = compare(groups, name, args.repeat)
             d = res.pop("diff")
             print(f"\n{name}: ref = numpy references, jit = compiled kernels (alternating); max |diff| "
                   f"{d['pos_m']:.2e} m, {d['v_mps']:.2e} m/s; frames with other decisions/rung: {d['decisions']}")
@@ -174,7 +190,7 @@ def main() -> None:
         print(f"\nload average after: {os.getloadavg()[0]:.1f}")
         return
     for name in ("ehmpp", "baseline"):
-        res = run(groups, name)
+        res = run(groups, name, args.repeat)
         print(f"\n{name}  (fallback rungs nominal/relaxed/stop: {res['rungs'].tolist()}; "
               f"cold first cycle per route: {', '.join(f'{c:.0f}' for c in res['cold'])} ms)")
         print(f"  {'stage':<15}{'median ms':>11}{'p99 ms':>10}{'max ms':>10}")

@@ -31,7 +31,7 @@ from scipy.spatial import cKDTree
 from planner.errors import UserError
 from planner import kernels
 from planner.frenet import cartesian_to_frenet_state, frenet_to_cartesian_state
-from planner.kernels import spline_projection
+from planner.kernels import spline_eval, spline_projection
 from planner.route import Route
 
 __all__ = ["ReferenceLine", "ReferenceLineParams", "smooth_polyline"]
@@ -254,6 +254,8 @@ class ReferenceLine:
         """Point, d/ds, d2/ds2, d3/ds3 (each (M, 2)); straight extrapolation outside the window."""
         s = np.asarray(s, dtype=float).ravel()
         s0, s1 = self._s0, self._s1
+        if kernels.enabled():  # compiled (`planner.kernels.spline_eval`): the code below is its reference
+            return spline_eval.evaluate(self._g.s, self._g._coef_rows, s0, s1, s)
         sc = np.minimum(np.maximum(s, s0), s1)
         p, d1, d2, d3 = self._g.eval_spline(sc)
         out = (s < s0) | (s > s1)

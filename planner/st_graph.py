@@ -67,7 +67,7 @@ class PathGeom:
         along the last heading)."""
         d = np.asarray(d, float)
         out = {k: np.interp(d, self.d, getattr(self, k)) for k in ("s", "l", "x", "y", "kappa")}
-        yaw_u = np.unwrap(self.yaw)
+        yaw_u = _unwrap(self.yaw)
         out["yaw"] = np.interp(d, self.d, yaw_u)
         beyond = d - self.d[-1]
         if np.any(beyond > 0):
@@ -83,6 +83,17 @@ class PathGeom:
             out["s"] = out["s"] - b
         out["yaw"] = (out["yaw"] + np.pi) % (2 * np.pi) - np.pi
         return out
+
+
+def _unwrap(yaw: np.ndarray) -> np.ndarray:
+    """``np.unwrap(yaw)`` (bit for bit), without its general-case work when no step reaches pi
+    (the usual path: then it only adds zeros)."""
+    dd = yaw[1:] - yaw[:-1]
+    if not (np.abs(dd) < np.pi).all():
+        return np.unwrap(yaw)
+    up = yaw.copy()
+    up[1:] = yaw[1:] + 0.0  # what np.unwrap adds here (-0.0 becomes 0.0 as there)
+    return up
 
 
 def project_points(geom: PathGeom, qx: np.ndarray, qy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -165,6 +176,9 @@ class StGraph:
         return np.interp(d, self.limit_d, self.grade_d)
 
 
+_THIRDS = np.ones(3) / 3.0
+
+
 def _limits(geom: PathGeom, route, cfg: PlannerConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Route limit and curvature limit v <= sqrt(a_lat / |kappa|) along the path, plus grade.
     Curvature is smoothed over ~3 samples so a single noisy polyline vertex cannot stop the car."""
@@ -172,7 +186,7 @@ def _limits(geom: PathGeom, route, cfg: PlannerConfig) -> tuple[np.ndarray, np.n
     v_route = route.speed_limit_at(geom.s)
     k = np.abs(geom.kappa)
     if len(k) >= 3:
-        k = np.convolve(np.pad(k, 1, mode="edge"), np.ones(3) / 3.0, mode="valid")
+        k = np.convolve(np.concatenate((k[:1], k, k[-1:])), _THIRDS, mode="valid")  # edge-padded
     v_curve = np.sqrt(cfg.safety.a_lat_max_mps2 / np.maximum(k, 1e-6))
     return d, np.minimum(v_route, v_curve), route.grade_at(geom.s)
 

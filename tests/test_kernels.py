@@ -206,6 +206,34 @@ def test_reference_line_projection_same_with_kernel_on_and_off(seed):
     assert on[1:] == off[1:] and _same(on[0].s, off[0].s)
 
 
+@pytest.mark.parametrize("seed", range(8))
+def test_reference_line_evaluation_same_with_kernel_on_and_off(seed):
+    """evaluate / to_cartesian / frenet_to_cartesian_path on a window of a winding route, at s
+    inside it, beyond both ends, on knots and NaN: bit-identical with the compiled spline
+    evaluation and without."""
+    from planner.reference_line import ReferenceLine
+    from planner.route import Route
+
+    rng = np.random.default_rng(seed)
+    th = np.linspace(0, 3 * np.pi, 300)
+    centre = np.column_stack([rng.uniform(20, 90) * th, rng.uniform(5, 70) * np.sin(th)])
+    ref = ReferenceLine.for_route(Route(centerline=centre, lanes_left=1, speed_limit_mps=np.array([15.0])))
+    win = ref.window(float(rng.uniform(50, ref.s_end - 50)), 30.0, 120.0)
+    s = np.concatenate([rng.uniform(win.s_start - 20, win.s_end + 20, 200), win.s[::7], [np.nan]])
+    l = rng.uniform(-3, 3, s.shape)
+
+    def outputs():
+        return (win.evaluate(s), win.to_cartesian(s, l),
+                win.frenet_to_cartesian_path(s[:-1], l[:-1], 0.1 * l[:-1], 0.01 * l[:-1]))
+    on = outputs()
+    prev = kernels.set_enabled(False)
+    try:
+        off = outputs()
+    finally:
+        kernels.set_enabled(prev)
+    assert _same(on, off)
+
+
 def test_planners_give_the_same_trajectories_with_kernels_on_and_off(frames):
     sub = [reqs[::2] for reqs in frames]
     for name in ("ehmpp", "baseline"):

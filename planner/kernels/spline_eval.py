@@ -1,0 +1,69 @@
+"""Evaluation of the reference line's cubic spline on a window (`ReferenceLine._eval`: paths,
+obstacle boxes, the reference path every cycle).
+
+Knots ``gs`` (K,), coefficients ``coef`` (K-1, 4, 2) for p(t) = c0 t^3 + c1 t^2 + c2 t + c3 with
+t = s - gs[i] (i the knot interval of s, clamped to the first/last one). Evaluation is clamped to
+the window [s0, s1]; beyond it the line continues straight along the end tangent (p moved by the
+overshoot along the unit tangent, derivatives: the unit tangent, 0, 0).
+
+The numpy reference is `ReferenceLine._eval` (with `_Geometry.eval_spline`); the kernel does the
+same float operations in the same order (bit-identical results, tests/test_kernels.py).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planner import kernels
+
+
+@kernels.jit
+def _evaluate_compiled(gs, coef, s0, s1, s):  # pragma: no cover - compiled; checked against the reference
+    m = s.shape[0]
+    ng = gs.shape[0]
+    p = np.empty((m, 2))
+    d1 = np.empty((m, 2))
+    d2 = np.empty((m, 2))
+    d3 = np.empty((m, 2))
+    for q in range(m):
+        sq = s[q]
+        sc = sq if not sq < s0 else s0  # np.minimum(np.maximum(s, s0), s1), NaN propagating
+        sc = sc if not sc > s1 else s1
+        if sc != sc:
+            i = ng  # np.searchsorted puts NaN after everything
+        else:
+            lo, hi = 0, ng  # side="right": the first index with gs[index] > sc
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if gs[mid] <= sc:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            i = lo
+        i = i - 1
+        i = i if i > 0 else 0
+        i = i if i < ng - 2 else ng - 2
+        t = sc - gs[i]
+        for a in range(2):
+            c0, c1, c2, c3 = coef[i, 0, a], coef[i, 1, a], coef[i, 2, a], coef[i, 3, a]
+            p[q, a] = ((c0 * t + c1) * t + c2) * t + c3
+            d1[q, a] = (3 * c0 * t + 2 * c1) * t + c2
+            d2[q, a] = 6 * c0 * t + 2 * c1
+            d3[q, a] = 6 * c0
+        if sq < s0 or sq > s1:
+            nrm = np.hypot(d1[q, 0], d1[q, 1])
+            for a in range(2):
+                u = d1[q, a] / nrm
+                p[q, a] = p[q, a] + (sq - sc) * u
+                d1[q, a] = u
+                d2[q, a] = 0.0
+                d3[q, a] = 0.0
+    return p, d1, d2, d3
+
+
+def evaluate(gs: np.ndarray, coef: np.ndarray, s0: float, s1: float, s: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Point and first three derivatives w.r.t. s, (M, 2) each, compiled (the caller,
+    `ReferenceLine._eval`, holds the numpy reference and calls this only when
+    `planner.kernels.enabled`)."""
+    return _evaluate_compiled(gs, coef, float(s0), float(s1), np.ascontiguousarray(s, dtype=np.float64))
