@@ -3,18 +3,25 @@ and (optionally) the Rerun recording, with the time split by stage (target: urba
 1369 s at 10 Hz, <= 60 s wall).
 
     python benchmarks/bench_replay.py [LOG] [--end S] [--workers N] [--no-rrd] [--compare-workers]
+                                      [--compare-kernels [--rounds N]]
 
 Prints read / planners (per planner: inside plan() vs the engine around it) / table / metrics /
 report+figures / recording / total. ``--compare-workers`` runs the planners once with 1 and
-once with 2 processes (on the same window) and prints both walls.
+once with 2 processes (on the same window) and prints both walls. ``--compare-kernels`` runs the
+replay with the planner's compiled kernels off (numpy references, ``EHMPP_KERNELS=0``) and on,
+alternating for ``--rounds`` rounds, and prints each run, the medians and the ratios (planner
+time inside plan() per planner, real time per planner = drive duration / that time).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 from replay.run import ReplayOptions, run_replay, write_outputs
 
@@ -41,6 +48,41 @@ def show(title: str, timing: dict) -> None:
         print(f"   {k:28s} {v:8.2f} s")
 
 
+def compare_kernels(log: Path, end: float | None, workers: int | None, rrd: bool, rounds: int) -> None:
+    """Kernels off / on alternately (the env var reaches the spawned planner processes)."""
+    from planner import kernels
+
+    runs: dict[str, list[dict]] = {"off": [], "on": []}
+    for r in range(rounds):
+        for mode in (("off", "on") if r % 2 == 0 else ("on", "off")):
+            os.environ["EHMPP_KERNELS"] = "1" if mode == "on" else "0"
+            kernels.set_enabled(mode == "on")
+            timing = one(log, end, workers, rrd)
+            load = os.getloadavg()[0]
+            show(f"{log.name} end={end} kernels {mode} (round {r + 1}, load average {load:.1f})", dict(timing))
+            runs[mode].append(timing)
+    os.environ.pop("EHMPP_KERNELS", None)
+    kernels.set_enabled(True)
+    keys = [k for k in runs["on"][0] if k.endswith("_plan_calls_s") or k in ("planners_s", "total_s")]
+    print(f"== medians over {rounds} rounds (off = numpy references, on = compiled kernels)")
+    for k in keys:
+        off = float(np.median([t[k] for t in runs["off"]]))
+        on = float(np.median([t[k] for t in runs["on"]]))
+        print(f"   {k:28s} off {off:8.2f} s   on {on:8.2f} s   ratio {off / max(on, 1e-9):5.2f}")
+    duration = end
+    if duration is None:
+        from replay.reader import read_drive
+
+        t = read_drive(log).ego["t"].to_numpy()
+        duration = float(t[-1] - t[0])
+    for k in keys:
+        if k.endswith("_plan_calls_s"):
+            on = float(np.median([t[k] for t in runs["on"]]))
+            off = float(np.median([t[k] for t in runs["off"]]))
+            print(f"   {k[:-len('_plan_calls_s')]:10s} real time per planner (inside plan()): "
+                  f"off {duration / off:6.1f}x  on {duration / on:6.1f}x")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("log", nargs="?", default=str(ROOT / "sample_logs" / "urban_udds.mcap"))
@@ -48,8 +90,14 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--no-rrd", action="store_true")
     ap.add_argument("--compare-workers", action="store_true")
+    ap.add_argument("--compare-kernels", action="store_true",
+                    help="compiled kernels off / on, alternating (see --rounds)")
+    ap.add_argument("--rounds", type=int, default=2, help="rounds of --compare-kernels (default 2)")
     args = ap.parse_args()
     log = Path(args.log)
+    if args.compare_kernels:
+        compare_kernels(log, args.end, args.workers, not args.no_rrd, args.rounds)
+        return
     if args.compare_workers:
         for w in (1, 2):
             show(f"{log.name} end={args.end} workers={w}", one(log, args.end, w, not args.no_rrd))
