@@ -19,7 +19,7 @@ import polars as pl
 from metrics.summary import compute_metrics
 from planner.energy import power_split
 from planner.vehicle import load_vehicle
-from replay.results import SCHEMA
+from replay.sim.results import SCHEMA
 
 
 def synth_table(rows: int, seed: int = 7) -> pl.DataFrame:

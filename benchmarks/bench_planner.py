@@ -1,6 +1,6 @@
 """Planner benchmark: per planner, median and p99 of each stage and of the whole cycle.
 
-Frames come from the sample logs (sample_logs/*.mcap via replay.reader.read_drive): the logged
+Frames come from the sample logs (sample_logs/*.mcap via replay.logs.reader.read_drive): the logged
 ego state, obstacles and signals at evenly spaced times (open loop: each planner is run as a
 stateful planner over the frames of one log in time order). Without logs, frames are synthesised
 (straight road, random lead / parked car / red light).
@@ -28,7 +28,7 @@ STAGES = ("reference_line", "obstacles", "path_dp", "path_qp", "st_graph", "spee
 
 def frames_from_logs(log_dir: Path, n_per_log: int) -> list[list[PlanningRequest]]:
     """One list of requests per log, in time order, n_per_log frames spread over the drive."""
-    from replay.reader import read_drive
+    from replay.logs.reader import read_drive
     out = []
     for path in sorted(glob.glob(str(log_dir / "*.mcap"))):
         drive = read_drive(path)
@@ -39,7 +39,7 @@ def frames_from_logs(log_dir: Path, n_per_log: int) -> list[list[PlanningRequest
         idx = np.linspace(0, len(t) - 1, min(n_per_log, len(t))).astype(int)
         x, y, yaw, v = (ego[c].to_numpy() for c in ("x", "y", "yaw", "v"))
         a = np.nan_to_num(ego["a"].to_numpy())
-        from replay.results import project_path
+        from replay.sim.results import project_path
         s_hint, _ = project_path(drive.route, x, y)  # the replay engine passes the ego's s
         reqs = []
         for i in idx:

@@ -29,9 +29,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from planner.route import Route  # noqa: E402
 from planner.types import Diagnostics, FallbackRung, Phase, Trajectory  # noqa: E402
-from replay.drive import OBSTACLE_SCHEMA, SIGNAL_SCHEMA, Drive  # noqa: E402
-from replay.recording import write_recording  # noqa: E402
-from replay.results import SCHEMA, snapshot  # noqa: E402
+from replay.logs.drive import OBSTACLE_SCHEMA, SIGNAL_SCHEMA, Drive  # noqa: E402
+from replay.sim.recording import write_recording  # noqa: E402
+from replay.sim.results import SCHEMA, snapshot  # noqa: E402
 
 DT = 0.1
 PHASES = ("accelerate", "cruise", "decelerate")

@@ -16,7 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from replay.run import ReplayOptions, run_replay, write_outputs
+from jobs.replay_job import ReplayOptions, run_replay, write_outputs
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -38,7 +38,7 @@ def register(app: typer.Typer) -> None:
 
         Example: ehmpp convert data/drive_cycles/udds.csv udds.mcap
         """
-        from replay.csv_import import convert_trace, read_speed_trace
+        from replay.logs.csv_import import convert_trace, read_speed_trace
 
         if out.exists() and not force:
             raise UserError(out, "already exists; use --force to overwrite")

@@ -16,8 +16,8 @@ import typer
 from ehmpp_cli.log_options import (EgoTopic, MappingFile, NoInferStops, ObstaclesTopic, Recover, RouteTopic,
                                    SignalsTopic, SpeedLimit, log_setup)
 
-from replay import log_format as lf
-from replay.reader import DriveRead
+from replay.logs import format as lf
+from replay.logs.reader import DriveRead
 
 
 def _stats(x: np.ndarray) -> dict[str, float | None]:
@@ -161,7 +161,7 @@ def register(app: typer.Typer) -> None:
 
         Example: ehmpp info sample_logs/urban_udds.mcap --json
         """
-        from replay.adapters.mapping import read_with
+        from replay.logs.adapters.mapping import read_with
 
         setup = log_setup(mapping, ego_topic, obstacles_topic, route_topic, signals_topic,
                           speed_limit, no_infer_stops)

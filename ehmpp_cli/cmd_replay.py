@@ -87,9 +87,9 @@ def register(app: typer.Typer) -> None:
         Example: ehmpp replay sample_logs/urban_udds.mcap --start 0 --end 120 --out ehmpp_out
         """
         from metrics.report import terminal_report
-        from replay.run import ReplayOptions, replay_logs
+        from jobs.replay_job import ReplayOptions, replay_logs
 
-        from replay.adapters.mapping import use_settings
+        from replay.logs.adapters.mapping import use_settings
 
         setup = log_setup(mapping, ego_topic, obstacles_topic, route_topic, signals_topic,
                           speed_limit, no_infer_stops)

@@ -19,6 +19,6 @@ def register(app: typer.Typer) -> None:
 
         Example: ehmpp report ehmpp_out/urban_udds --format html
         """
-        from replay.run import rebuild_report
+        from jobs.replay_job import rebuild_report
 
         typer.echo(str(rebuild_report(folder, fmt)))

@@ -35,7 +35,7 @@ def register(app: typer.Typer) -> None:
 
         Example: ehmpp validate sample_logs/urban_udds.mcap
         """
-        from replay.adapters.mapping import validate_with
+        from replay.logs.adapters.mapping import validate_with
 
         setup = log_setup(mapping, ego_topic, obstacles_topic, route_topic, signals_topic,
                           speed_limit, no_infer_stops)

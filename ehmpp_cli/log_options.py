@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from replay.adapters.mapping import ReadSetup, read_setup
+from replay.logs.adapters.mapping import ReadSetup, read_setup
 
 Recover = Annotated[bool, typer.Option(
     "--recover", help="Salvage a truncated or damaged log by reading it linearly.")]

@@ -2,7 +2,7 @@
 
 * ``collisions``: number of collision *events* the ego caused (runs of consecutive ticks with
   ``collision`` true whose first tick has ``collision_at_fault``: the ego ran into something it
-  had seen for at least 1 s, see `replay.results.interaction`). ``contacts_by_recorded_traffic``:
+  had seen for at least 1 s, see `replay.sim.results.interaction`). ``contacts_by_recorded_traffic``:
   the other events (recorded traffic drove into the replayed ego from behind, or a recorded
   cut-in appeared on top of it: the replayed world is not reactive). ``collision_events`` =
   both; ``collision_ticks`` counts all overlapping ticks. ``min_gap_m``: smallest bumper-to-bumper gap to the

@@ -1,1 +1,1 @@
-"""Drive logs (format v1 and adapters), the replay engine and its outputs."""
+"""Drive logs (``replay.logs``), replay simulation (``replay.sim``) and atomic output writes."""

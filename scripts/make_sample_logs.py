@@ -29,7 +29,7 @@ from scipy.interpolate import PchipInterpolator
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from replay.writer import DriveLogWriter  # noqa: E402
+from replay.logs.writer import DriveLogWriter  # noqa: E402
 
 EPOCH_NS = 1_704_067_200 * 10**9  # 2024-01-01T00:00:00Z
 DT = 0.1  # ego and obstacle snapshots at 10 Hz

@@ -20,7 +20,7 @@ from foxglove.messages import (CubePrimitive, KeyValuePair, Odometry, Pose, Pose
                                Quaternion, SceneEntity, SceneUpdate, Timestamp, Vector3)
 
 from planner.errors import UserError
-from replay.reader import read_drive
+from replay.logs.reader import read_drive
 
 ROOT = Path(__file__).resolve().parents[1]
 UDDS = ROOT / "data" / "drive_cycles" / "udds.csv"

@@ -17,8 +17,8 @@ import pytest
 from mcap_ros2.writer import Writer
 
 from planner.errors import UserError
-from replay.adapters import mapping as amap
-from replay.reader import read_drive
+from replay.logs.adapters import mapping as amap
+from replay.logs.reader import read_drive
 
 ROOT = Path(__file__).resolve().parents[1]
 UDDS = ROOT / "data" / "drive_cycles" / "udds.csv"

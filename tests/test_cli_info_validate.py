@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, T0_NS, good_messages, write_raw_log
-from replay.reader import read_drive
+from replay.logs.reader import read_drive
 
 URBAN = ROOT / "sample_logs" / "urban_udds.mcap"
 

@@ -17,7 +17,7 @@ import pytest
 from metrics.summary import strip_timing
 from planner.energy import power_split, trace_energy
 from planner.vehicle import load_vehicle
-from replay.reader import read_drive
+from replay.logs.reader import read_drive
 
 ROOT = Path(__file__).resolve().parent.parent
 LOGS = ROOT / "sample_logs"

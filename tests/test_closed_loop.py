@@ -10,12 +10,12 @@ import pytest
 from planner.energy import trace_energy
 from planner.types import Diagnostics, FallbackRung, Phase, Trajectory
 from planner.vehicle import load_vehicle
-from replay.closed_loop import run_closed_loop
-from replay.open_loop import run_open_loop
-from replay.reader import read_drive
-from replay.results import boxes_overlap, build_table, logged_trace, project_path, route_heading
-from replay.run import ReplayOptions, replay_drive
-from replay.writer import DriveLogWriter
+from replay.sim.closed_loop import run_closed_loop
+from replay.sim.open_loop import run_open_loop
+from replay.logs.reader import read_drive
+from replay.sim.results import boxes_overlap, build_table, logged_trace, project_path, route_heading
+from jobs.replay_job import ReplayOptions, replay_drive
+from replay.logs.writer import DriveLogWriter
 
 VEH = load_vehicle("bolt_2020")
 ROUTE_LEN = 600.0

@@ -13,8 +13,8 @@ import pytest
 from mcap.reader import make_reader
 
 from planner.errors import UserError
-from replay.csv_import import convert_trace, read_speed_trace
-from replay.reader import read_drive
+from replay.logs.csv_import import convert_trace, read_speed_trace
+from replay.logs.reader import read_drive
 
 ROOT = Path(__file__).resolve().parents[1]
 UDDS = ROOT / "data" / "drive_cycles" / "udds.csv"

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from replay.adapters import infer, kinematics as k
+from replay.logs.adapters import infer, kinematics as k
 
 
 # --- kinematics ---------------------------------------------------------------------------------

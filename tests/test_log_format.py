@@ -14,12 +14,12 @@ import pytest
 
 from conftest import ROOT, T0_NS, V1_TOPICS, good_messages, good_route, write_raw_log
 from planner.errors import UserError
-from replay import decoders
-from replay import log_format as lf
-from replay.decoders import ROLES, SchemaAdapter, adapter_for, decoder_factories, register_adapter
-from replay.reader import read_drive, read_drive_details
-from replay.validate import validate_log
-from replay.writer import DriveLogWriter
+from replay.logs import decoders
+from replay.logs import format as lf
+from replay.logs.decoders import ROLES, SchemaAdapter, adapter_for, decoder_factories, register_adapter
+from replay.logs.reader import read_drive, read_drive_details
+from replay.logs.validate import validate_log
+from replay.logs.writer import DriveLogWriter
 
 DOC = ROOT / "docs" / "log_format.md"
 

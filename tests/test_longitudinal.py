@@ -7,7 +7,7 @@ import pytest
 
 from planner.energy import resist_force
 from planner.vehicle import load_vehicle
-from replay.longitudinal import accel_limits, command_from_plan, step
+from replay.sim.longitudinal import accel_limits, command_from_plan, step
 
 VEH = load_vehicle("bolt_2020")
 

@@ -18,7 +18,7 @@ from metrics.safety import safety
 from metrics.comfort import comfort
 from planner.energy import trace_energy
 from planner.vehicle import load_vehicle
-from replay.results import SCHEMA
+from replay.sim.results import SCHEMA
 
 VEH = load_vehicle("bolt_2020")
 

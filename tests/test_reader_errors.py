@@ -10,7 +10,7 @@ from mcap.writer import CompressionType
 
 from conftest import T0_NS, good_messages, good_route, write_raw_log
 from planner.errors import UserError
-from replay.reader import read_drive
+from replay.logs.reader import read_drive
 
 
 def error_of(path: Path, **kw) -> UserError:
@@ -261,7 +261,7 @@ def test_recover_skips_a_damaged_chunk_and_reads_the_rest(tmp_path):
 
 
 def test_validate_reports_a_damaged_chunk_and_keeps_checking(tmp_path):
-    from replay.validate import validate_log
+    from replay.logs.validate import validate_log
     msgs = replace_message(good_messages(n=600), "/ego/state", 590, {"x": 1.0, "y": 0.0, "yaw": 0.0, "v": -3.0})
     p = write_raw_log(tmp_path / "dv.mcap", msgs, chunk_size=4096)
     _damage_a_middle_chunk(p)

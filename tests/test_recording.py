@@ -24,10 +24,10 @@ from rerun.chunk import RrdReader
 
 from planner.route import Route
 from planner.types import Diagnostics, FallbackRung, Phase, Trajectory
-from replay import recording
-from replay.drive import OBSTACLE_SCHEMA, SIGNAL_SCHEMA, Drive
-from replay.recording import ST_T_SCALE, recording_id_for, write_recording, write_replay_recording
-from replay.results import SCHEMA, snapshot
+from replay.sim import recording
+from replay.logs.drive import OBSTACLE_SCHEMA, SIGNAL_SCHEMA, Drive
+from replay.sim.recording import ST_T_SCALE, recording_id_for, write_recording, write_replay_recording
+from replay.sim.results import SCHEMA, snapshot
 
 DT = 0.1
 N = {"ehmpp": 12, "baseline": 12, "logged": 15}  # logged at its own rate: more rows
@@ -444,7 +444,7 @@ def test_more_plans_than_ticks_is_an_error(inputs, tmp_path):
 
 
 def test_replay_engine_call_form(inputs, tmp_path):
-    """replay.run calls write_recording(path, drive, result, metrics) with a ReplayResult."""
+    """jobs.replay_job calls write_recording(path, drive, result, metrics) with a ReplayResult."""
     drive, table, plans = inputs
     result = SimpleNamespace(table=table, plans=plans)
     metrics = {"drivers": {"ehmpp": {"accel_histogram": {"edges": [0.0, 1.0], "shares": [1.0]}}}}

@@ -13,8 +13,8 @@ import polars as pl
 import pytest
 from scipy.spatial import cKDTree
 
-from replay.reader import read_drive
-from replay.validate import validate_log
+from replay.logs.reader import read_drive
+from replay.logs.validate import validate_log
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = ROOT / "sample_logs"

@@ -19,10 +19,10 @@ import polars as pl
 
 from planner.types import EgoState, PlanningRequest
 from planner.vehicle import Vehicle
-from replay.closed_loop import tick_times
-from replay.drive import Drive
-from replay.longitudinal import command_from_plan
-from replay.results import TIMING_COLUMNS, DriverTrace, _phase_str, plan_tick
+from replay.sim.closed_loop import tick_times
+from replay.logs.drive import Drive
+from replay.sim.longitudinal import command_from_plan
+from replay.sim.results import TIMING_COLUMNS, DriverTrace, _phase_str, plan_tick
 
 HORIZONS_S = (1.0, 3.0, 5.0)
 

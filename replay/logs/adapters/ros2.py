@@ -25,10 +25,10 @@ from typing import Any
 
 import numpy as np
 
-from replay.adapters.common import NAN, field, kind_from_text, size_or_default, xy, yaw_of
-from replay.adapters.kinematics import (ACCEL_HALF_WINDOW_S, imu_bias_from_speed,
+from replay.logs.adapters.common import NAN, field, kind_from_text, size_or_default, xy, yaw_of
+from replay.logs.adapters.kinematics import (ACCEL_HALF_WINDOW_S, imu_bias_from_speed,
                                         longitudinal_accel_from_imu)
-from replay.decoders import SchemaAdapter
+from replay.logs.decoders import SchemaAdapter
 
 ODOMETRY = "nav_msgs/msg/Odometry"
 POSE_COV_STAMPED = "geometry_msgs/msg/PoseWithCovarianceStamped"
@@ -222,7 +222,7 @@ def read_supplements(path: Path, start_ns: int, topics: dict[str, str],
     """
     from mcap.reader import make_reader
 
-    from replay.decoders import decoder_factories
+    from replay.logs.decoders import decoder_factories
 
     if not topics:
         return {}

@@ -4,7 +4,7 @@ From the logged ego's first state, at every tick (default 10 Hz) the planner get
 the route, and the obstacles and signals recorded at that drive time (not reactive: a planner
 that is slower or faster than the recorded driver meets the recorded world at its own time).
 The ego then executes the first ``dt`` of the plan: longitudinally through
-`replay.longitudinal` (vehicle limits), laterally by taking the plan's path (l, x, y, yaw,
+`replay.sim.longitudinal` (vehicle limits), laterally by taking the plan's path (l, x, y, yaw,
 kappa) at the station actually reached, which is the plan's point at t = dt whenever the speed
 was tracked exactly. The drive ends at the route's end or at the log's end; a planner left
 behind at the log's end is reported (``completed`` False, ``behind_m``), not cut silently.
@@ -19,9 +19,9 @@ import numpy as np
 
 from planner.types import EgoState, PlanningRequest
 from planner.vehicle import Vehicle
-from replay.drive import Drive
-from replay.longitudinal import command_from_plan, step
-from replay.results import TIMING_COLUMNS, DriverTrace, _phase_str, plan_tick, project_path
+from replay.logs.drive import Drive
+from replay.sim.longitudinal import command_from_plan, step
+from replay.sim.results import TIMING_COLUMNS, DriverTrace, _phase_str, plan_tick, project_path
 
 ProgressFn = Callable[[int, int], None]
 

@@ -1,6 +1,6 @@
 """Topic mapping and inference settings for third-party logs: a TOML file and/or CLI flags.
 
-The reader (``replay.reader.read_drive``) takes ``mapping`` (role -> topic for the roles route,
+The reader (``replay.logs.reader.read_drive``) takes ``mapping`` (role -> topic for the roles route,
 ego, obstacles, signals). Everything else the adapters need (supplementary twist/accel/IMU
 topics, a given speed limit, stop inference on or off, lane width) travels in
 :class:`AdapterSettings`, made current with :func:`use_settings` around the read, so the reader
@@ -37,7 +37,7 @@ from typing import Any, Iterator
 
 from planner.errors import UserError
 from planner.toml_file import read_toml
-from replay.decoders import ROLES
+from replay.logs.decoders import ROLES
 
 SUPPLEMENT_ROLES = ("twist", "accel", "imu")
 
@@ -163,9 +163,9 @@ def read_setup(mapping_file: str | Path | None = None, *, ego_topic: str | None 
 
 
 def read_with(path: str | Path, setup: ReadSetup, *, details: bool = False, **read_kwargs: Any):
-    """``replay.reader.read_drive`` (or ``read_drive_details`` with ``details=True``) with the
+    """``replay.logs.reader.read_drive`` (or ``read_drive_details`` with ``details=True``) with the
     setup's mapping and settings in force. ``read_kwargs``: start_s, end_s, topics, recover."""
-    from replay import reader
+    from replay.logs import reader
 
     fn = reader.read_drive_details if details else reader.read_drive
     with use_settings(setup.settings):
@@ -173,8 +173,8 @@ def read_with(path: str | Path, setup: ReadSetup, *, details: bool = False, **re
 
 
 def validate_with(path: str | Path, setup: ReadSetup) -> list:
-    """``replay.validate.validate_log`` with the setup's mapping and settings in force."""
-    from replay.validate import validate_log
+    """``replay.logs.validate.validate_log`` with the setup's mapping and settings in force."""
+    from replay.logs.validate import validate_log
 
     with use_settings(setup.settings):
         return validate_log(path, mapping=setup.mapping)

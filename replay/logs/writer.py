@@ -24,7 +24,7 @@ from typing import Any, Iterable, Mapping, Sequence
 
 from mcap.writer import CompressionType, Writer
 
-from replay import log_format as lf
+from replay.logs import format as lf
 from replay.atomic import atomic_path
 
 _LIBRARY = "ehmpp replay.writer (format v1)"

@@ -6,7 +6,7 @@ import math
 import re
 from typing import Any
 
-from replay.adapters.kinematics import yaw_from_quaternion
+from replay.logs.adapters.kinematics import yaw_from_quaternion
 
 NAN = float("nan")
 # Default footprint when a source gives no (or a degenerate) size: a mid-size car.

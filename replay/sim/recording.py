@@ -65,7 +65,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from replay.atomic import atomic_path
-from replay.drive import Drive
+from replay.logs.drive import Drive
 
 APPLICATION_ID = "ehmpp"
 DRIVER_ORDER = ("ehmpp", "baseline", "logged")
@@ -161,7 +161,7 @@ def write_recording(path: str | Path, drive: Drive, table: Any,
     with a `ReplayResult` (anything with ``.table`` and ``.plans``) in place of ``table``.
     """
     if not isinstance(table, pl.DataFrame) and hasattr(table, "table"):
-        # replay.run's form: (path, drive, result, metrics), so the third slot holds the metrics
+        # jobs.replay_job's form: (path, drive, result, metrics), so the third slot holds the metrics
         return write_replay_recording(path, drive, table, metrics if metrics is not None else plans,
                                       recording_id=recording_id, plan_stride=plan_stride,
                                       ego_size=ego_size)
@@ -223,7 +223,7 @@ def ego_size_for(metrics: Mapping[str, Any] | None) -> tuple[float, float]:
 
 def write_replay_recording(path: str | Path, drive: Drive, result: Any,
                            metrics: Mapping[str, Any] | None = None, **kwargs: Any) -> Path:
-    """`write_recording` for a `replay.results.ReplayResult` (its ``.table`` and ``.plans``)."""
+    """`write_recording` for a `replay.sim.results.ReplayResult` (its ``.table`` and ``.plans``)."""
     return write_recording(path, drive, result.table, getattr(result, "plans", None) or {},
                            metrics, **kwargs)
 

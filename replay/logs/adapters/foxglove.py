@@ -13,8 +13,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from replay.adapters.common import NAN, field, kind_from_text, size_or_default, xy, yaw_of
-from replay.decoders import SchemaAdapter
+from replay.logs.adapters.common import NAN, field, kind_from_text, size_or_default, xy, yaw_of
+from replay.logs.decoders import SchemaAdapter
 
 ODOMETRY = "foxglove.Odometry"
 POSE_IN_FRAME = "foxglove.PoseInFrame"

@@ -3,7 +3,7 @@
 The trace (time and speed columns; optional grade or elevation) becomes a logged ego driving
 it along a straight route or a given route (a JSON file in the /route message shape), sampled
 at ``RATE_HZ``. Speed is linear between the CSV rows and position its exact integral. Stops are
-inferred as for third-party logs (``replay.adapters.infer``): a stop line 4 m ahead of every
+inferred as for third-party logs (``replay.logs.adapters.infer``): a stop line 4 m ahead of every
 standstill of >= 3 s, red on /signals until the logged departure. What is inferred is listed
 in the log's "ehmpp" metadata (key ``inferred``, a JSON list), which the reader reports.
 """
@@ -20,8 +20,8 @@ from typing import Any
 import numpy as np
 
 from planner.errors import UserError
-from replay import log_format as lf
-from replay.adapters import infer
+from replay.logs import format as lf
+from replay.logs.adapters import infer
 
 RATE_HZ = 10.0
 UNITS = {"m/s": 1.0, "km/h": 1.0 / 3.6, "mph": 0.44704}
@@ -207,7 +207,7 @@ def convert_trace(trace: SpeedTrace, out: str | Path, *, route: str | Path = "st
     ``route``: "straight" or a route JSON file; ``lane_width_m`` (default 3.5, or the file's)
     and ``speed_limit_kmh`` (default: the file's limits, else inferred) override the route's.
     """
-    from replay.writer import DriveLogWriter
+    from replay.logs.writer import DriveLogWriter
 
     out = Path(out)
     if lane_width_m is not None and not (math.isfinite(lane_width_m) and lane_width_m > 0):

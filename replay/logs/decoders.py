@@ -2,7 +2,7 @@
 turns a decoded message into a record of one role (route, ego, obstacles, signals).
 
 The format-v1 adapters for the four ``ehmpp.*`` schemas are registered at import. Other modules
-(``replay.adapters``: ROS 2, Foxglove) register more with :func:`register_adapter`; the reader
+(``replay.logs.adapters``: ROS 2, Foxglove) register more with :func:`register_adapter`; the reader
 never needs to change for that.
 
 Records by role:
@@ -29,7 +29,7 @@ import numpy as np
 import polars as pl
 from mcap.decoder import DecoderFactory
 
-from replay import log_format as lf
+from replay.logs import format as lf
 
 ROLES = ("route", "ego", "obstacles", "signals")
 
@@ -114,11 +114,11 @@ def decoder_factories() -> list:
     return factories
 
 
-# --- what the reader hands to replay.adapters.postprocess -----------------------------------------
+# --- what the reader hands to replay.logs.adapters.postprocess ---------------------------------
 
 @dataclass
 class ReadOptions:
-    """The options :func:`replay.reader.read_drive` was called with."""
+    """The options :func:`replay.logs.reader.read_drive` was called with."""
 
     start_s: float | None = None
     end_s: float | None = None
@@ -129,11 +129,11 @@ class ReadOptions:
 
 @dataclass
 class DriveParts:
-    """A drive as read, before it becomes a :class:`replay.drive.Drive`.
+    """A drive as read, before it becomes a :class:`replay.logs.drive.Drive`.
 
-    ``replay.adapters.postprocess(parts, options)`` may fill what a third-party log lacks
+    ``replay.logs.adapters.postprocess(parts, options)`` may fill what a third-party log lacks
     (``route`` from the ego path, ``ego["v"]`` from poses, stops) and must append a plain-words
-    line to ``inferred`` for each thing it fills. Frames follow ``replay.drive`` schemas; ``t`` is
+    line to ``inferred`` for each thing it fills. Frames follow ``replay.logs.drive`` schemas; ``t`` is
     seconds from ``start_time_ns``.
     """
 

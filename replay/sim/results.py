@@ -26,7 +26,7 @@ from planner.energy import power_split
 from planner.route import Route
 from planner.types import Diagnostics, Phase
 from planner.vehicle import Vehicle
-from replay.drive import Drive
+from replay.logs.drive import Drive
 
 DRIVERS = ("ehmpp", "baseline", "logged")
 TIMING_COLUMNS = ("cycle_ms", "path_dp_ms", "path_qp_ms", "speed_dp_ms", "speed_qp_ms")

@@ -1,7 +1,7 @@
-"""Read a drive log (MCAP) into a :class:`replay.drive.Drive` in one pass.
+"""Read a drive log (MCAP) into a :class:`replay.logs.drive.Drive` in one pass.
 
-Messages are decoded by adapters keyed by schema name (``replay.decoders``), so a ROS 2 or
-Foxglove log is read by the same code once ``replay.adapters`` has registered adapters for its
+Messages are decoded by adapters keyed by schema name (``replay.logs.decoders``), so a ROS 2 or
+Foxglove log is read by the same code once ``replay.logs.adapters`` has registered adapters for its
 schemas. The reader:
 
 1. checks the file (exists, not empty, MCAP magic, footer present: else "truncated");
@@ -10,11 +10,11 @@ schemas. The reader:
    the selected topics' raw messages; a damaged chunk is a user error naming it;
 4. decodes each selected topic in file order, checking every message (schema, finite numbers,
    timestamps that go backwards), and builds polars frames once from column lists;
-5. calls ``replay.adapters.postprocess(parts, options)`` if that hook exists;
+5. calls ``replay.logs.adapters.postprocess(parts, options)`` if that hook exists;
 6. checks route/ego presence and route consistency and builds the Drive (:func:`build_drive`).
 
 With ``recover=True`` a truncated file is read by a linear pass up to where it breaks.
-The same machinery in non-strict mode lists every problem for ``replay.validate``.
+The same machinery in non-strict mode lists every problem for ``replay.logs.validate``.
 """
 
 from __future__ import annotations
@@ -38,9 +38,9 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 
 from planner.errors import UserError
 from planner.route import Route
-from replay import log_format as lf
-from replay.decoders import ROLES, DriveParts, ReadOptions, RecordError, adapter_for, decoder_factories
-from replay.drive import EGO_SCHEMA, OBSTACLE_SCHEMA, SIGNAL_SCHEMA, Drive
+from replay.logs import format as lf
+from replay.logs.decoders import ROLES, DriveParts, ReadOptions, RecordError, adapter_for, decoder_factories
+from replay.logs.drive import EGO_SCHEMA, OBSTACLE_SCHEMA, SIGNAL_SCHEMA, Drive
 
 MAGIC = b"\x89MCAP0\r\n"
 _FOOTER_TAIL = 8 + 1 + 8 + 8 + 8 + 4  # magic + footer record (opcode, length, 2 offsets, crc)
@@ -221,7 +221,7 @@ def _truncated_message() -> str:
 
 def _scan(path: Path, sink: _Sink, options: ReadOptions, *, validating: bool = False) -> "_Scan":
     size = check_file(path)
-    hook = _postprocess_hook()  # imports replay.adapters first: it may register adapters
+    hook = _postprocess_hook()  # imports replay.logs.adapters first: it may register adapters
     truncated = _is_truncated(path, size)
     if truncated and not (options.recover or validating):
         raise UserError(path, _truncated_message())
@@ -503,9 +503,9 @@ def _missing_message(role: str, schemas: dict[str, str]) -> str:
 
 def _postprocess_hook() -> Callable[[DriveParts, ReadOptions], None] | None:
     try:
-        adapters = importlib.import_module("replay.adapters")  # may register more adapters on import
+        adapters = importlib.import_module("replay.logs.adapters")  # may register more adapters on import
     except ImportError as err:  # a broken adapters package must not stop format-v1 logs
-        warnings.warn(f"replay.adapters could not be imported ({err}); third-party schemas unsupported")
+        warnings.warn(f"replay.logs.adapters could not be imported ({err}); third-party schemas unsupported")
         return None
     hook = getattr(adapters, "postprocess", None)
     return hook if callable(hook) else None

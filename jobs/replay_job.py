@@ -33,10 +33,10 @@ import polars as pl
 from planner.errors import UserError
 from planner.vehicle import Vehicle, load_vehicle
 from replay.atomic import atomic_directory, write_text_atomic
-from replay.closed_loop import run_closed_loop, tick_times
-from replay.drive import Drive
-from replay.open_loop import OPEN_LOOP_SCHEMA, run_open_loop
-from replay.results import DriverTrace, ReplayResult, build_table, logged_trace
+from replay.sim.closed_loop import run_closed_loop, tick_times
+from replay.logs.drive import Drive
+from replay.sim.open_loop import OPEN_LOOP_SCHEMA, run_open_loop
+from replay.sim.results import DriverTrace, ReplayResult, build_table, logged_trace
 
 PLANNER_NAMES = ("ehmpp", "baseline")
 MODES = ("closed-loop", "open-loop")
@@ -266,7 +266,7 @@ def run_info_for(drive: Drive, vehicle: Vehicle, options: ReplayOptions, result:
 def run_replay(log: str | Path, options: ReplayOptions, progress: Progress | None = None) -> RunOutput:
     """Read ``log``, replay it and compute the metrics (nothing written)."""
     from metrics.summary import compute_metrics
-    from replay.reader import read_drive
+    from replay.logs.reader import read_drive
 
     options.validate()
     vehicle = load_vehicle(options.vehicle)
@@ -304,7 +304,7 @@ def check_writable(target: Path, force: bool) -> None:
 
 def _write_rrd(path: Path, run: "RunOutput") -> None:
     """The Rerun recording of ``run`` at ``path`` (id stable for the same log and options)."""
-    from replay.recording import recording_id_for, write_recording
+    from replay.sim.recording import recording_id_for, write_recording
 
     write_recording(path, run.drive, run.result.table, run.result.plans, run.metrics,
                     recording_id=recording_id_for(run.drive.path, run.run_info["options"]),

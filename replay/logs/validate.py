@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
-from replay import log_format as lf
-from replay.decoders import ReadOptions
-from replay.log_format import Problem
-from replay.reader import _missing_message, _scan, _Sink
+from replay.logs import format as lf
+from replay.logs.decoders import ReadOptions
+from replay.logs.format import Problem
+from replay.logs.reader import _missing_message, _scan, _Sink
 
 __all__ = ["Problem", "validate_log"]
 
@@ -30,7 +30,7 @@ def validate_log(path: str | Path, *, mapping: dict[str, str] | None = None) -> 
 
     # A ROS 2 / Foxglove log (ego from a third-party schema) has no "ehmpp" metadata record
     # and no /route: the adapters infer the route (parts.route), so only check what applies.
-    from replay.adapters import is_third_party
+    from replay.logs.adapters import is_third_party
     third_party = is_third_party(parts)
     ours = [m for m in raw.metadata if m.name == lf.METADATA_NAME]
     if ours or not third_party:

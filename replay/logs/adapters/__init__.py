@@ -1,6 +1,6 @@
 """Decoders for other people's MCAP schemas (ROS 2, Foxglove) and inference of what they lack.
 
-Importing this package registers the ROS 2 and Foxglove adapters with ``replay.decoders``; the
+Importing this package registers the ROS 2 and Foxglove adapters with ``replay.logs.decoders``; the
 reader then calls :func:`postprocess` on what it read. For a log whose ego state comes from a
 third-party schema, postprocess fills (and lists in ``parts.inferred``, in plain words):
 
@@ -13,7 +13,7 @@ third-party schema, postprocess fills (and lists in ``parts.inferred``, in plain
 - stops (unless switched off): a stop line ahead of every standstill >= 3 s, red until the
   logged departure, as /signals.
 
-Format-v1 logs are left untouched. Settings come from ``replay.adapters.mapping``.
+Format-v1 logs are left untouched. Settings come from ``replay.logs.adapters.mapping``.
 """
 
 from __future__ import annotations
@@ -25,12 +25,12 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from replay import log_format as lf
-from replay.adapters import foxglove as _foxglove
-from replay.adapters import infer, kinematics, ros2
-from replay.adapters.mapping import AdapterSettings, current_settings
-from replay.decoders import register_adapter
-from replay.drive import SIGNAL_SCHEMA
+from replay.logs import format as lf
+from replay.logs.adapters import foxglove as _foxglove
+from replay.logs.adapters import infer, kinematics, ros2
+from replay.logs.adapters.mapping import AdapterSettings, current_settings
+from replay.logs.decoders import register_adapter
+from replay.logs.drive import SIGNAL_SCHEMA
 
 for _adapter in ros2.ADAPTERS + _foxglove.ADAPTERS:
     register_adapter(_adapter)
@@ -51,7 +51,7 @@ def is_third_party(parts: Any) -> bool:
 def postprocess(parts: Any, options: Any) -> None:
     """Fill what a third-party log lacks (see the module docstring); no-op for format v1.
 
-    ``parts`` is a ``replay.decoders.DriveParts``, ``options`` the ``ReadOptions`` of the read.
+    ``parts`` is a ``replay.logs.decoders.DriveParts``, ``options`` the ``ReadOptions`` of the read.
     """
     settings = current_settings()
     _inferred_from_metadata(parts)

@@ -1,0 +1,1 @@
+"""Simulation of a replay: closed/open-loop engines, longitudinal model, results table, recording."""
