@@ -27,12 +27,12 @@ and always 0 for the baseline.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 
 from planner import targets
 from planner.config import PlannerConfig
+from planner.speed_targets import GRADE_STEP, V_TAB, dist_tables, stop_distances_fast, v_target
 from planner.st_graph import StGraph
 from planner.types import Phase
 from planner.vehicle import Vehicle
@@ -48,58 +48,6 @@ class PhaseDecision:
     constraint_id: str | None = None
     d1: float = float("nan")
     d2: float = float("nan")
-
-
-_V_TAB = np.linspace(0.0, 60.0, 241)  # speed grid of the cached distance tables, m/s
-_GRADE_STEP = 0.005  # grade quantum of the distance-table cache (0.5 %)
-
-
-@lru_cache(maxsize=256)
-def _dist_tables(vehicle: Vehicle, grade_key: int) -> tuple[np.ndarray, np.ndarray]:
-    """D1(v), D2(v): distance to stop from v following a_dec_opt / a_dec_max on the grade
-    ``grade_key * _GRADE_STEP`` (`targets.stop_distances`, cached: the integral is additive, so
-    the distance from v to v_f is D(v) - D(v_f))."""
-    d1, d2 = targets.stop_distances(_V_TAB, vehicle, grade_key * _GRADE_STEP, 0.0)
-    return np.asarray(d1, float), np.asarray(d2, float)
-
-
-_G_TAB = np.linspace(-0.4, 0.4, 801)  # grade grid of the V_OPT table (0.1 % steps)
-
-
-@lru_cache(maxsize=16)
-def _v_opt_table(vehicle: Vehicle) -> np.ndarray:
-    """V_OPT over `_G_TAB` (one vectorised `targets.v_opt` call per vehicle)."""
-    return np.asarray(targets.v_opt(vehicle, _G_TAB), float)
-
-
-def v_opt_fast(vehicle: Vehicle, grade: np.ndarray | float) -> np.ndarray:
-    """V_OPT(grade) interpolated in a per-vehicle table (0.1 % grade steps, |grade| <= 40 %)."""
-    return np.interp(np.asarray(grade, float), _G_TAB, _v_opt_table(vehicle))
-
-
-def stop_distances_fast(v: np.ndarray | float, v_final: np.ndarray | float, grade: float,
-                        vehicle: Vehicle) -> tuple[np.ndarray, np.ndarray]:
-    """`targets.stop_distances(v, vehicle, grade, v_final)` via the cached tables (one grade)."""
-    d1t, d2t = _dist_tables(vehicle, int(round(float(grade) / _GRADE_STEP)))
-    v = np.maximum(np.asarray(v, float), 0.0)
-    vf = np.maximum(np.asarray(v_final, float), 0.0)
-    d1 = np.interp(v, _V_TAB, d1t) - np.interp(vf, _V_TAB, d1t)
-    d2 = np.interp(v, _V_TAB, d2t) - np.interp(vf, _V_TAB, d2t)
-    return np.maximum(d1, 0.0), np.maximum(d2, 0.0)
-
-
-def v_target(v_limit: np.ndarray, grade: np.ndarray, vehicle: Vehicle, cfg: PlannerConfig) -> np.ndarray:
-    """Reference speed: min(V_OPT(grade), limit) when energy aware (V_OPT floored at its flat-road
-    value on climbs unless ``strategy.climb_at_flat_v_opt`` is off), else the limit."""
-    v_limit = np.asarray(v_limit, float)
-    if not cfg.strategy.energy_aware:
-        return v_limit
-    v_opt = v_opt_fast(vehicle, np.broadcast_to(np.asarray(grade, float), v_limit.shape))
-    if cfg.strategy.climb_at_flat_v_opt:  # see StrategyConfig: no crawling up hills
-        v_opt = np.maximum(v_opt, v_opt_fast(vehicle, 0.0))
-    vt = np.minimum(v_opt, v_limit)
-    f = cfg.strategy.v_target_floor_frac
-    return np.maximum(vt, f * v_limit) if f > 0 else vt
 
 
 def slow_distances(v: float | np.ndarray, v_final: float | np.ndarray, grade: float | np.ndarray,
@@ -244,9 +192,9 @@ def envelope_speed(gap: np.ndarray, v_final: float, grade: float, vehicle: Vehic
     if not cfg.strategy.energy_aware:
         b = cfg.phase.trigger_decel_mps2
         return np.where(gap >= 0, np.sqrt(max(v_final, 0.0) ** 2 + 2.0 * b * np.maximum(gap, 0.0)), 0.0)
-    d1t, _ = _dist_tables(vehicle, int(round(float(grade) / _GRADE_STEP)))
-    base = np.interp(max(v_final, 0.0), _V_TAB, d1t)
-    return np.where(gap > 0, np.interp(np.maximum(gap, 0.0) + base, d1t, _V_TAB), max(v_final, 0.0) * (gap >= 0))
+    d1t, _ = dist_tables(vehicle, int(round(float(grade) / GRADE_STEP)))
+    base = np.interp(max(v_final, 0.0), V_TAB, d1t)
+    return np.where(gap > 0, np.interp(np.maximum(gap, 0.0) + base, d1t, V_TAB), max(v_final, 0.0) * (gap >= 0))
 
 
 def reference_cap(graph: StGraph, t_idx: np.ndarray, s: np.ndarray, vehicle: Vehicle,
@@ -268,26 +216,3 @@ def reference_cap(graph: StGraph, t_idx: np.ndarray, s: np.ndarray, vehicle: Veh
         env = envelope_speed(np.where(np.isfinite(gap), gap, 1e9), v_f, grade0, vehicle, cfg)
         cap = np.minimum(cap, np.where(np.isfinite(gap), env, np.inf))
     return cap
-
-
-def target_profile(d: np.ndarray, v_limit: np.ndarray, grade: np.ndarray, vehicle: Vehicle,
-                   cfg: PlannerConfig) -> np.ndarray:
-    """The reference speed along the path (positions ``d``, increasing): `v_target` made
-    reachable by slowing ahead of every drop (a lower limit or curve ahead, a lower V_OPT on a
-    downhill): v(d) = min over d' >= d of the speed from which one slows to v_target(d') within
-    d' - d, following a_dec_opt (EHMPP: D1 tables, regen only) or the fixed comfort deceleration
-    (baseline). In "distance to stop" space D this is a reverse running minimum of D(v_t(d')) + d'.
-    """
-    d = np.asarray(d, float)
-    vt = v_target(v_limit, grade, vehicle, cfg)
-    if cfg.strategy.energy_aware:
-        d1t, _ = _dist_tables(vehicle, int(round(float(np.mean(grade[: max(len(grade) // 4, 1)])) / _GRADE_STEP)))
-        D = np.interp(vt, _V_TAB, d1t)
-        U = np.minimum.accumulate((D + d)[::-1])[::-1] - d
-        env = np.interp(U, d1t, _V_TAB)
-    else:
-        b = cfg.phase.trigger_decel_mps2
-        D = vt * vt / (2.0 * b)
-        U = np.minimum.accumulate((D + d)[::-1])[::-1] - d
-        env = np.sqrt(2.0 * b * np.maximum(U, 0.0))
-    return np.minimum(vt, env)

@@ -25,13 +25,14 @@ import numpy as np
 from planner.config import PlannerConfig, baseline_config, ehmpp_config
 from planner.errors import UserError
 from planner.fallback import SpeedOutcome, closed_form_stop, solve_with_fallback
-from planner.phases import PhaseDecision, select_phase, stop_distances_fast, v_opt_fast, v_target
+from planner.phases import PhaseDecision, select_phase
 from planner.path_dp import plan_path_dp
 from planner.path_qp import plan_path_qp
 from planner.reference_line import ReferenceLine
 from planner.sl_obstacles import sl_boxes
 from planner.speed_dp import build_dp_problem, solve_speed_dp
 from planner.speed_qp import build_speed_qp, finalize_decisions
+from planner.speed_targets import stop_distances_fast, v_opt_fast, v_target
 from planner.st_graph import PathGeom, build_st_graph
 from planner.types import Diagnostics, FallbackRung, Phase, PlanningRequest, Trajectory
 from planner.vehicle import Vehicle

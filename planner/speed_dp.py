@@ -35,8 +35,8 @@ from functools import lru_cache
 import numpy as np
 
 from planner.config import PlannerConfig, SpeedWeights
-from planner.phases import (PhaseDecision, accel_targets, reference_cap, slow_distances, trigger_distance,
-                            v_target)
+from planner.phases import PhaseDecision, accel_targets, reference_cap, slow_distances, trigger_distance
+from planner.speed_targets import v_target
 from planner.st_graph import StGraph, StRegion
 from planner.types import Phase
 from planner.vehicle import Vehicle

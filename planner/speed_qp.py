@@ -30,10 +30,11 @@ import numpy as np
 
 from planner.config import PlannerConfig
 from planner.energy import resist_force
-from planner.phases import PhaseDecision, accel_targets, knot_decel_zone, reference_cap, v_target
+from planner.phases import PhaseDecision, accel_targets, knot_decel_zone, reference_cap
 from planner.types import Phase
 from planner.piecewise_jerk import PiecewiseJerkProblem
 from planner.speed_dp import SpeedDpResult
+from planner.speed_targets import v_target
 from planner.st_graph import StGraph
 from planner.vehicle import Vehicle
 

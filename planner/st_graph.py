@@ -26,6 +26,7 @@ from typing import Sequence
 import numpy as np
 
 from planner.config import PlannerConfig
+from planner.speed_targets import target_profile
 from planner.types import EgoState, Obstacle, Signal
 from planner.vehicle import Vehicle
 
@@ -167,7 +168,7 @@ class StGraph:
     grade_d: np.ndarray
     path_end_d: float
     notes: list[str] = field(default_factory=list)
-    target_v: np.ndarray | None = None  # `planner.phases.target_profile` on limit_d
+    target_v: np.ndarray | None = None  # `planner.speed_targets.target_profile` on limit_d
 
     def target_at(self, d: np.ndarray) -> np.ndarray:
         """Reference speed (v_target made reachable ahead of drops) at path positions ``d``."""
@@ -357,6 +358,5 @@ def build_st_graph(geom: PathGeom, route, ego: EgoState, s_ego: float, obstacles
         if reg is not None:
             regions.append(reg)
     ld, lv, lg = _limits(geom, route, cfg)
-    from planner.phases import target_profile  # phases imports this module
     vt = target_profile(ld, lv, lg, vehicle, cfg)
     return StGraph(t, regions, ld, lv, lg, geom.length_ahead, target_v=vt)

@@ -1,4 +1,4 @@
-"""EHMPP's reference speed on grades (planner.phases.v_target)."""
+"""EHMPP's reference speed on grades (planner.speed_targets.v_target)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from planner.config import baseline_config, ehmpp_config
-from planner.phases import v_target
+from planner.speed_targets import v_target
 from planner.targets import v_opt
 from planner.vehicle import load_vehicle
 

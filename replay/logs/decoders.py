@@ -152,6 +152,17 @@ class DriveParts:
     inferred: list[str] = field(default_factory=list)
 
 
+V1_SCHEMAS = frozenset({lf.SCHEMA_ROUTE, lf.SCHEMA_EGO, lf.SCHEMA_OBSTACLES, lf.SCHEMA_SIGNALS})
+
+
+def is_third_party(parts: DriveParts) -> bool:
+    """Whether ``parts`` came from a third-party log: its ego topic has a non-format-v1 schema.
+    Format-v1-only checks (the "ehmpp" metadata record, a logged /route) do not apply to such a
+    log; the route is inferred instead."""
+    topic = parts.topics.get("ego")
+    return bool(topic) and parts.schemas.get(topic, "") not in V1_SCHEMAS
+
+
 # --- format-v1 adapters -------------------------------------------------------------------------
 
 _NUMT = frozenset((float, int))

@@ -72,7 +72,7 @@ class DriveRead:
     topics: dict[str, str] = field(default_factory=dict)  # role -> topic read for it
 
 
-class _Sink:
+class ProblemSink:
     """Where problems go: raised at once (reader) or collected (validator)."""
 
     def __init__(self, path: Path, strict: bool) -> None:
@@ -150,7 +150,7 @@ def read_drive_details(path: str | Path, *, start_s: float | None = None,
                           recover=recover, mapping=dict(mapping) if mapping else None)
     path = Path(path)
     _check_window(path, start_s, end_s)
-    scan = _scan(path, _Sink(path, strict=True), options)
+    scan = scan_log(path, ProblemSink(path, strict=True), options)
     assert scan.drive is not None
     return DriveRead(drive=scan.drive, topic_stats=scan.stats, start_ns=scan.start_ns,
                      end_ns=scan.end_ns, recovered=scan.raw.salvage_note, topics=dict(scan.selection))
@@ -159,9 +159,9 @@ def read_drive_details(path: str | Path, *, start_s: float | None = None,
 def build_drive(parts: DriveParts, source: Path) -> Drive:
     """Turn read (and possibly post-processed) parts into a Drive; the one place a Drive is made."""
     if parts.route is None:
-        raise UserError(source, _missing_message("route", parts.schemas))
+        raise UserError(source, missing_message("route", parts.schemas))
     if parts.ego.height == 0:
-        raise UserError(source, _missing_message("ego", parts.schemas))
+        raise UserError(source, missing_message("ego", parts.schemas))
     r = parts.route
     grade = r.get("grade") or [{"s_m": 0.0, "grade": 0.0}]
     route = Route(
@@ -219,7 +219,11 @@ def _truncated_message() -> str:
             "rerun with --recover to salvage what a linear read can reach")
 
 
-def _scan(path: Path, sink: _Sink, options: ReadOptions, *, validating: bool = False) -> "_Scan":
+def scan_log(path: Path, sink: ProblemSink, options: ReadOptions, *, validating: bool = False) -> "LogScan":
+    """One pass over the log at ``path``: select topics, decode, post-process, check.
+
+    Problems go to ``sink`` (raised at once when strict, collected otherwise); ``validating``
+    reads leniently and builds no :class:`Drive` (for ``validate_log``)."""
     size = check_file(path)
     hook = _postprocess_hook()  # imports replay.logs.adapters first: it may register adapters
     truncated = _is_truncated(path, size)
@@ -252,7 +256,7 @@ def _scan(path: Path, sink: _Sink, options: ReadOptions, *, validating: bool = F
     if (hook is None or is_v1) and not validating:
         for role in ("route", "ego"):
             if role not in selection or not raw.messages.get(selection[role]):
-                raise UserError(path, _missing_message(role, schemas))
+                raise UserError(path, missing_message(role, schemas))
 
     parts, spans = _decode(path, raw, selection, sink, options, start_ns, validating)
     parts.metadata = metadata
@@ -278,12 +282,12 @@ def _scan(path: Path, sink: _Sink, options: ReadOptions, *, validating: bool = F
         first, last = spans.get(topic, (None, None))
         stats[topic] = TopicStats(topic, schemas.get(topic, ""), enc.get(topic, ""),
                                   counts.get(topic, 0), first, last)
-    return _Scan(parts=parts, raw=raw, selection=selection, stats=stats, drive=drive,
+    return LogScan(parts=parts, raw=raw, selection=selection, stats=stats, drive=drive,
                  start_ns=start_ns, end_ns=end_ns)
 
 
 @dataclass
-class _Scan:
+class LogScan:
     """Everything one pass found (the validator needs more than the Drive)."""
 
     parts: DriveParts
@@ -295,7 +299,7 @@ class _Scan:
     end_ns: int
 
 
-def _seeking_pass(path: Path, f: Any, sink: _Sink, options: ReadOptions,
+def _seeking_pass(path: Path, f: Any, sink: ProblemSink, options: ReadOptions,
                   validating: bool) -> _Raw | None:
     """Read via the summary: channels first, then only the chunks that can hold selected topics,
     in file order. ``None`` when the file has no usable summary (caller reads linearly)."""
@@ -367,7 +371,7 @@ def _placeholders(f: Any, ci: Any, raw: _Raw, keep_ids: set[int]) -> None:
                 raw.messages.setdefault(ch.topic, []).append((t, None, cid))
 
 
-def _linear_pass(f: Any, sink: _Sink, options: ReadOptions, *, recovering: bool,
+def _linear_pass(f: Any, sink: ProblemSink, options: ReadOptions, *, recovering: bool,
                  truncated: bool) -> _Raw:
     """Read records front to back (file order) until the end or the first unreadable byte."""
     raw = _Raw(linear=True)
@@ -445,7 +449,7 @@ def _keep_channel(ch: Channel, schema_name: str, options: ReadOptions) -> bool:
     return adapter_for(schema_name) is not None
 
 
-def _select(path: Path, raw: _Raw, sink: _Sink, options: ReadOptions, *, lenient: bool) -> dict[str, str]:
+def _select(path: Path, raw: _Raw, sink: ProblemSink, options: ReadOptions, *, lenient: bool) -> dict[str, str]:
     """One topic per role: mapping first, else the unique best-priority candidate."""
     schemas = raw.topic_schemas()
     selection: dict[str, str] = {}
@@ -493,7 +497,8 @@ def _select(path: Path, raw: _Raw, sink: _Sink, options: ReadOptions, *, lenient
     return selection
 
 
-def _missing_message(role: str, schemas: dict[str, str]) -> str:
+def missing_message(role: str, schemas: dict[str, str]) -> str:
+    """The message for a log without a topic for ``role`` ("route"/"ego"), listing its topics."""
     topic, schema, _ = lf.TOPICS[role]
     listed = ", ".join(f"{t} ({s or 'no schema'})" for t, s in sorted(schemas.items())) or "none"
     what = "route" if role == "route" else "ego state"
@@ -511,7 +516,7 @@ def _postprocess_hook() -> Callable[[DriveParts, ReadOptions], None] | None:
     return hook if callable(hook) else None
 
 
-def _metadata(path: Path, raw: _Raw, sink: _Sink, validating: bool) -> dict[str, Any]:
+def _metadata(path: Path, raw: _Raw, sink: ProblemSink, validating: bool) -> dict[str, Any]:
     ours = [m for m in raw.metadata if m.name == lf.METADATA_NAME]
     record = dict(ours[0].metadata) if ours else None
     if record is not None and record.get("version") != lf.FORMAT_VERSION:
@@ -526,7 +531,7 @@ def _metadata(path: Path, raw: _Raw, sink: _Sink, validating: bool) -> dict[str,
 
 # --- decoding -----------------------------------------------------------------------------------
 
-def _decode(path: Path, raw: _Raw, selection: dict[str, str], sink: _Sink, options: ReadOptions,
+def _decode(path: Path, raw: _Raw, selection: dict[str, str], sink: ProblemSink, options: ReadOptions,
             start_ns: int, validating: bool) -> tuple[DriveParts, dict[str, tuple[int, int]]]:
     factories = decoder_factories()
     decoders: dict[int, Callable[[bytes], Any] | None] = {}
@@ -688,7 +693,7 @@ def _decode(path: Path, raw: _Raw, selection: dict[str, str], sink: _Sink, optio
 
 
 def _columns(recs: list, str_keys: tuple[str, ...], num_keys: tuple[str, ...], topic: str | None,
-             index_of: Callable[[int], int], sink: _Sink) -> dict[str, Any]:
+             index_of: Callable[[int], int], sink: ProblemSink) -> dict[str, Any]:
     """Columns of record dicts: strings as polars Series, numbers as float arrays."""
     out: dict[str, Any] = {}
     try:
@@ -731,7 +736,7 @@ def _finite(x: Any) -> bool:
         return False
 
 
-def _consistency(parts: DriveParts, sink: _Sink, selection: dict[str, str]) -> None:
+def _consistency(parts: DriveParts, sink: ProblemSink, selection: dict[str, str]) -> None:
     """Route consistency and signals within the route (after any post-processing)."""
     if parts.route is None:
         return

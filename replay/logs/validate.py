@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 
 from replay.logs import format as lf
-from replay.logs.decoders import ReadOptions
+from replay.logs.decoders import ReadOptions, is_third_party
 from replay.logs.format import Problem
-from replay.logs.reader import _missing_message, _scan, _Sink
+from replay.logs.reader import ProblemSink, missing_message, scan_log
 
 __all__ = ["Problem", "validate_log"]
 
@@ -23,14 +23,13 @@ __all__ = ["Problem", "validate_log"]
 def validate_log(path: str | Path, *, mapping: dict[str, str] | None = None) -> list[Problem]:
     """All problems of the log at ``path`` (empty list = valid). Raises UserError if unreadable."""
     path = Path(path)
-    sink = _Sink(path, strict=False)
-    scan = _scan(path, sink, ReadOptions(mapping=mapping), validating=True)
+    sink = ProblemSink(path, strict=False)
+    scan = scan_log(path, sink, ReadOptions(mapping=mapping), validating=True)
     parts, raw, sel = scan.parts, scan.raw, scan.selection
     report = sink.report
 
     # A ROS 2 / Foxglove log (ego from a third-party schema) has no "ehmpp" metadata record
     # and no /route: the adapters infer the route (parts.route), so only check what applies.
-    from replay.logs.adapters import is_third_party
     third_party = is_third_party(parts)
     ours = [m for m in raw.metadata if m.name == lf.METADATA_NAME]
     if ours or not third_party:
@@ -41,7 +40,7 @@ def validate_log(path: str | Path, *, mapping: dict[str, str] | None = None) -> 
 
     for role in ("route", "ego"):
         if role not in sel and not (role == "route" and third_party and parts.route is not None):
-            report(_missing_message(role, parts.schemas))
+            report(missing_message(role, parts.schemas))
 
     # Channels of our schemas: right topic, right encodings.
     for ch in raw.channels.values():

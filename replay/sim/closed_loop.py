@@ -21,7 +21,7 @@ from planner.types import EgoState, PlanningRequest
 from planner.vehicle import Vehicle
 from replay.logs.drive import Drive
 from replay.sim.longitudinal import command_from_plan, step
-from replay.sim.results import TIMING_COLUMNS, DriverTrace, _phase_str, plan_tick, project_path
+from replay.sim.results import TIMING_COLUMNS, DriverTrace, phase_str, plan_tick, project_path
 
 ProgressFn = Callable[[int, int], None]
 
@@ -98,7 +98,7 @@ def run_closed_loop(drive: Drive, planner: Any, vehicle: Vehicle, driver: str, *
                               route=route, obstacles=drive.obstacles_at(t),
                               signals=drive.signals_at(t), t=t, s_hint=s)
         plan = plan_tick(planner, req, driver, k, timings, rung, plans, keep_plans)
-        last_phase = _phase_str(plan.phase)
+        last_phase = phase_str(plan.phase)
         phase.append(last_phase)
         tau = np.asarray(plan.t, float)
         tau = tau - tau[0]

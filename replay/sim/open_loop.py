@@ -22,7 +22,7 @@ from planner.vehicle import Vehicle
 from replay.sim.closed_loop import tick_times
 from replay.logs.drive import Drive
 from replay.sim.longitudinal import command_from_plan
-from replay.sim.results import TIMING_COLUMNS, DriverTrace, _phase_str, plan_tick
+from replay.sim.results import TIMING_COLUMNS, DriverTrace, phase_str, plan_tick
 
 HORIZONS_S = (1.0, 3.0, 5.0)
 
@@ -59,7 +59,7 @@ def run_open_loop(drive: Drive, planner: Any, vehicle: Vehicle, driver: str, log
                               route=drive.route, obstacles=drive.obstacles_at(t),
                               signals=drive.signals_at(t), t=t, s_hint=float(s[k]))
         plan = plan_tick(planner, req, driver, k, timings, rung, plans, keep_plans)
-        phase.append(_phase_str(plan.phase))
+        phase.append(phase_str(plan.phase))
         tau = np.asarray(plan.t, float)
         tau = tau - tau[0]
         a_cmd[k] = command_from_plan(tau, np.asarray(plan.v, float), float(v[k]), dt)

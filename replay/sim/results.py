@@ -154,13 +154,13 @@ def snapshot(traj: Any, t0: float, rung: int, *, detail: bool = False) -> PlanSn
     tt = np.asarray(traj.t, dtype=float)
     return PlanSnapshot(t0=t0, t=_f32(tt - tt[0]), s=_f32(traj.s), l=_f32(traj.l), x=_f32(traj.x),
                         y=_f32(traj.y), yaw=_f32(traj.yaw), v=_f32(traj.v), a=_f32(traj.a),
-                        phase=_phase_str(traj.phase), fallback_rung=int(rung),
+                        phase=phase_str(traj.phase), fallback_rung=int(rung),
                         fallback_reason=getattr(diag, "fallback_reason", None),
                         decisions=dict(getattr(diag, "st_decisions", {}) or {}),
                         diagnostics=compact_diagnostics(diag) if detail and diag is not None else None)
 
 
-def _phase_str(phase: Any) -> str:
+def phase_str(phase: Any) -> str:
     return phase.value if isinstance(phase, Phase) else str(phase)
 
 

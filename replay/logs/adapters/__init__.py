@@ -25,27 +25,17 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from replay.logs import format as lf
 from replay.logs.adapters import foxglove as _foxglove
 from replay.logs.adapters import infer, kinematics, ros2
 from replay.logs.adapters.mapping import AdapterSettings, current_settings
-from replay.logs.decoders import register_adapter
+from replay.logs.decoders import V1_SCHEMAS, is_third_party, register_adapter
 from replay.logs.drive import SIGNAL_SCHEMA
 
 for _adapter in ros2.ADAPTERS + _foxglove.ADAPTERS:
     register_adapter(_adapter)
 
-_V1_SCHEMAS = {lf.SCHEMA_ROUTE, lf.SCHEMA_EGO, lf.SCHEMA_OBSTACLES, lf.SCHEMA_SIGNALS}
 MOVED_M = 5.0  # a pose track spanning more than this has really moved
 OBSTACLE_TRACK_GAP_S = 1.0  # an id unseen this long starts a new track (no differencing across)
-
-
-def is_third_party(parts: Any) -> bool:
-    """Whether ``parts`` (a ``DriveParts``) came from a third-party log: its ego topic has a
-    non-format-v1 schema. Format-v1-only checks (the "ehmpp" metadata record, a logged /route)
-    do not apply to such a log; the route is inferred instead."""
-    topic = parts.topics.get("ego")
-    return bool(topic) and parts.schemas.get(topic, "") not in _V1_SCHEMAS
 
 
 def postprocess(parts: Any, options: Any) -> None:
@@ -59,7 +49,7 @@ def postprocess(parts: Any, options: Any) -> None:
     if is_third_party(parts) and parts.ego.height:
         _fill_ego(parts, settings, ego_topic)
     obs_topic = parts.topics.get("obstacles")
-    if obs_topic and parts.schemas.get(obs_topic) not in _V1_SCHEMAS and parts.obstacles.height:
+    if obs_topic and parts.schemas.get(obs_topic) not in V1_SCHEMAS and parts.obstacles.height:
         _fill_obstacle_speeds(parts, obs_topic)
     # A format-v1 log without /route stays an error (the reader says so); only third-party
     # logs get the route inferred.

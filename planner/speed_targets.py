@@ -1,0 +1,91 @@
+"""Reference speeds the phase rule and the ST graph share: cached V_OPT and stop-distance tables,
+`v_target` (the reference speed at a knot) and `target_profile` (that speed made reachable by
+slowing ahead of every drop along the path).
+
+Below both `planner.phases` (which decides the motion phase from them) and `planner.st_graph`
+(which stores the target profile on the graph), so neither imports the other for it.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from planner import targets
+from planner.config import PlannerConfig
+from planner.vehicle import Vehicle
+
+V_TAB = np.linspace(0.0, 60.0, 241)  # speed grid of the cached distance tables, m/s
+GRADE_STEP = 0.005  # grade quantum of the distance-table cache (0.5 %)
+
+
+@lru_cache(maxsize=256)
+def dist_tables(vehicle: Vehicle, grade_key: int) -> tuple[np.ndarray, np.ndarray]:
+    """D1(v), D2(v): distance to stop from v following a_dec_opt / a_dec_max on the grade
+    ``grade_key * GRADE_STEP`` (`targets.stop_distances`, cached: the integral is additive, so
+    the distance from v to v_f is D(v) - D(v_f))."""
+    d1, d2 = targets.stop_distances(V_TAB, vehicle, grade_key * GRADE_STEP, 0.0)
+    return np.asarray(d1, float), np.asarray(d2, float)
+
+
+_G_TAB = np.linspace(-0.4, 0.4, 801)  # grade grid of the V_OPT table (0.1 % steps)
+
+
+@lru_cache(maxsize=16)
+def _v_opt_table(vehicle: Vehicle) -> np.ndarray:
+    """V_OPT over `_G_TAB` (one vectorised `targets.v_opt` call per vehicle)."""
+    return np.asarray(targets.v_opt(vehicle, _G_TAB), float)
+
+
+def v_opt_fast(vehicle: Vehicle, grade: np.ndarray | float) -> np.ndarray:
+    """V_OPT(grade) interpolated in a per-vehicle table (0.1 % grade steps, |grade| <= 40 %)."""
+    return np.interp(np.asarray(grade, float), _G_TAB, _v_opt_table(vehicle))
+
+
+def stop_distances_fast(v: np.ndarray | float, v_final: np.ndarray | float, grade: float,
+                        vehicle: Vehicle) -> tuple[np.ndarray, np.ndarray]:
+    """`targets.stop_distances(v, vehicle, grade, v_final)` via the cached tables (one grade)."""
+    d1t, d2t = dist_tables(vehicle, int(round(float(grade) / GRADE_STEP)))
+    v = np.maximum(np.asarray(v, float), 0.0)
+    vf = np.maximum(np.asarray(v_final, float), 0.0)
+    d1 = np.interp(v, V_TAB, d1t) - np.interp(vf, V_TAB, d1t)
+    d2 = np.interp(v, V_TAB, d2t) - np.interp(vf, V_TAB, d2t)
+    return np.maximum(d1, 0.0), np.maximum(d2, 0.0)
+
+
+def v_target(v_limit: np.ndarray, grade: np.ndarray, vehicle: Vehicle, cfg: PlannerConfig) -> np.ndarray:
+    """Reference speed: min(V_OPT(grade), limit) when energy aware (V_OPT floored at its flat-road
+    value on climbs unless ``strategy.climb_at_flat_v_opt`` is off), else the limit."""
+    v_limit = np.asarray(v_limit, float)
+    if not cfg.strategy.energy_aware:
+        return v_limit
+    v_opt = v_opt_fast(vehicle, np.broadcast_to(np.asarray(grade, float), v_limit.shape))
+    if cfg.strategy.climb_at_flat_v_opt:  # see StrategyConfig: no crawling up hills
+        v_opt = np.maximum(v_opt, v_opt_fast(vehicle, 0.0))
+    vt = np.minimum(v_opt, v_limit)
+    f = cfg.strategy.v_target_floor_frac
+    return np.maximum(vt, f * v_limit) if f > 0 else vt
+
+
+def target_profile(d: np.ndarray, v_limit: np.ndarray, grade: np.ndarray, vehicle: Vehicle,
+                   cfg: PlannerConfig) -> np.ndarray:
+    """The reference speed along the path (positions ``d``, increasing): `v_target` made
+    reachable by slowing ahead of every drop (a lower limit or curve ahead, a lower V_OPT on a
+    downhill): v(d) = min over d' >= d of the speed from which one slows to v_target(d') within
+    d' - d, following a_dec_opt (EHMPP: D1 tables, regen only) or the fixed comfort deceleration
+    (baseline). In "distance to stop" space D this is a reverse running minimum of D(v_t(d')) + d'.
+    """
+    d = np.asarray(d, float)
+    vt = v_target(v_limit, grade, vehicle, cfg)
+    if cfg.strategy.energy_aware:
+        d1t, _ = dist_tables(vehicle, int(round(float(np.mean(grade[: max(len(grade) // 4, 1)])) / GRADE_STEP)))
+        D = np.interp(vt, V_TAB, d1t)
+        U = np.minimum.accumulate((D + d)[::-1])[::-1] - d
+        env = np.interp(U, d1t, V_TAB)
+    else:
+        b = cfg.phase.trigger_decel_mps2
+        D = vt * vt / (2.0 * b)
+        U = np.minimum.accumulate((D + d)[::-1])[::-1] - d
+        env = np.sqrt(2.0 * b * np.maximum(U, 0.0))
+    return np.minimum(vt, env)
