@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from replay.run import ReplayOptions, run_replay, write_outputs
+from jobs.replay_job import ReplayOptions, run_replay, write_outputs
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -71,7 +71,7 @@ def compare_kernels(log: Path, end: float | None, workers: int | None, rrd: bool
         print(f"   {k:28s} off {off:8.2f} s   on {on:8.2f} s   ratio {off / max(on, 1e-9):5.2f}")
     duration = end
     if duration is None:
-        from replay.reader import read_drive
+        from replay.logs import read_drive
 
         t = read_drive(log).ego["t"].to_numpy()
         duration = float(t[-1] - t[0])

@@ -37,8 +37,8 @@ import numpy as np
 from planner.config import PlannerConfig, SpeedWeights
 from planner.kernels import speed_dp_forward, speed_dp_tables
 from planner.kernels.speed_dp_tables import BIG, BIG_D2
-from planner.phases import (PhaseDecision, accel_targets, reference_cap, slow_distances, trigger_distance,
-                            v_target)
+from planner.phases import PhaseDecision, accel_targets, reference_cap, slow_distances, trigger_distance
+from planner.speed_targets import v_target
 from planner.st_graph import StGraph, StRegion
 from planner.types import Phase
 from planner.vehicle import Vehicle

@@ -36,8 +36,8 @@ def _same(a, b) -> bool:
 def _frames(n: int = 40) -> list[list[PlanningRequest]]:
     """Requests at ``n`` logged ego states spread over the urban sample log (signals, leads,
     parked cars), with the ego's s from the route projection as the replay engine passes it."""
-    from replay.reader import read_drive
-    from replay.results import project_path
+    from replay.logs import read_drive
+    from replay.sim.results import project_path
 
     drive = read_drive(ROOT / "sample_logs" / "urban_udds.mcap")
     ego = drive.ego
