@@ -5,7 +5,7 @@ ego state, obstacles and signals at evenly spaced times (open loop: each planner
 stateful planner over the frames of one log in time order). Without logs, frames are synthesised
 (straight road, random lead / parked car / red light).
 
-    python benchmarks/bench_planner.py [--frames N] [--logs DIR] [--synthetic] [--repeat N] [--compare]
+    python benchmarks/bench_planner.py [--frames N] [--logs DIR] [--synthetic] [--repeat N] [--cpu] [--compare]
 
 ``--compare`` times the numpy references of the compiled kernels (planner/kernels/, "ref") and the
 kernels ("jit") back to back in one run: two planners of each kind over the same frames, the
@@ -78,17 +78,21 @@ def synthetic_frames(n: int, seed: int = 0) -> list[list[PlanningRequest]]:
     return [reqs]
 
 
+_clock = time.perf_counter  # --cpu: time.thread_time (this thread's CPU time, blind to preemption)
+
+
 def timed_plan(planner, req: PlanningRequest, repeat: int):
     """Plan one frame; with ``repeat`` > 1 the frame is also planned on repeat - 1 copies of the
     planner's state and each stage's minimum is kept (robust to a loaded machine). Returns the
-    trajectory of the real planner and {stage: ms} ("total" is the wall time of plan())."""
+    trajectory of the real planner and {stage: ms} ("total" is the wall time of plan(), or its CPU
+    time with --cpu)."""
     best: dict[str, float] = {}
     tr = None
     for r in range(max(repeat, 1)):
         p = planner if r == 0 else copy.deepcopy(planner)
-        c0 = time.perf_counter()
+        c0 = _clock()
         out = p.plan(req)
-        wall = (time.perf_counter() - c0) * 1e3
+        wall = (_clock() - c0) * 1e3
         ms = {k: float(out.diagnostics.stage_ms.get(k, 0.0)) for k in STAGES[:-1]}
         ms["total"] = wall
         best = ms if not best else {k: min(best[k], ms[k]) for k in STAGES}
@@ -162,9 +166,15 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=1,
                     help="plan each frame N times (on copies of the planner state) and keep each stage's "
                          "minimum: robust timings on a loaded machine (default 1)")
+    ap.add_argument("--cpu", action="store_true",
+                    help="time the whole cycle ('total') as this thread's CPU time instead of wall time "
+                         "(a loaded machine preempts a cycle often; its CPU time stays honest)")
     ap.add_argument("--compare", action="store_true",
                     help="numpy references vs compiled kernels, alternating frame by frame")
     args = ap.parse_args()
+    global _clock
+    if args.cpu:
+        _clock = time.thread_time
     groups = [] if args.synthetic else frames_from_logs(args.logs, args.frames)
     source = f"{sum(map(len, groups))} frames from {len(groups)} logs in {args.logs}"
     if not groups:
@@ -175,6 +185,7 @@ def main() -> None:
     except OSError:
         load = float("nan")
     rep = f"; each stage the minimum of {args.repeat} runs per frame" if args.repeat > 1 else ""
+    rep += "; total = CPU time of plan()" if args.cpu else ""
     print(f"ehmpp planner benchmark: {source}; {os.cpu_count()} CPUs, load average {load:.1f}{rep}")
     if args.compare:
         for name in ("ehmpp", "baseline"):

@@ -101,20 +101,25 @@ class SpeedDpResult:
 
 
 @lru_cache(maxsize=32)
-def _gather_index(R: int, V: int, da: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
-    """Flat predecessor index (A, R, V) into an (R*V + 1) cost vector (sentinel R*V = invalid),
-    and the predecessor speed index (A, V) clipped for table look-ups."""
+def _grid_index(R: int, V: int, da: tuple[int, ...]) -> dict[str, np.ndarray]:
+    """Index tables of an (R, V) grid with steps ``da`` (read-only, cached): ``idx`` the flat
+    predecessor index (A, R, V) into an (R*V + 1) cost vector (sentinel R*V = invalid), ``vi``
+    the predecessor speed index (A, V) clipped for table look-ups, ``top_flat``/``top_v`` the
+    states whose constant-speed continuation leaves the grid top (C order, so the first minimum is
+    the same state as over the full masked array) and their speed index, ``pred`` the
+    predecessor row (R, V) of each incoming edge clipped to the grid."""
     n = np.arange(R)[None, :, None]
     vo = np.arange(V)[None, None, :]
     d = np.asarray(da)[:, None, None]
     r = n - vo
     vi = vo - d
     ok = (r >= 0) & (vi >= 0) & (vi < V)
-    idx = np.where(ok, r * V + vi, R * V)
-    vi2 = np.clip(np.arange(V)[None, :] - np.asarray(da)[:, None], 0, V - 1)
-    idx.setflags(write=False)
-    vi2.setflags(write=False)
-    return idx, vi2
+    top_flat = np.flatnonzero(np.arange(R)[:, None] + np.arange(V)[None, :] >= R)
+    out = {"idx": np.where(ok, r * V + vi, R * V), "vi": vi_tab_for(np.asarray(da), V), "top_flat": top_flat,
+           "top_v": top_flat % V, "pred": np.clip(np.arange(R)[:, None] - np.arange(V)[None, :], 0, R - 1)}
+    for a in out.values():
+        a.setflags(write=False)
+    return out
 
 
 def solve_speed_dp(p: SpeedDpProblem) -> SpeedDpResult:
@@ -122,7 +127,8 @@ def solve_speed_dp(p: SpeedDpProblem) -> SpeedDpResult:
     R, V, K, dt, ds = p.R, p.V, p.K, p.dt, p.ds
     da = np.asarray(p.da)
     a_steps = da * ds / (dt * dt)
-    idx, _ = _gather_index(R, V, tuple(int(x) for x in da))
+    gi = _grid_index(R, V, tuple(int(x) for x in da))
+    idx = gi["idx"]
     vg = p.speeds
     # Column 1 from (s = 0, v0): next row n has incoming speed index n.
     C = np.full((R, V), np.inf)
@@ -140,12 +146,10 @@ def solve_speed_dp(p: SpeedDpProblem) -> SpeedDpResult:
     a_ok = ((a_steps >= p.a_min - 1e-9) & (a_steps <= p.a_max + 1e-9))[:, None]
     acc_base = np.where(a_ok, p.acc_base, np.inf)
     acc_dec = np.where(a_ok, p.acc_dec, np.inf)
-    # States whose constant-speed continuation leaves the grid top (C order, so the first
-    # minimum is the same state as over the full masked array) and their speed index.
-    top_flat = np.flatnonzero(np.arange(R)[:, None] + np.arange(V)[None, :] >= R)
+    top_flat = gi["top_flat"]
     C, best_da, top_c, top_s = speed_dp_forward.forward(C, Aacc, idx, acc_base, acc_dec, p.zone, p.node_cost,
                                                         a_steps, p.w_jerk / dt, top_flat,
-                                                        p.top_cost[top_flat % V], K)
+                                                        p.top_cost[gi["top_v"]], K)
     cand_cost = [(float(top_c[k]), k, int(top_s[k])) for k in range(1, K)] if top_flat.size else []
     j = int(np.argmin(C))
     cand_cost.append((float(C.flat[j]), K, j))
@@ -252,7 +256,8 @@ def build_dp_problem(graph: StGraph, phase: PhaseDecision, v0: float, a0: float,
     grade = graph.grade_at(sg)
     vt = graph.target_at(sg) if graph.target_v is not None else v_target(lim, grade, vehicle, cfg)
     # Speed terms (R, V): incoming edge from row n - v_idx to n.
-    pred = np.clip(np.arange(R)[:, None] - np.arange(V)[None, :], 0, R - 1)
+    gi = _grid_index(R, V, tuple(int(x) for x in da))
+    pred = gi["pred"]
     lim_edge = np.minimum(lim[:, None], lim[pred])
     over = np.maximum(vg[None, :] - lim_edge, 0.0)
     tol = ds / dt + np.maximum(v0 - lim_edge, 0.0)
@@ -280,7 +285,7 @@ def build_dp_problem(graph: StGraph, phase: PhaseDecision, v0: float, a0: float,
         _stack([z[0] for z in zn], K), _stack([z[1] for z in zn], V), _stack([z[2] for z in zn], V, bool))
     wd = wdec
     vfin = phase.v_final if phase.phase == Phase.DECELERATE else 0.0
-    vi_spd = vg[vi_tab_for(da, V)]  # (A, V) predecessor speeds
+    vi_spd = vg[gi["vi"]]  # (A, V) predecessor speeds
     a_step = (da * ds / (dt * dt))[:, None]
     gr = np.full(vi_spd.shape, grade0)
     tb, mb = accel_targets(base_phase, vi_spd, np.full(vi_spd.shape, vt[0]), gr, vehicle, cfg)
