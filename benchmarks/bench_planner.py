@@ -10,7 +10,8 @@ stateful planner over the frames of one log in time order). Without logs, frames
 ``--compare`` times the numpy references of the compiled kernels (planner/kernels/, "ref") and the
 kernels ("jit") back to back in one run: two planners of each kind over the same frames, the
 two modes alternating frame by frame, so both see the same machine load. It prints both
-profiles, the ratios ref / jit, and the largest trajectory difference between the modes.
+profiles, the ratios ref / jit (of the medians, of the p99s, and the median over frames of the
+per-frame ratio, "paired"), and the largest trajectory difference between the modes.
 """
 
 from __future__ import annotations
@@ -193,11 +194,16 @@ def main() -> None:
             d = res.pop("diff")
             print(f"\n{name}: ref = numpy references, jit = compiled kernels (alternating); max |diff| "
                   f"{d['pos_m']:.2e} m, {d['v_mps']:.2e} m/s; frames with other decisions/rung: {d['decisions']}")
-            print(f"  {'stage':<15}{'ref med':>9}{'jit med':>9}{'ratio':>7}{'ref p99':>9}{'jit p99':>9}{'ratio':>7}")
+            print(f"  {'stage':<15}{'ref med':>9}{'jit med':>9}{'ratio':>7}{'ref p99':>9}{'jit p99':>9}{'ratio':>7}"
+                  f"{'paired':>8}")
             for k in STAGES:
                 r, j = res["ref"][k], res["jit"][k]
                 mr, mj, pr, pj = np.median(r), np.median(j), np.percentile(r, 99), np.percentile(j, 99)
-                print(f"  {k:<15}{mr:>9.3f}{mj:>9.3f}{mr / max(mj, 1e-9):>7.2f}{pr:>9.3f}{pj:>9.3f}{pr / max(pj, 1e-9):>7.2f}")
+                # Median over frames of ref / jit on the same frame (frames where the stage ran).
+                ran = (r > 0) & (j > 0)
+                paired = f"{np.median(r[ran] / j[ran]):>8.2f}" if ran.any() else f"{'-':>8}"
+                print(f"  {k:<15}{mr:>9.3f}{mj:>9.3f}{mr / max(mj, 1e-9):>7.2f}{pr:>9.3f}{pj:>9.3f}{pr / max(pj, 1e-9):>7.2f}"
+                      f"{paired}")
         print(f"\nload average after: {os.getloadavg()[0]:.1f}")
         return
     for name in ("ehmpp", "baseline"):
