@@ -24,33 +24,75 @@ def default_log() -> Path:
     return Path(planner.__file__).resolve().parent.parent / "sample_logs" / "urban_udds.mcap"
 
 
-class _Bar:
-    """A one-line progress display on stderr (only used when stderr is a terminal)."""
+class BatchProgress:
+    """Progress of a batch on stderr: on a terminal one redrawn line (logs done / total, ETA);
+    otherwise one plain line per finished log and a heartbeat every `HEARTBEAT_S` seconds."""
 
-    def __init__(self) -> None:
-        self.state: dict[str, tuple[int, int]] = {}
-        self.last = 0.0
-        self.t0 = time.monotonic()
+    HEARTBEAT_S = 30.0
 
-    def __call__(self, driver: str, done: int, total: int) -> None:
-        self.state[driver] = (done, total)
-        now = time.monotonic()
-        if now - self.last < 0.2 and done < total:
+    def __init__(self, stream=None, tty: bool | None = None) -> None:
+        self.stream = stream if stream is not None else sys.stderr
+        self.tty = self.stream.isatty() if tty is None else tty
+        self.t0 = self.last = time.monotonic()
+        self.drawn = False
+        self.quiet = False
+
+    def _line(self, text: str) -> None:
+        if self.drawn:
+            self.stream.write("\r\033[K")
+            self.drawn = False
+        self.stream.write(text + "\n")
+        self.stream.flush()
+        self.last = time.monotonic()
+
+    def start(self, total: int, to_run: int, skipped: list[str]) -> None:
+        self.quiet = total == 1  # one log: the bar or heartbeat only; its result is printed at the end
+        for name in skipped:
+            self._line(f"{name}: up to date (same log content and options), skipped; --force redoes it")
+        if to_run and not self.quiet:
+            self._line(f"replaying {to_run} of {total} logs")
+
+    def log_done(self, outcome, done: int, total: int) -> None:
+        if self.quiet:
             return
-        self.last = now
+        head = f"[{done}/{total}] {outcome.name}"
+        if outcome.status == "failed":
+            self._line(f"{head}: FAILED: {outcome.error}")
+            return
         parts = []
-        for d, (k, n) in self.state.items():
-            frac = k / n if n else 1.0
-            bar = "#" * int(frac * 20)
-            parts.append(f"{d} [{bar:<20}] {frac * 100:5.1f}%")
-        sys.stderr.write("\r" + "  ".join(parts) + f"  {now - self.t0:5.0f} s")
-        sys.stderr.flush()
+        for d, m in (outcome.metrics or {}).get("drivers", {}).items():
+            wh, t = m["energy"].get("wh_per_km"), m["progress"].get("duration_s")
+            if wh is not None and t is not None:
+                parts.append(f"{d} {wh:.1f} Wh/km in {t:.0f} s")
+        self._line(f"{head}: done in {outcome.wall_s:.0f} s" + (f" ({'; '.join(parts)})" if parts else ""))
+
+    def tick(self, done: int, total: int, fraction: float) -> None:
+        now = time.monotonic()
+        elapsed = now - self.t0
+        eta = f"ETA {_clock(elapsed * (1 - fraction) / fraction)}" if fraction > 0.01 else "ETA -"
+        if self.tty:
+            if now - self.last < 0.2:
+                return
+            self.last = now
+            bar = "#" * int(fraction * 20)
+            self.stream.write(f"\r\033[Klogs {done}/{total} [{bar:<20}] {fraction * 100:5.1f}%  "
+                              f"{_clock(elapsed)} elapsed  {eta}")
+            self.stream.flush()
+            self.drawn = True
+        elif now - self.last >= self.HEARTBEAT_S:
+            self._line(f"... {done}/{total} logs done, {fraction * 100:.0f}% of the work, "
+                       f"{_clock(elapsed)} elapsed, {eta}")
 
     def close(self) -> None:
-        if self.state:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
-        self.state = {}
+        if self.drawn:
+            self.stream.write("\n")
+            self.stream.flush()
+            self.drawn = False
+
+
+def _clock(seconds: float) -> str:
+    s = int(round(seconds))
+    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
 
 
 def register(app: typer.Typer) -> None:
@@ -58,8 +100,9 @@ def register(app: typer.Typer) -> None:
 
     @app.command("replay")
     def replay(
-        logs: Optional[list[Path]] = typer.Argument(
-            None, help="MCAP drive logs (default: the bundled sample_logs/urban_udds.mcap)."),
+        logs: Optional[list[str]] = typer.Argument(
+            None, help="Logs, folders of logs (*.mcap) or quoted glob patterns "
+                       "(default: the bundled sample_logs/urban_udds.mcap)."),
         out: Path = typer.Option(Path("ehmpp_out"), "--out", "-o", help="Output root; one folder per log."),
         mode: str = typer.Option("closed-loop", "--mode", help="closed-loop (planners drive) or open-loop."),
         planners: str = typer.Option("ehmpp,baseline", "--planners", help="Comma-separated: ehmpp, baseline."),
@@ -70,9 +113,12 @@ def register(app: typer.Typer) -> None:
         no_rrd: bool = typer.Option(False, "--no-rrd", help="Do not write the Rerun recording."),
         rrd: Optional[Path] = typer.Option(None, "--rrd", help="Write the Rerun recording here instead of the output folder."),
         as_json: bool = typer.Option(False, "--json", help="Print metrics.json to stdout (nothing else)."),
-        force: bool = typer.Option(False, "--force", help="Overwrite existing output folders."),
+        force: bool = typer.Option(False, "--force", help="Redo logs that are up to date and overwrite existing output folders."),
         hz: float = typer.Option(10.0, "--hz", help="Replay rate, Hz."),
-        workers: Optional[int] = typer.Option(None, "--workers", help="Planner processes (default: one per planner on a multi-core machine)."),
+        jobs: Optional[int] = typer.Option(None, "--jobs", "-j", help="Tasks at once (one per planner per log; default one per core)."),
+        workers: Optional[int] = typer.Option(None, "--workers", hidden=True, help="Old name of --jobs."),
+        backend: str = typer.Option("local", "--backend", help="Where tasks run: local (processes here) or ray."),
+        ray_address: Optional[str] = typer.Option(None, "--ray-address", help="Ray cluster to join with --backend ray (e.g. auto, ray://head:10001)."),
         recover: Recover = False,
         mapping: MappingFile = None,
         ego_topic: EgoTopic = None,
@@ -84,51 +130,63 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Replay drive logs and compare energy, time, comfort and safety.
 
-        Example: ehmpp replay sample_logs/urban_udds.mcap --start 0 --end 120 --out ehmpp_out
-        """
-        from metrics.report import terminal_report
-        from replay.run import ReplayOptions, replay_logs
+        Several logs run in parallel (--jobs); a log whose output folder already holds its
+        results for the same log content and options is skipped as up to date (--force redoes
+        it), so an interrupted batch resumes where it stopped. With more than one log,
+        OUT/summary.{md,json,parquet} hold the fleet statistics. Exit code 0 when every log was
+        replayed, 1 when some failed (listed in the summary and above), 2 on a user error.
 
-        from replay.adapters.mapping import use_settings
+        Example: ehmpp replay sample_logs/ --jobs 2 --out ehmpp_out
+        """
+        from jobs.fleet import expand_logs, run_batch
+        from metrics.report import terminal_report
+        from replay.run import ReplayOptions
 
         setup = log_setup(mapping, ego_topic, obstacles_topic, route_topic, signals_topic,
                           speed_limit, no_infer_stops)
         names = tuple(p.strip() for p in planners.split(",") if p.strip())
-        if workers is not None and workers < 1:
-            raise UserError("--workers", "must be >= 1")
+        if jobs is None and workers is not None:
+            jobs = workers
+        if jobs is not None and jobs < 1:
+            raise UserError("--jobs", "must be >= 1")
         opts = ReplayOptions(mode=mode, planners=names, vehicle=vehicle,
                              config=str(config) if config is not None else None,
-                             start_s=start, end_s=end, hz=hz, workers=workers,
+                             start_s=start, end_s=end, hz=hz, workers=1,
                              mapping=setup.mapping, recover=recover)
         opts.validate()
         if vehicle is not None:
             from planner.vehicle import load_vehicle
             load_vehicle(vehicle)  # fail fast on a bad vehicle, before any log is read
-        paths = list(logs) if logs else [default_log()]
-        if not logs and not paths[0].is_file():
-            raise UserError(paths[0], "bundled sample log not found; give a LOG path")
+        if logs:
+            paths = expand_logs(list(logs))
+        else:
+            paths = [default_log()]
+            if not paths[0].is_file():
+                raise UserError(paths[0], "bundled sample log not found; give a LOG path")
         if rrd is not None and len(paths) > 1:
             raise UserError("--rrd", "give --rrd with a single log only (each folder gets replay.rrd)")
-        bar = _Bar() if sys.stderr.isatty() else None
-
-        def on_log(p: Path) -> None:
-            if bar is not None:
-                bar.close()
-                sys.stderr.write(f"replaying {p.name}\n")
-
-        try:
-            with use_settings(setup.settings):
-                runs = replay_logs(paths, out, opts, force=force, rrd=not no_rrd, rrd_path=rrd,
-                                   progress=bar, on_log=on_log)
-        finally:
-            if bar is not None:
-                bar.close()
+        fleet = len(paths) > 1 or any(Path(p).is_dir() or not Path(p).exists() for p in logs or [])
+        batch = run_batch(paths, out, opts, settings=setup.settings, force=force, rrd=not no_rrd,
+                          rrd_path=rrd, backend=backend, jobs=jobs, address=ray_address,
+                          summary=fleet, reporter=BatchProgress())
+        done = [o for o in batch.outcomes if o.metrics is not None]
         if as_json:
-            payload = runs[0].metrics if len(runs) == 1 else {"runs": [r.metrics for r in runs]}
+            payload = done[0].metrics if not fleet and done else {
+                "runs": [o.metrics for o in done],
+                "failed": [{"log": o.log, "error": o.error} for o in batch.failed]}
             sys.stdout.write(json.dumps(payload, indent=2, allow_nan=False) + "\n")
-            return
-        for r in runs:
-            typer.echo(terminal_report(r.metrics))
-            typer.echo(f"outputs: {r.out_dir}")
-        if len(runs) > 1:
-            typer.echo(f"summary: {out / 'summary.md'}")
+        elif not fleet and done:
+            typer.echo(terminal_report(done[0].metrics))
+            typer.echo(f"outputs: {done[0].out_dir}")
+        else:
+            for o in done:
+                typer.echo(f"outputs: {o.out_dir}")
+        if batch.summary_path is not None and not as_json:
+            typer.echo(f"summary: {batch.summary_path}")
+        if len(batch.outcomes) == 1 and batch.failed and batch.failed[0].user_error:
+            raise UserError(None, batch.failed[0].error or "failed")  # one log: a plain user error
+        if batch.failed:
+            for o in batch.failed:
+                sys.stderr.write(f"ehmpp: error: {o.error}\n")
+            sys.stderr.write(f"ehmpp: {len(batch.failed)} of {len(batch.outcomes)} logs failed\n")
+            raise typer.Exit(1)

@@ -1,6 +1,6 @@
 """The report of a replay: comparison table, figures and a plain-language summary of the
 trade-off, as Markdown, JSON or self-contained HTML (figures embedded as data URIs); plus the
-short terminal table of `ehmpp replay` and the summary over several logs."""
+short terminal table of `ehmpp replay` (the summary over several logs is `metrics.fleet`)."""
 
 from __future__ import annotations
 
@@ -279,46 +279,3 @@ def terminal_report(metrics: dict[str, Any]) -> str:
         out.append(f"headline: below-band deceleration share {head['below_band_rel_change'] * 100:+.1f}% "
                    f"EHMPP vs baseline (paper: {head['paper_below_band_rel_change'] * 100:+.2f}%)")
     return "\n".join(out)
-
-
-def summary_over(all_metrics: list[dict[str, Any]]) -> dict[str, Any]:
-    """summary.json over several logs: per log and driver the headline numbers, plus totals."""
-    logs = []
-    totals: dict[str, dict[str, float]] = {}
-    for m in all_metrics:
-        entry: dict[str, Any] = {"log": m.get("log"), "drivers": {}, "headline": m["comparison"].get("headline")}
-        for d, M in m["drivers"].items():
-            entry["drivers"][d] = {
-                "net_kwh": M["energy"]["net_kwh"], "wh_per_km": M["energy"]["wh_per_km"],
-                "distance_m": M["progress"]["distance_m"], "duration_s": M["progress"]["duration_s"],
-                "below_band": M["regen_band"]["below"], "collisions": M["safety"]["collisions"],
-                "red_violations": M["safety"]["red_violations"], "completed": M["progress"]["completed"]}
-            t = totals.setdefault(d, {"net_kwh": 0.0, "distance_m": 0.0, "duration_s": 0.0,
-                                      "collisions": 0, "red_violations": 0})
-            for k in t:
-                t[k] += M["energy"][k] if k == "net_kwh" else (
-                    M["progress"][k] if k in ("distance_m", "duration_s") else M["safety"][k])
-        logs.append(entry)
-    for t in totals.values():
-        t["wh_per_km"] = t["net_kwh"] * 1e6 / t["distance_m"] if t["distance_m"] > 0 else None
-    out: dict[str, Any] = {"logs": logs, "totals": totals}
-    if "ehmpp" in totals and "baseline" in totals and totals["baseline"]["net_kwh"]:
-        out["ehmpp_vs_baseline_net_energy_rel"] = (
-            (totals["ehmpp"]["net_kwh"] - totals["baseline"]["net_kwh"]) / abs(totals["baseline"]["net_kwh"]))
-    return out
-
-
-def summary_markdown(summ: dict[str, Any]) -> str:
-    """summary.md over several logs."""
-    rows = []
-    for e in summ["logs"]:
-        for d, v in e["drivers"].items():
-            rows.append([Path(str(e["log"])).name, d, _num(".1f")(v["wh_per_km"]), _num(".3f")(v["net_kwh"]),
-                         _num(".1f")(v["duration_s"]), _num(".1f", 100)(v["below_band"]),
-                         str(v["collisions"]), str(v["red_violations"]), _num("")(v["completed"])])
-    for d, t in summ["totals"].items():
-        rows.append(["**all logs**", d, _num(".1f")(t["wh_per_km"]), _num(".3f")(t["net_kwh"]),
-                     _num(".1f")(t["duration_s"]), "-", str(t["collisions"]), str(t["red_violations"]), "-"])
-    return ("# EHMPP replay summary\n\n" + markdown_table(
-        ["log", "driver", "Wh/km", "net kWh", "trip time (s)", "below band (%)", "collisions",
-         "red violations", "completed"], rows) + "\n")

@@ -259,6 +259,13 @@ _PIQP_CACHE: dict[tuple[int, float, bool], tuple[object, sp.csc_matrix]] = {}
 _PIQP_CACHE_MAX = 64
 
 
+def clear_solver_cache() -> None:
+    """Forget the cached PIQP solvers. A reused solver's result differs from a fresh set-up's in
+    the last digits (~1e-14), so a replay starts from an empty cache: its numbers then do not
+    depend on what else ran in the same process before (batch workers run many replays)."""
+    _PIQP_CACHE.clear()
+
+
 def _solve_piqp_direct(n: int, step: float, scale: bool, d: np.ndarray, st: dict[str, np.ndarray],
                        p_data: np.ndarray, q: np.ndarray, b: np.ndarray, h: np.ndarray, lb: np.ndarray,
                        ub: np.ndarray) -> tuple[np.ndarray | None, str, int]:

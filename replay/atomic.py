@@ -66,3 +66,11 @@ def atomic_directory(target: str | Path, *, force: bool = False) -> Iterator[Pat
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def shared_mode(mode: int) -> int:
+    """``mode`` under the process umask: what a normal open() would give (temporary files and
+    folders start private; outputs are for sharing)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return mode & ~mask

@@ -56,11 +56,11 @@ def _interp_path(plan: Any, s_new: float) -> tuple[float, float, float, float, f
 def run_closed_loop(drive: Drive, planner: Any, vehicle: Vehicle, driver: str, *,
                     hz: float = 10.0, logged_s_end: float | None = None,
                     keep_plans: str = "compact", progress: ProgressFn | None = None,
-                    behind_tol_m: float = BEHIND_TOL_M) -> tuple[DriverTrace, list[Any]]:
+                    behind_tol_m: float = BEHIND_TOL_M, plans: Any = None) -> tuple[DriverTrace, Any]:
     """Drive ``planner`` through ``drive`` in closed loop. Returns the trace and the plans
     (`PlanSnapshot` per tick with ``keep_plans="compact"``, the `Trajectory` with ``"full"``,
-    none with ``"none"``). ``logged_s_end``: route station of the logged ego at the log's end
-    (for ``behind_m``)."""
+    none with ``"none"``) appended to ``plans`` (default: a new list). ``logged_s_end``: route
+    station of the logged ego at the log's end (for ``behind_m``)."""
     route = drive.route
     times = tick_times(drive, hz)
     n_max = times.size
@@ -78,7 +78,7 @@ def run_closed_loop(drive: Drive, planner: Any, vehicle: Vehicle, driver: str, *
     timings = {k: np.full(n_max, np.nan) for k in TIMING_COLUMNS}
     rung = np.zeros(n_max, np.int64)
     phase: list[str] = []
-    plans: list[Any] = []
+    plans = [] if plans is None else plans  # a list, or a sink such as PlanSpool
     end_reason = "log_end"
     last_phase = "cruise"
     L = route.length_m

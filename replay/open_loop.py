@@ -33,9 +33,10 @@ OPEN_LOOP_SCHEMA = {"driver": pl.Utf8, "tick": pl.Int64, "t": pl.Float64, "horiz
 def run_open_loop(drive: Drive, planner: Any, vehicle: Vehicle, driver: str, logged: DriverTrace,
                   *, hz: float = 10.0, horizons: tuple[float, ...] = HORIZONS_S,
                   keep_plans: str = "compact",
-                  progress: Callable[[int, int], None] | None = None,
-                  ) -> tuple[DriverTrace, pl.DataFrame, list[Any]]:
-    """Open-loop replay of ``planner``; returns its trace, the error table, and the plans."""
+                  progress: Callable[[int, int], None] | None = None, plans: Any = None,
+                  ) -> tuple[DriverTrace, pl.DataFrame, Any]:
+    """Open-loop replay of ``planner``; returns its trace, the error table, and the plans (appended
+    to ``plans``, default a new list)."""
     times = tick_times(drive, hz)
     n = times.size
     dt = 1.0 / hz
@@ -49,7 +50,7 @@ def run_open_loop(drive: Drive, planner: Any, vehicle: Vehicle, driver: str, log
     rung = np.zeros(n, np.int64)
     timings = {k: np.full(n, np.nan) for k in TIMING_COLUMNS}
     phase: list[str] = []
-    plans: list[Any] = []
+    plans = [] if plans is None else plans  # a list, or a sink such as PlanSpool
     err_rows: dict[str, list[Any]] = {k: [] for k in OPEN_LOOP_SCHEMA}
     t_end = float(lt[-1]) if lt.size else 0.0
     for k in range(n):

@@ -8,8 +8,8 @@ Entry points:
 * `run_replay(log, options)` -> `RunOutput` (read + replay + metrics, nothing written).
 * `write_outputs(run, out_dir, force=, rrd=)`: results.parquet, run.json, metrics.json,
   report.md, figures, replay.rrd, all in one atomic directory.
-* `replay_logs(logs, out_root, options, force=, rrd=)`: several logs, one folder each, plus
-  summary.json / summary.md.
+* `run_planner` / `assemble_result` / `finish_run`: the steps of `run_replay`, which a batch
+  (`jobs.fleet`) runs as separate tasks.
 * `load_saved(dir)` / `rebuild_report(dir, fmt)`: the report from saved results, no replay.
 
 The two planners are independent, so with ``workers >= 2`` each runs in its own spawned process
@@ -32,7 +32,7 @@ import polars as pl
 
 from planner.errors import UserError
 from planner.vehicle import Vehicle, load_vehicle
-from replay.atomic import atomic_directory, write_text_atomic
+from replay.atomic import atomic_directory, shared_mode, write_text_atomic
 from replay.closed_loop import run_closed_loop, tick_times
 from replay.drive import Drive
 from replay.open_loop import OPEN_LOOP_SCHEMA, run_open_loop
@@ -136,20 +136,26 @@ def make_planner(name: str, vehicle: Vehicle, options: ReplayOptions) -> Any:
 # ---------------------------------------------------------------------------------------------
 # Engines
 
-def _run_one(drive: Drive, vehicle: Vehicle, name: str, options: ReplayOptions, logged: DriverTrace,
-             progress: Callable[[int, int], None] | None
-             ) -> tuple[DriverTrace, list[Any], pl.DataFrame | None, float]:
-    """Replay planner ``name``: (trace, plans, open-loop errors or None, engine wall seconds)."""
+def run_planner(drive: Drive, vehicle: Vehicle, name: str, options: ReplayOptions, logged: DriverTrace,
+                progress: Callable[[int, int], None] | None = None, plans: Any = None
+                ) -> tuple[DriverTrace, Any, pl.DataFrame | None, float]:
+    """Replay planner ``name``: (trace, plans, open-loop errors or None, engine wall seconds).
+    ``plans``: where the engine keeps the plans (a list by default; `replay.sim.plan_spool.PlanSpool`
+    keeps them on disk)."""
+    from planner.piecewise_jerk import clear_solver_cache
+
+    clear_solver_cache()  # same numbers whatever this process replayed before
     planner = make_planner(name, vehicle, options)
     t0 = time.perf_counter()
     if options.mode == "closed-loop":
         trace, plans = run_closed_loop(drive, planner, vehicle, name, hz=options.hz,
                                        logged_s_end=float(logged.s[-1]),
-                                       keep_plans=options.keep_plans, progress=progress)
+                                       keep_plans=options.keep_plans, progress=progress, plans=plans)
         errors = None
     else:
         trace, errors, plans = run_open_loop(drive, planner, vehicle, name, logged, hz=options.hz,
-                                             keep_plans=options.keep_plans, progress=progress)
+                                             keep_plans=options.keep_plans, progress=progress,
+                                             plans=plans)
     return trace, plans, errors, time.perf_counter() - t0
 
 
@@ -159,7 +165,7 @@ def _worker(conn: Any, counter: Any, drive: Drive, vehicle: Vehicle, name: str,
     try:
         def prog(done: int, total: int) -> None:
             counter.value = done
-        out = _run_one(drive, vehicle, name, options, logged, prog)
+        out = run_planner(drive, vehicle, name, options, logged, prog)
         conn.send(("ok", out))
     except BaseException as err:  # noqa: BLE001 - reported to the parent, which re-raises
         try:
@@ -225,8 +231,15 @@ def replay_drive(drive: Drive, vehicle: Vehicle, options: ReplayOptions,
         outs = {}
         for name in options.planners:
             cb = (lambda d, n, _name=name: progress(_name, d, n)) if progress else None
-            outs[name] = _run_one(drive, vehicle, name, options, logged, cb)
+            outs[name] = run_planner(drive, vehicle, name, options, logged, cb)
     timing["planners_s"] = time.perf_counter() - t0
+    return assemble_result(drive, vehicle, options, logged, outs, timing)
+
+
+def assemble_result(drive: Drive, vehicle: Vehicle, options: ReplayOptions, logged: DriverTrace,
+                    outs: dict[str, tuple], timing: dict[str, float]) -> ReplayResult:
+    """The `ReplayResult` of a replay from each planner's `run_planner` output (``outs``) and
+    the logged trace: the results table, per driver completion, plans, open-loop errors."""
     for n in options.planners:
         # where a planner's wall time went: inside plan() vs the engine around it
         cyc = float(np.nansum(outs[n][0].timings.get("cycle_ms", np.zeros(0)))) / 1e3
@@ -263,21 +276,22 @@ def run_info_for(drive: Drive, vehicle: Vehicle, options: ReplayOptions, result:
     }
 
 
-def run_replay(log: str | Path, options: ReplayOptions, progress: Progress | None = None) -> RunOutput:
-    """Read ``log``, replay it and compute the metrics (nothing written)."""
-    from metrics.summary import compute_metrics
+def read_log(log: str | Path, options: ReplayOptions) -> Drive:
+    """Read ``log`` in the window of ``options`` (`UserError` when too little is left)."""
     from replay.reader import read_drive
 
-    options.validate()
-    vehicle = load_vehicle(options.vehicle)
-    timing: dict[str, float] = {}
-    t0 = time.perf_counter()
     drive = read_drive(log, start_s=options.start_s, end_s=options.end_s, mapping=options.mapping,
                        recover=options.recover)
-    timing["read_s"] = time.perf_counter() - t0
     if drive.ego.height < 2:
         raise UserError(log, "the ego track has fewer than 2 samples in the chosen window")
-    result = replay_drive(drive, vehicle, options, progress)
+    return drive
+
+
+def finish_run(drive: Drive, vehicle: Vehicle, options: ReplayOptions, result: ReplayResult,
+               timing: dict[str, float]) -> RunOutput:
+    """run.json and the metrics of a replayed drive, as a `RunOutput` (nothing written)."""
+    from metrics.summary import compute_metrics
+
     timing.update(result.timing_s)
     run_info = run_info_for(drive, vehicle, options, result)
     t1 = time.perf_counter()
@@ -285,6 +299,18 @@ def run_replay(log: str | Path, options: ReplayOptions, progress: Progress | Non
     timing["metrics_s"] = time.perf_counter() - t1
     return RunOutput(drive=drive, vehicle=vehicle, result=result, run_info=run_info,
                      metrics=metrics, timing_s=timing)
+
+
+def run_replay(log: str | Path, options: ReplayOptions, progress: Progress | None = None) -> RunOutput:
+    """Read ``log``, replay it and compute the metrics (nothing written)."""
+    options.validate()
+    vehicle = load_vehicle(options.vehicle)
+    timing: dict[str, float] = {}
+    t0 = time.perf_counter()
+    drive = read_log(log, options)
+    timing["read_s"] = time.perf_counter() - t0
+    result = replay_drive(drive, vehicle, options, progress)
+    return finish_run(drive, vehicle, options, result, timing)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -311,12 +337,6 @@ def _write_rrd(path: Path, run: "RunOutput") -> None:
                     ego_size=(run.vehicle.length_m, run.vehicle.width_m))
 
 
-def _umask_mode(mode: int) -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mode & ~mask
-
-
 def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: bool = True,
                   rrd_path: Path | None = None) -> Path:
     """Write one run's folder atomically (temp dir, then rename)."""
@@ -326,7 +346,7 @@ def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: boo
     check_writable(target, force)
     t0 = time.perf_counter()
     with atomic_directory(target, force=force) as tmp:
-        os.chmod(tmp, _umask_mode(0o777))  # mkdtemp makes it private; outputs are for sharing
+        os.chmod(tmp, shared_mode(0o777))  # mkdtemp makes it private; outputs are for sharing
         run.result.table.write_parquet(tmp / "results.parquet")
         if run.result.open_loop is not None:
             run.result.open_loop.write_parquet(tmp / "open_loop.parquet")
@@ -342,7 +362,7 @@ def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: boo
             _write_rrd(tmp / "replay.rrd", run)
             run.timing_s["recording_s"] = time.perf_counter() - t1
         for f in tmp.iterdir():  # temp files are private (mkstemp); outputs are for sharing
-            os.chmod(f, _umask_mode(0o666))
+            os.chmod(f, shared_mode(0o666))
         run.timing_s["write_s"] = time.perf_counter() - t0
         m = dict(run.metrics)
         m["health"] = {"wall_s": {k: round(v, 4) for k, v in run.timing_s.items()}}
@@ -351,38 +371,10 @@ def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: boo
         from replay.atomic import atomic_path
         with atomic_path(rrd_path) as p:
             _write_rrd(p, run)
-        os.chmod(rrd_path, _umask_mode(0o666))
+        os.chmod(rrd_path, shared_mode(0o666))
     run.out_dir = target
     run.metrics = m
     return target
-
-
-def replay_logs(logs: list[Path], out_root: Path, options: ReplayOptions, *, force: bool = False,
-                rrd: bool = True, rrd_path: Path | None = None,
-                progress: Progress | None = None,
-                on_log: Callable[[Path], None] | None = None) -> list[RunOutput]:
-    """Replay several logs, one folder each; with more than one also DIR/summary.json + .md.
-    Refuses (before any work) if an output folder exists and ``force`` is not set."""
-    options.validate()
-    names = [Path(p).stem for p in logs]
-    if len(set(names)) != len(names):
-        raise UserError(None, "two logs have the same name; their output folders would collide")
-    for p in logs:
-        check_writable(output_dir(out_root, p), force)
-    runs = []
-    for p in logs:
-        if on_log is not None:
-            on_log(Path(p))
-        run = run_replay(p, options, progress)
-        write_outputs(run, output_dir(out_root, p), force=force, rrd=rrd,
-                      rrd_path=rrd_path if len(logs) == 1 else None)
-        runs.append(run)
-    if len(runs) > 1:
-        from metrics.report import summary_markdown, summary_over
-        summ = summary_over([r.metrics for r in runs])
-        write_text_atomic(Path(out_root) / "summary.json", json.dumps(summ, indent=2, allow_nan=False) + "\n")
-        write_text_atomic(Path(out_root) / "summary.md", summary_markdown(summ))
-    return runs
 
 
 def load_saved(folder: str | Path) -> tuple[pl.DataFrame, dict[str, Any], pl.DataFrame | None]:
@@ -426,5 +418,5 @@ def rebuild_report(folder: str | Path, fmt: str = "md") -> Path:
     figs = write_figures(table, metrics, vehicle, run_info, folder, atomic=True)
     target = folder / f"report.{fmt}"
     write_text_atomic(target, render(metrics, run_info, figs, fmt, base=folder))
-    os.chmod(target, _umask_mode(0o666))
+    os.chmod(target, shared_mode(0o666))
     return target

@@ -131,7 +131,7 @@ def test_planners_safe_on_sample_windows(two_logs):
             assert s["red_violations"] == 0, (name, drv, s)
 
 
-def test_rerun_identical_json_only_and_refuses_overwrite(two_logs, tmp_path):
+def test_rerun_identical_json_only_up_to_date_and_refuses_overwrite(two_logs, tmp_path):
     out, _ = two_logs
     r = ehmpp("replay", str(URBAN), "--start", START_S, "--end", END_S, "--out", str(tmp_path), "--no-rrd", "--json")
     assert r.returncode == 0, r.stderr
@@ -142,9 +142,13 @@ def test_rerun_identical_json_only_and_refuses_overwrite(two_logs, tmp_path):
     t2 = pl.read_parquet(tmp_path / "urban_udds" / "results.parquet")
     timing = ["cycle_ms", "path_dp_ms", "path_qp_ms", "speed_dp_ms", "speed_qp_ms"]
     assert t1.drop(timing).equals(t2.drop(timing))
-    # the same folder again: refused, one line, exit 2, nothing touched
+    # the same log and options again: up to date, skipped, nothing touched
     before = (tmp_path / "urban_udds" / "metrics.json").stat().st_mtime_ns
     r = ehmpp("replay", str(URBAN), "--start", START_S, "--end", END_S, "--out", str(tmp_path), "--no-rrd")
+    assert r.returncode == 0 and "up to date" in r.stderr
+    assert (tmp_path / "urban_udds" / "metrics.json").stat().st_mtime_ns == before
+    # other options into the same folder: refused, one line, exit 2, nothing touched
+    r = ehmpp("replay", str(URBAN), "--start", START_S, "--end", "221", "--out", str(tmp_path), "--no-rrd")
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and "--force" in r.stderr
     assert (tmp_path / "urban_udds" / "metrics.json").stat().st_mtime_ns == before

@@ -1,0 +1,46 @@
+"""Where batch tasks run. One module per backend, one signature, one registry (qpsolvers' shape).
+
+Every backend module exposes ``executor(jobs: int, *, address: str | None = None) ->
+concurrent.futures.Executor``: ``submit(fn, *args)`` returns a standard
+`concurrent.futures.Future`, so the batch (`jobs.fleet`) and the sweep drive every backend with
+the same `concurrent.futures.wait` loop. ``fn`` and its arguments must be picklable and
+importable by module path in the worker (top-level functions of an installed package).
+
+Executors also have ``terminate()``: stop now, running tasks included (an interrupted batch).
+
+* ``local``: a spawn `ProcessPoolExecutor` of ``jobs`` processes on this machine.
+* ``ray``: Ray tasks on a local or existing Ray cluster (optional extra ``pip install
+  "ehmpp[ray]"``); ``address`` is the cluster (``ray://host:10001`` or ``auto``).
+"""
+
+from __future__ import annotations
+
+import importlib
+from concurrent.futures import Executor
+from typing import Callable
+
+from planner.errors import UserError
+
+# name -> module (imported on first use: the ray module must not import ray until asked)
+BACKENDS: dict[str, str] = {"local": "jobs.backends.local", "ray": "jobs.backends.ray"}
+
+
+def backend_names() -> tuple[str, ...]:
+    """Names of the registered backends."""
+    return tuple(BACKENDS)
+
+
+def get_backend(name: str) -> Callable[..., Executor]:
+    """The ``executor`` factory of backend ``name`` (`UserError` for an unknown name)."""
+    if name not in BACKENDS:
+        raise UserError("--backend", f"unknown backend {name!r}; choose one of {', '.join(BACKENDS)}")
+    return importlib.import_module(BACKENDS[name]).executor
+
+
+def make_executor(name: str, jobs: int, *, address: str | None = None) -> Executor:
+    """An executor of backend ``name`` running up to ``jobs`` tasks at once."""
+    if jobs < 1:
+        raise UserError("--jobs", f"must be >= 1, got {jobs}")
+    if address is not None and name != "ray":
+        raise UserError("--ray-address", "only applies with --backend ray")
+    return get_backend(name)(jobs, address=address)

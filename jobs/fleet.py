@@ -1,0 +1,236 @@
+"""Batch replay of many logs: in parallel, resumable, with a fleet summary.
+
+`expand_logs` turns folders and glob patterns into logs; `run_batch` replays them through a
+backend (`jobs.backends`): each log's planners are separate tasks in one pool (so two planners
+of one log, or planners of different logs, fill the workers alike), and a log's finishing task
+(table, metrics, report, recording) is submitted as soon as its planners are done.
+
+Resumable: a log whose output folder is complete for the same log content and options
+(`jobs.resume`) is skipped as up to date; ``force`` redoes it. Folders are written atomically,
+so a batch stopped at any point leaves only complete folders, and the next run resumes with the
+logs that have none. A folder that exists for other content or options, or that is not a
+replay's, is refused before any work unless ``force``.
+
+A log that fails (unreadable, invalid, a planner error) does not stop the others; it is listed
+in the summary with its one-line error. ``OUT/summary.{json,md,parquet}`` and the savings
+figure are written by `jobs.summary`.
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+import os
+import shutil
+import time
+from concurrent.futures import FIRST_COMPLETED, Future, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+from jobs.backends import make_executor
+from jobs.output_lock import output_lock
+from jobs.resume import Hashes, file_sha256, folder_state, options_sha256
+from jobs.tasks import LogJob, LogOutcome, PlannerOutput, error_line, finish_log, plan_log
+from planner.errors import UserError
+from planner.vehicle import load_vehicle
+from replay.run import ReplayOptions
+
+WORK_DIR = ".ehmpp-work"  # per-batch scratch (plan spools) inside the output root
+POLL_S = 1.0  # how often the reporter hears from the loop while tasks run
+FINISH_WEIGHT = 0.1  # a finishing task's share of a log's work, for the ETA
+
+
+class Reporter(Protocol):
+    """What a batch tells its user (the CLI renders it; `None` = silent)."""
+
+    def start(self, total: int, to_run: int, skipped: list[str]) -> None: ...
+    def log_done(self, outcome: LogOutcome, done: int, total: int) -> None: ...
+    def tick(self, done: int, total: int, fraction: float) -> None: ...
+    def close(self) -> None: ...
+
+
+@dataclass
+class BatchResult:
+    """The outcome of every log (in input order) and where the summary went (if written)."""
+
+    outcomes: list[LogOutcome]
+    summary_path: Path | None = None
+
+    @property
+    def failed(self) -> list[LogOutcome]:
+        """The logs that failed."""
+        return [o for o in self.outcomes if o.status == "failed"]
+
+
+def expand_logs(inputs: list[str | Path]) -> list[Path]:
+    """Logs named by ``inputs``: files as given, folders' ``*.mcap`` files (sorted), glob
+    patterns' matches (sorted, ``**`` recursive); duplicates dropped. `UserError` for a path
+    that does not exist, a folder without logs or a pattern that matches nothing."""
+    out: list[Path] = []
+    seen: set[Path] = set()
+    for item in inputs:
+        p = Path(item)
+        if p.is_dir():
+            found = sorted(q for q in p.glob("*.mcap") if q.is_file())
+            if not found:
+                raise UserError(p, "folder holds no .mcap logs")
+        elif p.exists():
+            found = [p]
+        elif glob.has_magic(str(item)):
+            found = sorted(Path(q) for q in glob.glob(str(item), recursive=True) if Path(q).is_file())
+            if not found:
+                raise UserError(str(item), "the pattern matches no file")
+        else:
+            raise UserError(p, "log not found")
+        for q in found:
+            key = q.resolve()
+            if key not in seen:
+                seen.add(key)
+                out.append(q)
+    return out
+
+
+def default_jobs() -> int:
+    """One task per core."""
+    return max(1, os.cpu_count() or 1)
+
+
+def _load_metrics(folder: Path) -> dict[str, Any] | None:
+    try:
+        return json.loads((folder / "metrics.json").read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _plan_jobs(logs: list[Path], out_root: Path, options: ReplayOptions, settings: Any, *,
+               force: bool, rrd: bool, rrd_path: Path | None
+               ) -> tuple[list[LogJob], dict[str, LogOutcome]]:
+    """The logs to replay and the ones already up to date; `UserError` (before any work) for an
+    output folder that is in the way."""
+    names = [p.stem for p in logs]
+    if len(set(names)) != len(names):
+        dup = sorted({n for n in names if names.count(n) > 1})[0]
+        raise UserError(None, f"two logs are named {dup!r}; their output folders would collide")
+    vehicle = load_vehicle(options.vehicle)
+    opt_hash = options_sha256(options, vehicle, settings)
+    jobs: list[LogJob] = []
+    skipped: dict[str, LogOutcome] = {}
+    work = out_root / WORK_DIR
+    for p in logs:
+        hashes = Hashes(file_sha256(p), opt_hash)
+        target = out_root / p.stem
+        state, why = folder_state(target, hashes, rrd=rrd and rrd_path is None)
+        if state == "up_to_date" and not force and rrd_path is None:
+            metrics = _load_metrics(target)
+            if metrics is not None:
+                skipped[p.stem] = LogOutcome(str(p), p.stem, "up_to_date", metrics=metrics,
+                                             out_dir=str(target))
+                continue
+        if state in ("stale", "foreign") and not force:
+            raise UserError(target, f"output folder already exists ({why}); use --force to overwrite it")
+        jobs.append(LogJob(log=str(p), name=p.stem, out_dir=str(target), work_dir=str(work / p.stem),
+                           options=options, hashes=hashes, settings=settings, rrd=rrd,
+                           rrd_path=str(rrd_path) if rrd_path is not None else None,
+                           replace=state != "missing"))
+    return jobs, skipped
+
+
+def _failed(job: LogJob, failures: list[PlannerOutput]) -> LogOutcome:
+    first = failures[0]
+    return LogOutcome(job.log, job.name, "failed", error=first.error, user_error=first.user_error)
+
+
+def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs: int,
+             address: str | None, reporter: Reporter | None, done0: int, total: int
+             ) -> dict[str, LogOutcome]:
+    """Run every job's planner tasks and then its finishing task; outcomes by log name."""
+    outcomes: dict[str, LogOutcome] = {}
+    if not jobs:
+        return outcomes
+    planners = options.planners
+    units = len(jobs) * (len(planners) + FINISH_WEIGHT)
+    credit = 0.0
+    executor = make_executor(backend, n_jobs, address=address)
+    pending: dict[Future, tuple[str, LogJob, str | None]] = {}
+    outputs: dict[str, dict[str, PlannerOutput]] = {j.name: {} for j in jobs}
+    try:
+        for job in jobs:
+            for name in planners:
+                pending[executor.submit(plan_log, job, name)] = ("plan", job, name)
+        while pending:
+            done, _ = wait(list(pending), timeout=POLL_S, return_when=FIRST_COMPLETED)
+            for fut in done:
+                kind, job, name = pending.pop(fut)
+                err = fut.exception()
+                if kind == "plan":
+                    credit += 1.0
+                    out = fut.result() if err is None else PlannerOutput(name, error=error_line(err))
+                    got = outputs[job.name]
+                    got[out.planner] = out
+                    if len(got) < len(planners):
+                        continue
+                    failures = [got[p] for p in planners if got[p].error]
+                    if failures:
+                        outcomes[job.name] = _failed(job, failures)
+                        credit += FINISH_WEIGHT
+                    else:
+                        results = {p: got[p].result for p in planners}
+                        pending[executor.submit(finish_log, job, results)] = ("finish", job, None)
+                        continue
+                else:
+                    credit += FINISH_WEIGHT
+                    outcomes[job.name] = fut.result() if err is None else _failed(
+                        job, [PlannerOutput("", error=error_line(err))])
+                outputs.pop(job.name, None)
+                if reporter is not None:
+                    reporter.log_done(outcomes[job.name], done0 + len(outcomes), total)
+            if reporter is not None:
+                reporter.tick(done0 + len(outcomes), total, credit / units)
+    except BaseException:
+        executor.terminate()  # type: ignore[attr-defined] - every backend's executor has it
+        raise
+    executor.shutdown(wait=True)
+    return outcomes
+
+
+def run_batch(logs: list[Path], out_root: str | Path, options: ReplayOptions, *,
+              settings: Any = None, force: bool = False, rrd: bool = True,
+              rrd_path: Path | None = None, backend: str = "local", jobs: int | None = None,
+              address: str | None = None, summary: bool | None = None,
+              reporter: Reporter | None = None) -> BatchResult:
+    """Replay ``logs`` into ``out_root/<log name>/`` (see the module docstring). ``jobs``:
+    tasks at once (default one per core); ``summary``: write the fleet summary (default: with
+    more than one log). Holds ``out_root``'s lock for the whole batch, so a second batch into
+    the same folder refuses with one line."""
+    options.validate()
+    if rrd_path is not None and len(logs) != 1:
+        raise UserError("--rrd", "give --rrd with a single log only (each folder gets replay.rrd)")
+    out_root = Path(out_root)
+    n_jobs = jobs if jobs is not None else default_jobs()
+    if n_jobs < 1:
+        raise UserError("--jobs", f"must be >= 1, got {n_jobs}")
+    out_root.mkdir(parents=True, exist_ok=True)
+    with output_lock(out_root):
+        todo, skipped = _plan_jobs(logs, out_root, options, settings, force=force, rrd=rrd,
+                                   rrd_path=rrd_path)
+        work = out_root / WORK_DIR
+        shutil.rmtree(work, ignore_errors=True)  # spools of an interrupted batch
+        if reporter is not None:
+            reporter.start(len(logs), len(todo), sorted(skipped))
+        t0 = time.monotonic()
+        try:
+            done = _execute(todo, options, backend=backend, n_jobs=n_jobs, address=address,
+                            reporter=reporter, done0=len(skipped), total=len(logs))
+        finally:
+            shutil.rmtree(work, ignore_errors=True)
+            if reporter is not None:
+                reporter.close()
+        outcomes = [skipped.get(p.stem) or done[p.stem] for p in logs]
+        result = BatchResult(outcomes)
+        if summary if summary is not None else len(logs) > 1:
+            from jobs.summary import write_fleet_summary
+
+            result.summary_path = write_fleet_summary(out_root, outcomes,
+                                                      wall_s=time.monotonic() - t0)
+    return result

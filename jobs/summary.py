@@ -1,0 +1,57 @@
+"""The fleet summary files of a batch: ``summary.json``, ``summary.md``, ``summary.parquet``
+(one row per log, failed logs included with their error) and ``fig_fleet_savings.png``, each
+written atomically into the output root."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any, Sequence
+
+import polars as pl
+
+from jobs.tasks import LogOutcome
+from metrics.fleet import fleet_markdown, fleet_summary, log_row
+from metrics.fleet_figure import FIGURE, shown, write_fleet_figure
+from replay.atomic import atomic_path, shared_mode, write_text_atomic
+
+
+def summary_table(summary: dict[str, Any], outcomes: Sequence[LogOutcome]) -> pl.DataFrame:
+    """summary.parquet: the per-log rows plus ``status`` and ``error``, in input order."""
+    rows = {r["log"]: r for r in summary["logs"]}
+    keys = list(summary["logs"][0]) if summary["logs"] else ["log", "log_path"]
+    out = []
+    for o in outcomes:
+        row = dict(rows.get(o.name) or {k: None for k in keys})
+        row.update(log=o.name, log_path=row.get("log_path") or o.log, status=o.status, error=o.error)
+        out.append(row)
+    return pl.DataFrame(out, infer_schema_length=None)
+
+
+def write_fleet_summary(out_root: str | Path, outcomes: Sequence[LogOutcome], *,
+                        wall_s: float | None = None) -> Path:
+    """Write the summary files into ``out_root``; returns the path of summary.md."""
+    out_root = Path(out_root)
+    rows = [log_row(o.name, o.metrics) for o in outcomes if o.metrics is not None]
+    failed = [{"log": o.name, "path": o.log, "error": o.error or "failed"}
+              for o in outcomes if o.status == "failed"]
+    summ = fleet_summary(rows, failed)
+    summ["status"] = {o.name: o.status for o in outcomes}
+    if wall_s is not None:
+        summ["wall_s"] = round(wall_s, 3)
+    figure = None
+    if shown(summ):
+        with atomic_path(out_root / FIGURE) as tmp:
+            write_fleet_figure(summ, tmp)
+        figure = FIGURE
+    else:
+        (out_root / FIGURE).unlink(missing_ok=True)
+    with atomic_path(out_root / "summary.parquet") as tmp:
+        summary_table(summ, outcomes).write_parquet(tmp)
+    write_text_atomic(out_root / "summary.json", json.dumps(summ, indent=2, allow_nan=False) + "\n")
+    md = out_root / "summary.md"
+    write_text_atomic(md, fleet_markdown(summ, figure))
+    for name in ("summary.json", "summary.md", "summary.parquet") + ((FIGURE,) if figure else ()):
+        os.chmod(out_root / name, shared_mode(0o666))
+    return md

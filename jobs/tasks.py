@@ -1,0 +1,141 @@
+"""The two tasks a batch runs for each log, in worker processes (any backend): replay one
+planner (`plan_log`) and, once every planner of the log is done, assemble, measure and write
+the log's output folder (`finish_log`).
+
+Tasks never raise for a bad log: they return the error as one line (`error_line`), so one bad
+log cannot take a batch down and every backend reports failures the same way. Plans go to a
+`PlanSpool` file in the batch's work folder, not through the pool, so neither the worker nor
+the parent holds a log's plans in memory.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator
+
+from jobs.resume import Hashes
+from planner.errors import UserError
+from planner.vehicle import load_vehicle
+from replay.run import ReplayOptions, assemble_result, finish_run, read_log, run_planner, write_outputs
+from replay.results import logged_trace
+from replay.sim.plan_spool import PlanSpool
+
+
+@dataclass(frozen=True)
+class LogJob:
+    """Everything a worker needs to replay one log of a batch (picklable)."""
+
+    log: str
+    name: str
+    out_dir: str
+    work_dir: str
+    options: ReplayOptions
+    hashes: Hashes
+    settings: Any = None  # replay.adapters.mapping.AdapterSettings in force for the read
+    rrd: bool = True
+    rrd_path: str | None = None
+    replace: bool = False  # an output folder exists and --force replaces it
+
+
+@dataclass
+class PlannerOutput:
+    """One planner's replay of a log: ``result`` is `run_planner`'s tuple, or ``error``."""
+
+    planner: str
+    result: tuple | None = None
+    error: str | None = None
+    user_error: bool = False  # the error is the input's fault (a `UserError`), not a bug
+    wall_s: float = 0.0
+
+
+@dataclass
+class LogOutcome:
+    """What became of one log: ``status`` is ``done``, ``up_to_date`` or ``failed``."""
+
+    log: str
+    name: str
+    status: str
+    error: str | None = None
+    user_error: bool = False
+    metrics: dict[str, Any] | None = None
+    out_dir: str | None = None
+    wall_s: float = 0.0
+    timing_s: dict[str, float] = field(default_factory=dict)
+
+
+def error_line(err: BaseException) -> str:
+    """One line for a failed task: a `UserError`'s own line, else the exception's type and
+    first line (a bug, but still one line in the summary)."""
+    if isinstance(err, UserError):
+        return err.one_line()
+    text = str(err).strip().splitlines()
+    return f"{type(err).__name__}: {text[0]}" if text else type(err).__name__
+
+
+@contextlib.contextmanager
+def _read_settings(job: LogJob) -> Iterator[None]:
+    """The adapter settings of the CLI run, made current in this worker for the read."""
+    if job.settings is None:
+        yield
+        return
+    from replay.adapters.mapping import use_settings
+
+    with use_settings(job.settings):
+        yield
+
+
+def _spool(job: LogJob, planner: str) -> PlanSpool | None:
+    if job.options.keep_plans == "none" or not (job.rrd or job.rrd_path):
+        return None
+    spool = PlanSpool(Path(job.work_dir) / f"plans-{planner}.pkl")
+    spool.remove()  # a leftover of an interrupted run
+    return spool
+
+
+def plan_log(job: LogJob, planner: str) -> PlannerOutput:
+    """Replay ``planner`` through the log of ``job`` (read in this worker)."""
+    t0 = time.perf_counter()
+    try:
+        with _read_settings(job):
+            drive = read_log(job.log, job.options)
+        vehicle = load_vehicle(job.options.vehicle)
+        spool = _spool(job, planner)
+        out = run_planner(drive, vehicle, planner, job.options, logged_trace(drive),
+                          plans=spool if spool is not None else [])
+        if spool is not None:
+            spool.close()
+        elif job.options.keep_plans != "none":
+            out = (out[0], [], out[2], out[3])  # no recording asked for: nothing to carry back
+        return PlannerOutput(planner, result=out, wall_s=time.perf_counter() - t0)
+    except Exception as err:  # noqa: BLE001 - reported as the log's one-line error
+        return PlannerOutput(planner, error=error_line(err), user_error=isinstance(err, UserError),
+                             wall_s=time.perf_counter() - t0)
+
+
+def finish_log(job: LogJob, outputs: dict[str, tuple]) -> LogOutcome:
+    """Assemble the planners' ``outputs`` with the logged driver, compute the metrics and write
+    the log's folder atomically (run.json carries ``job.hashes``)."""
+    t0 = time.perf_counter()
+    try:
+        timing: dict[str, float] = {}
+        with _read_settings(job):
+            drive = read_log(job.log, job.options)
+        timing["read_s"] = time.perf_counter() - t0
+        vehicle = load_vehicle(job.options.vehicle)
+        result = assemble_result(drive, vehicle, job.options, logged_trace(drive), outputs, timing)
+        run = finish_run(drive, vehicle, job.options, result, timing)
+        run.run_info["hashes"] = job.hashes.to_dict()
+        write_outputs(run, Path(job.out_dir), force=job.replace, rrd=job.rrd,
+                      rrd_path=Path(job.rrd_path) if job.rrd_path else None)
+        return LogOutcome(job.log, job.name, "done", metrics=run.metrics, out_dir=job.out_dir,
+                          wall_s=time.perf_counter() - t0, timing_s=dict(run.timing_s))
+    except Exception as err:  # noqa: BLE001 - reported as the log's one-line error
+        return LogOutcome(job.log, job.name, "failed", error=error_line(err),
+                          user_error=isinstance(err, UserError), wall_s=time.perf_counter() - t0)
+    finally:
+        for out in outputs.values():
+            if isinstance(out[1], PlanSpool):
+                out[1].remove()

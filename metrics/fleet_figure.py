@@ -1,0 +1,59 @@
+"""The fleet summary's figure: the distribution of per-log savings (matplotlib, offline PNG)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from metrics.fleet import QUANTITIES  # noqa: E402
+
+FIGURE = "fig_fleet_savings.png"
+SHOWN = ("energy_saving_pct", "same_distance_saving_pct", "trip_time_delta_s")
+
+
+def shown(summary: dict[str, Any]) -> list[str]:
+    """The quantities the figure draws: those some log has."""
+    return [k for k in SHOWN if summary["fleet"][k]["n"]]
+
+
+def write_fleet_figure(summary: dict[str, Any], path: str | Path) -> Path:
+    """Per-log savings (dots, one per log) with the fleet mean and its bootstrap 95 % interval,
+    next to the trip-time difference (the panels of `shown`, which must not be empty)."""
+    labels = {k: (label, unit) for k, label, unit, _ in QUANTITIES}
+    keys = shown(summary)
+    if not keys:
+        raise ValueError("no log has a saving to draw")
+    fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.6), squeeze=False)
+    rng = np.random.default_rng(0)  # jitter only (fixed: same fleet, same picture)
+    for ax, key in zip(axes[0], keys):
+        vals = np.array([r[key] for r in summary["logs"] if r.get(key) is not None], float)
+        q = summary["fleet"][key]
+        x = rng.uniform(-0.12, 0.12, vals.size)
+        ax.scatter(x, vals, s=18, alpha=0.7, color="#1b9e77", label="per log")
+        if len(vals) >= 5:
+            ax.violinplot(vals, positions=[0.45], widths=0.4, showextrema=False)
+        ax.axhline(0.0, color="grey", lw=0.8)
+        if q["ci95"]:
+            ax.errorbar([0.0], [q["mean"]], yerr=[[q["mean"] - q["ci95"][0]], [q["ci95"][1] - q["mean"]]],
+                        fmt="o", color="black", capsize=6, label="mean, 95% CI")
+        elif q["mean"] is not None:
+            ax.plot([0.0], [q["mean"]], "o", color="black", label="mean")
+        label, unit = labels[key]
+        ax.set_title(label, fontsize=9)
+        ax.set_ylabel(unit)
+        ax.set_xticks([])
+        ax.set_xlim(-0.4, 0.8)
+        ax.legend(fontsize=7, loc="best")
+    n = summary["counts"]["replayed"]
+    fig.suptitle(f"EHMPP vs baseline over {n} logs (positive saving = EHMPP used less)", fontsize=10)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110, format="png", metadata={"Software": None})
+    plt.close(fig)
+    return path

@@ -1,0 +1,1 @@
+"""Drive logs: the format, reading, writing, validation and derived logs."""

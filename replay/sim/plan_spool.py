@@ -1,0 +1,81 @@
+"""Plans kept on disk instead of in memory, so a replay's memory does not grow with its length.
+
+The engines append one plan per tick to ``plans``; a `PlanSpool` takes the place of the list:
+``append`` pickles the plan to the end of a file, ``len``, indexing and iteration read plans
+back one at a time. A spool pickles as its path and offsets (the writer is closed first), so a
+batch worker can hand the plans of its planner to the worker that writes the recording.
+"""
+
+from __future__ import annotations
+
+import pickle
+from array import array
+from pathlib import Path
+from typing import Any, BinaryIO, Iterator, Sequence
+
+
+class PlanSpool(Sequence):
+    """An append-only sequence of plans in the file ``path`` (created on the first append)."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self._offsets = array("q")
+        self._writer: BinaryIO | None = None
+        self._reader: BinaryIO | None = None
+
+    def append(self, plan: Any) -> None:
+        """Write ``plan`` at the end of the file."""
+        if self._writer is None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._writer = open(self.path, "ab")
+        self._offsets.append(self._writer.tell())
+        pickle.dump(plan, self._writer, protocol=pickle.HIGHEST_PROTOCOL)
+
+    def close(self) -> None:
+        """Flush and close the file handles (reads reopen it)."""
+        for f in (self._writer, self._reader):
+            if f is not None:
+                f.close()
+        self._writer = self._reader = None
+
+    def remove(self) -> None:
+        """Close and delete the file."""
+        self.close()
+        self.path.unlink(missing_ok=True)
+
+    def __len__(self) -> int:
+        return len(self._offsets)
+
+    def __getitem__(self, i: Any) -> Any:
+        if isinstance(i, slice):
+            return [self[k] for k in range(*i.indices(len(self)))]
+        n = len(self)
+        if i < 0:
+            i += n
+        if not 0 <= i < n:
+            raise IndexError(i)
+        if self._writer is not None:
+            self._writer.flush()
+        if self._reader is None:
+            self._reader = open(self.path, "rb")
+        self._reader.seek(self._offsets[i])
+        return pickle.load(self._reader)
+
+    def __iter__(self) -> Iterator[Any]:
+        if not len(self):
+            return
+        if self._writer is not None:
+            self._writer.flush()
+        with open(self.path, "rb") as f:
+            for _ in range(len(self)):
+                yield pickle.load(f)
+
+    def __getstate__(self) -> dict[str, Any]:
+        self.close()
+        return {"path": self.path, "offsets": self._offsets}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.path = state["path"]
+        self._offsets = state["offsets"]
+        self._writer = self._reader = None
+

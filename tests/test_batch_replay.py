@@ -1,0 +1,197 @@
+"""`ehmpp replay` over folders of logs, as a subprocess: parallel batch, fleet summary, failed
+logs, resuming (up to date / --force / refused), one batch per output folder at a time."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import polars as pl
+import pytest
+
+from metrics.summary import strip_timing
+
+ROOT = Path(__file__).resolve().parent.parent
+LOGS = ROOT / "sample_logs"
+WINDOW = ("--start", "195", "--end", "203")
+
+
+def ehmpp(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONHASHSEED="0")
+    return subprocess.run([sys.executable, "-m", "ehmpp_cli", *args], capture_output=True, text=True,
+                          timeout=timeout, env=env)
+
+
+def fleet_folder(tmp: Path, names=("urban_udds", "hilly_wltc")) -> Path:
+    d = tmp / "fleet"
+    d.mkdir()
+    for n in names:
+        shutil.copy(LOGS / f"{n}.mcap", d / f"{n}.mcap")
+    return d
+
+
+@pytest.fixture(scope="module")
+def batch(tmp_path_factory):
+    """Two good logs and one broken one, --jobs 2."""
+    tmp = tmp_path_factory.mktemp("batch")
+    d = fleet_folder(tmp)
+    (d / "broken.mcap").write_bytes(b"this is not an mcap file at all" * 10)
+    out = tmp / "out"
+    r = ehmpp("replay", str(d), "--out", str(out), "--jobs", "2", "--no-rrd", *WINDOW)
+    return d, out, r
+
+
+def test_bad_log_fails_alone_exit_1_listed_with_its_error(batch):
+    d, out, r = batch
+    assert r.returncode == 1, r.stderr
+    assert "Traceback" not in r.stderr
+    errs = [ln for ln in r.stderr.splitlines() if ln.startswith("ehmpp: error:")]
+    assert len(errs) == 1 and "broken.mcap" in errs[0]
+    assert "1 of 3 logs failed" in r.stderr
+    for name in ("urban_udds", "hilly_wltc"):
+        assert (out / name / "metrics.json").is_file()
+    assert not (out / "broken").exists()
+    s = json.loads((out / "summary.json").read_text())
+    assert [f["log"] for f in s["failed"]] == ["broken"]
+    assert s["failed"][0]["error"] == errs[0].removeprefix("ehmpp: error: ")
+    assert "broken" in (out / "summary.md").read_text() and "## Failed logs" in (out / "summary.md").read_text()
+    t = pl.read_parquet(out / "summary.parquet")
+    assert t["log"].to_list() == ["broken", "hilly_wltc", "urban_udds"]  # sorted folder order
+    assert t["status"].to_list() == ["failed", "done", "done"]
+    assert (out / "fig_fleet_savings.png").stat().st_size > 1000
+    assert not (out / ".ehmpp-work").exists()
+    # non-terminal progress: one plain line per finished log
+    assert sum(1 for ln in r.stderr.splitlines() if ln.startswith("[")) == 3
+
+
+def test_summary_numbers_come_from_the_per_log_metrics(batch):
+    _, out, _ = batch
+    s = json.loads((out / "summary.json").read_text())
+    rows = {r["log"]: r for r in s["logs"]}
+    tot_e = tot_d = 0.0
+    for name in ("urban_udds", "hilly_wltc"):
+        m = json.loads((out / name / "metrics.json").read_text())
+        e, b = m["drivers"]["ehmpp"]["energy"]["net_kwh"], m["drivers"]["baseline"]["energy"]["net_kwh"]
+        assert rows[name]["energy_saving_pct"] == pytest.approx(100 * (b - e) / abs(b))
+        tot_e += e
+        tot_d += m["drivers"]["ehmpp"]["progress"]["distance_m"]
+        info = json.loads((out / name / "run.json").read_text())
+        assert len(info["hashes"]["log_sha256"]) == 64 and len(info["hashes"]["options_sha256"]) == 64
+    assert s["drivers"]["ehmpp"]["wh_per_km"] == pytest.approx(tot_e * 1e6 / tot_d)
+    q = s["fleet"]["energy_saving_pct"]
+    vals = [rows[n]["energy_saving_pct"] for n in rows]
+    assert q["n"] == 2 and q["mean"] == pytest.approx(sum(vals) / 2)
+    assert min(vals) - 1e-9 <= q["ci95"][0] <= q["ci95"][1] <= max(vals) + 1e-9
+
+
+def test_jobs_1_gives_the_same_results_as_jobs_2(batch, tmp_path):
+    d, out, _ = batch
+    single = tmp_path / "one"
+    single.mkdir()
+    shutil.copy(d / "urban_udds.mcap", single / "urban_udds.mcap")
+    r = ehmpp("replay", str(single), "--out", str(tmp_path / "o"), "--jobs", "1", "--no-rrd", *WINDOW)
+    assert r.returncode == 0, r.stderr
+    a = json.loads((out / "urban_udds" / "metrics.json").read_text())
+    b = json.loads((tmp_path / "o" / "urban_udds" / "metrics.json").read_text())
+    a.pop("log"), b.pop("log")
+    assert strip_timing(a) == strip_timing(b)
+
+
+def test_resume_skips_up_to_date_redoes_missing_and_force(tmp_path):
+    d = fleet_folder(tmp_path)
+    out = tmp_path / "out"
+    r = ehmpp("replay", str(d), "--out", str(out), "--jobs", "2", "--no-rrd", *WINDOW)
+    assert r.returncode == 0, r.stderr
+    mt = {n: (out / n / "metrics.json").stat().st_mtime_ns for n in ("urban_udds", "hilly_wltc")}
+    # an interrupted batch: one folder never got written
+    shutil.rmtree(out / "hilly_wltc")
+    r = ehmpp("replay", str(d), "--out", str(out), "--jobs", "2", "--no-rrd", *WINDOW)
+    assert r.returncode == 0, r.stderr
+    assert "urban_udds: up to date" in r.stderr
+    assert (out / "urban_udds" / "metrics.json").stat().st_mtime_ns == mt["urban_udds"]
+    assert (out / "hilly_wltc" / "metrics.json").is_file()
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == {"hilly_wltc": "done", "urban_udds": "up_to_date"} and len(s["logs"]) == 2
+    # other options: refused before any work, one line, nothing touched
+    r = ehmpp("replay", str(d), "--out", str(out), "--no-rrd", "--start", "195", "--end", "204")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1
+    assert "options changed" in r.stderr and "--force" in r.stderr
+    assert (out / "urban_udds" / "metrics.json").stat().st_mtime_ns == mt["urban_udds"]
+    # --force redoes an up-to-date log
+    r = ehmpp("replay", str(d / "urban_udds.mcap"), "--out", str(out), "--no-rrd", "--force", *WINDOW)
+    assert r.returncode == 0, r.stderr
+    assert (out / "urban_udds" / "metrics.json").stat().st_mtime_ns != mt["urban_udds"]
+    # the log's content changed: not up to date any more
+    with open(d / "hilly_wltc.mcap", "ab") as f:
+        f.write(b"\0")
+    r = ehmpp("replay", str(d / "hilly_wltc.mcap"), "--out", str(out), "--no-rrd", *WINDOW)
+    assert r.returncode == 2 and "content changed" in r.stderr and r.stderr.count("\n") == 1
+
+
+@pytest.mark.parametrize("arg, words", [("nothing_here_*.mcap", "matches no file"),
+                                        ("no_such_log.mcap", "log not found")])
+def test_inputs_that_name_no_log_are_one_line_user_errors(tmp_path, arg, words):
+    r = ehmpp("replay", str(tmp_path / arg), "--out", str(tmp_path / "out"))
+    assert r.returncode == 2 and words in r.stderr and r.stderr.count("\n") == 1
+    assert not (tmp_path / "out").exists()
+
+
+def test_glob_pattern_is_expanded(tmp_path):
+    d = fleet_folder(tmp_path, names=("urban_udds",))
+    r = ehmpp("replay", str(d / "urban_*.mcap"), "--out", str(tmp_path / "out"), "--no-rrd", "--json",
+              "--start", "195", "--end", "199")
+    assert r.returncode == 0, r.stderr
+    assert [Path(m["log"]).name for m in json.loads(r.stdout)["runs"]] == ["urban_udds.mcap"]
+    assert (tmp_path / "out" / "summary.json").is_file()  # a pattern is a fleet, even of one
+
+
+def test_two_batches_into_one_folder_one_refuses_and_the_other_completes(tmp_path):
+    d = fleet_folder(tmp_path)
+    out = tmp_path / "out"
+    env = dict(os.environ, PYTHONHASHSEED="0")
+    first = subprocess.Popen([sys.executable, "-m", "ehmpp_cli", "replay", str(d), "--out", str(out),
+                              "--jobs", "1", "--no-rrd", *WINDOW], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        # the first batch prints this once it holds the folder's lock and starts replaying
+        assert first.stderr.readline().startswith("replaying 2 of 2 logs")
+        r = ehmpp("replay", str(d), "--out", str(out), "--jobs", "1", "--no-rrd", *WINDOW)
+        assert r.returncode == 2 and "another replay is writing" in r.stderr and r.stderr.count("\n") == 1
+        _, err = first.communicate(timeout=300)
+        assert first.returncode == 0, err
+    finally:
+        if first.poll() is None:
+            first.kill()
+    for name in ("urban_udds", "hilly_wltc"):
+        assert json.loads((out / name / "metrics.json").read_text())["drivers"]
+
+
+def test_interrupted_batch_leaves_only_complete_folders_and_resumes(tmp_path):
+    d = fleet_folder(tmp_path, names=("urban_udds", "hilly_wltc", "highway_hwfet"))
+    out = tmp_path / "out"
+    env = dict(os.environ, PYTHONHASHSEED="0")
+    cmd = [sys.executable, "-m", "ehmpp_cli", "replay", str(d), "--out", str(out), "--jobs", "1",
+           "--no-rrd", *WINDOW]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                         start_new_session=True)
+    deadline = time.monotonic() + 240
+    while not (out / "highway_hwfet" / "metrics.json").exists() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    os.killpg(p.pid, signal.SIGINT)  # Ctrl-C reaches the whole process group
+    p.communicate(timeout=120)
+    assert p.returncode != 0 or (out / "urban_udds").exists()
+    done = sorted(x.name for x in out.iterdir() if x.is_dir() and not x.name.startswith("."))
+    for name in done:  # whatever is there is whole
+        assert json.loads((out / name / "metrics.json").read_text())["drivers"]
+    assert "highway_hwfet" in done
+    r = ehmpp("replay", str(d), "--out", str(out), "--jobs", "1", "--no-rrd", *WINDOW)
+    assert r.returncode == 0, r.stderr
+    for name in done:
+        assert f"{name}: up to date" in r.stderr
+    assert not [x for x in out.iterdir() if x.name.endswith(".tmp")]
