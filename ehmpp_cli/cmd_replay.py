@@ -140,7 +140,7 @@ def register(app: typer.Typer) -> None:
         """
         from jobs.fleet import expand_logs, run_batch
         from metrics.report import terminal_report
-        from replay.run import ReplayOptions
+        from jobs.replay_job import ReplayOptions
 
         setup = log_setup(mapping, ego_topic, obstacles_topic, route_topic, signals_topic,
                           speed_limit, no_infer_stops)

@@ -1,1 +1,1 @@
-"""Orchestration above replay and metrics: one replay job, batches of logs, sweeps, backends."""
+"""Orchestration above ``replay`` and ``metrics``: read, replay, score, report, write outputs."""

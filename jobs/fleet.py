@@ -34,7 +34,7 @@ from jobs.resume import Hashes, file_sha256, folder_state, options_sha256
 from jobs.tasks import LogJob, LogOutcome, PlannerOutput, error_line, finish_log, plan_log
 from planner.errors import UserError
 from planner.vehicle import load_vehicle
-from replay.run import ReplayOptions
+from jobs.replay_job import ReplayOptions
 
 WORK_DIR = ".ehmpp-work"  # per-batch scratch (plan spools) inside the output root
 POLL_S = 1.0  # how often the reporter hears from the loop while tasks run

@@ -19,8 +19,8 @@ from typing import Any, Iterator
 from jobs.resume import Hashes
 from planner.errors import UserError
 from planner.vehicle import load_vehicle
-from replay.run import ReplayOptions, assemble_result, finish_run, read_log, run_planner, write_outputs
-from replay.results import logged_trace
+from jobs.replay_job import ReplayOptions, assemble_result, finish_run, read_log, run_planner, write_outputs
+from replay.sim.results import logged_trace
 from replay.sim.plan_spool import PlanSpool
 
 
@@ -81,7 +81,7 @@ def _read_settings(job: LogJob) -> Iterator[None]:
     if job.settings is None:
         yield
         return
-    from replay.adapters.mapping import use_settings
+    from replay.logs.adapters.mapping import use_settings
 
     with use_settings(job.settings):
         yield

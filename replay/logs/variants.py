@@ -38,10 +38,10 @@ import polars as pl
 
 from planner.errors import UserError
 from planner.vehicle import load_vehicle
-from replay.drive import Drive
-from replay.reader import read_drive
-from replay.results import project_path, project_windowed
-from replay.writer import DriveLogWriter
+from replay.logs.drive import Drive
+from replay.logs.reader import read_drive
+from replay.logs.route_geometry import project_path, project_windowed
+from replay.logs.writer import DriveLogWriter
 
 DT = 0.1  # s, grid of the written signal and obstacle snapshots where the source has none
 CYCLE_SCALE = (0.8, 1.25)

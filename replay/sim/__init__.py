@@ -1,1 +1,1 @@
-"""Replay engines and what they produce (issue 9 moves the engines here)."""
+"""Simulation of a replay: closed/open-loop engines, longitudinal model, results table, recording."""

@@ -1,6 +1,6 @@
 """Decoders for other people's MCAP schemas (ROS 2, Foxglove) and inference of what they lack.
 
-Importing this package registers the ROS 2 and Foxglove adapters with ``replay.decoders``; the
+Importing this package registers the ROS 2 and Foxglove adapters with ``replay.logs.decoders``; the
 reader then calls :func:`postprocess` on what it read. For a log whose ego state comes from a
 third-party schema, postprocess fills (and lists in ``parts.inferred``, in plain words):
 
@@ -13,7 +13,7 @@ third-party schema, postprocess fills (and lists in ``parts.inferred``, in plain
 - stops (unless switched off): a stop line ahead of every standstill >= 3 s, red until the
   logged departure, as /signals.
 
-Format-v1 logs are left untouched. Settings come from ``replay.adapters.mapping``.
+Format-v1 logs are left untouched. Settings come from ``replay.logs.adapters.mapping``.
 """
 
 from __future__ import annotations
@@ -25,33 +25,23 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from replay import log_format as lf
-from replay.adapters import foxglove as _foxglove
-from replay.adapters import infer, kinematics, ros2
-from replay.adapters.mapping import AdapterSettings, current_settings
-from replay.decoders import register_adapter
-from replay.drive import SIGNAL_SCHEMA
+from replay.logs.adapters import foxglove as _foxglove
+from replay.logs.adapters import infer, kinematics, ros2
+from replay.logs.adapters.mapping import AdapterSettings, current_settings
+from replay.logs.decoders import V1_SCHEMAS, is_third_party, register_adapter
+from replay.logs.drive import SIGNAL_SCHEMA
 
 for _adapter in ros2.ADAPTERS + _foxglove.ADAPTERS:
     register_adapter(_adapter)
 
-_V1_SCHEMAS = {lf.SCHEMA_ROUTE, lf.SCHEMA_EGO, lf.SCHEMA_OBSTACLES, lf.SCHEMA_SIGNALS}
 MOVED_M = 5.0  # a pose track spanning more than this has really moved
 OBSTACLE_TRACK_GAP_S = 1.0  # an id unseen this long starts a new track (no differencing across)
-
-
-def is_third_party(parts: Any) -> bool:
-    """Whether ``parts`` (a ``DriveParts``) came from a third-party log: its ego topic has a
-    non-format-v1 schema. Format-v1-only checks (the "ehmpp" metadata record, a logged /route)
-    do not apply to such a log; the route is inferred instead."""
-    topic = parts.topics.get("ego")
-    return bool(topic) and parts.schemas.get(topic, "") not in _V1_SCHEMAS
 
 
 def postprocess(parts: Any, options: Any) -> None:
     """Fill what a third-party log lacks (see the module docstring); no-op for format v1.
 
-    ``parts`` is a ``replay.decoders.DriveParts``, ``options`` the ``ReadOptions`` of the read.
+    ``parts`` is a ``replay.logs.decoders.DriveParts``, ``options`` the ``ReadOptions`` of the read.
     """
     settings = current_settings()
     _inferred_from_metadata(parts)
@@ -59,7 +49,7 @@ def postprocess(parts: Any, options: Any) -> None:
     if is_third_party(parts) and parts.ego.height:
         _fill_ego(parts, settings, ego_topic)
     obs_topic = parts.topics.get("obstacles")
-    if obs_topic and parts.schemas.get(obs_topic) not in _V1_SCHEMAS and parts.obstacles.height:
+    if obs_topic and parts.schemas.get(obs_topic) not in V1_SCHEMAS and parts.obstacles.height:
         _fill_obstacle_speeds(parts, obs_topic)
     # A format-v1 log without /route stays an error (the reader says so); only third-party
     # logs get the route inferred.

@@ -33,10 +33,10 @@ import polars as pl
 from planner.errors import UserError
 from planner.vehicle import Vehicle, load_vehicle
 from replay.atomic import atomic_directory, shared_mode, write_text_atomic
-from replay.closed_loop import run_closed_loop, tick_times
-from replay.drive import Drive
-from replay.open_loop import OPEN_LOOP_SCHEMA, run_open_loop
-from replay.results import DriverTrace, ReplayResult, build_table, logged_trace
+from replay.sim.closed_loop import run_closed_loop, tick_times
+from replay.logs.drive import Drive
+from replay.sim.open_loop import OPEN_LOOP_SCHEMA, run_open_loop
+from replay.sim.results import DriverTrace, ReplayResult, build_table, logged_trace
 
 PLANNER_NAMES = ("ehmpp", "baseline")
 MODES = ("closed-loop", "open-loop")
@@ -278,7 +278,7 @@ def run_info_for(drive: Drive, vehicle: Vehicle, options: ReplayOptions, result:
 
 def read_log(log: str | Path, options: ReplayOptions) -> Drive:
     """Read ``log`` in the window of ``options`` (`UserError` when too little is left)."""
-    from replay.reader import read_drive
+    from replay.logs.reader import read_drive
 
     drive = read_drive(log, start_s=options.start_s, end_s=options.end_s, mapping=options.mapping,
                        recover=options.recover)
@@ -330,7 +330,7 @@ def check_writable(target: Path, force: bool) -> None:
 
 def _write_rrd(path: Path, run: "RunOutput") -> None:
     """The Rerun recording of ``run`` at ``path`` (id stable for the same log and options)."""
-    from replay.recording import recording_id_for, write_recording
+    from replay.sim.recording import recording_id_for, write_recording
 
     write_recording(path, run.drive, run.result.table, run.result.plans, run.metrics,
                     recording_id=recording_id_for(run.drive.path, run.run_info["options"]),
