@@ -89,9 +89,22 @@ def drive_info(read: DriveRead, path: Path) -> dict[str, Any]:
                                       "segments": int(len(r.speed_limit_mps))},
                   "grade": {"min": float(r.grade.min()), "max": float(r.grade.max())}},
         "metadata": meta,
+        "variant": variant_info(meta),
         "inferred": list(d.inferred),
         "recovered": read.recovered,
     }
+
+
+def variant_info(meta: dict[str, Any]) -> dict[str, Any] | None:
+    """What a scenario variant (`ehmpp make-logs --variants`) varied, from its metadata."""
+    if "variant_of" not in meta:
+        return None
+    try:
+        details = json.loads(meta.get("variant_details") or "{}")
+    except ValueError:
+        details = None
+    return {"of": meta["variant_of"], "seed": meta.get("variant_seed"), "index": meta.get("variant_index"),
+            "varied": meta.get("varied"), "details": details}
 
 
 def _fmt(x: float | None, spec: str = ".2f") -> str:
@@ -132,8 +145,12 @@ def _text(info: dict[str, Any]) -> str:
         role = f"  [{tp['role']}]" if tp["role"] else ""
         lines.append(f"    {tp['topic']:<{width}}  {tp['schema']:<{swidth}}  {tp['messages']:>7} msgs  "
                      f"{_fmt(tp['rate_hz'], '7.2f')} Hz{role}")
-    meta = {k: v for k, v in info["metadata"].items() if k not in ("format", "version", "recovered")}
+    meta = {k: v for k, v in info["metadata"].items()
+            if k not in ("format", "version", "recovered", "varied", "variant_details") and not k.startswith("variant_")}
     lines.append("  metadata    " + (", ".join(f"{k}={v}" for k, v in meta.items()) if meta else "(none)"))
+    var = info.get("variant")
+    if var:
+        lines.append(f"  variant     #{var['index']} of {var['of']} (seed {var['seed']}): {var['varied']}")
     lines.append("  inferred    " + ("; ".join(info["inferred"]) if info["inferred"] else "nothing"))
     if info["recovered"]:
         lines.append(f"  recovered   {info['recovered']}")

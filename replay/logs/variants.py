@@ -427,16 +427,20 @@ def write_variant(drive: Drive, target: Path, index: int, seed: int, source_name
     return Variant(target, index, seed, varied, details)
 
 
+def variant_paths(source: str | Path, out_dir: str | Path, n: int) -> list[Path]:
+    """Where `make_variants` writes: ``out_dir/<source stem>_vNNN.mcap`` for NNN in 0..n-1."""
+    width = max(3, len(str(n - 1)))
+    return [Path(out_dir) / f"{Path(source).stem}_v{i:0{width}d}.mcap" for i in range(n)]
+
+
 def make_variants(source: str | Path, out_dir: str | Path, n: int, seed: int) -> list[Variant]:
-    """Write ``n`` variants of ``source`` into ``out_dir`` (``<stem>_vNNN.mcap``)."""
+    """Write ``n`` variants of ``source`` into ``out_dir`` (`variant_paths`), each atomically."""
     if n < 1:
         raise UserError("--variants", f"must be >= 1, got {n}")
     source = Path(source)
     drive = read_drive(source)
     if drive.ego.height < 2:
         raise UserError(source, "the ego track has fewer than 2 samples")
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    width = max(3, len(str(n - 1)))
-    return [write_variant(drive, out_dir / f"{source.stem}_v{i:0{width}d}.mcap", i, seed, source.name)
-            for i in range(n)]
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    return [write_variant(drive, path, i, seed, source.name)
+            for i, path in enumerate(variant_paths(source, out_dir, n))]

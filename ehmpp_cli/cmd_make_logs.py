@@ -1,0 +1,55 @@
+"""`ehmpp make-logs OUT_DIR`: write drive logs for fleet replays. One generator today: scenario
+variants of a recorded log (``--from LOG --variants N --seed S``); each generator is one option
+group and one library call, so others (e.g. synthetic scenarios) slot in beside it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from planner.errors import UserError
+
+
+def _variants(out_dir: Path, source: Path, n: int | None, seed: int, force: bool) -> None:
+    from replay.logs.variants import make_variants, variant_paths
+
+    if n is None:
+        raise UserError("--variants", "give how many variants to write (--variants N)")
+    if n < 1:
+        raise UserError("--variants", f"must be >= 1, got {n}")
+    if not source.is_file():
+        raise UserError(source, "log not found")
+    if out_dir.exists() and not out_dir.is_dir():
+        raise UserError(out_dir, "is a file, not a folder")
+    taken = [p for p in variant_paths(source, out_dir, n) if p.exists()]
+    if taken and not force:
+        raise UserError(taken[0], f"already exists ({len(taken)} of the {n} variants do); use --force to overwrite")
+    for v in make_variants(source, out_dir, n, seed):
+        typer.echo(f"wrote {v.path}: {v.varied}")
+
+
+def register(app: typer.Typer) -> None:
+    """Add the `make-logs` command to `app`."""
+
+    @app.command("make-logs")
+    def _cmd(
+        out_dir: Path = typer.Argument(..., help="Folder to write the logs into (created if needed)."),
+        source: Optional[Path] = typer.Option(None, "--from", help="Recorded log to derive scenario variants from."),
+        variants: Optional[int] = typer.Option(None, "--variants", help="Number of variants to write."),
+        seed: int = typer.Option(0, "--seed", help="Random seed: the same seed gives byte-identical logs."),
+        force: bool = typer.Option(False, "--force", help="Overwrite logs that exist."),
+    ) -> None:
+        """Write format-v1 drive logs for a fleet replay.
+
+        Scenario variants (--from LOG --variants N): the recorded drive in N worlds that differ
+        in signal offsets and cycle lengths, lead-vehicle presence and parked cars; the logged
+        driver still never crosses a red light nor touches the new cars. `ehmpp info` on a
+        variant says what was varied.
+
+        Example: ehmpp make-logs fleet/ --from sample_logs/urban_udds.mcap --variants 16 --seed 1
+        """
+        if source is None:
+            raise UserError("--from", "give the log to derive variants from (--from LOG --variants N)")
+        _variants(out_dir, source, variants, seed, force)
