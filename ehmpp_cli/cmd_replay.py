@@ -139,6 +139,7 @@ def register(app: typer.Typer) -> None:
         Example: ehmpp replay sample_logs/ --jobs 2 --out ehmpp_out
         """
         from jobs.fleet import expand_logs, run_batch
+        from metrics.fleet import fleet_text
         from metrics.report import terminal_report
         from jobs.replay_job import ReplayOptions
 
@@ -181,6 +182,8 @@ def register(app: typer.Typer) -> None:
         else:
             for o in done:
                 typer.echo(f"outputs: {o.out_dir}")
+            if batch.summary is not None:
+                typer.echo(fleet_text(batch.summary))
         if batch.summary_path is not None and not as_json:
             typer.echo(f"summary: {batch.summary_path}")
         if len(batch.outcomes) == 1 and batch.failed and batch.failed[0].user_error:

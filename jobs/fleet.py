@@ -56,6 +56,7 @@ class BatchResult:
 
     outcomes: list[LogOutcome]
     summary_path: Path | None = None
+    summary: dict[str, Any] | None = None  # summary.json, when written
 
     @property
     def failed(self) -> list[LogOutcome]:
@@ -231,6 +232,6 @@ def run_batch(logs: list[Path], out_root: str | Path, options: ReplayOptions, *,
         if summary if summary is not None else len(logs) > 1:
             from jobs.summary import write_fleet_summary
 
-            result.summary_path = write_fleet_summary(out_root, outcomes,
-                                                      wall_s=time.monotonic() - t0)
+            result.summary_path, result.summary = write_fleet_summary(out_root, outcomes,
+                                                                      wall_s=time.monotonic() - t0)
     return result

@@ -30,8 +30,8 @@ def summary_table(summary: dict[str, Any], outcomes: Sequence[LogOutcome]) -> pl
 
 
 def write_fleet_summary(out_root: str | Path, outcomes: Sequence[LogOutcome], *,
-                        wall_s: float | None = None) -> Path:
-    """Write the summary files into ``out_root``; returns the path of summary.md."""
+                        wall_s: float | None = None) -> tuple[Path, dict[str, Any]]:
+    """Write the summary files into ``out_root``; returns (path of summary.md, summary.json)."""
     out_root = Path(out_root)
     rows = [log_row(o.name, o.metrics) for o in outcomes if o.metrics is not None]
     failed = [{"log": o.name, "path": o.log, "error": o.error or "failed"}
@@ -54,4 +54,4 @@ def write_fleet_summary(out_root: str | Path, outcomes: Sequence[LogOutcome], *,
     write_text_atomic(md, fleet_markdown(summ, figure))
     for name in ("summary.json", "summary.md", "summary.parquet") + ((FIGURE,) if figure else ()):
         os.chmod(out_root / name, shared_mode(0o666))
-    return md
+    return md, summ

@@ -204,3 +204,23 @@ def fleet_markdown(summary: dict[str, Any], figure: str | None = None) -> str:
     if summary["failed"]:
         lines += ["## Failed logs", ""] + [f"- `{f['log']}`: {f['error']}" for f in summary["failed"]] + [""]
     return "\n".join(lines)
+
+
+def fleet_text(summary: dict[str, Any]) -> str:
+    """The fleet statistics as a plain table for the terminal."""
+    from metrics.report import text_table
+
+    c = summary["counts"]
+    rows = []
+    for key, label, unit, _ in QUANTITIES:
+        q = summary["fleet"][key]
+        ci = q["ci95"]
+        rows.append([f"{label} ({unit})", str(q["n"]), _f(q["mean"], ".2f"), _f(q["median"], ".2f"),
+                     f"{ci[0]:.2f} .. {ci[1]:.2f}" if ci else "-"])
+    drows = [[d, _f(t["wh_per_km"], ".1f"), _f(t["duration_s"], ".0f"), _f(t["distance_m"] / 1e3, ".2f"),
+              str(t["collisions"]), str(t["red_violations"]), f"{t['completed_logs']}/{t['logs']}"]
+             for d, t in summary["drivers"].items()]
+    head = f"fleet of {c['logs']} logs: {c['replayed']} replayed" + (f", {c['failed']} failed" if c["failed"] else "")
+    return "\n".join([head, text_table(["across logs", "logs", "mean", "median", "95% CI"], rows), "",
+                      text_table(["driver", "fleet Wh/km", "trip time (s)", "distance (km)", "collisions",
+                                  "red violations", "completed"], drows)])

@@ -58,7 +58,7 @@ def test_outputs_exist_and_parse(two_logs):
         assert not list(out.glob(".*.tmp"))  # no temp folders left behind
     s = json.loads((out / "summary.json").read_text())
     assert len(s["logs"]) == 2 and (out / "summary.md").is_file()
-    assert "Energy (Wh/km)" in r.stdout and "EHMPP vs baseline" in r.stdout
+    assert "fleet Wh/km" in r.stdout and "EHMPP vs baseline" in r.stdout and "trip time (s)" in r.stdout
 
 
 def test_metrics_agree_with_numpy_recomputation(two_logs):
