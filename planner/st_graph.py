@@ -184,16 +184,21 @@ class StGraph:
         return np.interp(d, self.limit_d, self.grade_d)
 
 
-def _limits(geom: PathGeom, route, cfg: PlannerConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Route limit and curvature limit v <= sqrt(a_lat / |kappa|) along the path, plus grade.
-    Curvature is smoothed over ~3 samples so a single noisy polyline vertex cannot stop the car."""
-    d = geom.d
-    v_route = route.speed_limit_at(geom.s)
-    k = np.abs(geom.kappa)
+def curvature_speed_limit(kappa: np.ndarray, a_lat_max_mps2: float) -> np.ndarray:
+    """The planners' curvature speed limit v <= sqrt(a_lat / |kappa|) at curvature samples
+    ``kappa`` (1/m). Curvature is smoothed over ~3 samples so a single noisy polyline vertex
+    cannot stop the car. Also used by the oracle (`replay.sim.oracle`), so both obey one limit."""
+    k = np.abs(np.asarray(kappa, dtype=float))
     if len(k) >= 3:
         k = np.convolve(np.pad(k, 1, mode="edge"), np.ones(3) / 3.0, mode="valid")
-    v_curve = np.sqrt(cfg.safety.a_lat_max_mps2 / np.maximum(k, 1e-6))
-    return d, np.minimum(v_route, v_curve), route.grade_at(geom.s)
+    return np.sqrt(a_lat_max_mps2 / np.maximum(k, 1e-6))
+
+
+def _limits(geom: PathGeom, route, cfg: PlannerConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Route limit and curvature limit (`curvature_speed_limit`) along the path, plus grade."""
+    v_route = route.speed_limit_at(geom.s)
+    v_curve = curvature_speed_limit(geom.kappa, cfg.safety.a_lat_max_mps2)
+    return geom.d, np.minimum(v_route, v_curve), route.grade_at(geom.s)
 
 
 def _obstacle_region(o: Obstacle, geom: PathGeom, t: np.ndarray, vehicle: Vehicle,
