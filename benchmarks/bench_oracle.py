@@ -22,8 +22,8 @@ import tracemalloc
 from pathlib import Path
 
 from planner.vehicle import load_vehicle
-from replay.reader import read_drive
-from replay.results import logged_trace
+from replay.logs.reader import read_drive
+from replay.sim.results import logged_trace
 from replay.sim.oracle import OracleConfig, solve_oracle
 from planner.energy import trace_energy
 

@@ -63,9 +63,9 @@ def register(app: typer.Typer) -> None:
         from planner.energy import trace_energy
         from planner.errors import UserError
         from planner.vehicle import load_vehicle
-        from replay.adapters.mapping import use_settings
-        from replay.reader import read_drive
-        from replay.results import logged_trace
+        from replay.logs.adapters.mapping import use_settings
+        from replay.logs.reader import read_drive
+        from replay.sim.results import logged_trace
         from replay.sim.oracle import OracleConfig, solve_oracle
         from metrics.summary import clean_json
 

@@ -18,9 +18,9 @@ from planner.energy import air_drag_force, rolling_force, trace_energy
 from planner.errors import UserError
 from planner.route import Route
 from planner.vehicle import PRESETS
-from replay.drive import EGO_SCHEMA, OBSTACLE_SCHEMA, SIGNAL_SCHEMA, Drive
-from replay.reader import read_drive
-from replay.results import driver_table, logged_trace
+from replay.logs.drive import EGO_SCHEMA, OBSTACLE_SCHEMA, SIGNAL_SCHEMA, Drive
+from replay.logs.reader import read_drive
+from replay.sim.results import driver_table, logged_trace
 from replay.sim.oracle import OracleConfig, min_feasible_time, oracle_trace, solve_oracle
 from replay.sim.oracle_grid import accel_cap
 from replay.sim.oracle_world import lead_bound, red_intervals, speed_cap

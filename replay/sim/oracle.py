@@ -45,8 +45,8 @@ from planner.energy import EnergySummary, trace_energy
 from planner.errors import UserError
 from planner.route import Route
 from planner.vehicle import Vehicle
-from replay.drive import Drive
-from replay.results import DriverTrace, phase_from_accel, project_path, route_heading
+from replay.logs.drive import Drive
+from replay.sim.results import DriverTrace, phase_from_accel, project_path, route_heading
 from replay.sim.oracle_grid import (Lattice, accel_cap, latest_times, make_lattice, step_caps, step_energy,
                                     step_tables)
 from replay.sim.oracle_kernel import INF, dp_stage, next_walls

@@ -24,8 +24,8 @@ from planner.reference_line import ReferenceLine
 from planner.route import Route
 from planner.st_graph import curvature_speed_limit
 from planner.vehicle import Vehicle
-from replay.drive import Drive
-from replay.results import project_path, route_heading
+from replay.logs.drive import Drive
+from replay.sim.results import project_path, route_heading
 
 # An obstacle drives "along" the lane when its heading is within ~45 deg of the route's (the
 # planners' ST graph uses the same cosine for its "along" class).
