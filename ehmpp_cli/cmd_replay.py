@@ -81,6 +81,8 @@ def register(app: typer.Typer) -> None:
         signals_topic: SignalsTopic = None,
         speed_limit: SpeedLimit = None,
         no_infer_stops: NoInferStops = False,
+        oracle: bool = typer.Option(False, "--oracle", help="Add the clairvoyant energy-optimal oracle as a fourth driver (optimality gaps)."),
+        oracle_match: str = typer.Option("baseline", "--oracle-match", help="Match the oracle's trip time and distance to: baseline, ehmpp or logged."),
     ) -> None:
         """Replay drive logs and compare energy, time, comfort and safety.
 
@@ -99,7 +101,8 @@ def register(app: typer.Typer) -> None:
         opts = ReplayOptions(mode=mode, planners=names, vehicle=vehicle,
                              config=str(config) if config is not None else None,
                              start_s=start, end_s=end, hz=hz, workers=workers,
-                             mapping=setup.mapping, recover=recover)
+                             mapping=setup.mapping, recover=recover, oracle=oracle,
+                             oracle_match=oracle_match)
         opts.validate()
         if vehicle is not None:
             from planner.vehicle import load_vehicle

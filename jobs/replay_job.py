@@ -65,6 +65,8 @@ class ReplayOptions:
     planner_factory: str = DEFAULT_FACTORY
     mapping: dict[str, str] | None = None  # role -> topic, for logs with several candidates
     recover: bool = False  # salvage a truncated/damaged log by a linear read
+    oracle: bool = False  # add the clairvoyant energy-optimal oracle as the driver "oracle"
+    oracle_match: str = "baseline"  # whose trip time and distance the oracle is matched to
 
     def validate(self) -> None:
         """Raise `UserError` on options that cannot work (before any log is read)."""
@@ -86,6 +88,12 @@ class ReplayOptions:
             raise UserError("--start", f"start ({self.start_s:g} s) must be before end ({self.end_s:g} s)")
         if self.config is not None and not Path(self.config).is_file():
             raise UserError(self.config, "config file not found")
+        from replay.sim.oracle import MATCHES
+        if self.oracle_match not in MATCHES:
+            raise UserError("--oracle-match", f"unknown driver {self.oracle_match!r}; choose one of {', '.join(MATCHES)}")
+        if self.oracle and self.oracle_match != "logged" and self.oracle_match not in self.planners:
+            raise UserError("--oracle-match", f"{self.oracle_match!r} is not among the replayed planners "
+                                              f"({', '.join(self.planners)})")
         if self.keep_plans not in ("compact", "full", "none"):
             raise UserError("keep_plans", f"must be compact, full or none, got {self.keep_plans!r}")
 
@@ -232,8 +240,17 @@ def replay_drive(drive: Drive, vehicle: Vehicle, options: ReplayOptions,
         cyc = float(np.nansum(outs[n][0].timings.get("cycle_ms", np.zeros(0)))) / 1e3
         timing[f"{n}_loop_s"] = outs[n][3]
         timing[f"{n}_plan_calls_s"] = cyc
-    t1 = time.perf_counter()
     traces = [outs[n][0] for n in options.planners] + [logged]
+    oracle_info = None
+    if options.oracle:
+        from replay.sim.oracle import oracle_driver
+        t1 = time.perf_counter()
+        matched = next(tr for tr in traces if tr.driver == options.oracle_match)
+        oracle, oracle_info = oracle_driver(drive, vehicle, matched)
+        if oracle is not None:
+            traces.append(oracle)
+        timing["oracle_s"] = time.perf_counter() - t1
+    t1 = time.perf_counter()
     table = build_table(traces, drive, vehicle, logged=logged)
     timing["table_s"] = time.perf_counter() - t1
     errors = [outs[n][2] for n in options.planners if outs[n][2] is not None]
@@ -243,7 +260,7 @@ def replay_drive(drive: Drive, vehicle: Vehicle, options: ReplayOptions,
                         plans={n: outs[n][1] for n in options.planners},
                         open_loop=pl.concat(errors) if errors else (
                             pl.DataFrame(schema=OPEN_LOOP_SCHEMA) if options.mode == "open-loop" else None),
-                        timing_s=timing)
+                        timing_s=timing, oracle=oracle_info)
 
 
 def run_info_for(drive: Drive, vehicle: Vehicle, options: ReplayOptions, result: ReplayResult) -> dict[str, Any]:
@@ -260,6 +277,7 @@ def run_info_for(drive: Drive, vehicle: Vehicle, options: ReplayOptions, result:
         "route_length_m": drive.route.length_m, "dt": result.dt,
         "window_s": [float(t[0]), float(t[-1])] if len(t) else None,
         "drivers": result.drivers, "inferred": list(drive.inferred),
+        **({"oracle": result.oracle} if result.oracle is not None else {}),
     }
 
 

@@ -10,6 +10,8 @@ import json
 from pathlib import Path
 from typing import Any, Callable
 
+from metrics.optimality import oracle_sentences
+
 DRIVERS = ("ehmpp", "baseline", "logged")
 
 
@@ -183,6 +185,7 @@ def plain_summary(metrics: dict[str, Any]) -> list[str]:
         if wl and we is not None:
             out.append(f"Against the recorded driver ({wl:.1f} Wh/km), EHMPP's energy per km is "
                        f"{(we - wl) / wl * 100:+.1f}%.")
+    out += oracle_sentences(metrics)
     if metrics.get("mode") == "open-loop":
         out.append("Open-loop mode: the planners did not drive; energy and progress are the recorded "
                    "path's, see the open-loop errors.")
@@ -278,6 +281,7 @@ def terminal_report(metrics: dict[str, Any]) -> str:
     if head.get("below_band_rel_change") is not None:
         out.append(f"headline: below-band deceleration share {head['below_band_rel_change'] * 100:+.1f}% "
                    f"EHMPP vs baseline (paper: {head['paper_below_band_rel_change'] * 100:+.2f}%)")
+    out += oracle_sentences(metrics)
     return "\n".join(out)
 
 

@@ -15,7 +15,8 @@ import polars as pl
 
 from metrics.comfort import comfort
 from metrics.compare import compare
-from metrics.energy import by_driver, physical_energy, proxy_energy, same_distance, with_steps
+from metrics.energy import by_driver, driver_slices, physical_energy, proxy_energy, same_distance, with_steps
+from metrics.optimality import optimality_gap
 from metrics.histogram import accel_histogram
 from metrics.regen_band import DECEL_THRESHOLD_MPS2, regen_band
 from metrics.safety import progress, safety
@@ -107,6 +108,11 @@ def compute_metrics(results: pl.DataFrame, run_info: dict[str, Any], vehicle: Ve
         "comparison": compare(drivers),
     }
     out["comparison"]["same_distance"] = same_distance(df, vehicle)
+    if "oracle" in drivers or run_info.get("oracle") is not None:
+        v_end = {d: float(df["v"][sl.stop - 1]) for d, sl in driver_slices(df)}
+        opt = optimality_gap(drivers, v_end, run_info.get("oracle"), vehicle)
+        out["comparison"]["optimality_gap"] = opt.pop("gap_pct")
+        out["comparison"]["optimality"] = opt
     if run_info.get("mode") == "open-loop":
         out["note"] = ("open loop: planner rows carry the logged pose and speed; energy and "
                        "progress are the log's, accelerations are the planners' commands")

@@ -190,3 +190,16 @@ def test_cli_oracle_log_without_signals_or_traffic(raw_log) -> None:
     r = solve_oracle(read_drive(path), BOLT, 40.0, 1200.0)
     assert r.v.max() <= BOLT.v_max_mps + 1e-9
     assert r.v.max() > 30.0  # 1200 m in 40 s from 2 m/s needs it
+
+
+def test_frontier_energy_against_trip_time() -> None:
+    """Energy vs trip time over one distance: infeasible times say why; a hurried trip costs
+    more than a relaxed one (drag and hard acceleration), and each point is the plain solve."""
+    from replay.sim.oracle import oracle_frontier
+    drive = toy_drive(0.0)
+    pts = oracle_frontier(drive, BOLT, 400.0, [60.0, 10.0, 25.0])
+    assert [p["time_s"] for p in pts] == [10.0, 25.0, 60.0]
+    assert "minimum feasible time" in pts[0]["reason"]
+    assert pts[1]["normalised_net_kwh"] > pts[2]["normalised_net_kwh"] > 0
+    assert pts[2]["normalised_net_kwh"] == pytest.approx(
+        solve_oracle(drive, BOLT, 60.0, 400.0).normalised_net_kwh)

@@ -484,10 +484,53 @@ def oracle_trace(result: OracleResult, drive: Drive) -> DriverTrace:
                        timings={}, completed=True, behind_m=0.0, end_reason="route_end")
 
 
+MATCHES = ("baseline", "ehmpp", "logged")
+
+
+def oracle_driver(drive: Drive, vehicle: Vehicle, matched: DriverTrace,
+                  config: OracleConfig | None = None) -> tuple[DriverTrace | None, dict[str, Any]]:
+    """The oracle as a fourth driver of a replay, matched to ``matched``'s trip time and distance
+    (its executed trace as the metrics measure it). Never raises: on any failure the trace is
+    None and the info says why, so the other drivers' results are written regardless.
+    Info: ``{"ok", "match", "time_s", "distance_m", "reason", "summary"}``."""
+    info: dict[str, Any] = {"ok": False, "match": matched.driver, "clairvoyant": True, "reason": None}
+    try:
+        e = trace_energy(matched.t, matched.v, None, drive.route.grade_at(matched.s), vehicle)
+        info["time_s"], info["distance_m"] = e.duration_s, e.distance_m
+        result = solve_oracle(drive, vehicle, e.duration_s, e.distance_m, config)
+    except UserError as err:
+        info["reason"] = err.problem
+        return None, info
+    except Exception as err:  # noqa: BLE001 - the oracle must never spoil the other drivers
+        info["reason"] = f"oracle failed: {err!r}"
+        return None, info
+    info["ok"] = True
+    info["summary"] = result.summary()
+    return oracle_trace(result, drive), info
+
+
+def oracle_frontier(drive: Drive, vehicle: Vehicle, distance_m: float, times_s: list[float],
+                    config: OracleConfig | None = None) -> list[dict[str, Any]]:
+    """The oracle's energy as a function of trip time over the same distance: one solve per
+    time in ``times_s`` (sorted); ``{"time_s", "normalised_net_kwh", "net_kwh", "wh_per_km",
+    "normalised_wh_per_km"}`` per feasible time, ``{"time_s", "reason"}`` for the others."""
+    out: list[dict[str, Any]] = []
+    for t in sorted(float(x) for x in times_s):
+        try:
+            r = solve_oracle(drive, vehicle, t, distance_m, config)
+        except UserError as err:
+            out.append({"time_s": t, "reason": err.problem})
+            continue
+        out.append({"time_s": t, "normalised_net_kwh": r.normalised_net_kwh,
+                    "net_kwh": r.energy.net_kwh, "wh_per_km": r.energy.wh_per_km,
+                    "normalised_wh_per_km": r.normalised_wh_per_km})
+    return out
+
+
 def config_dict(cfg: OracleConfig) -> dict[str, Any]:
     """``OracleConfig`` as a plain dict."""
     return asdict(cfg)
 
 
-__all__ = ["OracleConfig", "OracleResult", "solve_oracle", "min_feasible_time", "oracle_trace",
-           "initial_state", "config_dict"]
+__all__ = ["MATCHES", "OracleConfig", "OracleResult", "solve_oracle", "min_feasible_time",
+           "oracle_trace", "oracle_driver", "oracle_frontier", "initial_state", "config_dict"]

@@ -74,6 +74,7 @@ DRIVER_COLORS: dict[str, tuple[int, int, int]] = {
     "ehmpp": (46, 160, 67),  # green
     "baseline": (255, 127, 14),  # orange
     "logged": (140, 140, 140),  # grey
+    "oracle": (30, 30, 30),  # near black: the clairvoyant energy-optimal bound
 }
 OTHER_COLOR = (31, 119, 180)
 DRIVER_TITLES = {"ehmpp": "EHMPP", "baseline": "Baseline", "logged": "Logged"}

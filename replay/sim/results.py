@@ -124,6 +124,7 @@ class ReplayResult:
     plans: dict[str, list[Any]] = field(default_factory=dict)
     open_loop: pl.DataFrame | None = None
     timing_s: dict[str, float] = field(default_factory=dict)
+    oracle: dict[str, Any] | None = None  # `replay.sim.oracle.oracle_driver` info when asked for
 
 
 def _f32(arr: Any) -> np.ndarray | None:
