@@ -40,6 +40,7 @@ from replay.sim.results import DriverTrace, ReplayResult, build_table, logged_tr
 
 PLANNER_NAMES = ("ehmpp", "baseline")
 MODES = ("closed-loop", "open-loop")
+ORACLE_MATCHES = ("baseline", "ehmpp", "logged")  # drivers the oracle's T and D can be matched to
 DEFAULT_FACTORY = "planner.pipeline:make_planner"
 
 Progress = Callable[[str, int, int], None]  # (driver, done, total)
@@ -88,9 +89,9 @@ class ReplayOptions:
             raise UserError("--start", f"start ({self.start_s:g} s) must be before end ({self.end_s:g} s)")
         if self.config is not None and not Path(self.config).is_file():
             raise UserError(self.config, "config file not found")
-        from replay.sim.oracle import MATCHES
-        if self.oracle_match not in MATCHES:
-            raise UserError("--oracle-match", f"unknown driver {self.oracle_match!r}; choose one of {', '.join(MATCHES)}")
+        if self.oracle_match not in ORACLE_MATCHES:
+            raise UserError("--oracle-match", f"unknown driver {self.oracle_match!r}; choose one of "
+                                              f"{', '.join(ORACLE_MATCHES)}")
         if self.oracle and self.oracle_match != "logged" and self.oracle_match not in self.planners:
             raise UserError("--oracle-match", f"{self.oracle_match!r} is not among the replayed planners "
                                               f"({', '.join(self.planners)})")

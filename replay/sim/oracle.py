@@ -484,9 +484,6 @@ def oracle_trace(result: OracleResult, drive: Drive) -> DriverTrace:
                        timings={}, completed=True, behind_m=0.0, end_reason="route_end")
 
 
-MATCHES = ("baseline", "ehmpp", "logged")
-
-
 def oracle_driver(drive: Drive, vehicle: Vehicle, matched: DriverTrace,
                   config: OracleConfig | None = None) -> tuple[DriverTrace | None, dict[str, Any]]:
     """The oracle as a fourth driver of a replay, matched to ``matched``'s trip time and distance
@@ -532,5 +529,5 @@ def config_dict(cfg: OracleConfig) -> dict[str, Any]:
     return asdict(cfg)
 
 
-__all__ = ["MATCHES", "OracleConfig", "OracleResult", "solve_oracle", "min_feasible_time",
+__all__ = ["OracleConfig", "OracleResult", "solve_oracle", "min_feasible_time",
            "oracle_trace", "oracle_driver", "oracle_frontier", "initial_state", "config_dict"]
