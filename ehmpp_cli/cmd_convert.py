@@ -15,8 +15,8 @@ def register(app: typer.Typer) -> None:
 
     @app.command("convert")
     def _cmd(
-        trace: Path = typer.Argument(..., help="Speed trace CSV (header row; time and speed columns)."),
-        out: Path = typer.Argument(..., help="Drive log to write (format v1 MCAP; written atomically)."),
+        trace: Path = typer.Argument(..., metavar="TRACE.csv", help="Speed trace CSV (header row; time and speed columns)."),
+        out: Path = typer.Argument(..., metavar="OUT.mcap", help="Drive log to write (format v1 MCAP; written atomically)."),
         time_col: str = typer.Option("time_s", "--time-col", help="Time column, seconds."),
         speed_col: str = typer.Option("speed_mps", "--speed-col", help="Speed column."),
         units: str = typer.Option("m/s", "--units", help="Speed unit: m/s, km/h or mph."),

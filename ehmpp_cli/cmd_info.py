@@ -145,7 +145,7 @@ def register(app: typer.Typer) -> None:
 
     @app.command("info")
     def _cmd(
-        log: Path = typer.Argument(..., help="Drive log (.mcap)."),
+        log: Path = typer.Argument(..., metavar="LOG", help="Drive log (.mcap)."),
         as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of text."),
         recover: Recover = False,
         mapping: MappingFile = None,

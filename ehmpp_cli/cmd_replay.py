@@ -17,6 +17,9 @@ from ehmpp_cli.log_options import (EgoTopic, MappingFile, NoInferStops, Obstacle
 from planner.errors import UserError
 
 
+_FLAG_VALUES = ("true", "false", "yes", "no", "on", "off", "1", "0")
+
+
 def default_log() -> Path:
     """The bundled sample log, relative to the installed package."""
     import planner
@@ -59,7 +62,7 @@ def register(app: typer.Typer) -> None:
     @app.command("replay")
     def replay(
         logs: Optional[list[Path]] = typer.Argument(
-            None, help="MCAP drive logs (default: the bundled sample_logs/urban_udds.mcap)."),
+            None, metavar="LOG", help="MCAP drive logs (default: the bundled sample_logs/urban_udds.mcap)."),
         out: Path = typer.Option(Path("ehmpp_out"), "--out", "-o", help="Output root; one folder per log."),
         mode: str = typer.Option("closed-loop", "--mode", help="closed-loop (planners drive) or open-loop."),
         planners: str = typer.Option("ehmpp,baseline", "--planners", help="Comma-separated: ehmpp, baseline."),
@@ -100,13 +103,12 @@ def register(app: typer.Typer) -> None:
                              config=str(config) if config is not None else None,
                              start_s=start, end_s=end, hz=hz, workers=workers,
                              mapping=setup.mapping, recover=recover)
-        opts.validate()
-        if vehicle is not None:
-            from planner.vehicle import load_vehicle
-            load_vehicle(vehicle)  # fail fast on a bad vehicle, before any log is read
         paths = list(logs) if logs else [default_log()]
         if not logs and not paths[0].is_file():
             raise UserError(paths[0], "bundled sample log not found; give a LOG path")
+        for p in paths:
+            if p.name.lower() in _FLAG_VALUES and not p.exists():
+                raise UserError(p, "no such log; on/off options take no value (write --force, not --force true)")
         if rrd is not None and len(paths) > 1:
             raise UserError("--rrd", "give --rrd with a single log only (each folder gets replay.rrd)")
         bar = _Bar() if sys.stderr.isatty() else None

@@ -12,7 +12,7 @@ def register(app: typer.Typer) -> None:
 
     @app.command("report")
     def report(
-        folder: Path = typer.Argument(..., help="Output folder of 'ehmpp replay' (holds results.parquet and run.json)."),
+        folder: Path = typer.Argument(..., metavar="DIR", help="Output folder of 'ehmpp replay' (holds results.parquet and run.json)."),
         fmt: str = typer.Option("md", "--format", "-f", help="md, json or html."),
     ) -> None:
         """Rebuild report.<format> and the figures from results.parquet + run.json.

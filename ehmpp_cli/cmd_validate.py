@@ -16,7 +16,7 @@ def register(app: typer.Typer) -> None:
 
     @app.command("validate")
     def _cmd(
-        log: Path = typer.Argument(..., help="Drive log (.mcap) to check against format v1."),
+        log: Path = typer.Argument(..., metavar="LOG", help="Drive log (.mcap) to check against format v1."),
         as_json: bool = typer.Option(False, "--json", help="Print {file, valid, problems: [...]} as JSON."),
         mapping: MappingFile = None,
         ego_topic: EgoTopic = None,

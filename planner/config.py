@@ -19,9 +19,10 @@ Any unknown key raises `UserError` naming it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 from planner.errors import UserError
 from planner.toml_file import read_toml
@@ -234,6 +235,19 @@ def _apply(obj: Any, table: dict[str, Any], source: str, prefix: str) -> Any:
     return replace(obj, **changes)
 
 
+def config_planner(path: str | Path, planners: tuple[str, ...], known: tuple[str, ...]) -> str:
+    """The planner a config file is for: its ``name`` (default ``ehmpp``). `UserError` naming the
+    file when that is no known planner or one that is not among ``planners`` (being run)."""
+    named = read_toml(path, "config file").get("name", "ehmpp")
+    if not isinstance(named, str) or named not in known:
+        raise UserError(path, f"config key 'name' = {named!r} is not a planner; known planners: "
+                              f"{', '.join(known)}")
+    if named not in planners:
+        raise UserError(path, f"config is for planner {named!r}, which is not being run "
+                              f"(--planners {','.join(planners)})")
+    return named
+
+
 def load_config(path: str | Path, base: PlannerConfig | None = None) -> PlannerConfig:
     """Read a TOML file over ``base`` (default: `ehmpp_config()`, or `baseline_config()` when the
     file sets ``name = "baseline"``). Unknown keys, wrong types or unreadable files raise
@@ -243,8 +257,74 @@ def load_config(path: str | Path, base: PlannerConfig | None = None) -> PlannerC
     if base is None:
         base = baseline_config() if data.get("name") == "baseline" else ehmpp_config()
     cfg = _apply(base, data, str(p), "")
-    if cfg.horizon_s <= 0 or cfg.dt_s <= 0 or cfg.st_grid.dt_s <= 0 or cfg.st_grid.ds_m <= 0:
-        raise UserError(p, "horizon_s, dt_s, st_grid.dt_s and st_grid.ds_m must be > 0")
-    if abs(cfg.horizon_s / cfg.st_grid.dt_s - round(cfg.horizon_s / cfg.st_grid.dt_s)) > 1e-9:
-        raise UserError(p, "st_grid.dt_s must divide horizon_s")
+    check_config(cfg, p)
     return cfg
+
+
+# Keys that are signed by nature (the lower ends of ranges): they must be < 0; every other
+# number of a config is a weight, length, duration, speed, count or factor and must be >= 0.
+_NEGATIVE = ("st_grid.a_min_mps2", "safety.jerk_min_mps3")
+# ... and these must be > 0 (a zero step, horizon or upper limit cannot plan anything).
+_POSITIVE = ("horizon_s", "dt_s", "path_length_min_m", "st_grid.dt_s", "st_grid.ds_m", "st_grid.max_rows",
+             "st_grid.a_max_mps2", "safety.jerk_max_mps3", "safety.terminal_brake_mps2",
+             "safety.yellow_comfort_decel_mps2", "safety.a_lat_max_mps2", "phase.trigger_decel_mps2",
+             "phase.exit_factor", "path.n_levels", "path.level_time_s", "path.level_min_m",
+             "path.level_max_m", "path.n_lateral", "path.dp_sample_ds", "path.horizon_time_s",
+             "path.path_min_length_m", "path.path_max_length_m", "path.qp_ds", "path.qp_max_knots",
+             "path.max_dl", "path.max_road_wheel_rate", "path.jerk_speed_floor_mps")
+
+
+def _leaves(obj: Any, prefix: str = "") -> Iterator[tuple[str, Any]]:
+    """(dotted key, value) of every scalar of a config, nested tables and phase weights included."""
+    for f in fields(obj):
+        val = getattr(obj, f.name)
+        if is_dataclass(val):
+            yield from _leaves(val, f"{prefix}{f.name}.")
+        elif isinstance(val, dict):
+            for k, sub in val.items():
+                yield from _leaves(sub, f"{prefix}{f.name}.{k}.")
+        else:
+            yield f"{prefix}{f.name}", val
+
+
+def qp_solver_names() -> list[str]:
+    """QP backends usable here: PIQP's direct path and whatever qpsolvers finds installed."""
+    import qpsolvers
+
+    return sorted(set(qpsolvers.available_solvers) | {"piqp"})
+
+
+def check_config(cfg: PlannerConfig, source: str | Path) -> None:
+    """`UserError` naming ``source`` and the key for a value no planner can use: NaN or infinite
+    numbers, negative weights/lengths/durations, zero steps, inverted ranges, a QP solver that is
+    not installed. Called by `load_config`, so a config is checked before any replay work."""
+    for key, val in _leaves(cfg):
+        if isinstance(val, bool) or not isinstance(val, (int, float)):
+            continue
+        if not math.isfinite(val):
+            raise UserError(source, f"config key '{key}' must be a finite number, got {val!r}")
+        if key in _NEGATIVE:
+            if val >= 0:
+                raise UserError(source, f"config key '{key}' must be < 0, got {val!r}")
+        elif key in _POSITIVE:
+            if val <= 0:
+                raise UserError(source, f"config key '{key}' must be > 0, got {val!r}")
+        elif val < 0:
+            raise UserError(source, f"config key '{key}' must be >= 0, got {val!r}")
+    vals = dict(_leaves(cfg))
+    for lo, hi in (("path.level_min_m", "path.level_max_m"),
+                   ("path.path_min_length_m", "path.path_max_length_m"),
+                   ("path.lat_d2_m", "path.lat_d1_m")):
+        if vals[lo] > vals[hi]:
+            raise UserError(source, f"config key '{lo}' ({vals[lo]:g}) must not exceed '{hi}' ({vals[hi]:g})")
+    if cfg.strategy.v_target_floor_frac > 1:
+        raise UserError(source, f"config key 'strategy.v_target_floor_frac' must be in [0, 1], "
+                                f"got {cfg.strategy.v_target_floor_frac!r}")
+    if cfg.dt_s > cfg.horizon_s:
+        raise UserError(source, f"config key 'dt_s' ({cfg.dt_s:g}) must not exceed 'horizon_s' ({cfg.horizon_s:g})")
+    if abs(cfg.horizon_s / cfg.st_grid.dt_s - round(cfg.horizon_s / cfg.st_grid.dt_s)) > 1e-9:
+        raise UserError(source, "config key 'st_grid.dt_s' must divide 'horizon_s'")
+    solvers = qp_solver_names()
+    if cfg.qp_solver not in solvers:
+        raise UserError(source, f"config key 'qp_solver': {cfg.qp_solver!r} is not an installed QP "
+                                f"solver; installed: {', '.join(solvers)}")

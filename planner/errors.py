@@ -22,6 +22,11 @@ class UserError(Exception):
         self.index = index
         super().__init__(self.one_line())
 
+    def __reduce__(self) -> tuple:
+        # The default pickling calls cls(*self.args) with the one formatted line only, which does
+        # not fit this signature: a worker process's error could not be rebuilt in the parent.
+        return (_rebuild, (type(self), self.source, self.problem, self.topic, self.index))
+
     def one_line(self) -> str:
         """``file: topic /x message 12: problem`` with the parts that apply."""
         where = []
@@ -35,3 +40,9 @@ class UserError(Exception):
         elif self.index is not None:
             where.append(f"message {self.index}")
         return ": ".join(where + [self.problem])
+
+
+def _rebuild(cls: type[UserError], source: str | None, problem: str, topic: str | None,
+             index: int | None) -> UserError:
+    """Unpickling helper of `UserError` (keyword-only ``topic``/``index``)."""
+    return cls(source, problem, topic=topic, index=index)

@@ -57,12 +57,20 @@ def atomic_directory(target: str | Path, *, force: bool = False) -> Iterator[Pat
             if not force:
                 raise FileExistsError(target)
             old = target.with_name(f".{target.name}.old")
-            shutil.rmtree(old, ignore_errors=True)
-            os.replace(target, old)
+            remove_path(old)
+            os.replace(target, old)  # a file or symlink in the way moves aside just the same
             os.replace(tmp, target)
-            shutil.rmtree(old, ignore_errors=True)
+            remove_path(old)
         else:
             os.replace(tmp, target)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def remove_path(path: Path) -> None:
+    """Remove whatever ``path`` is (folder tree, file, symlink); nothing if it is not there."""
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    elif path.is_symlink() or path.exists():
+        path.unlink()

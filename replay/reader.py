@@ -193,14 +193,17 @@ def _check_window(path: Path, start_s: float | None, end_s: float | None) -> Non
 def check_file(path: Path) -> int:
     """Fail with a clear UserError unless ``path`` looks like an MCAP file; return its size."""
     if not path.exists():
-        raise UserError(path, "no such file")
+        raise UserError(path, "no such file" + (" (a broken symbolic link)" if path.is_symlink() else ""))
     if path.is_dir():
         raise UserError(path, "is a directory, not an MCAP log")
-    size = path.stat().st_size
-    if size == 0:
-        raise UserError(path, "empty file (0 bytes), not an MCAP log")
-    with path.open("rb") as f:
-        head = f.read(len(MAGIC))
+    try:
+        size = path.stat().st_size
+        if size == 0:
+            raise UserError(path, "empty file (0 bytes), not an MCAP log")
+        with path.open("rb") as f:
+            head = f.read(len(MAGIC))
+    except OSError as err:
+        raise UserError(path, f"cannot read the log ({(err.strerror or str(err)).lower()})") from None
     if head != MAGIC:
         raise UserError(path, "not an MCAP file (it does not start with the MCAP magic bytes)")
     return size

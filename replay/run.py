@@ -18,14 +18,16 @@ The two planners are independent, so with ``workers >= 2`` each runs in its own 
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import json
 import multiprocessing as mp
 import os
+import signal
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import numpy as np
 import polars as pl
@@ -84,8 +86,9 @@ class ReplayOptions:
                 raise UserError(name, f"must be a finite number of seconds >= 0, got {val!r}")
         if self.start_s is not None and self.end_s is not None and self.start_s >= self.end_s:
             raise UserError("--start", f"start ({self.start_s:g} s) must be before end ({self.end_s:g} s)")
-        if self.config is not None and not Path(self.config).is_file():
-            raise UserError(self.config, "config file not found")
+        if self.config is not None:
+            for name in self.planners:  # the whole config, in this process, before any work
+                planner_config(name, self.config, self.planners)
         if self.keep_plans not in ("compact", "full", "none"):
             raise UserError("keep_plans", f"must be compact, full or none, got {self.keep_plans!r}")
 
@@ -114,23 +117,22 @@ def _factory(spec: str) -> Callable[..., Any]:
         raise UserError(None, f"planner factory {spec!r} is not available: {err}") from None
 
 
-def planner_config(name: str, config_path: str | None) -> Any:
-    """The `PlannerConfig` for planner ``name`` (None = the planner's default)."""
+def planner_config(name: str, config_path: str | None, planners: tuple[str, ...] = PLANNER_NAMES) -> Any:
+    """The `PlannerConfig` for planner ``name`` (None = the planner's default). The config file
+    applies to the planner its ``name`` key gives (default ehmpp), which must be among
+    ``planners``."""
     if config_path is None:
         return None
-    from planner.config import baseline_config, ehmpp_config, load_config
-    from planner.toml_file import read_toml
+    from planner.config import baseline_config, config_planner, ehmpp_config, load_config
 
-    named = read_toml(config_path, "config file").get("name")
-    target = "baseline" if named == "baseline" else "ehmpp"
-    if name != target:
+    if name != config_planner(config_path, planners, PLANNER_NAMES):
         return None
     return load_config(config_path, base=baseline_config() if name == "baseline" else ehmpp_config())
 
 
 def make_planner(name: str, vehicle: Vehicle, options: ReplayOptions) -> Any:
     """Build planner ``name`` through ``options.planner_factory``."""
-    return _factory(options.planner_factory)(name, vehicle, planner_config(name, options.config))
+    return _factory(options.planner_factory)(name, vehicle, planner_config(name, options.config, options.planners))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -156,18 +158,38 @@ def _run_one(drive: Drive, vehicle: Vehicle, name: str, options: ReplayOptions, 
 def _worker(conn: Any, counter: Any, drive: Drive, vehicle: Vehicle, name: str,
             options: ReplayOptions, logged: DriverTrace) -> None:
     """Process entry: replay one planner, send the result (or the error) back."""
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)  # blocked by the parent for the spawn
     try:
         def prog(done: int, total: int) -> None:
             counter.value = done
         out = _run_one(drive, vehicle, name, options, logged, prog)
         conn.send(("ok", out))
     except BaseException as err:  # noqa: BLE001 - reported to the parent, which re-raises
-        try:
-            conn.send(("error", err))
-        except Exception:
-            conn.send(("error", RuntimeError(repr(err))))
+        for payload in (err, RuntimeError(repr(err))):  # an unpicklable error as its repr
+            try:
+                conn.send(("error", payload))
+                break
+            except (OSError, EOFError):  # the parent is gone (interrupted): nothing to report to
+                break
+            except Exception:  # noqa: BLE001 - pickling failed: try the repr
+                continue
     finally:
         conn.close()
+
+
+_STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
+@contextlib.contextmanager
+def _stop_signals_deferred() -> Iterator[None]:
+    """Hold Ctrl-C / SIGTERM while a worker is spawned: interrupted half-way through writing the
+    pickled drive, the child would die on a truncated pickle with a traceback. The signal is
+    delivered when the block ends (the child inherits the mask and lifts it in `_worker`)."""
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def _parallel(drive: Drive, vehicle: Vehicle, options: ReplayOptions, logged: DriverTrace,
@@ -180,7 +202,8 @@ def _parallel(drive: Drive, vehicle: Vehicle, options: ReplayOptions, logged: Dr
             counter = ctx.Value("i", 0, lock=False)
             p = ctx.Process(target=_worker, args=(child, counter, drive, vehicle, name, options, logged),
                             daemon=True, name=f"ehmpp-{name}")
-            p.start()
+            with _stop_signals_deferred():
+                p.start()
             child.close()
             procs[name], conns[name], counters[name] = p, parent, counter
         out: dict[str, tuple] = {}
@@ -296,12 +319,6 @@ def output_dir(out_root: str | Path, drive_or_log: Drive | str | Path) -> Path:
     return Path(out_root) / name
 
 
-def check_writable(target: Path, force: bool) -> None:
-    """UserError if ``target`` exists and ``force`` is not set."""
-    if target.exists() and not force:
-        raise UserError(target, "output folder already exists; use --force to overwrite it")
-
-
 def _write_rrd(path: Path, run: "RunOutput") -> None:
     """The Rerun recording of ``run`` at ``path`` (id stable for the same log and options)."""
     from replay.recording import recording_id_for, write_recording
@@ -323,7 +340,9 @@ def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: boo
     from metrics.figures import write_figures
     from metrics.report import render
 
-    check_writable(target, force)
+    from jobs.output_check import check_target
+
+    check_target(target, force)
     t0 = time.perf_counter()
     with atomic_directory(target, force=force) as tmp:
         os.chmod(tmp, _umask_mode(0o777))  # mkdtemp makes it private; outputs are for sharing
@@ -362,26 +381,47 @@ def replay_logs(logs: list[Path], out_root: Path, options: ReplayOptions, *, for
                 progress: Progress | None = None,
                 on_log: Callable[[Path], None] | None = None) -> list[RunOutput]:
     """Replay several logs, one folder each; with more than one also DIR/summary.json + .md.
-    Refuses (before any work) if an output folder exists and ``force`` is not set."""
+
+    Before any work: the options and config are checked, every log is checked (exists, is
+    readable, is an MCAP), the output root is created and probed for writing, and each log's
+    output folder is locked (`jobs.output_lock`) and checked (exists only with ``force``)."""
+    from jobs.output_check import check_rrd_path, check_target, prepare_output_root, remove_if_empty
+    from jobs.output_lock import output_lock
+    from replay.reader import check_file
+
     options.validate()
+    load_vehicle(options.vehicle)
     names = [Path(p).stem for p in logs]
     if len(set(names)) != len(names):
         raise UserError(None, "two logs have the same name; their output folders would collide")
     for p in logs:
-        check_writable(output_dir(out_root, p), force)
-    runs = []
-    for p in logs:
-        if on_log is not None:
-            on_log(Path(p))
-        run = run_replay(p, options, progress)
-        write_outputs(run, output_dir(out_root, p), force=force, rrd=rrd,
-                      rrd_path=rrd_path if len(logs) == 1 else None)
-        runs.append(run)
+        check_file(Path(p))
+    out_root = Path(out_root)
+    if rrd and rrd_path is not None:
+        check_rrd_path(Path(rrd_path))
+    created = prepare_output_root(out_root)
+    runs: list[RunOutput] = []
+    try:
+        with contextlib.ExitStack() as held:
+            for p in logs:
+                target = output_dir(out_root, p)
+                held.enter_context(output_lock(target))
+                check_target(target, force)
+            for p in logs:
+                if on_log is not None:
+                    on_log(Path(p))
+                run = run_replay(p, options, progress)
+                write_outputs(run, output_dir(out_root, p), force=force, rrd=rrd,
+                              rrd_path=rrd_path if len(logs) == 1 else None)
+                runs.append(run)
+    finally:
+        if created and not runs:
+            remove_if_empty(out_root)
     if len(runs) > 1:
         from metrics.report import summary_markdown, summary_over
         summ = summary_over([r.metrics for r in runs])
-        write_text_atomic(Path(out_root) / "summary.json", json.dumps(summ, indent=2, allow_nan=False) + "\n")
-        write_text_atomic(Path(out_root) / "summary.md", summary_markdown(summ))
+        write_text_atomic(out_root / "summary.json", json.dumps(summ, indent=2, allow_nan=False) + "\n")
+        write_text_atomic(out_root / "summary.md", summary_markdown(summ))
     return runs
 
 
@@ -419,8 +459,11 @@ def rebuild_report(folder: str | Path, fmt: str = "md") -> Path:
 
     if fmt not in ("md", "json", "html"):
         raise UserError("--format", f"unknown report format {fmt!r}; choose md, json or html")
+    from jobs.output_check import probe_writable
+
     folder = Path(folder)
     table, run_info, ol = load_saved(folder)
+    probe_writable(folder, "replay output folder (the report is written into it)")
     vehicle = vehicle_from_run(run_info)
     metrics = compute_metrics(table, run_info, vehicle, open_loop=ol)
     figs = write_figures(table, metrics, vehicle, run_info, folder, atomic=True)

@@ -1,0 +1,1 @@
+"""Orchestration above ``replay`` and ``metrics``: read, replay, score, report, write outputs."""
