@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import sys
-import time
 from pathlib import Path
 from typing import Optional
 
@@ -27,35 +26,6 @@ def default_log() -> Path:
     return Path(planner.__file__).resolve().parent.parent / "sample_logs" / "urban_udds.mcap"
 
 
-class _Bar:
-    """A one-line progress display on stderr (only used when stderr is a terminal)."""
-
-    def __init__(self) -> None:
-        self.state: dict[str, tuple[int, int]] = {}
-        self.last = 0.0
-        self.t0 = time.monotonic()
-
-    def __call__(self, driver: str, done: int, total: int) -> None:
-        self.state[driver] = (done, total)
-        now = time.monotonic()
-        if now - self.last < 0.2 and done < total:
-            return
-        self.last = now
-        parts = []
-        for d, (k, n) in self.state.items():
-            frac = k / n if n else 1.0
-            bar = "#" * int(frac * 20)
-            parts.append(f"{d} [{bar:<20}] {frac * 100:5.1f}%")
-        sys.stderr.write("\r" + "  ".join(parts) + f"  {now - self.t0:5.0f} s")
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        if self.state:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
-        self.state = {}
-
-
 def register(app: typer.Typer) -> None:
     """Add the `replay` command to `app`."""
 
@@ -74,6 +44,7 @@ def register(app: typer.Typer) -> None:
         rrd: Optional[Path] = typer.Option(None, "--rrd", help="Write the Rerun recording here instead of the output folder."),
         as_json: bool = typer.Option(False, "--json", help="Print metrics.json to stdout (nothing else)."),
         force: bool = typer.Option(False, "--force", help="Overwrite existing output folders."),
+        quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display (bars on a terminal, lines otherwise)."),
         hz: float = typer.Option(10.0, "--hz", help="Replay rate, Hz."),
         workers: Optional[int] = typer.Option(None, "--workers", help="Planner processes (default: one per planner on a multi-core machine)."),
         recover: Recover = False,
@@ -111,20 +82,15 @@ def register(app: typer.Typer) -> None:
                 raise UserError(p, "no such log; on/off options take no value (write --force, not --force true)")
         if rrd is not None and len(paths) > 1:
             raise UserError("--rrd", "give --rrd with a single log only (each folder gets replay.rrd)")
-        bar = _Bar() if sys.stderr.isatty() else None
+        from jobs.progress import make_progress
 
-        def on_log(p: Path) -> None:
-            if bar is not None:
-                bar.close()
-                sys.stderr.write(f"replaying {p.name}\n")
-
+        progress = make_progress(quiet=quiet, stdout_is_data=as_json)
         try:
             with use_settings(setup.settings):
                 runs = replay_logs(paths, out, opts, force=force, rrd=not no_rrd, rrd_path=rrd,
-                                   progress=bar, on_log=on_log)
+                                   progress=progress)
         finally:
-            if bar is not None:
-                bar.close()
+            progress.close()
         if as_json:
             payload = runs[0].metrics if len(runs) == 1 else {"runs": [r.metrics for r in runs]}
             sys.stdout.write(json.dumps(payload, indent=2, allow_nan=False) + "\n")

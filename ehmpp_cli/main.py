@@ -101,6 +101,15 @@ def _on_sigterm(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt
 
 
+def _unraisable(info: Any) -> None:
+    """A signal's KeyboardInterrupt raised inside a finaliser or weakref callback is swallowed
+    by Python ("Exception ignored in ..."), and the run would go on: deliver the signal again."""
+    if isinstance(info.exc_value, KeyboardInterrupt):
+        signal.raise_signal(signal.SIGTERM if _signals["term"] else signal.SIGINT)
+        return
+    sys.__unraisablehook__(info)
+
+
 def _stopped() -> int:
     """Print the one line for an interrupted run; the exit code (130 Ctrl-C, 143 SIGTERM)."""
     print(_TERMINATED if _signals["term"] else _INTERRUPTED, file=sys.stderr)
@@ -127,6 +136,7 @@ def run(argv: list[str] | None = None) -> None:
     debug = "--debug" in args[:cut]
     args = [a for a in args[:cut] if a != "--debug"] + args[cut:]
     signal.signal(signal.SIGTERM, _on_sigterm)
+    sys.unraisablehook = _unraisable
     try:
         code = command().main(args=args, prog_name="ehmpp", standalone_mode=False)
     except UserError as err:

@@ -5,9 +5,38 @@ from __future__ import annotations
 import contextlib
 import os
 import shutil
+import signal
 import tempfile
+import threading
 from pathlib import Path
 from typing import Iterator
+
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextlib.contextmanager
+def signals_deferred() -> Iterator[None]:
+    """Hold Ctrl-C / SIGTERM for the ``with`` block and act on them when it ends: for steps that
+    must not be cut in two (replacing a folder by two renames, spawning a worker while the
+    pickled drive is written to it). Handlers, not a signal mask: a process-directed signal may
+    land in any thread. Outside the main thread (no handlers there) nothing is deferred."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    old = {s: signal.signal(s, lambda signum, frame: caught.append(signum)) for s in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+        if caught:
+            handler = old[caught[0]]
+            if callable(handler):
+                handler(caught[0], None)
+            elif handler == signal.SIG_DFL:
+                signal.raise_signal(caught[0])
 
 
 @contextlib.contextmanager
@@ -58,8 +87,13 @@ def atomic_directory(target: str | Path, *, force: bool = False) -> Iterator[Pat
                 raise FileExistsError(target)
             old = target.with_name(f".{target.name}.old")
             remove_path(old)
-            os.replace(target, old)  # a file or symlink in the way moves aside just the same
-            os.replace(tmp, target)
+            with signals_deferred():  # never stop between the two renames: the old folder would be lost
+                os.replace(target, old)  # a file or symlink in the way moves aside just the same
+                try:
+                    os.replace(tmp, target)
+                except BaseException:
+                    os.replace(old, target)
+                    raise
             remove_path(old)
         else:
             os.replace(tmp, target)

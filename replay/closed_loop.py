@@ -23,7 +23,7 @@ from replay.drive import Drive
 from replay.longitudinal import command_from_plan, step
 from replay.results import TIMING_COLUMNS, DriverTrace, _phase_str, plan_tick, project_path
 
-ProgressFn = Callable[[int, int], None]
+ProgressFn = Callable[[int, int, float], None]  # (ticks done, ticks total, share of the drive done)
 
 ROUTE_END_TOL_M = 5.0  # stopped within this distance of the route end = arrived
 ROUTE_END_HARD_M = 0.5  # this close to the end = arrived at any speed
@@ -82,6 +82,7 @@ def run_closed_loop(drive: Drive, planner: Any, vehicle: Vehicle, driver: str, *
     end_reason = "log_end"
     last_phase = "cruise"
     L = route.length_m
+    s_start, route_left = s, max(L - ROUTE_END_TOL_M - s, 1.0)  # for the progress display
     n = 0
     for k in range(n_max):
         t = float(times[k])
@@ -106,14 +107,15 @@ def run_closed_loop(drive: Drive, planner: Any, vehicle: Vehicle, driver: str, *
                   float(route.grade_at(s)), vehicle)
         cols["a"][k] = st.a
         if progress is not None:
-            progress(k + 1, n_max)
+            # the drive ends at the route's end or the log's, whichever comes first
+            progress(k + 1, n_max, min(1.0, max((k + 1) / n_max, (s - s_start) / route_left)))
         if k == n_max - 1:
             break  # the log ends: this row is the last state
         s_new = s + st.ds
         l, x, y, yaw, kappa = _interp_path(plan, s_new)
         s, v, a = s_new, st.v, st.a
     if progress is not None:
-        progress(n_max, n_max)
+        progress(n_max, n_max, 1.0)
     trace_cols = {k: arr[:n] for k, arr in cols.items()}
     behind = 0.0
     if end_reason == "log_end" and logged_s_end is not None:

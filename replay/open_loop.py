@@ -33,7 +33,7 @@ OPEN_LOOP_SCHEMA = {"driver": pl.Utf8, "tick": pl.Int64, "t": pl.Float64, "horiz
 def run_open_loop(drive: Drive, planner: Any, vehicle: Vehicle, driver: str, logged: DriverTrace,
                   *, hz: float = 10.0, horizons: tuple[float, ...] = HORIZONS_S,
                   keep_plans: str = "compact",
-                  progress: Callable[[int, int], None] | None = None,
+                  progress: Callable[[int, int, float], None] | None = None,
                   ) -> tuple[DriverTrace, pl.DataFrame, list[Any]]:
     """Open-loop replay of ``planner``; returns its trace, the error table, and the plans."""
     times = tick_times(drive, hz)
@@ -74,7 +74,7 @@ def run_open_loop(drive: Drive, planner: Any, vehicle: Vehicle, driver: str, log
                              ("speed_err_mps", pv - lv)):
                 err_rows[key].append(val)
         if progress is not None:
-            progress(k + 1, n)
+            progress(k + 1, n, (k + 1) / n)  # the logged path: route progress is log time
     trace = DriverTrace(driver=driver, t=times, s=s, l=l, x=x, y=y, yaw=yaw, v=v, a=a_cmd,
                         phase=phase, fallback_rung=rung, timings=timings, completed=True,
                         behind_m=0.0, end_reason="open_loop")

@@ -27,14 +27,15 @@ import signal
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Callable
 
 import numpy as np
 import polars as pl
 
+from jobs.progress import Progress, as_progress
 from planner.errors import UserError
 from planner.vehicle import Vehicle, load_vehicle
-from replay.atomic import atomic_directory, write_text_atomic
+from replay.atomic import atomic_directory, signals_deferred, write_text_atomic
 from replay.closed_loop import run_closed_loop, tick_times
 from replay.drive import Drive
 from replay.open_loop import OPEN_LOOP_SCHEMA, run_open_loop
@@ -44,7 +45,6 @@ PLANNER_NAMES = ("ehmpp", "baseline")
 MODES = ("closed-loop", "open-loop")
 DEFAULT_FACTORY = "planner.pipeline:make_planner"
 
-Progress = Callable[[str, int, int], None]  # (driver, done, total)
 
 
 @dataclass
@@ -139,7 +139,7 @@ def make_planner(name: str, vehicle: Vehicle, options: ReplayOptions) -> Any:
 # Engines
 
 def _run_one(drive: Drive, vehicle: Vehicle, name: str, options: ReplayOptions, logged: DriverTrace,
-             progress: Callable[[int, int], None] | None
+             progress: Callable[[int, int, float], None] | None
              ) -> tuple[DriverTrace, list[Any], pl.DataFrame | None, float]:
     """Replay planner ``name``: (trace, plans, open-loop errors or None, engine wall seconds)."""
     planner = make_planner(name, vehicle, options)
@@ -155,13 +155,14 @@ def _run_one(drive: Drive, vehicle: Vehicle, name: str, options: ReplayOptions, 
     return trace, plans, errors, time.perf_counter() - t0
 
 
-def _worker(conn: Any, counter: Any, drive: Drive, vehicle: Vehicle, name: str,
+def _worker(signals: Any, conn: Any, counter: Any, drive: Drive, vehicle: Vehicle, name: str,
             options: ReplayOptions, logged: DriverTrace) -> None:
     """Process entry: replay one planner, send the result (or the error) back."""
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)  # blocked by the parent for the spawn
     try:
-        def prog(done: int, total: int) -> None:
-            counter.value = done
+        ticks, route = counter
+
+        def prog(done: int, total: int, route_frac: float) -> None:
+            ticks.value, route.value = done, route_frac
         out = _run_one(drive, vehicle, name, options, logged, prog)
         conn.send(("ok", out))
     except BaseException as err:  # noqa: BLE001 - reported to the parent, which re-raises
@@ -177,35 +178,34 @@ def _worker(conn: Any, counter: Any, drive: Drive, vehicle: Vehicle, name: str,
         conn.close()
 
 
-_STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+class _WorkerSignals:
+    """Passed first to each worker so that unpickling it, before the (large) drive, sets the
+    worker's signals: Ctrl-C on a terminal reaches the whole process group, but only the parent
+    acts on it (it terminates the workers); SIGTERM ends a worker quietly."""
+
+    def __reduce__(self) -> tuple:
+        return (_worker_signals, ())
 
 
-@contextlib.contextmanager
-def _stop_signals_deferred() -> Iterator[None]:
-    """Hold Ctrl-C / SIGTERM while a worker is spawned: interrupted half-way through writing the
-    pickled drive, the child would die on a truncated pickle with a traceback. The signal is
-    delivered when the block ends (the child inherits the mask and lifts it in `_worker`)."""
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+def _worker_signals() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def _parallel(drive: Drive, vehicle: Vehicle, options: ReplayOptions, logged: DriverTrace,
-              progress: Progress | None, total: int) -> dict[str, tuple]:
+              progress: Progress, total: int) -> dict[str, tuple]:
     ctx = mp.get_context("spawn")
     procs, conns, counters = {}, {}, {}
     try:
         for name in options.planners:
             parent, child = ctx.Pipe(duplex=False)
-            counter = ctx.Value("i", 0, lock=False)
-            p = ctx.Process(target=_worker, args=(child, counter, drive, vehicle, name, options, logged),
+            counter = (ctx.Value("i", 0, lock=False), ctx.Value("d", 0.0, lock=False))
+            p = ctx.Process(target=_worker, args=(_WorkerSignals(), child, counter, drive, vehicle, name, options, logged),
                             daemon=True, name=f"ehmpp-{name}")
-            with _stop_signals_deferred():
+            procs[name], conns[name], counters[name] = p, parent, counter
+            with signals_deferred():
                 p.start()
             child.close()
-            procs[name], conns[name], counters[name] = p, parent, counter
         out: dict[str, tuple] = {}
         while len(out) < len(procs):
             for name, conn in conns.items():
@@ -218,12 +218,16 @@ def _parallel(drive: Drive, vehicle: Vehicle, options: ReplayOptions, logged: Dr
                     out[name] = payload
                 elif not procs[name].is_alive() and not conn.poll(0):
                     raise RuntimeError(f"planner worker {name!r} died (exit code {procs[name].exitcode})")
-            if progress is not None:
-                for name in procs:
-                    progress(name, total if name in out else int(counters[name].value), total)
+            for name in procs:
+                if name in out:
+                    progress.update(name, total, total, 1.0)
+                else:
+                    progress.update(name, int(counters[name][0].value), total, float(counters[name][1].value))
         return out
     finally:
         for p in procs.values():
+            if p.pid is None:  # a stop signal came before it started
+                continue
             if p.is_alive():
                 p.terminate()
             p.join(timeout=5)
@@ -235,8 +239,9 @@ def default_workers(n_planners: int) -> int:
 
 
 def replay_drive(drive: Drive, vehicle: Vehicle, options: ReplayOptions,
-                 progress: Progress | None = None) -> ReplayResult:
+                 progress: Progress | Callable[[str, int, int], None] | None = None) -> ReplayResult:
     """Replay the planners of ``options`` and the logged ego through ``drive``."""
+    progress = as_progress(progress)
     timing: dict[str, float] = {}
     t0 = time.perf_counter()
     logged = logged_trace(drive)
@@ -247,7 +252,7 @@ def replay_drive(drive: Drive, vehicle: Vehicle, options: ReplayOptions,
     else:
         outs = {}
         for name in options.planners:
-            cb = (lambda d, n, _name=name: progress(_name, d, n)) if progress else None
+            cb = (lambda d, n, f, _name=name: progress.update(_name, d, n, f))
             outs[name] = _run_one(drive, vehicle, name, options, logged, cb)
     timing["planners_s"] = time.perf_counter() - t0
     for n in options.planners:
@@ -286,15 +291,18 @@ def run_info_for(drive: Drive, vehicle: Vehicle, options: ReplayOptions, result:
     }
 
 
-def run_replay(log: str | Path, options: ReplayOptions, progress: Progress | None = None) -> RunOutput:
+def run_replay(log: str | Path, options: ReplayOptions,
+               progress: Progress | Callable[[str, int, int], None] | None = None) -> RunOutput:
     """Read ``log``, replay it and compute the metrics (nothing written)."""
     from metrics.summary import compute_metrics
     from replay.reader import read_drive
 
+    progress = as_progress(progress)
     options.validate()
     vehicle = load_vehicle(options.vehicle)
     timing: dict[str, float] = {}
     t0 = time.perf_counter()
+    progress.stage(f"reading {Path(log).name}")
     drive = read_drive(log, start_s=options.start_s, end_s=options.end_s, mapping=options.mapping,
                        recover=options.recover)
     timing["read_s"] = time.perf_counter() - t0
@@ -304,6 +312,7 @@ def run_replay(log: str | Path, options: ReplayOptions, progress: Progress | Non
     timing.update(result.timing_s)
     run_info = run_info_for(drive, vehicle, options, result)
     t1 = time.perf_counter()
+    progress.stage("computing metrics")
     metrics = compute_metrics(result.table, run_info, vehicle, open_loop=result.open_loop)
     timing["metrics_s"] = time.perf_counter() - t1
     return RunOutput(drive=drive, vehicle=vehicle, result=result, run_info=run_info,
@@ -335,17 +344,20 @@ def _umask_mode(mode: int) -> int:
 
 
 def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: bool = True,
-                  rrd_path: Path | None = None) -> Path:
-    """Write one run's folder atomically (temp dir, then rename)."""
+                  rrd_path: Path | None = None,
+                  progress: Progress | Callable[[str, int, int], None] | None = None) -> Path:
+    """Write one run's folder atomically (temp dir, then rename); each stage is reported to
+    ``progress``."""
     from metrics.figures import write_figures
     from metrics.report import render
-
     from jobs.output_check import check_target
 
+    progress = as_progress(progress)
     check_target(target, force)
     t0 = time.perf_counter()
     with atomic_directory(target, force=force) as tmp:
         os.chmod(tmp, _umask_mode(0o777))  # mkdtemp makes it private; outputs are for sharing
+        progress.stage("writing results.parquet and run.json")
         run.result.table.write_parquet(tmp / "results.parquet")
         if run.result.open_loop is not None:
             run.result.open_loop.write_parquet(tmp / "open_loop.parquet")
@@ -353,11 +365,13 @@ def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: boo
         info["timing_s"] = {k: round(v, 4) for k, v in run.timing_s.items()}
         (tmp / "run.json").write_text(json.dumps(info, indent=2, allow_nan=False) + "\n")
         t1 = time.perf_counter()
+        progress.stage("writing figures and report.md")
         figs = write_figures(run.result.table, run.metrics, run.vehicle, run.run_info, tmp)
         (tmp / "report.md").write_text(render(run.metrics, run.run_info, figs, "md"))
         run.timing_s["report_figures_s"] = time.perf_counter() - t1
         if rrd and rrd_path is None:
             t1 = time.perf_counter()
+            progress.stage("writing replay.rrd")
             _write_rrd(tmp / "replay.rrd", run)
             run.timing_s["recording_s"] = time.perf_counter() - t1
         for f in tmp.iterdir():  # temp files are private (mkstemp); outputs are for sharing
@@ -368,6 +382,7 @@ def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: boo
         (tmp / "metrics.json").write_text(json.dumps(m, indent=2, allow_nan=False) + "\n")
     if rrd and rrd_path is not None:
         from replay.atomic import atomic_path
+        progress.stage(f"writing {rrd_path}")
         with atomic_path(rrd_path) as p:
             _write_rrd(p, run)
         os.chmod(rrd_path, _umask_mode(0o666))
@@ -378,7 +393,7 @@ def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: boo
 
 def replay_logs(logs: list[Path], out_root: Path, options: ReplayOptions, *, force: bool = False,
                 rrd: bool = True, rrd_path: Path | None = None,
-                progress: Progress | None = None,
+                progress: Progress | Callable[[str, int, int], None] | None = None,
                 on_log: Callable[[Path], None] | None = None) -> list[RunOutput]:
     """Replay several logs, one folder each; with more than one also DIR/summary.json + .md.
 
@@ -389,6 +404,7 @@ def replay_logs(logs: list[Path], out_root: Path, options: ReplayOptions, *, for
     from jobs.output_lock import output_lock
     from replay.reader import check_file
 
+    progress = as_progress(progress)
     options.validate()
     load_vehicle(options.vehicle)
     names = [Path(p).stem for p in logs]
@@ -407,18 +423,20 @@ def replay_logs(logs: list[Path], out_root: Path, options: ReplayOptions, *, for
                 target = output_dir(out_root, p)
                 held.enter_context(output_lock(target))
                 check_target(target, force)
-            for p in logs:
+            for i, p in enumerate(logs, 1):
                 if on_log is not None:
                     on_log(Path(p))
+                progress.log(Path(p), i, len(logs))
                 run = run_replay(p, options, progress)
                 write_outputs(run, output_dir(out_root, p), force=force, rrd=rrd,
-                              rrd_path=rrd_path if len(logs) == 1 else None)
+                              rrd_path=rrd_path if len(logs) == 1 else None, progress=progress)
                 runs.append(run)
     finally:
         if created and not runs:
             remove_if_empty(out_root)
     if len(runs) > 1:
         from metrics.report import summary_markdown, summary_over
+        progress.stage("writing summary.json and summary.md")
         summ = summary_over([r.metrics for r in runs])
         write_text_atomic(out_root / "summary.json", json.dumps(summ, indent=2, allow_nan=False) + "\n")
         write_text_atomic(out_root / "summary.md", summary_markdown(summ))

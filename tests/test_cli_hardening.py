@@ -248,3 +248,84 @@ def test_usage_errors_are_one_line() -> None:
     one_line_error(ehmpp("replay", "--bogus"), "--bogus")
     one_line_error(ehmpp("replay", "--hz", "abc"), "--hz")
     one_line_error(ehmpp("info"), "LOG")
+
+
+# ---------------------------------------------------------------------------------------------
+# 11. progress a log file can show; 6. SIGTERM
+
+def test_plain_progress_lines_by_the_clock() -> None:
+    import io
+
+    from jobs.progress import PlainProgress
+
+    now = [0.0]
+    buf = io.StringIO()
+    pr = PlainProgress(buf, every_s=15.0, clock=lambda: now[0])
+    pr.log(Path("a.mcap"), 1, 2)
+    for k in range(1, 1001):  # one tick every 0.1 s: 100 s of replay
+        now[0] = k * 0.1
+        pr.update("ehmpp", k, 1000, k / 1000)
+    pr.stage("writing replay.rrd")
+    lines = buf.getvalue().splitlines()
+    assert lines[0] == "replaying a.mcap (1/2)"
+    prog = [ln for ln in lines if ln.startswith("progress: ")]
+    assert prog[0].startswith("progress: ehmpp 1/1000 ticks")
+    assert prog[-1].startswith("progress: ehmpp 1000/1000 ticks (100% of the drive)")
+    assert 100 / 15 <= len(prog) <= 100 / 15 + 3  # about one line per 15 s, never 30 s apart
+    assert lines[-1].startswith("  writing replay.rrd (100 s")
+
+
+def test_bar_shows_share_of_drive_and_stage() -> None:
+    import io
+
+    from jobs.progress import BarProgress
+
+    buf = io.StringIO()
+    bar = BarProgress(buf, clock=lambda: 1.0)
+    bar.update("ehmpp", 10, 100, 0.72)  # 10% of the log time, 72% of the route
+    bar.stage("writing replay.rrd")
+    bar.close()
+    text = buf.getvalue()
+    assert "ehmpp [" + "#" * 14 + " " * 6 + "]  72.0%" in text and "writing replay.rrd" in text
+    assert text.endswith("\n")
+
+
+def test_replay_to_a_pipe_prints_progress_and_stage_lines(tmp_path: Path) -> None:
+    proc = ehmpp("replay", str(LOG), "--out", str(tmp_path / "o"), "--end", "6")
+    assert proc.returncode == 0, proc.stderr
+    out = proc.stdout.splitlines()
+    assert out[0] == "replaying urban_udds.mcap"
+    assert any(ln.startswith("progress: ehmpp ") and "baseline" in ln for ln in out)
+    for stage in ("reading urban_udds.mcap", "computing metrics", "writing results.parquet",
+                  "writing figures and report.md", "writing replay.rrd"):
+        assert any(ln.startswith(f"  {stage}") for ln in out), stage
+    js = ehmpp("replay", str(LOG), "--out", str(tmp_path / "j"), "--end", "4", "--no-rrd", "--json")
+    import json
+
+    assert json.loads(js.stdout)["drivers"]["ehmpp"]  # stdout is only the JSON; progress on stderr
+    assert "progress: ehmpp" in js.stderr
+    quiet = ehmpp("replay", str(LOG), "--out", str(tmp_path / "q"), "--end", "4", "--no-rrd", "-q")
+    assert "progress" not in quiet.stdout + quiet.stderr
+
+
+def test_sigterm_mid_replay_keeps_the_earlier_output_and_leaves_nothing_hidden(tmp_path: Path) -> None:
+    import signal
+
+    out = tmp_path / "out"
+    assert ehmpp("replay", str(LOG), "--out", str(out), *SHORT).returncode == 0
+    good = (out / "urban_udds" / "metrics.json").read_bytes()
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen([sys.executable, "-m", "ehmpp_cli", "replay", str(LOG), "--out", str(out),
+                             "--force", "--end", "600"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=env)
+    assert proc.stdout is not None
+    for line in proc.stdout:  # wait until the planners are running
+        if line.startswith("progress: "):
+            break
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 143, err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "terminated" in lines[0], err
+    assert sorted(p.name for p in out.iterdir()) == ["urban_udds"]
+    assert (out / "urban_udds" / "metrics.json").read_bytes() == good

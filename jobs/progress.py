@@ -1,0 +1,180 @@
+"""Progress of a replay (or a batch of them), for a person at a terminal and for a log file.
+
+One interface, two displays:
+
+* `PlainProgress` (stdout is not a terminal: CI, ``> run.log``, a batch scheduler): plain lines,
+  one when a log starts, one at least every ``every_s`` seconds while planners run
+  (``progress: ehmpp 1200/13700 ticks (12% of the drive), baseline ... 45 s``) and one per
+  stage (reading, metrics, each output being written).
+* `BarProgress` (a terminal): one redrawn line on stderr, a bar per driver measuring the share
+  of the DRIVE done: a closed-loop drive ends at the route's end or the log's, whichever comes
+  first, so the bar is the larger of route progress and log time (a planner that arrives before
+  the log ends fills its bar steadily instead of jumping from 69% to 100%), then the current
+  stage while outputs are written.
+
+Engines call ``update(driver, ticks_done, ticks_total, drive_fraction)``; orchestration calls
+``log(path, i, n)``, ``stage(text)`` and ``close()``. `make_progress` picks the display.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+from typing import Callable, Protocol, TextIO
+
+PLAIN_EVERY_S = 15.0  # plain lines at least this often (the promise is 30 s; half leaves margin)
+
+
+class Progress(Protocol):
+    """What a replay reports while it runs."""
+
+    def log(self, path: Path, index: int, count: int) -> None:
+        """Log ``index`` (1-based) of ``count`` starts."""
+
+    def update(self, driver: str, done: int, total: int, route_frac: float) -> None:
+        """``driver`` has replayed ``done`` of ``total`` ticks, ``route_frac`` of its drive (the larger
+        of route progress and log time: the drive ends at whichever end comes first)."""
+
+    def stage(self, text: str) -> None:
+        """A stage begins (``reading LOG``, ``writing results.parquet``)."""
+
+    def close(self) -> None:
+        """The run is over (finish the line of a bar)."""
+
+
+def _state_text(state: dict[str, tuple[int, int, float]]) -> str:
+    return ", ".join(f"{d} {k}/{n} ticks ({f * 100:.0f}% of the drive)" for d, (k, n, f) in state.items())
+
+
+class PlainProgress:
+    """Plain lines for a log file: see the module docstring."""
+
+    def __init__(self, stream: TextIO | None = None, every_s: float = PLAIN_EVERY_S,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.stream = stream
+        self.every_s = every_s
+        self.clock = clock
+        self.state: dict[str, tuple[int, int, float]] = {}
+        self.t0 = clock()
+        self.last = self.t0
+
+    def _line(self, text: str) -> None:
+        stream = self.stream if self.stream is not None else sys.stdout
+        stream.write(f"{text}\n")
+        stream.flush()
+        self.last = self.clock()
+
+    def _elapsed(self) -> str:
+        return f"{self.clock() - self.t0:.0f} s"
+
+    def log(self, path: Path, index: int, count: int) -> None:
+        self.state = {}
+        self._line(f"replaying {Path(path).name}" + (f" ({index}/{count})" if count > 1 else ""))
+
+    def update(self, driver: str, done: int, total: int, route_frac: float) -> None:
+        first = driver not in self.state
+        was_done = not first and self.state[driver][0] >= self.state[driver][1]
+        self.state[driver] = (done, total, route_frac)
+        finished = done >= total and not was_done
+        if first or finished or self.clock() - self.last >= self.every_s:
+            self._line(f"progress: {_state_text(self.state)}, {self._elapsed()}")
+
+    def stage(self, text: str) -> None:
+        self._line(f"  {text} ({self._elapsed()})")
+
+    def close(self) -> None:
+        """Nothing to finish: every line is complete."""
+
+
+class BarProgress:
+    """A redrawn line on a terminal (stderr): route bars per driver, then the stage."""
+
+    def __init__(self, stream: TextIO | None = None, clock: Callable[[], float] = time.monotonic) -> None:
+        self.stream = stream
+        self.clock = clock
+        self.state: dict[str, tuple[int, int, float]] = {}
+        self.stage_text = ""
+        self.t0 = clock()
+        self.last = 0.0
+        self.open = False
+
+    def _out(self) -> TextIO:
+        return self.stream if self.stream is not None else sys.stderr
+
+    def _draw(self) -> None:
+        parts = [f"{d} [{'#' * int(f * 20):<20}] {f * 100:5.1f}%" for d, (_, _, f) in self.state.items()]
+        if self.stage_text:
+            parts.append(self.stage_text)
+        line = "  ".join(parts) + f"  {self.clock() - self.t0:5.0f} s"
+        self._out().write("\r" + line + "\033[K")
+        self._out().flush()
+        self.open = True
+        self.last = self.clock()
+
+    def log(self, path: Path, index: int, count: int) -> None:
+        self.close()
+        self.state, self.stage_text = {}, ""
+        self._out().write(f"replaying {Path(path).name}" + (f" ({index}/{count})" if count > 1 else "") + "\n")
+
+    def update(self, driver: str, done: int, total: int, route_frac: float) -> None:
+        new = driver not in self.state
+        self.state[driver] = (done, total, route_frac)
+        if new or done >= total or self.clock() - self.last >= 0.2:
+            self._draw()
+
+    def stage(self, text: str) -> None:
+        self.stage_text = text
+        self._draw()
+
+    def close(self) -> None:
+        if self.open:
+            self._out().write("\n")
+            self._out().flush()
+        self.open = False
+
+
+class NoProgress:
+    """``--quiet``: nothing."""
+
+    def log(self, path: Path, index: int, count: int) -> None:
+        """Nothing."""
+
+    def update(self, driver: str, done: int, total: int, route_frac: float) -> None:
+        """Nothing."""
+
+    def stage(self, text: str) -> None:
+        """Nothing."""
+
+    def close(self) -> None:
+        """Nothing."""
+
+
+def make_progress(*, quiet: bool = False, stdout_is_data: bool = False) -> Progress:
+    """The display for this process: none with ``quiet``; plain lines when stdout is not a
+    terminal (on stderr when stdout carries data, e.g. ``--json``); a bar on a terminal."""
+    if quiet:
+        return NoProgress()
+    if not sys.stdout.isatty():
+        return PlainProgress(sys.stderr if stdout_is_data else None)
+    return BarProgress() if sys.stderr.isatty() else NoProgress()
+
+
+class _CallableProgress(NoProgress):
+    """A plain ``f(driver, done, total)`` callable (the older progress interface) as a `Progress`."""
+
+    def __init__(self, fn: Callable[[str, int, int], None]) -> None:
+        self.fn = fn
+
+    def update(self, driver: str, done: int, total: int, route_frac: float) -> None:
+        self.fn(driver, done, total)
+
+
+def as_progress(progress: "Progress | Callable[[str, int, int], None] | None") -> Progress:
+    """``progress`` as a `Progress`: None -> `NoProgress`, a bare callable ``(driver, done,
+    total)`` wrapped, a `Progress` as it is."""
+    if progress is None:
+        return NoProgress()
+    if hasattr(progress, "update") and hasattr(progress, "stage"):
+        return progress  # type: ignore[return-value]
+    return _CallableProgress(progress)  # type: ignore[arg-type]
