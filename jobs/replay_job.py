@@ -36,10 +36,10 @@ from jobs.progress import Progress, as_progress
 from planner.errors import UserError
 from planner.vehicle import Vehicle, load_vehicle
 from replay.atomic import atomic_directory, signals_deferred, write_text_atomic
-from replay.closed_loop import run_closed_loop, tick_times
-from replay.drive import Drive
-from replay.open_loop import OPEN_LOOP_SCHEMA, run_open_loop
-from replay.results import DriverTrace, ReplayResult, build_table, logged_trace
+from replay.sim.closed_loop import run_closed_loop, tick_times
+from replay.logs.drive import Drive
+from replay.sim.open_loop import OPEN_LOOP_SCHEMA, run_open_loop
+from replay.sim.results import DriverTrace, ReplayResult, build_table, logged_trace
 
 PLANNER_NAMES = ("ehmpp", "baseline")
 MODES = ("closed-loop", "open-loop")
@@ -295,7 +295,7 @@ def run_replay(log: str | Path, options: ReplayOptions,
                progress: Progress | Callable[[str, int, int], None] | None = None) -> RunOutput:
     """Read ``log``, replay it and compute the metrics (nothing written)."""
     from metrics.summary import compute_metrics
-    from replay.reader import read_drive
+    from replay.logs.reader import read_drive
 
     progress = as_progress(progress)
     options.validate()
@@ -330,7 +330,7 @@ def output_dir(out_root: str | Path, drive_or_log: Drive | str | Path) -> Path:
 
 def _write_rrd(path: Path, run: "RunOutput") -> None:
     """The Rerun recording of ``run`` at ``path`` (id stable for the same log and options)."""
-    from replay.recording import recording_id_for, write_recording
+    from replay.sim.recording import recording_id_for, write_recording
 
     write_recording(path, run.drive, run.result.table, run.result.plans, run.metrics,
                     recording_id=recording_id_for(run.drive.path, run.run_info["options"]),
@@ -402,7 +402,7 @@ def replay_logs(logs: list[Path], out_root: Path, options: ReplayOptions, *, for
     output folder is locked (`jobs.output_lock`) and checked (exists only with ``force``)."""
     from jobs.output_check import check_rrd_path, check_target, prepare_output_root, remove_if_empty
     from jobs.output_lock import output_lock
-    from replay.reader import check_file
+    from replay.logs.reader import check_file
 
     progress = as_progress(progress)
     options.validate()
