@@ -74,10 +74,11 @@ def stale_temporaries(folder: str | Path) -> list[Path]:
 
 
 @contextlib.contextmanager
-def output_lock(folder: str | Path) -> Iterator[Path]:
+def output_lock(folder: str | Path, *, busy: str | Path | None = None) -> Iterator[Path]:
     """Hold the exclusive lock of output folder ``folder`` (its parent must exist) for the
     ``with`` block, after clearing stale temporaries of earlier runs. `UserError` (one line,
-    exit 2) when another process holds it or the parent is not writable."""
+    exit 2) when another process holds it (naming ``busy``, default ``folder``) or the parent
+    is not writable."""
     folder = Path(folder)
     path = lock_path(folder)
     try:
@@ -87,7 +88,7 @@ def output_lock(folder: str | Path) -> Iterator[Path]:
     except OSError as err:
         raise UserError(folder.parent, f"cannot write in the output folder: {err.strerror or err}") from None
     if fd is None:
-        raise UserError(None, busy_message(folder))
+        raise UserError(None, busy_message(folder if busy is None else busy))
     try:
         for stale in stale_temporaries(folder):
             remove_path(stale)

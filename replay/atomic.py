@@ -108,3 +108,11 @@ def remove_path(path: Path) -> None:
         shutil.rmtree(path, ignore_errors=True)
     elif path.is_symlink() or path.exists():
         path.unlink()
+
+
+def shared_mode(mode: int) -> int:
+    """``mode`` under the process umask: what a normal open() would give (temporary files and
+    folders start private; outputs are for sharing)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return mode & ~mask

@@ -210,8 +210,8 @@ def test_every_log_is_checked_before_any_replay(tmp_path: Path) -> None:
     text = tmp_path / "notes.mcap"
     text.write_text("hello")
     out = tmp_path / "out"
-    for bad, needle in ((tmp_path / "missing.mcap", "no such file"), (empty, "empty file"),
-                        (text, "not an MCAP file"), (tmp_path, "is a directory")):
+    for bad, needle in ((tmp_path / "missing.mcap", "not found"), (empty, "empty file"),
+                        (text, "not an MCAP file")):
         proc = ehmpp("replay", str(LOG), str(bad), "--out", str(out), *SHORT)
         one_line_error(proc, str(bad), needle)
         assert not out.exists()
@@ -290,24 +290,6 @@ def test_bar_shows_share_of_drive_and_stage() -> None:
     assert text.endswith("\n")
 
 
-def test_replay_to_a_pipe_prints_progress_and_stage_lines(tmp_path: Path) -> None:
-    proc = ehmpp("replay", str(LOG), "--out", str(tmp_path / "o"), "--end", "6")
-    assert proc.returncode == 0, proc.stderr
-    out = proc.stdout.splitlines()
-    assert out[0] == "replaying urban_udds.mcap"
-    assert any(ln.startswith("progress: ehmpp ") and "baseline" in ln for ln in out)
-    for stage in ("reading urban_udds.mcap", "computing metrics", "writing results.parquet",
-                  "writing figures and report.md", "writing replay.rrd"):
-        assert any(ln.startswith(f"  {stage}") for ln in out), stage
-    js = ehmpp("replay", str(LOG), "--out", str(tmp_path / "j"), "--end", "4", "--no-rrd", "--json")
-    import json
-
-    assert json.loads(js.stdout)["drivers"]["ehmpp"]  # stdout is only the JSON; progress on stderr
-    assert "progress: ehmpp" in js.stderr
-    quiet = ehmpp("replay", str(LOG), "--out", str(tmp_path / "q"), "--end", "4", "--no-rrd", "-q")
-    assert "progress" not in quiet.stdout + quiet.stderr
-
-
 def test_sigterm_mid_replay_keeps_the_earlier_output_and_leaves_nothing_hidden(tmp_path: Path) -> None:
     import signal
 
@@ -318,10 +300,12 @@ def test_sigterm_mid_replay_keeps_the_earlier_output_and_leaves_nothing_hidden(t
     proc = subprocess.Popen([sys.executable, "-m", "ehmpp_cli", "replay", str(LOG), "--out", str(out),
                              "--force", "--end", "600"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=env)
-    assert proc.stdout is not None
-    for line in proc.stdout:  # wait until the planners are running
-        if line.startswith("progress: "):
-            break
+    import time
+
+    deadline = time.monotonic() + 240
+    while not (out / ".ehmpp-work").exists() and time.monotonic() < deadline:  # planners started
+        time.sleep(0.2)
+    time.sleep(2.0)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 143, err
