@@ -7,6 +7,7 @@ from typing import Optional
 
 import typer
 
+from ehmpp_cli.short_text import clip
 from planner.errors import UserError
 
 
@@ -50,5 +51,9 @@ def register(app: typer.Typer) -> None:
                                 speed_limit_kmh=speed_limit, infer_stops=not no_infer_stops)
         typer.echo(f"wrote {summary.out}: {summary.duration_s:.1f} s, {summary.distance_m / 1000:.2f} km, "
                    f"{summary.samples} ego samples at 10 Hz, {len(summary.stops)} stops inferred")
-        for line in summary.inferred:
-            typer.echo(f"  inferred: {line}")
+        shown = 5
+        for line in summary.inferred[:shown]:
+            typer.echo(f"  inferred: {clip(line)}")
+        if len(summary.inferred) > shown:
+            typer.echo(f"  ... and {len(summary.inferred) - shown} more inferred items "
+                       f"(ehmpp info {out} --json lists them all)")

@@ -13,6 +13,7 @@ import numpy as np
 import polars as pl
 import typer
 
+from ehmpp_cli.short_text import clip, summarise, summarise_mapping
 from ehmpp_cli.log_options import (EgoTopic, MappingFile, NoInferStops, ObstaclesTopic, Recover, RouteTopic,
                                    SignalsTopic, SpeedLimit, log_setup)
 
@@ -147,13 +148,14 @@ def _text(info: dict[str, Any]) -> str:
                      f"{_fmt(tp['rate_hz'], '7.2f')} Hz{role}")
     meta = {k: v for k, v in info["metadata"].items()
             if k not in ("format", "version", "recovered", "varied", "variant_details") and not k.startswith("variant_")}
-    lines.append("  metadata    " + (", ".join(f"{k}={v}" for k, v in meta.items()) if meta else "(none)"))
+    more = "; --json lists them all"
+    lines.append("  metadata    " + (summarise_mapping(meta, more=more) if meta else "(none)"))
     var = info.get("variant")
     if var:
         lines.append(f"  variant     #{var['index']} of {var['of']} (seed {var['seed']}): {var['varied']}")
-    lines.append("  inferred    " + ("; ".join(info["inferred"]) if info["inferred"] else "nothing"))
+    lines.append("  inferred    " + (summarise(info["inferred"], more=more) if info["inferred"] else "nothing"))
     if info["recovered"]:
-        lines.append(f"  recovered   {info['recovered']}")
+        lines.append(f"  recovered   {clip(str(info['recovered']), 200)}")
     return "\n".join(lines)
 
 

@@ -164,6 +164,11 @@ def register(app: typer.Typer) -> None:
         for item in logs or []:
             if item.lower() in _FLAG_VALUES and not Path(item).exists():
                 raise UserError(item, "no such log; on/off options take no value (write --force, not --force true)")
+        from replay.logs.reader import check_file
+
+        for item in logs or []:  # every log named by path: exists, readable, an MCAP, before any work
+            if Path(item).exists() and not Path(item).is_dir():
+                check_file(Path(item))
         if logs:
             paths = expand_logs(list(logs))
         else:

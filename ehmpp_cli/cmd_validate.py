@@ -39,9 +39,10 @@ def register(app: typer.Typer) -> None:
 
         setup = log_setup(mapping, ego_topic, obstacles_topic, route_topic, signals_topic,
                           speed_limit, no_infer_stops)
-        problems = validate_with(log, setup)
+        notes: list[str] = []
+        problems = validate_with(log, setup, notes)
         if as_json:
-            typer.echo(json.dumps({"file": str(log), "valid": not problems,
+            typer.echo(json.dumps({"file": str(log), "valid": not problems, "notes": notes,
                                    "problems": [{"topic": p.topic, "index": p.index, "message": p.message}
                                                 for p in problems]}, indent=2))
         elif problems:
@@ -49,6 +50,6 @@ def register(app: typer.Typer) -> None:
                 typer.echo(f"{log}: {p}")
             typer.echo(f"{log}: invalid ({len(problems)} problem{'s' if len(problems) != 1 else ''})", err=True)
         else:
-            typer.echo(f"{log}: valid")
+            typer.echo(f"{log}: valid" + (f" ({'; '.join(notes)})" if notes else ""))
         if problems:
             raise typer.Exit(code=1)

@@ -36,7 +36,6 @@ from jobs.resume import Hashes, file_sha256, folder_state, options_sha256
 from jobs.tasks import LogJob, LogOutcome, PlannerOutput, error_line, finish_log, plan_log
 from planner.errors import UserError
 from planner.vehicle import load_vehicle
-from replay.logs.reader import check_file
 from jobs.replay_job import ReplayOptions
 
 WORK_DIR = ".ehmpp-work"  # per-batch scratch (plan spools) inside the output root
@@ -222,8 +221,8 @@ def run_batch(logs: list[Path], out_root: str | Path, options: ReplayOptions, *,
               reporter: Reporter | None = None) -> BatchResult:
     """Replay ``logs`` into ``out_root/<log name>/`` (see the module docstring). ``jobs``:
     tasks at once (default one per core); ``summary``: write the fleet summary (default: with
-    more than one log). Before any work every log is checked (exists, readable, an MCAP), the
-    output root is created and probed for writing, and every log's output folder is locked
+    more than one log). Before any work the output root is created and probed for writing,
+    the ``--rrd`` path is checked, and every log's output folder is locked
     (`jobs.output_lock`) for the whole batch, so a second batch writing any of them refuses
     with one line."""
     options.validate()
@@ -237,8 +236,6 @@ def run_batch(logs: list[Path], out_root: str | Path, options: ReplayOptions, *,
     if len(set(names)) != len(names):
         dup = sorted({n for n in names if names.count(n) > 1})[0]
         raise UserError(None, f"two logs are named {dup!r}; their output folders would collide")
-    for p in logs:  # every log, before the first is replayed
-        check_file(Path(p))
     if rrd and rrd_path is not None:
         check_rrd_path(Path(rrd_path))
     created = prepare_output_root(out_root)

@@ -398,7 +398,7 @@ def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: boo
             os.chmod(f, shared_mode(0o666))
         run.timing_s["write_s"] = time.perf_counter() - t0
         m = dict(run.metrics)
-        m["health"] = {"wall_s": {k: round(v, 4) for k, v in run.timing_s.items()}}
+        m["health"] = {**m.get("health", {}), "wall_s": {k: round(v, 4) for k, v in run.timing_s.items()}}
         (tmp / "metrics.json").write_text(json.dumps(m, indent=2, allow_nan=False) + "\n")
     if rrd and rrd_path is not None:
         from replay.atomic import atomic_path

@@ -42,7 +42,7 @@ ROWS: tuple[tuple[str, str, Callable[[Any], str], bool], ...] = (
     ("Auxiliary (kWh)", "energy.aux_kwh", _num(".3f"), False),
     ("Proxy energy, integral of abs(a) v dt (J/kg)", "energy.proxy", _num(".0f"), False),
     ("Trip time (s)", "progress.duration_s", _num(".1f"), True),
-    ("Distance (km)", "progress.distance_m", _num(".3f", 1e-3), False),
+    ("Distance (km)", "progress.distance_m", _num(".3f", 1e-3), True),
     ("Mean speed (km/h)", "progress.mean_speed_mps", _num(".1f", 3.6), False),
     ("Decel time below regen band (%)", "regen_band.below", _num(".1f", 100), True),
     ("Decel time in regen band (%)", "regen_band.inside", _num(".1f", 100), False),
@@ -56,7 +56,7 @@ ROWS: tuple[tuple[str, str, Callable[[Any], str], bool], ...] = (
     ("RMS jerk (m/s^3)", "comfort.rms_jerk", _num(".2f"), False),
     ("Max accel (m/s^2)", "comfort.max_accel", _num(".2f"), False),
     ("Max decel (m/s^2)", "comfort.max_decel", _num(".2f"), False),
-    ("Completed", "progress.completed", _num(""), False),
+    ("Completed", "progress.completed", _num(""), True),
     ("Behind the log at its end (m)", "progress.behind_m", _num(".1f"), False),
     ("Fallbacks (relaxed + stop)", "health.fallbacks.total", _num(".0f"), False),
     ("Cycle time median (ms)", "health.cycle_ms_median", _num(".1f"), False),
@@ -206,16 +206,30 @@ FIG_TITLES = {"fig_accel_histogram.png": "Acceleration distribution (paper Fig. 
               "fig_speed.png": "Speed profiles"}
 
 
+def header_line(metrics: dict[str, Any], run_info: dict[str, Any], code: Callable[[str], str] = str) -> str:
+    """The line under the title of every report format: log, vehicle, mode, window, route, dt
+    (``code`` marks up the log path and vehicle name)."""
+    win = run_info.get("window_s")
+    return (f"Log {code(str(metrics.get('log')))}, vehicle {code(str(metrics.get('vehicle')))}, "
+            f"mode {metrics.get('mode')}, "
+            + (f"drive time {win[0]:.1f}-{win[1]:.1f} s, " if win else "")
+            + f"route {run_info.get('route_length_m', 0) / 1e3:.2f} km, dt {run_info.get('dt')} s.")
+
+
+def warnings(metrics: dict[str, Any]) -> list[str]:
+    """What makes these numbers unfit for a comparison, loudly: degraded planners (fallbacks on
+    more than `metrics.summary.DEGRADED_SHARE` of their ticks)."""
+    return [f"WARNING: {r}." for r in (metrics.get("health") or {}).get("reasons", [])]
+
+
 def render_markdown(metrics: dict[str, Any], run_info: dict[str, Any], figures: list[str]) -> str:
     """report.md."""
     header, rows = comparison_rows(metrics)
-    veh = metrics.get("vehicle")
-    win = run_info.get("window_s")
     lines = [f"# EHMPP replay report: {run_info.get('log_name', metrics.get('log'))}", "",
-             f"Log `{metrics.get('log')}`, vehicle `{veh}`, mode {metrics.get('mode')}, "
-             + (f"drive time {win[0]:.1f}-{win[1]:.1f} s, " if win else "")
-             + f"route {run_info.get('route_length_m', 0) / 1e3:.2f} km, dt {run_info.get('dt')} s.", "",
-             "## Summary", ""]
+             header_line(metrics, run_info, lambda x: f"`{x}`"), ""]
+    for w in warnings(metrics):
+        lines += [f"**{w}**", ""]
+    lines += ["## Summary", ""]
     lines += [f"- {s}" for s in plain_summary(metrics)]
     lines += ["", "## Comparison", "", markdown_table(header, rows), "",
               "Deceleration time = steps with a < -0.05 m/s^2; the regen band is the vehicle's "
@@ -250,8 +264,9 @@ def render_html(metrics: dict[str, Any], run_info: dict[str, Any], figures: list
             "body{font-family:sans-serif;max-width:1000px;margin:2em auto}table{border-collapse:collapse}"
             "td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}td:first-child{text-align:left}"
             "img{max-width:100%}</style></head><body>"
-            f"<h1>{title}</h1><p>Log {esc(str(metrics.get('log')))}, vehicle {esc(str(metrics.get('vehicle')))}, "
-            f"mode {esc(str(metrics.get('mode')))}.</p><h2>Summary</h2><ul>{summ}</ul>"
+            f"<h1>{title}</h1><p>{header_line(metrics, run_info, lambda x: f'<code>{esc(x)}</code>')}</p>"
+            + "".join(f"<p><strong>{esc(w)}</strong></p>" for w in warnings(metrics))
+            + f"<h2>Summary</h2><ul>{summ}</ul>"
             f"<h2>Comparison</h2><table><tr>{th}</tr>{trs}</table><h2>Figures</h2>{''.join(imgs)}"
             "</body></html>\n")
 
@@ -275,7 +290,10 @@ def terminal_report(metrics: dict[str, Any]) -> str:
     header, rows = comparison_rows(metrics, terminal=True)
     head = metrics["comparison"].get("headline", {})
     out = [f"{metrics.get('log')}", text_table(header, rows)]
+    if any(c == "-" for r in rows for c in r[1:-1] if r[0] == "Min gap (m)"):
+        out.append("-: no value (Min gap: no vehicle was seen ahead of that driver)")
     if head.get("below_band_rel_change") is not None:
         out.append(f"headline: below-band deceleration share {head['below_band_rel_change'] * 100:+.1f}% "
                    f"EHMPP vs baseline (paper: {head['paper_below_band_rel_change'] * 100:+.2f}%)")
+    out += warnings(metrics)
     return "\n".join(out)

@@ -22,6 +22,9 @@ from metrics.safety import progress, safety
 from planner.vehicle import Vehicle
 
 DRIVER_ORDER = ("ehmpp", "baseline", "logged")
+# A planner that fell back (relaxed or stop rung) on more than this share of its ticks did not
+# run as designed: its numbers are reported, flagged as not a valid comparison.
+DEGRADED_SHARE = 0.05
 
 
 def health(df: pl.DataFrame) -> dict[str, dict[str, Any]]:
@@ -42,7 +45,24 @@ def health(df: pl.DataFrame) -> dict[str, dict[str, Any]]:
             "cycles": int(r["n"]),
             "cycle_ms_median": r["med"], "cycle_ms_p99": r["p99"], "cycle_ms_max": r["mx"],
         }
+        out[r["driver"]].update(degradation(r["driver"], int(r["relaxed"]), int(r["stop"]), int(r["n"])))
     return out
+
+
+def degradation(driver: str, relaxed: int, stop: int, cycles: int) -> dict[str, Any]:
+    """``fallback_share``, ``degraded`` and its ``degraded_reason`` of one driver's health."""
+    share = (relaxed + stop) / cycles if cycles else 0.0
+    degraded = share > DEGRADED_SHARE
+    reason = (f"{driver} fell back on {share * 100:.1f}% of its {cycles} planning ticks (relaxed "
+              f"{relaxed}, stop {stop}; more than {DEGRADED_SHARE * 100:.0f}%): its numbers are not a "
+              "valid comparison") if degraded else None
+    return {"fallback_share": share, "degraded": degraded, "degraded_reason": reason}
+
+
+def overall_health(drivers: dict[str, Any]) -> dict[str, Any]:
+    """metrics.json's top-level ``health``: ``degraded`` when any driver is, with the reasons."""
+    reasons = [m["health"]["degraded_reason"] for m in drivers.values() if m["health"].get("degraded")]
+    return {"degraded": bool(reasons), "reasons": reasons}
 
 
 def open_loop_errors(errors: pl.DataFrame) -> dict[str, dict[str, Any]]:
@@ -105,6 +125,7 @@ def compute_metrics(results: pl.DataFrame, run_info: dict[str, Any], vehicle: Ve
         "window_s": run_info.get("window_s"),
         "drivers": drivers,
         "comparison": compare(drivers),
+        "health": overall_health(drivers),
     }
     out["comparison"]["same_distance"] = same_distance(df, vehicle)
     if run_info.get("mode") == "open-loop":
@@ -129,8 +150,11 @@ def clean_json(obj: Any) -> Any:
 
 
 def strip_timing(metrics: dict[str, Any]) -> dict[str, Any]:
-    """Copy of ``metrics`` without wall-clock fields (``health.cycle_ms_*`` per driver, top-level ``health``)."""
+    """Copy of ``metrics`` without wall-clock fields (``health.cycle_ms_*`` per driver, top-level
+    ``timing`` and ``health.wall_s``)."""
     out = {k: v for k, v in metrics.items() if k not in ("timing", "health")}
+    if isinstance(metrics.get("health"), dict):
+        out["health"] = {k: v for k, v in metrics["health"].items() if k != "wall_s"}
     drivers = {}
     for d, m in metrics.get("drivers", {}).items():
         m = dict(m)

@@ -313,3 +313,33 @@ def test_sigterm_mid_replay_keeps_the_earlier_output_and_leaves_nothing_hidden(t
     assert len(lines) == 1 and "terminated" in lines[0], err
     assert sorted(p.name for p in out.iterdir()) == ["urban_udds"]
     assert (out / "urban_udds" / "metrics.json").read_bytes() == good
+
+
+# ---------------------------------------------------------------------------------------------
+# 9. one rule for a log without the "ehmpp" metadata record
+
+def test_log_without_metadata_record_is_third_party_for_validate_and_replay(tmp_path: Path) -> None:
+    from conftest import good_messages, write_raw_log
+
+    log = write_raw_log(tmp_path / "nometa.mcap", good_messages(n=40), metadata=None)
+    val = ehmpp("validate", str(log))
+    assert val.returncode == 0, val.stdout + val.stderr
+    assert "valid (no 'ehmpp' metadata record: checked as a third-party log" in val.stdout
+    rep = ehmpp("replay", str(log), "--out", str(tmp_path / "o"), "--no-rrd", "--json")
+    assert rep.returncode == 0, rep.stderr
+
+
+def test_convert_and_info_keep_lines_short_and_json_has_everything(tmp_path: Path) -> None:
+    import json
+
+    out = tmp_path / "udds.mcap"
+    conv = ehmpp("convert", str(ROOT / "data" / "drive_cycles" / "udds.csv"), str(out))
+    assert conv.returncode == 0, conv.stderr
+    assert max(len(ln) for ln in conv.stdout.splitlines() if "inferred: " in ln) <= 120, conv.stdout
+    assert "more inferred items (ehmpp info" in conv.stdout and len(conv.stdout.splitlines()) <= 8
+    info = ehmpp("info", str(out))
+    assert info.returncode == 0, info.stderr
+    body = [ln for ln in info.stdout.splitlines()[1:]]  # the first line is the (long, temporary) path
+    assert max(len(ln) for ln in body) <= 250, max(body, key=len)
+    full = json.loads(ehmpp("info", str(out), "--json").stdout)
+    assert len(full["inferred"]) == 17 and "--json lists them all" in info.stdout

@@ -297,12 +297,15 @@ def test_validate_lists_every_problem(tmp_path):
     assert "topic /ego/state message 2: does not match schema ehmpp.EgoState: x: expected number" in text
 
 
-def test_validate_reports_missing_metadata_and_slow_ego(tmp_path):
+def test_validate_without_metadata_is_a_third_party_log_and_reports_slow_ego(tmp_path):
+    # one rule with replay: no "ehmpp" record = a third-party log (not a problem, a note)
     msgs = [("/route", T0_NS, good_route())] + [
         ("/ego/state", T0_NS + i * 2_000_000_000, {"x": float(i), "y": 0.0, "yaw": 0.0, "v": 0.5}) for i in range(5)]
-    problems = validate_log(write_raw_log(tmp_path / "m.mcap", msgs, metadata=None))
+    notes: list[str] = []
+    problems = validate_log(write_raw_log(tmp_path / "m.mcap", msgs, metadata=None), notes=notes)
     text = "\n".join(map(str, problems))
-    assert "missing metadata record 'ehmpp'" in text and ">= 1 Hz" in text and "longest 2.00 s" in text
+    assert "metadata" not in text and ">= 1 Hz" in text and "longest 2.00 s" in text
+    assert notes and "checked as a third-party log" in notes[0]
 
 
 def test_validate_unreadable_raises(tmp_path):

@@ -20,8 +20,10 @@ from replay.logs.reader import ProblemSink, missing_message, scan_log
 __all__ = ["Problem", "validate_log"]
 
 
-def validate_log(path: str | Path, *, mapping: dict[str, str] | None = None) -> list[Problem]:
-    """All problems of the log at ``path`` (empty list = valid). Raises UserError if unreadable."""
+def validate_log(path: str | Path, *, mapping: dict[str, str] | None = None,
+                 notes: list[str] | None = None) -> list[Problem]:
+    """All problems of the log at ``path`` (empty list = valid). Raises UserError if unreadable.
+    ``notes`` (if given) receives remarks that are not problems (how the log was checked)."""
     path = Path(path)
     sink = ProblemSink(path, strict=False)
     scan = scan_log(path, sink, ReadOptions(mapping=mapping), validating=True)
@@ -31,9 +33,15 @@ def validate_log(path: str | Path, *, mapping: dict[str, str] | None = None) -> 
     # A ROS 2 / Foxglove log (ego from a third-party schema) has no "ehmpp" metadata record
     # and no /route: the adapters infer the route (parts.route), so only check what applies.
     third_party = is_third_party(parts)
+    # One rule for `validate` and `replay`: the "ehmpp" metadata record is what makes a file a
+    # format-v1 log. Without it the file is a third-party log for both (replay reads it through
+    # the adapters), so its absence is not a problem; `notes` says how it was checked.
     ours = [m for m in raw.metadata if m.name == lf.METADATA_NAME]
-    if ours or not third_party:
-        for problem in lf.metadata_problems(dict(ours[0].metadata) if ours else None):
+    if not ours and notes is not None:
+        notes.append(f"no '{lf.METADATA_NAME}' metadata record: checked as a third-party log "
+                     "(docs/third_party_logs.md), as replay reads it")
+    if ours:
+        for problem in lf.metadata_problems(dict(ours[0].metadata)):
             report(problem)
     if len(ours) > 1:
         report(f"{len(ours)} metadata records named '{lf.METADATA_NAME}'; expected one")

@@ -172,9 +172,9 @@ def read_with(path: str | Path, setup: ReadSetup, *, details: bool = False, **re
         return fn(path, mapping=setup.mapping, **read_kwargs)
 
 
-def validate_with(path: str | Path, setup: ReadSetup) -> list:
+def validate_with(path: str | Path, setup: ReadSetup, notes: list[str] | None = None) -> list:
     """``replay.logs.validate.validate_log`` with the setup's mapping and settings in force."""
     from replay.logs.validate import validate_log
 
     with use_settings(setup.settings):
-        return validate_log(path, mapping=setup.mapping)
+        return validate_log(path, mapping=setup.mapping, notes=notes)
