@@ -4,9 +4,11 @@ machine without a display, say how to open it."""
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 from typing import Mapping, Optional
 
@@ -76,6 +78,32 @@ def how_to_open(path: Path) -> str:
             f"                                   rerun rrd print {path}\n")
 
 
+VIEWER_GRACE_S = 4.0  # a viewer that cannot open its window (stale DISPLAY) exits within this
+
+
+def start_viewer(exe: str, path: Path, grace_s: float = VIEWER_GRACE_S) -> subprocess.Popen:
+    """Start the Rerun viewer on ``path``, detached (it outlives this command). `UserError` when
+    it cannot start or exits within ``grace_s`` (no window: e.g. DISPLAY names a display that
+    is gone), with its last error line and how to look at the recording instead."""
+    with tempfile.TemporaryFile() as log:
+        try:
+            # its own session, no inherited terminal input
+            proc = subprocess.Popen([exe, str(path)], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                    stderr=log, start_new_session=True)
+        except OSError as err:
+            raise UserError(exe, f"cannot start the Rerun viewer: {err}") from None
+        try:
+            code = proc.wait(timeout=grace_s)
+        except subprocess.TimeoutExpired:
+            return proc  # running: its window is up (the log file lives on, unnamed, until it exits)
+        log.seek(0)
+        lines = [re.sub(r"\x1b\[[0-9;]*m", "", ln).strip() for ln in log.read().decode("utf-8", "replace").splitlines()]
+    last = next((ln for ln in reversed(lines) if ln), "no message")
+    display = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") or ""
+    raise UserError(path, f"the Rerun viewer exited at once (exit code {code}: {last[:200]}); display "
+                          f"{display!r} may be gone. Without a display: rerun --web-viewer {path}")
+
+
 def register(app: typer.Typer) -> None:
     """Add the `view` command to `app`."""
 
@@ -98,9 +126,5 @@ def register(app: typer.Typer) -> None:
                 msg += "  (the `rerun` command was not found next to this Python or on PATH)\n"
             typer.echo(msg, nl=False)
             return
-        try:
-            # the viewer outlives this command: its own session, no inherited terminal input
-            subprocess.Popen([exe, str(path)], stdin=subprocess.DEVNULL, start_new_session=True)
-        except OSError as err:
-            raise UserError(exe, f"cannot start the Rerun viewer: {err}") from None
+        start_viewer(exe, path)
         typer.echo(f"Opening {path} in the Rerun viewer")

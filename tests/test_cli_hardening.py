@@ -343,3 +343,21 @@ def test_convert_and_info_keep_lines_short_and_json_has_everything(tmp_path: Pat
     assert max(len(ln) for ln in body) <= 250, max(body, key=len)
     full = json.loads(ehmpp("info", str(out), "--json").stdout)
     assert len(full["inferred"]) == 17 and "--json lists them all" in info.stdout
+
+
+def test_view_says_so_when_the_viewer_exits_at_once(tmp_path: Path) -> None:
+    import rerun as rr
+
+    rrd = tmp_path / "replay.rrd"
+    rec = rr.RecordingStream("ehmpp-test", recording_id="view-test")
+    rec.save(str(rrd))
+    rec.log("x", rr.Scalars([1.0]))
+    rec.flush()
+    del rec
+    env = dict(os.environ, PYTHONPATH=str(ROOT), DISPLAY=":97")  # no X server there
+    env.pop("WAYLAND_DISPLAY", None)
+    proc = subprocess.run([sys.executable, "-m", "ehmpp_cli", "view", str(tmp_path)], capture_output=True,
+                          text=True, timeout=120, env=env)
+    if "not found next to this Python" in proc.stdout:
+        pytest.skip("the rerun viewer is not installed here")
+    one_line_error(proc, str(rrd), "the Rerun viewer exited at once", "rerun --web-viewer")
