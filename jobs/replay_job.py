@@ -37,6 +37,7 @@ from planner.errors import UserError
 from planner.vehicle import Vehicle, load_vehicle
 from replay.atomic import atomic_directory, shared_mode, signals_deferred, write_text_atomic
 from replay.sim.closed_loop import run_closed_loop, tick_times
+from replay.logs.coverage import coverage
 from replay.logs.drive import Drive
 from replay.sim.open_loop import OPEN_LOOP_SCHEMA, run_open_loop
 from replay.sim.results import DriverTrace, ReplayResult, build_table, logged_trace
@@ -319,6 +320,7 @@ def run_info_for(drive: Drive, vehicle: Vehicle, options: ReplayOptions, result:
         "route_length_m": drive.route.length_m, "dt": result.dt,
         "window_s": [float(t[0]), float(t[-1])] if len(t) else None,
         "drivers": result.drivers, "inferred": list(drive.inferred),
+        "data": coverage(t.to_numpy(), (options.start_s, options.end_s), drive.metadata.get("recovered")),
         **({"oracle": result.oracle} if result.oracle is not None else {}),
     }
 

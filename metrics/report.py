@@ -221,8 +221,12 @@ def header_line(metrics: dict[str, Any], run_info: dict[str, Any], code: Callabl
 
 def warnings(metrics: dict[str, Any]) -> list[str]:
     """What makes these numbers unfit for a comparison, loudly: degraded planners (fallbacks on
-    more than `metrics.summary.DEGRADED_SHARE` of their ticks)."""
-    return [f"WARNING: {r}." for r in (metrics.get("health") or {}).get("reasons", [])]
+    more than `metrics.summary.DEGRADED_SHARE` of their ticks), data missing from the log
+    (recovered, gaps, a shortened window)."""
+    from replay.logs.coverage import data_warnings
+
+    return ([f"WARNING: {r}." for r in (metrics.get("health") or {}).get("reasons", [])]
+            + data_warnings(metrics.get("data")))
 
 
 def render_markdown(metrics: dict[str, Any], run_info: dict[str, Any], figures: list[str]) -> str:

@@ -127,6 +127,7 @@ def compute_metrics(results: pl.DataFrame, run_info: dict[str, Any], vehicle: Ve
         "drivers": drivers,
         "comparison": compare(drivers),
         "health": overall_health(drivers),
+        "data": run_info.get("data"),
     }
     out["comparison"]["same_distance"] = same_distance(df, vehicle)
     if "oracle" in drivers or run_info.get("oracle") is not None:

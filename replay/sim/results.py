@@ -26,6 +26,7 @@ from planner.energy import power_split
 from planner.route import Route
 from planner.types import Diagnostics, Phase
 from planner.vehicle import Vehicle
+from replay.logs.format import MAX_EGO_GAP_S
 from replay.logs.drive import Drive
 from replay.logs.route_geometry import project_path, project_windowed, route_heading  # noqa: F401 - re-exported
 
@@ -328,6 +329,8 @@ def red_violations(drive: Drive, t: np.ndarray, s: np.ndarray, vehicle: Vehicle)
     for sid, s_m in sig.select("id", "s_m").unique().sort("id", "s_m").iter_rows():
         k = np.nonzero((front[:-1] < s_m) & (front[1:] >= s_m))[0] + 1
         for i in k:
+            if t[i] - t[i - 1] > MAX_EGO_GAP_S:
+                continue  # a jump across a hole in the log (--recover): no crossing was seen
             for sg in drive.signals_at(float(t[i])):
                 if sg.id == sid and sg.state == "red" and abs(sg.s_m - s_m) < 1e-9:
                     out[i] = True
