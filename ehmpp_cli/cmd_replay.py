@@ -24,6 +24,14 @@ def default_log() -> Path:
     return Path(planner.__file__).resolve().parent.parent / "sample_logs" / "urban_udds.mcap"
 
 
+def log_paths(logs: list[Path] | None) -> list[Path]:
+    """The logs given, or the bundled default log (`UserError` if it is missing)."""
+    paths = list(logs) if logs else [default_log()]
+    if not logs and not paths[0].is_file():
+        raise UserError(paths[0], "bundled sample log not found; give a LOG path")
+    return paths
+
+
 class _Bar:
     """A one-line progress display on stderr (only used when stderr is a terminal)."""
 
@@ -73,6 +81,7 @@ def register(app: typer.Typer) -> None:
         force: bool = typer.Option(False, "--force", help="Overwrite existing output folders."),
         hz: float = typer.Option(10.0, "--hz", help="Replay rate, Hz."),
         workers: Optional[int] = typer.Option(None, "--workers", help="Planner processes (default: one per planner on a multi-core machine)."),
+        cruise: Optional[str] = typer.Option(None, "--cruise", help="Cruise policy for both planners: km/h, 'limit', 'v_opt' or '<fraction> limit' (default: EHMPP v_opt, baseline limit)."),
         recover: Recover = False,
         mapping: MappingFile = None,
         ego_topic: EgoTopic = None,
@@ -99,14 +108,14 @@ def register(app: typer.Typer) -> None:
         opts = ReplayOptions(mode=mode, planners=names, vehicle=vehicle,
                              config=str(config) if config is not None else None,
                              start_s=start, end_s=end, hz=hz, workers=workers,
-                             mapping=setup.mapping, recover=recover)
+                             mapping=setup.mapping, recover=recover, cruise=cruise)
         opts.validate()
-        if vehicle is not None:
-            from planner.vehicle import load_vehicle
-            load_vehicle(vehicle)  # fail fast on a bad vehicle, before any log is read
-        paths = list(logs) if logs else [default_log()]
-        if not logs and not paths[0].is_file():
-            raise UserError(paths[0], "bundled sample log not found; give a LOG path")
+        from planner.cruise import check_top_speed, parse_cruise
+        from planner.vehicle import load_vehicle
+        veh = load_vehicle(vehicle)  # fail fast on a bad vehicle, before any log is read
+        if cruise is not None:
+            check_top_speed(parse_cruise(cruise, "--cruise"), veh.v_max_mps, "--cruise")
+        paths = log_paths(logs)
         if rrd is not None and len(paths) > 1:
             raise UserError("--rrd", "give --rrd with a single log only (each folder gets replay.rrd)")
         bar = _Bar() if sys.stderr.isatty() else None
@@ -128,7 +137,7 @@ def register(app: typer.Typer) -> None:
             sys.stdout.write(json.dumps(payload, indent=2, allow_nan=False) + "\n")
             return
         for r in runs:
-            typer.echo(terminal_report(r.metrics))
+            typer.echo(terminal_report(r.metrics, r.sweep_sentence))
             typer.echo(f"outputs: {r.out_dir}")
         if len(runs) > 1:
             typer.echo(f"summary: {out / 'summary.md'}")

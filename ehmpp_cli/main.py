@@ -7,7 +7,8 @@ import traceback
 
 import typer
 
-from ehmpp_cli import cmd_convert, cmd_info, cmd_replay, cmd_report, cmd_validate, cmd_vehicle, cmd_view
+from ehmpp_cli import (cmd_convert, cmd_info, cmd_replay, cmd_report, cmd_sweep, cmd_validate, cmd_vehicle,
+                       cmd_view)
 from planner.errors import UserError
 
 app = typer.Typer(
@@ -34,7 +35,7 @@ def _global_options(
     _state["debug"] = debug
 
 
-for _module in (cmd_info, cmd_validate, cmd_vehicle, cmd_replay, cmd_report, cmd_view, cmd_convert):
+for _module in (cmd_info, cmd_validate, cmd_vehicle, cmd_replay, cmd_sweep, cmd_report, cmd_view, cmd_convert):
     _module.register(app)
 
 

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import polars as pl
 
+from planner.end_state import end_kinetic_kwh, normalised_net_kwh
 from planner.energy import power_split, trace_energy
 from planner.vehicle import Vehicle
 
@@ -100,10 +101,30 @@ def physical_energy(df: pl.DataFrame, vehicle: Vehicle) -> dict[str, dict[str, f
     return out
 
 
+def end_state(df: pl.DataFrame, energy: dict[str, dict[str, float]],
+              vehicle: Vehicle) -> dict[str, dict[str, float | None]]:
+    """Per driver the end-state normalisation (`planner.end_state`) of its `physical_energy`:
+    ``end_speed_mps`` (last row), ``end_kinetic_kwh``, ``net_kwh_normalised`` (net minus what the
+    final kinetic energy would return through regen) and ``wh_per_km_normalised``."""
+    v_all = df["v"].to_numpy()
+    out: dict[str, dict[str, float | None]] = {}
+    for drv, sl in driver_slices(df):
+        v_end = float(v_all[sl.stop - 1]) if sl.stop > sl.start else 0.0
+        e = energy[drv]
+        net_n = normalised_net_kwh(e["net_kwh"], v_end, vehicle)
+        dist = e["distance_m"]
+        out[drv] = {"end_speed_mps": v_end, "end_kinetic_kwh": end_kinetic_kwh(v_end, vehicle),
+                    "net_kwh_normalised": net_n,
+                    "wh_per_km_normalised": net_n * 1e6 / dist if dist > 0 else None}
+    return out
+
+
 def same_distance(df: pl.DataFrame, vehicle: Vehicle) -> dict[str, Any]:
     """Net battery energy and time of every driver over the distance they all covered (the
-    paper's Fig. 7 compares "same distance"): ``{distance_m, net_kwh: {d: kWh}, time_s: {d: s}}``.
-    Removes the bias of drivers that stop at different places or end at different speeds."""
+    paper's Fig. 7 compares "same distance"): ``{distance_m, net_kwh: {d: kWh}, time_s: {d: s},
+    speed_mps: {d: m/s}, net_kwh_normalised: {d: kWh}}``, the last one net minus what the
+    kinetic energy at that point would return through regen (`planner.end_state`). Removes the
+    bias of drivers that stop at different places or end at different speeds."""
     t_all, v_all, g_all = (df[c].to_numpy() for c in ("t", "v", "grade"))
     curves = {}
     for drv, sl in driver_slices(df):
@@ -111,14 +132,24 @@ def same_distance(df: pl.DataFrame, vehicle: Vehicle) -> dict[str, Any]:
         curves[drv] = (d, e, t_all[sl])
     ends = [c[0][-1] for c in curves.values() if c[0].size and c[0][-1] > 0]
     if not ends:
-        return {"distance_m": None, "net_kwh": {}, "time_s": {}}
+        return {"distance_m": None, "net_kwh": {}, "time_s": {}, "speed_mps": {}, "net_kwh_normalised": {}}
     dist = float(min(ends))
-    out: dict[str, Any] = {"distance_m": dist, "net_kwh": {}, "time_s": {}}
-    for drv, (d, e, t) in curves.items():
+    out: dict[str, Any] = {"distance_m": dist, "net_kwh": {}, "time_s": {}, "speed_mps": {},
+                           "net_kwh_normalised": {}}
+    for drv, sl in driver_slices(df):
+        d, e, t = curves[drv]
+        if not d.size:
+            for k in ("net_kwh", "time_s", "speed_mps", "net_kwh_normalised"):
+                out[k][drv] = None
+            continue
         # first index reaching ``dist`` (d is non-decreasing), linear inside that step
-        out["net_kwh"][drv] = float(np.interp(dist, d, e)) if d.size else None
+        net = float(np.interp(dist, d, e))
         i = int(np.searchsorted(d, dist, side="left"))
-        out["time_s"][drv] = float(t[min(i, t.size - 1)] - t[0]) if t.size else None
+        v = float(v_all[sl][min(i, t.size - 1)])
+        out["net_kwh"][drv] = net
+        out["time_s"][drv] = float(t[min(i, t.size - 1)] - t[0])
+        out["speed_mps"][drv] = v
+        out["net_kwh_normalised"][drv] = normalised_net_kwh(net, v, vehicle)
     return out
 
 

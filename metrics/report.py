@@ -34,14 +34,18 @@ def _num(fmt: str, scale: float = 1.0) -> Callable[[Any], str]:
 
 # (label, path in a driver's metrics, formatter, delta formatter scale, in the terminal table)
 ROWS: tuple[tuple[str, str, Callable[[Any], str], bool], ...] = (
-    ("Energy (Wh/km)", "energy.wh_per_km", _num(".1f"), True),
-    ("Net battery energy (kWh)", "energy.net_kwh", _num(".3f"), True),
+    ("Energy, end-state normalised (Wh/km)", "energy.wh_per_km_normalised", _num(".1f"), True),
+    ("Trip time (s)", "progress.duration_s", _num(".1f"), True),
+    ("Net battery energy, end-state normalised (kWh)", "energy.net_kwh_normalised", _num(".3f"), False),
+    ("Energy, raw (Wh/km)", "energy.wh_per_km", _num(".1f"), False),
+    ("Net battery energy, raw (kWh)", "energy.net_kwh", _num(".3f"), True),
+    ("Kinetic energy at the end (kWh)", "energy.end_kinetic_kwh", _num(".3f"), False),
+    ("End speed (km/h)", "progress.end_speed_mps", _num(".1f", 3.6), False),
     ("Traction (kWh)", "energy.traction_kwh", _num(".3f"), False),
     ("Regen recovered (kWh)", "energy.regen_kwh", _num(".3f"), False),
     ("Friction-brake loss (kWh)", "energy.friction_kwh", _num(".3f"), False),
     ("Auxiliary (kWh)", "energy.aux_kwh", _num(".3f"), False),
     ("Proxy energy, integral of abs(a) v dt (J/kg)", "energy.proxy", _num(".0f"), False),
-    ("Trip time (s)", "progress.duration_s", _num(".1f"), True),
     ("Distance (km)", "progress.distance_m", _num(".3f", 1e-3), False),
     ("Mean speed (km/h)", "progress.mean_speed_mps", _num(".1f", 3.6), False),
     ("Decel time below regen band (%)", "regen_band.below", _num(".1f", 100), True),
@@ -113,28 +117,58 @@ def _pct(x: float) -> str:
     return f"{abs(x) * 100:.1f}%"
 
 
-def plain_summary(metrics: dict[str, Any]) -> list[str]:
-    """Sentences describing the trade-off, generated from the numbers."""
+NORMALISATION_NOTE = ("Energy is end-state normalised: each driver is credited with what its kinetic "
+                      "energy at the end would return to the battery through regen (at the vehicle's "
+                      "regen efficiency) if it then braked to a stop, so a driver still moving at the "
+                      "end is not booked for energy it still holds.")
+
+
+def tradeoff_sentence(metrics: dict[str, Any]) -> str | None:
+    """EHMPP vs baseline: the energy change and the trip-time change in one sentence, and what
+    it means when the trip times differ (None without both planners)."""
     D = metrics["drivers"]
-    out: list[str] = []
+    if "ehmpp" not in D or "baseline" not in D:
+        return None
+    e, b = D["ehmpp"], D["baseline"]
+    we, wb = e["energy"].get("wh_per_km_normalised"), b["energy"].get("wh_per_km_normalised")
+    te, tb = e["progress"]["duration_s"], b["progress"]["duration_s"]
+    if we is None or not wb or not tb:
+        return None
+    de, dt = (we - wb) / abs(wb), (te - tb) / tb
+    s = (f"EHMPP vs baseline: {de * 100:+.1f}% energy per km at {dt * 100:+.1f}% trip time "
+         f"({we:.1f} vs {wb:.1f} Wh/km end-state normalised, {te:.0f} vs {tb:.0f} s)")
+    incomplete = [d for d in ("ehmpp", "baseline") if not D[d]["progress"].get("completed", True)]
+    if incomplete:
+        s += (f"; {' and '.join(incomplete)} did not finish within the log, so its trip time is the "
+              "log's and its distance shorter")
+    if de < 0 and dt > 0.02:
+        s += (": the saving is partly or mostly bought by driving slower; `ehmpp sweep` gives the "
+              "saving at equal trip time")
+    elif de < 0 and dt < -0.02:
+        s += ": less energy and a shorter trip"
+    elif abs(dt) <= 0.02:
+        s += ": at (nearly) the same trip time"
+    return s + "."
+
+
+def plain_summary(metrics: dict[str, Any], sweep_sentence: str | None = None) -> list[str]:
+    """Sentences describing the trade-off, generated from the numbers; ``sweep_sentence`` (the
+    time-matched saving of a matching sweep, `metrics.sweep_summary.time_matched_sentence`)
+    leads when given."""
+    D = metrics["drivers"]
+    out: list[str] = [sweep_sentence] if sweep_sentence else []
     if "ehmpp" in D and "baseline" in D:
         e, b = D["ehmpp"], D["baseline"]
+        head = tradeoff_sentence(metrics)
+        if head:
+            out.append(head)
+        out.append(NORMALISATION_NOTE)
         ne, nb = e["energy"]["net_kwh"], b["energy"]["net_kwh"]
-        we, wb = e["energy"]["wh_per_km"], b["energy"]["wh_per_km"]
-        te, tb = e["progress"]["duration_s"], b["progress"]["duration_s"]
         if ne is not None and nb:
-            rel = (ne - nb) / abs(nb)
-            more_less = "less" if rel < 0 else "more"
-            s = f"EHMPP used {_pct(rel)} {more_less} net battery energy than the baseline ({ne:.3f} vs {nb:.3f} kWh"
-            if we is not None and wb:
-                s += f"; {we:.1f} vs {wb:.1f} Wh/km, {(we - wb) / wb * 100:+.1f}% per km"
-            s += ")"
-            dt = te - tb
-            if abs(dt) < 0.05:
-                s += " in the same trip time."
-            else:
-                s += f" and took {abs(dt):.1f} s {'longer' if dt > 0 else 'less'} ({te:.1f} vs {tb:.1f} s)."
-            out.append(s)
+            out.append(f"Raw net battery energy (not normalised): EHMPP {ne:.3f} kWh vs baseline {nb:.3f} kWh "
+                       f"({(ne - nb) / abs(nb) * 100:+.1f}%), ending at "
+                       f"{(e['progress'].get('end_speed_mps') or 0) * 3.6:.0f} vs "
+                       f"{(b['progress'].get('end_speed_mps') or 0) * 3.6:.0f} km/h.")
         be, bb = e["regen_band"]["below"], b["regen_band"]["below"]
         if be is not None and bb is not None:
             s = (f"Share of deceleration time below the regen band (regen cannot engage): EHMPP "
@@ -143,10 +177,11 @@ def plain_summary(metrics: dict[str, Any]) -> list[str]:
                 s += f", a relative change of {(be - bb) / bb * 100:+.1f}% (the paper reports -11.74%)"
             out.append(s + ".")
         sd = metrics["comparison"].get("same_distance") or {}
-        if sd.get("distance_m") and sd["net_kwh"].get("ehmpp") is not None and sd["net_kwh"].get("baseline"):
-            se, sb = sd["net_kwh"]["ehmpp"], sd["net_kwh"]["baseline"]
+        sn = sd.get("net_kwh_normalised") or sd.get("net_kwh") or {}
+        if sd.get("distance_m") and sn.get("ehmpp") is not None and sn.get("baseline"):
+            se, sb = sn["ehmpp"], sn["baseline"]
             out.append(f"Over the {sd['distance_m'] / 1e3:.2f} km every driver covered: EHMPP {se:.3f} kWh vs "
-                       f"baseline {sb:.3f} kWh ({(se - sb) / abs(sb) * 100:+.1f}%), in "
+                       f"baseline {sb:.3f} kWh end-state normalised ({(se - sb) / abs(sb) * 100:+.1f}%), in "
                        f"{sd['time_s']['ehmpp']:.0f} vs {sd['time_s']['baseline']:.0f} s.")
         re_, rb = e["energy"]["regen_kwh"], b["energy"]["regen_kwh"]
         fe, fb = e["energy"]["friction_kwh"], b["energy"]["friction_kwh"]
@@ -179,10 +214,11 @@ def plain_summary(metrics: dict[str, Any]) -> list[str]:
             out.append(f"{d} did NOT keep up: it was {p['behind_m']:.0f} m behind the recorded driver "
                        "when the log ended, so its energy covers a shorter distance (compare Wh/km).")
     if "logged" in D and "ehmpp" in D:
-        wl, we = D["logged"]["energy"]["wh_per_km"], D["ehmpp"]["energy"]["wh_per_km"]
-        if wl and we is not None:
-            out.append(f"Against the recorded driver ({wl:.1f} Wh/km), EHMPP's energy per km is "
-                       f"{(we - wl) / wl * 100:+.1f}%.")
+        wl, we = D["logged"]["energy"].get("wh_per_km_normalised"), D["ehmpp"]["energy"].get("wh_per_km_normalised")
+        tl, te = D["logged"]["progress"]["duration_s"], D["ehmpp"]["progress"]["duration_s"]
+        if wl and we is not None and tl:
+            out.append(f"Against the recorded driver ({wl:.1f} Wh/km normalised, {tl:.0f} s), EHMPP's energy "
+                       f"per km is {(we - wl) / wl * 100:+.1f}% at {(te - tl) / tl * 100:+.0f}% trip time.")
     if metrics.get("mode") == "open-loop":
         out.append("Open-loop mode: the planners did not drive; energy and progress are the recorded "
                    "path's, see the open-loop errors.")
@@ -206,7 +242,8 @@ FIG_TITLES = {"fig_accel_histogram.png": "Acceleration distribution (paper Fig. 
               "fig_speed.png": "Speed profiles"}
 
 
-def render_markdown(metrics: dict[str, Any], run_info: dict[str, Any], figures: list[str]) -> str:
+def render_markdown(metrics: dict[str, Any], run_info: dict[str, Any], figures: list[str],
+                    sweep_sentence: str | None = None) -> str:
     """report.md."""
     header, rows = comparison_rows(metrics)
     veh = metrics.get("vehicle")
@@ -216,7 +253,7 @@ def render_markdown(metrics: dict[str, Any], run_info: dict[str, Any], figures: 
              + (f"drive time {win[0]:.1f}-{win[1]:.1f} s, " if win else "")
              + f"route {run_info.get('route_length_m', 0) / 1e3:.2f} km, dt {run_info.get('dt')} s.", "",
              "## Summary", ""]
-    lines += [f"- {s}" for s in plain_summary(metrics)]
+    lines += [f"- {s}" for s in plain_summary(metrics, sweep_sentence)]
     lines += ["", "## Comparison", "", markdown_table(header, rows), "",
               "Deceleration time = steps with a < -0.05 m/s^2; the regen band is the vehicle's "
               f"{_get(next(iter(metrics['drivers'].values())), 'regen_band.band_mps2')} m/s^2. "
@@ -231,13 +268,13 @@ def render_markdown(metrics: dict[str, Any], run_info: dict[str, Any], figures: 
 
 
 def render_html(metrics: dict[str, Any], run_info: dict[str, Any], figures: list[str],
-                base: Path | None) -> str:
+                base: Path | None, sweep_sentence: str | None = None) -> str:
     """Self-contained report.html (figures embedded as base64 PNG, no external resources)."""
     header, rows = comparison_rows(metrics)
     esc = html.escape
     th = "".join(f"<th>{esc(h)}</th>" for h in header)
     trs = "".join("<tr>" + "".join(f"<td>{esc(c)}</td>" for c in r) + "</tr>" for r in rows)
-    summ = "".join(f"<li>{esc(s)}</li>" for s in plain_summary(metrics))
+    summ = "".join(f"<li>{esc(s)}</li>" for s in plain_summary(metrics, sweep_sentence))
     imgs = []
     for f in figures:
         src = esc(f)
@@ -257,24 +294,27 @@ def render_html(metrics: dict[str, Any], run_info: dict[str, Any], figures: list
 
 
 def render(metrics: dict[str, Any], run_info: dict[str, Any], figures: list[str], fmt: str,
-           base: Path | None = None) -> str:
-    """The report in ``fmt`` (md | json | html)."""
+           base: Path | None = None, sweep_sentence: str | None = None) -> str:
+    """The report in ``fmt`` (md | json | html); ``sweep_sentence`` leads the summary."""
     if fmt == "md":
-        return render_markdown(metrics, run_info, figures)
+        return render_markdown(metrics, run_info, figures, sweep_sentence)
     if fmt == "html":
-        return render_html(metrics, run_info, figures, base)
+        return render_html(metrics, run_info, figures, base, sweep_sentence)
     if fmt == "json":
         header, rows = comparison_rows(metrics)
-        return json.dumps({"summary": plain_summary(metrics), "table": {"header": header, "rows": rows},
+        return json.dumps({"summary": plain_summary(metrics, sweep_sentence), "table": {"header": header, "rows": rows},
                            "figures": figures, "metrics": metrics}, indent=2, allow_nan=False) + "\n"
     raise ValueError(fmt)
 
 
-def terminal_report(metrics: dict[str, Any]) -> str:
-    """The short comparison printed at the end of `ehmpp replay`."""
+def terminal_report(metrics: dict[str, Any], sweep_sentence: str | None = None) -> str:
+    """The short comparison printed at the end of `ehmpp replay`: the trade-off first (the
+    time-matched saving of a matching sweep when there is one), then the table."""
     header, rows = comparison_rows(metrics, terminal=True)
     head = metrics["comparison"].get("headline", {})
-    out = [f"{metrics.get('log')}", text_table(header, rows)]
+    out = [f"{metrics.get('log')}"]
+    out += [x for x in (sweep_sentence, tradeoff_sentence(metrics)) if x]
+    out.append(text_table(header, rows))
     if head.get("below_band_rel_change") is not None:
         out.append(f"headline: below-band deceleration share {head['below_band_rel_change'] * 100:+.1f}% "
                    f"EHMPP vs baseline (paper: {head['paper_below_band_rel_change'] * 100:+.2f}%)")
@@ -282,7 +322,8 @@ def terminal_report(metrics: dict[str, Any]) -> str:
 
 
 def summary_over(all_metrics: list[dict[str, Any]]) -> dict[str, Any]:
-    """summary.json over several logs: per log and driver the headline numbers, plus totals."""
+    """summary.json over several logs: per log and driver the headline numbers (energy raw and
+    end-state normalised, beside trip time), plus totals."""
     logs = []
     totals: dict[str, dict[str, float]] = {}
     for m in all_metrics:
@@ -290,21 +331,26 @@ def summary_over(all_metrics: list[dict[str, Any]]) -> dict[str, Any]:
         for d, M in m["drivers"].items():
             entry["drivers"][d] = {
                 "net_kwh": M["energy"]["net_kwh"], "wh_per_km": M["energy"]["wh_per_km"],
+                "net_kwh_normalised": M["energy"].get("net_kwh_normalised", M["energy"]["net_kwh"]),
+                "wh_per_km_normalised": M["energy"].get("wh_per_km_normalised", M["energy"]["wh_per_km"]),
                 "distance_m": M["progress"]["distance_m"], "duration_s": M["progress"]["duration_s"],
                 "below_band": M["regen_band"]["below"], "collisions": M["safety"]["collisions"],
                 "red_violations": M["safety"]["red_violations"], "completed": M["progress"]["completed"]}
-            t = totals.setdefault(d, {"net_kwh": 0.0, "distance_m": 0.0, "duration_s": 0.0,
-                                      "collisions": 0, "red_violations": 0})
+            t = totals.setdefault(d, {"net_kwh": 0.0, "net_kwh_normalised": 0.0, "distance_m": 0.0,
+                                      "duration_s": 0.0, "collisions": 0, "red_violations": 0})
             for k in t:
-                t[k] += M["energy"][k] if k == "net_kwh" else (
-                    M["progress"][k] if k in ("distance_m", "duration_s") else M["safety"][k])
+                t[k] += entry["drivers"][d][k]
         logs.append(entry)
     for t in totals.values():
         t["wh_per_km"] = t["net_kwh"] * 1e6 / t["distance_m"] if t["distance_m"] > 0 else None
+        t["wh_per_km_normalised"] = t["net_kwh_normalised"] * 1e6 / t["distance_m"] if t["distance_m"] > 0 else None
     out: dict[str, Any] = {"logs": logs, "totals": totals}
-    if "ehmpp" in totals and "baseline" in totals and totals["baseline"]["net_kwh"]:
-        out["ehmpp_vs_baseline_net_energy_rel"] = (
-            (totals["ehmpp"]["net_kwh"] - totals["baseline"]["net_kwh"]) / abs(totals["baseline"]["net_kwh"]))
+    if "ehmpp" in totals and "baseline" in totals and totals["baseline"]["net_kwh_normalised"]:
+        e, b = totals["ehmpp"], totals["baseline"]
+        out["ehmpp_vs_baseline_net_energy_rel"] = (e["net_kwh_normalised"] - b["net_kwh_normalised"]) / abs(
+            b["net_kwh_normalised"])
+        out["ehmpp_vs_baseline_trip_time_rel"] = (e["duration_s"] - b["duration_s"]) / b["duration_s"] \
+            if b["duration_s"] else None
     return out
 
 
@@ -313,12 +359,14 @@ def summary_markdown(summ: dict[str, Any]) -> str:
     rows = []
     for e in summ["logs"]:
         for d, v in e["drivers"].items():
-            rows.append([Path(str(e["log"])).name, d, _num(".1f")(v["wh_per_km"]), _num(".3f")(v["net_kwh"]),
-                         _num(".1f")(v["duration_s"]), _num(".1f", 100)(v["below_band"]),
+            rows.append([Path(str(e["log"])).name, d, _num(".1f")(v["wh_per_km_normalised"]),
+                         _num(".1f")(v["duration_s"]), _num(".1f")(v["wh_per_km"]), _num(".3f")(v["net_kwh"]),
+                         _num(".1f", 100)(v["below_band"]),
                          str(v["collisions"]), str(v["red_violations"]), _num("")(v["completed"])])
     for d, t in summ["totals"].items():
-        rows.append(["**all logs**", d, _num(".1f")(t["wh_per_km"]), _num(".3f")(t["net_kwh"]),
-                     _num(".1f")(t["duration_s"]), "-", str(t["collisions"]), str(t["red_violations"]), "-"])
+        rows.append(["**all logs**", d, _num(".1f")(t["wh_per_km_normalised"]), _num(".1f")(t["duration_s"]),
+                     _num(".1f")(t["wh_per_km"]), _num(".3f")(t["net_kwh"]), "-",
+                     str(t["collisions"]), str(t["red_violations"]), "-"])
     return ("# EHMPP replay summary\n\n" + markdown_table(
-        ["log", "driver", "Wh/km", "net kWh", "trip time (s)", "below band (%)", "collisions",
-         "red violations", "completed"], rows) + "\n")
+        ["log", "driver", "Wh/km (normalised)", "trip time (s)", "Wh/km (raw)", "net kWh (raw)",
+         "below band (%)", "collisions", "red violations", "completed"], rows) + "\n")

@@ -15,7 +15,7 @@ import polars as pl
 
 from metrics.comfort import comfort
 from metrics.compare import compare
-from metrics.energy import by_driver, physical_energy, proxy_energy, same_distance, with_steps
+from metrics.energy import by_driver, end_state, physical_energy, proxy_energy, same_distance, with_steps
 from metrics.histogram import accel_histogram
 from metrics.regen_band import DECEL_THRESHOLD_MPS2, regen_band
 from metrics.safety import progress, safety
@@ -77,6 +77,7 @@ def compute_metrics(results: pl.DataFrame, run_info: dict[str, Any], vehicle: Ve
     df = results if key.is_sorted() else results.with_columns(_k=key).sort("_k").drop("_k")
     steps = with_steps(df)
     phys = physical_energy(df, vehicle)
+    ends = end_state(df, phys, vehicle)
     proxy = proxy_energy(steps)
     band = regen_band(steps, vehicle, decel_threshold)
     hist = accel_histogram(steps, hist_edges)
@@ -88,6 +89,8 @@ def compute_metrics(results: pl.DataFrame, run_info: dict[str, Any], vehicle: Ve
     drivers: dict[str, Any] = {}
     for d in order:
         energy = dict(phys[d])
+        energy.update({k: ends[d][k] for k in ("end_kinetic_kwh", "net_kwh_normalised", "wh_per_km_normalised")})
+        prog[d]["end_speed_mps"] = ends[d]["end_speed_mps"]
         energy["proxy"] = proxy.get(d, {}).get("total", 0.0)
         energy["proxy_unit"] = "J/kg (integral of |a| v dt)"
         energy["proxy_by_phase"] = proxy.get(d, {}).get("by_phase", {})

@@ -4,17 +4,33 @@ tunings (`ehmpp_config()`, `baseline_config()`) of the one shared pipeline.
 Both planners run the same code; they differ only by the values here:
 
 * EHMPP (paper, sections III-IV): energy-aware targets (`strategy.energy_aware = True`): the
-  reference speed is min(V_OPT(grade), limit), the acceleration term pulls toward a_acc_opt in the
-  accelerate phase and toward -a_dec_opt in the decelerate phase (regen band), d1/d2 come from
-  `planner.targets.stop_distances` at the current speed; in the path costs W_Sm >> W_Re.
-* Baseline (Apollo-EM-like): reference speed = the limit, acceleration pulled toward 0 (comfort),
-  Apollo's speed weights (v_ref 100, accel 1, jerk 3), FIXED safety distances for the obstacle
-  cost, no regen-aware target. Same hard safety constraints and the same failure handling.
+  reference speed is min(V_OPT(grade), limit) (``strategy.cruise = "v_opt"``), the acceleration
+  term pulls toward a_acc_opt in the accelerate phase and toward -a_dec_opt in the decelerate
+  phase (regen band), d1/d2 come from `planner.targets.stop_distances` at the current speed; in
+  the path costs W_Sm >> W_Re.
+* Baseline (Apollo-EM-like): reference speed = the limit (``strategy.cruise = "limit"``),
+  acceleration pulled toward 0 (comfort), Apollo's speed weights (v_ref 100, accel 1, jerk 3),
+  FIXED safety distances for the obstacle cost, no regen-aware target. Same hard safety
+  constraints and the same failure handling.
 
 TOML layout mirrors the dataclasses: top-level scalars of `PlannerConfig`, then tables
 ``[st_grid]``, ``[phase]``, ``[safety]``, ``[strategy]``, ``[skip]``, ``[path]``,
 ``[dp_weights.accelerate]`` / ``.cruise`` / ``.decelerate``, ``[qp_weights.<phase>]``.
 Any unknown key raises `UserError` naming it.
+
+Cruise-speed policy, ``strategy.cruise`` (`planner.cruise`): the speed a planner cruises at,
+independent of the rest of its tuning, so both planners can be compared at the same speed:
+
+* ``"limit"``: the posted limit (baseline default);
+* ``"v_opt"``: min(V_OPT(grade), limit), the paper's optimal cruise speed (EHMPP default);
+* a speed in km/h (``cruise = 60`` or ``"60"``): min(60 km/h, limit);
+* a fraction of the limit (``"0.9 limit"``), the fraction in (0, 1].
+
+Never above the limit, whatever the policy. Example::
+
+    name = "baseline"
+    [strategy]
+    cruise = "0.9 limit"
 """
 
 from __future__ import annotations
@@ -23,6 +39,7 @@ from dataclasses import dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from planner.cruise import parse_cruise
 from planner.errors import UserError
 from planner.toml_file import read_toml
 from planner.path_config import PathConfig, baseline_path_config, ehmpp_path_config
@@ -124,10 +141,11 @@ class SafetyConfig:
 
 @dataclass(frozen=True)
 class StrategyConfig:
-    """Strategy switches: ``energy_aware`` turns on the paper's targets (V_OPT, a_acc_opt,
-    a_dec_opt, d1/d2 from the vehicle model)."""
+    """Strategy switches: ``energy_aware`` turns on the paper's targets (a_acc_opt, a_dec_opt,
+    d1/d2 from the vehicle model); ``cruise`` is the cruise-speed policy (module docstring)."""
 
     energy_aware: bool = True
+    cruise: str = "v_opt"  # "limit" | "v_opt" | km/h | "<fraction> limit"; never above the limit
     # EHMPP's v_target = min(V_OPT(grade), limit) can sit far below the limit (V_OPT ~ 20 m/s on
     # the flat, lower uphill): with a floor f > 0 it is max(that, f * limit). 0 = the paper.
     v_target_floor_frac: float = 0.0
@@ -191,12 +209,13 @@ def baseline_config() -> PlannerConfig:
         name="baseline",
         dp_weights={"accelerate": dp, "cruise": dp, "decelerate": dp},
         qp_weights={"accelerate": apollo, "cruise": apollo, "decelerate": apollo},
-        strategy=StrategyConfig(energy_aware=False),
+        strategy=StrategyConfig(energy_aware=False, cruise="limit"),
         path=baseline_path_config(),
     )
 
 
 _PHASES = ("accelerate", "cruise", "decelerate")
+_STRING_OR_NUMBER = {"strategy.cruise"}  # a policy name or a speed in km/h
 
 
 def _apply(obj: Any, table: dict[str, Any], source: str, prefix: str) -> Any:
@@ -228,6 +247,8 @@ def _apply(obj: Any, table: dict[str, Any], source: str, prefix: str) -> Any:
                 if isinstance(value, bool) or not isinstance(value, (int, float)):
                     raise UserError(source, f"config key '{dotted}' must be a number, got {value!r}")
                 value = type(cur)(value) if isinstance(cur, float) or float(value).is_integer() else value
+            elif dotted in _STRING_OR_NUMBER and isinstance(value, (int, float)) and not isinstance(value, bool):
+                value = f"{value:g}"
             elif isinstance(cur, str) and not isinstance(value, str):
                 raise UserError(source, f"config key '{dotted}' must be a string, got {value!r}")
             changes[key] = value
@@ -247,4 +268,11 @@ def load_config(path: str | Path, base: PlannerConfig | None = None) -> PlannerC
         raise UserError(p, "horizon_s, dt_s, st_grid.dt_s and st_grid.ds_m must be > 0")
     if abs(cfg.horizon_s / cfg.st_grid.dt_s - round(cfg.horizon_s / cfg.st_grid.dt_s)) > 1e-9:
         raise UserError(p, "st_grid.dt_s must divide horizon_s")
+    parse_cruise(cfg.strategy.cruise, f"{p}: config key 'strategy.cruise'")
     return cfg
+
+
+def with_cruise(cfg: PlannerConfig, cruise: str | float) -> PlannerConfig:
+    """A copy of ``cfg`` with the cruise policy ``cruise`` (validated; `UserError` if unknown)."""
+    policy = parse_cruise(cruise, "cruise")
+    return replace(cfg, strategy=replace(cfg.strategy, cruise=policy.label))

@@ -22,6 +22,10 @@ class UserError(Exception):
         self.index = index
         super().__init__(self.one_line())
 
+    def __reduce__(self) -> tuple:
+        # picklable (raised in a worker process, re-raised in the parent): keyword fields too
+        return (_rebuild, (self.source, self.problem, self.topic, self.index))
+
     def one_line(self) -> str:
         """``file: topic /x message 12: problem`` with the parts that apply."""
         where = []
@@ -35,3 +39,7 @@ class UserError(Exception):
         elif self.index is not None:
             where.append(f"message {self.index}")
         return ": ".join(where + [self.problem])
+
+
+def _rebuild(source: str | None, problem: str, topic: str | None, index: int | None) -> UserError:
+    return UserError(source, problem, topic=topic, index=index)

@@ -17,9 +17,9 @@ Rule (evaluated once per cycle at the ego's current state):
    (speeding up would only have to be braked away again): then CRUISE (hold).
 4. Else CRUISE.
 
-v_target = min(V_OPT(grade), limit) for EHMPP (optionally floored at
-``strategy.v_target_floor_frac`` x limit), the limit for the baseline (per knot along the DP
-profile; here at the ego). The per-knot acceleration targets for the QP come from
+v_target comes from the cruise policy ``strategy.cruise``: by default min(V_OPT(grade), limit)
+for EHMPP (optionally floored at ``strategy.v_target_floor_frac`` x limit), the limit for the
+baseline (per knot along the DP profile; here at the ego); never above the limit. The per-knot acceleration targets for the QP come from
 `accel_targets`: a_acc_opt(v) in ACCELERATE, -a_dec_opt(v) in DECELERATE (EHMPP), 0 otherwise
 and always 0 for the baseline.
 """
@@ -33,6 +33,7 @@ import numpy as np
 
 from planner import targets
 from planner.config import PlannerConfig
+from planner.cruise import parse_cruise
 from planner.st_graph import StGraph
 from planner.types import Phase
 from planner.vehicle import Vehicle
@@ -89,16 +90,20 @@ def stop_distances_fast(v: np.ndarray | float, v_final: np.ndarray | float, grad
 
 
 def v_target(v_limit: np.ndarray, grade: np.ndarray, vehicle: Vehicle, cfg: PlannerConfig) -> np.ndarray:
-    """Reference speed: min(V_OPT(grade), limit) when energy aware (V_OPT floored at its flat-road
-    value on climbs unless ``strategy.climb_at_flat_v_opt`` is off), else the limit."""
+    """Reference speed from the cruise policy ``strategy.cruise`` (`planner.cruise`), never above
+    the limit: ``"v_opt"`` is min(V_OPT(grade), limit) (V_OPT floored at its flat-road value on
+    climbs unless ``strategy.climb_at_flat_v_opt`` is off), ``"limit"`` the limit, a speed
+    min(speed, limit), a fraction that share of the limit; then floored at
+    ``strategy.v_target_floor_frac`` x limit when that is set."""
     v_limit = np.asarray(v_limit, float)
-    if not cfg.strategy.energy_aware:
-        return v_limit
-    v_opt = v_opt_fast(vehicle, np.broadcast_to(np.asarray(grade, float), v_limit.shape))
-    if cfg.strategy.climb_at_flat_v_opt:  # see StrategyConfig: no crawling up hills
-        v_opt = np.maximum(v_opt, v_opt_fast(vehicle, 0.0))
-    vt = np.minimum(v_opt, v_limit)
-    f = cfg.strategy.v_target_floor_frac
+    policy = parse_cruise(cfg.strategy.cruise)
+    v_opt = None
+    if policy.kind == "v_opt":
+        v_opt = v_opt_fast(vehicle, np.broadcast_to(np.asarray(grade, float), v_limit.shape))
+        if cfg.strategy.climb_at_flat_v_opt:  # see StrategyConfig: no crawling up hills
+            v_opt = np.maximum(v_opt, v_opt_fast(vehicle, 0.0))
+    vt = policy.speed(v_limit, v_opt)
+    f = min(cfg.strategy.v_target_floor_frac, 1.0)
     return np.maximum(vt, f * v_limit) if f > 0 else vt
 
 

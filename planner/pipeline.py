@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from planner.config import PlannerConfig, baseline_config, ehmpp_config
+from planner.cruise import check_top_speed, parse_cruise
 from planner.errors import UserError
 from planner.fallback import SpeedOutcome, closed_form_stop, solve_with_fallback
 from planner.phases import PhaseDecision, select_phase, stop_distances_fast, v_opt_fast, v_target
@@ -56,6 +57,7 @@ class Planner:
     def __init__(self, vehicle: Vehicle, config: PlannerConfig | None = None) -> None:
         self.vehicle = vehicle
         self.config = config or ehmpp_config()
+        check_top_speed(parse_cruise(self.config.strategy.cruise), vehicle.v_max_mps)
         self._last_path: _WorldPath | None = None
         self._prev_phase: PhaseDecision | None = None
         self._path_state: dict[str, Any] = {}

@@ -22,6 +22,7 @@ import importlib
 import json
 import multiprocessing as mp
 import os
+import shutil
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -65,6 +66,7 @@ class ReplayOptions:
     planner_factory: str = DEFAULT_FACTORY
     mapping: dict[str, str] | None = None  # role -> topic, for logs with several candidates
     recover: bool = False  # salvage a truncated/damaged log by a linear read
+    cruise: str | None = None  # cruise policy for every planner (planner.cruise); None = each one's own
 
     def validate(self) -> None:
         """Raise `UserError` on options that cannot work (before any log is read)."""
@@ -86,6 +88,9 @@ class ReplayOptions:
             raise UserError("--start", f"start ({self.start_s:g} s) must be before end ({self.end_s:g} s)")
         if self.config is not None and not Path(self.config).is_file():
             raise UserError(self.config, "config file not found")
+        if self.cruise is not None:
+            from planner.cruise import parse_cruise
+            parse_cruise(self.cruise, "--cruise")
         if self.keep_plans not in ("compact", "full", "none"):
             raise UserError("keep_plans", f"must be compact, full or none, got {self.keep_plans!r}")
 
@@ -101,6 +106,7 @@ class RunOutput:
     metrics: dict[str, Any]
     out_dir: Path | None = None
     timing_s: dict[str, float] = field(default_factory=dict)
+    sweep_sentence: str | None = None  # time-matched headline of a matching sweep in the folder
 
 
 # ---------------------------------------------------------------------------------------------
@@ -129,8 +135,14 @@ def planner_config(name: str, config_path: str | None) -> Any:
 
 
 def make_planner(name: str, vehicle: Vehicle, options: ReplayOptions) -> Any:
-    """Build planner ``name`` through ``options.planner_factory``."""
-    return _factory(options.planner_factory)(name, vehicle, planner_config(name, options.config))
+    """Build planner ``name`` through ``options.planner_factory`` (with ``options.cruise`` as its
+    cruise policy when set)."""
+    cfg = planner_config(name, options.config)
+    if options.cruise is not None:
+        from planner.config import baseline_config, ehmpp_config, with_cruise
+        base = cfg if cfg is not None else (baseline_config() if name == "baseline" else ehmpp_config())
+        cfg = with_cruise(base, options.cruise)
+    return _factory(options.planner_factory)(name, vehicle, cfg)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -296,10 +308,24 @@ def output_dir(out_root: str | Path, drive_or_log: Drive | str | Path) -> Path:
     return Path(out_root) / name
 
 
+KEPT_SUBFOLDERS = ("sweep",)  # written by `ehmpp sweep` into DIR/<log>/: a replay keeps them
+
+
 def check_writable(target: Path, force: bool) -> None:
-    """UserError if ``target`` exists and ``force`` is not set."""
+    """UserError if ``target`` holds outputs (other than `KEPT_SUBFOLDERS`) and ``force`` is not set."""
     if target.exists() and not force:
+        if target.is_dir() and all(p.name in KEPT_SUBFOLDERS for p in target.iterdir()):
+            return
         raise UserError(target, "output folder already exists; use --force to overwrite it")
+
+
+def sweep_sentence(folder: Path, run_info: dict[str, Any]) -> str | None:
+    """The time-matched headline of ``folder/sweep/sweep.json`` when that sweep was run on the same
+    log, window, vehicle and config as ``run_info`` (else None)."""
+    from metrics.sweep_summary import matches_run, read_sweep, time_matched_sentence
+
+    sweep = read_sweep(folder)
+    return time_matched_sentence(sweep) if sweep is not None and matches_run(sweep, run_info) else None
 
 
 def _write_rrd(path: Path, run: "RunOutput") -> None:
@@ -325,7 +351,8 @@ def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: boo
 
     check_writable(target, force)
     t0 = time.perf_counter()
-    with atomic_directory(target, force=force) as tmp:
+    run.sweep_sentence = sweep_sentence(target, run.run_info)
+    with atomic_directory(target, force=True) as tmp:
         os.chmod(tmp, _umask_mode(0o777))  # mkdtemp makes it private; outputs are for sharing
         run.result.table.write_parquet(tmp / "results.parquet")
         if run.result.open_loop is not None:
@@ -335,7 +362,8 @@ def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: boo
         (tmp / "run.json").write_text(json.dumps(info, indent=2, allow_nan=False) + "\n")
         t1 = time.perf_counter()
         figs = write_figures(run.result.table, run.metrics, run.vehicle, run.run_info, tmp)
-        (tmp / "report.md").write_text(render(run.metrics, run.run_info, figs, "md"))
+        (tmp / "report.md").write_text(render(run.metrics, run.run_info, figs, "md",
+                                              sweep_sentence=run.sweep_sentence))
         run.timing_s["report_figures_s"] = time.perf_counter() - t1
         if rrd and rrd_path is None:
             t1 = time.perf_counter()
@@ -347,6 +375,9 @@ def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: boo
         m = dict(run.metrics)
         m["health"] = {"wall_s": {k: round(v, 4) for k, v in run.timing_s.items()}}
         (tmp / "metrics.json").write_text(json.dumps(m, indent=2, allow_nan=False) + "\n")
+        for keep in KEPT_SUBFOLDERS:  # another command's outputs in this folder survive the replay
+            if (target / keep).is_dir():
+                shutil.copytree(target / keep, tmp / keep)
     if rrd and rrd_path is not None:
         from replay.atomic import atomic_path
         with atomic_path(rrd_path) as p:
@@ -425,6 +456,7 @@ def rebuild_report(folder: str | Path, fmt: str = "md") -> Path:
     metrics = compute_metrics(table, run_info, vehicle, open_loop=ol)
     figs = write_figures(table, metrics, vehicle, run_info, folder, atomic=True)
     target = folder / f"report.{fmt}"
-    write_text_atomic(target, render(metrics, run_info, figs, fmt, base=folder))
+    write_text_atomic(target, render(metrics, run_info, figs, fmt, base=folder,
+                                     sweep_sentence=sweep_sentence(folder, run_info)))
     os.chmod(target, _umask_mode(0o666))
     return target

@@ -58,7 +58,10 @@ def test_outputs_exist_and_parse(two_logs):
         assert not list(out.glob(".*.tmp"))  # no temp folders left behind
     s = json.loads((out / "summary.json").read_text())
     assert len(s["logs"]) == 2 and (out / "summary.md").is_file()
-    assert "Energy (Wh/km)" in r.stdout and "EHMPP vs baseline" in r.stdout
+    assert "Energy, end-state normalised (Wh/km)" in r.stdout and "EHMPP vs baseline" in r.stdout
+    # the headline states energy and trip time in one sentence, before the table
+    head = [ln for ln in r.stdout.splitlines() if ln.startswith("EHMPP vs baseline:")]
+    assert len(head) == 2 and all("energy per km at" in h and "trip time" in h for h in head)
 
 
 def test_metrics_agree_with_numpy_recomputation(two_logs):
@@ -85,6 +88,13 @@ def test_metrics_agree_with_numpy_recomputation(two_logs):
             assert dist > 50.0  # everybody drives in this window
             assert M["energy"]["wh_per_km"] == pytest.approx(net * 1e6 / dist, rel=1e-9)
             assert M["progress"]["duration_s"] == pytest.approx(tt[-1] - tt[0])
+            # end-state normalisation by hand: minus regen_efficiency * 0.5 m v_end^2
+            ke = 0.5 * VEH.mass_kg * v[-1] ** 2 / 3.6e6
+            assert M["progress"]["end_speed_mps"] == v[-1]
+            assert M["energy"]["end_kinetic_kwh"] == pytest.approx(ke, rel=1e-12)
+            assert M["energy"]["net_kwh_normalised"] == pytest.approx(net - VEH.regen_efficiency * ke, rel=1e-9)
+            assert M["energy"]["wh_per_km_normalised"] == pytest.approx(
+                (net - VEH.regen_efficiency * ke) * 1e6 / dist, rel=1e-9)
             # regen band: deceleration time = steps with a < -0.05
             dec = a[:-1] < -0.05
             mag = -a[:-1]

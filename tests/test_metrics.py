@@ -183,10 +183,12 @@ def test_report_renders_md_json_html_from_numbers():
     df = pl.concat([table(d, t, v * k, a * k) for d, k in (("ehmpp", 1.0), ("baseline", 1.2), ("logged", 1.1))])
     m = compute_metrics(df, {"log": "x.mcap", "vehicle": "bolt_2020", "drivers": {}}, VEH)
     lines = plain_summary(m)
-    e, b = m["drivers"]["ehmpp"]["energy"]["net_kwh"], m["drivers"]["baseline"]["energy"]["net_kwh"]
-    assert f"{abs(e - b) / b * 100:.1f}% less net battery energy" in lines[0]
+    e, b = (m["drivers"][d]["energy"]["wh_per_km_normalised"] for d in ("ehmpp", "baseline"))
+    # the lead sentence: normalised energy change beside the trip-time change (same 30 s here)
+    assert lines[0].startswith(f"EHMPP vs baseline: {(e - b) / b * 100:+.1f}% energy per km at +0.0% trip time")
+    assert "same trip time" in lines[0] and "end-state normalised" in lines[1]
     md = render(m, {"log_name": "x", "route_length_m": 1000.0, "dt": 0.1}, ["fig_speed.png"], "md")
-    assert "| Energy (Wh/km) |" in md and "![Speed profiles](fig_speed.png)" in md
+    assert "| Energy, end-state normalised (Wh/km) |" in md and "![Speed profiles](fig_speed.png)" in md
     rep = json.loads(render(m, {}, [], "json"))
     assert rep["summary"] == lines and rep["table"]["header"][-1] == "EHMPP vs baseline"
     assert "<table>" in render(m, {}, [], "html", base=None)

@@ -25,8 +25,8 @@ def straight(limit: float = 15.0, grade: float = 0.0, lanes_left: int = 0) -> Ro
 
 def simulate(name: str, route: Route, v0: float, T: float,
              obstacles: Callable[[float], list] = lambda t: [],
-             signals: Callable[[float], list] = lambda t: []) -> dict[str, np.ndarray]:
-    p = make_planner(name, VEH)
+             signals: Callable[[float], list] = lambda t: [], config=None) -> dict[str, np.ndarray]:
+    p = make_planner(name, VEH, config)
     x, y, yaw, v, a, s = 0.0, 0.0, 0.0, v0, 0.0, 0.0
     log = {k: [] for k in ("t", "s", "x", "y", "v", "a", "rung", "plan_a_min", "plan_a_max")}
     for k in range(int(round(T / 0.1))):

@@ -1,0 +1,118 @@
+"""`ehmpp sweep`: both planners at a list of cruise settings, closed loop, in parallel processes;
+the energy/trip-time curves and the saving at equal trip time."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+from typing import Any, Optional
+
+import typer
+
+from ehmpp_cli.log_options import (EgoTopic, MappingFile, NoInferStops, ObstaclesTopic, Recover, RouteTopic,
+                                   SignalsTopic, SpeedLimit, log_setup)
+
+
+class _RunBar:
+    """A one-line progress bar over the runs, on stderr (only when it is a terminal)."""
+
+    def __init__(self) -> None:
+        self.t0 = time.monotonic()
+        self.shown = False
+
+    def __call__(self, done: int, total: int, row: dict[str, Any] | None) -> None:
+        frac = done / total if total else 1.0
+        last = f"  last: {row['planner']}@{row['cruise']}" if row else ""
+        sys.stderr.write(f"\rruns [{'#' * int(frac * 30):<30}] {done}/{total}  "
+                         f"{time.monotonic() - self.t0:5.0f} s{last:<30}")
+        sys.stderr.flush()
+        self.shown = True
+
+    def close(self) -> None:
+        if self.shown:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+        self.shown = False
+
+
+def console_summary(summary: dict[str, Any]) -> str:
+    """What `ehmpp sweep` prints for one log: the headline first, then the speed-matched savings."""
+    from metrics.sweep_summary import time_matched_sentence
+
+    out = [f"{summary.get('log')}"]
+    head = time_matched_sentence(summary)
+    if head:
+        out.append(head)
+    for m in summary.get("speed_matched", []):
+        pct = "-" if m["saving_pct"] is None else f"{m['saving_pct']:+.1f}%"
+        tt = lambda x: "-" if x is None else f"{x:.0f} s"  # noqa: E731
+        out.append(f"  cruise {m['cruise']:>10}: EHMPP vs baseline {pct:>7} energy "
+                   f"(trip time {tt(m['ehmpp_trip_time_s'])} vs {tt(m['baseline_trip_time_s'])}"
+                   + ("" if m["both_completed"] else "; not both reached the destination") + ")")
+    return "\n".join(out)
+
+
+def register(app: typer.Typer) -> None:
+    """Add the `sweep` command to `app`."""
+
+    @app.command("sweep")
+    def sweep(
+        logs: Optional[list[Path]] = typer.Argument(
+            None, help="MCAP drive logs (default: the bundled sample_logs/urban_udds.mcap)."),
+        out: Path = typer.Option(Path("ehmpp_out"), "--out", "-o", help="Output root; writes DIR/<log>/sweep/."),
+        cruise: str = typer.Option("40,50,60,70,80,90,limit", "--cruise",
+                                   help="Comma-separated cruise settings: km/h, 'limit', 'v_opt' or "
+                                        "'<fraction> limit'. Each planner also runs its default."),
+        planners: str = typer.Option("ehmpp,baseline", "--planners", help="Comma-separated: ehmpp, baseline."),
+        jobs: int = typer.Option(1, "--jobs", "-j", help="Runs in parallel (spawned processes)."),
+        vehicle: Optional[str] = typer.Option(None, "--vehicle", help="Vehicle preset or TOML file (default bolt_2020)."),
+        config: Optional[Path] = typer.Option(None, "--config", help="Planner config TOML (applies to the planner it names; default EHMPP)."),
+        start: Optional[float] = typer.Option(None, "--start", help="Window start, s from the log start."),
+        end: Optional[float] = typer.Option(None, "--end", help="Window end, s from the log start."),
+        hz: float = typer.Option(10.0, "--hz", help="Replay rate, Hz."),
+        force: bool = typer.Option(False, "--force", help="Overwrite existing sweep folders."),
+        recover: Recover = False,
+        mapping: MappingFile = None,
+        ego_topic: EgoTopic = None,
+        obstacles_topic: ObstaclesTopic = None,
+        route_topic: RouteTopic = None,
+        signals_topic: SignalsTopic = None,
+        speed_limit: SpeedLimit = None,
+        no_infer_stops: NoInferStops = False,
+    ) -> None:
+        """Sweep cruise settings for both planners: energy against trip time, saving at equal trip time.
+
+        Example: ehmpp sweep sample_logs/urban_udds.mcap --end 600 --cruise 40,60,80,limit --jobs 2
+        """
+        from dataclasses import asdict
+
+        from ehmpp_cli.cmd_replay import log_paths
+        from jobs.sweep import SweepOptions, parse_settings, sweep_logs
+        from replay.adapters.mapping import use_settings
+
+        setup = log_setup(mapping, ego_topic, obstacles_topic, route_topic, signals_topic,
+                          speed_limit, no_infer_stops)
+        opts = SweepOptions(settings=parse_settings(cruise),
+                            planners=tuple(p.strip() for p in planners.split(",") if p.strip()),
+                            vehicle=vehicle, config=str(config) if config is not None else None,
+                            start_s=start, end_s=end, hz=hz, jobs=jobs, mapping=setup.mapping,
+                            recover=recover, adapter=asdict(setup.settings))
+        opts.validate()
+        paths = log_paths(logs)
+        bar = _RunBar() if sys.stderr.isatty() else None
+
+        def on_log(p: Path) -> None:
+            if bar is not None:
+                bar.close()
+                sys.stderr.write(f"sweeping {p.name}\n")
+
+        try:
+            with use_settings(setup.settings):
+                results = sweep_logs(paths, out, opts, force=force, progress=bar, on_log=on_log)
+        finally:
+            if bar is not None:
+                bar.close()
+        for r in results:
+            typer.echo(console_summary(r.summary))
+            typer.echo(f"outputs: {r.out_dir}")

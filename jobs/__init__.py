@@ -1,0 +1,1 @@
+"""Orchestration above replay and metrics: replay jobs, sweeps (`jobs.sweep`)."""

@@ -1,0 +1,265 @@
+"""Cruise-speed sweep: each planner at each cruise setting, closed loop, in parallel processes.
+
+Why: a planner that cruises slower uses less energy per km and takes longer. Comparing EHMPP at
+its optimal cruise speed with a baseline at the limit mixes the planner's skill with the speed
+choice. The sweep runs both planners at the same settings and reads the saving at equal trip
+time off EHMPP's energy/trip-time curve (`metrics.pareto`, `metrics.sweep_summary`).
+
+Every run drives the same trip: from the window's start to where the recorded driver got to by
+its end (`metrics.trip`). Its trip time is the time to reach that station; its energy is net
+battery energy up to there, end-state normalised (`planner.end_state`). A run that does not get
+there within the log has no comparable trip time: it is kept in the table (``completed`` false)
+but not on the curve.
+
+Entry points: `parse_settings`, `SweepOptions`, `sweep_tasks` (plain dicts), `run_setting` (one
+run; a top-level function of plain data, so any process pool or cluster can run it),
+`run_sweep` (all runs of one log, ``jobs`` spawned processes: polars is not fork-safe),
+`write_sweep` (DIR/<log>/sweep/ atomically) and `sweep_logs`.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import polars as pl
+
+from planner.cruise import check_top_speed, parse_cruise
+from planner.errors import UserError
+from planner.vehicle import load_vehicle
+from replay.atomic import atomic_directory
+
+DEFAULT_SETTINGS = "40,50,60,70,80,90,limit"
+DEFAULT_CRUISE = {"ehmpp": "v_opt", "baseline": "limit"}  # each planner's own (PlannerConfig) setting
+ROW_SCHEMA = {"planner": pl.String, "cruise": pl.String, "default": pl.Boolean, "trip_time_s": pl.Float64,
+              "distance_m": pl.Float64, "mean_speed_mps": pl.Float64, "end_speed_mps": pl.Float64,
+              "net_kwh": pl.Float64, "net_kwh_normalised": pl.Float64, "wh_per_km": pl.Float64,
+              "wh_per_km_normalised": pl.Float64, "completed": pl.Boolean, "collisions": pl.Int64,
+              "red_violations": pl.Int64}
+
+Progress = Callable[[int, int, dict[str, Any] | None], None]  # (done, total, finished row)
+
+
+def parse_settings(text: str, source: str = "--cruise") -> tuple[str, ...]:
+    """Comma-separated cruise settings as canonical labels (`planner.cruise`); `UserError` on an
+    empty list, an unknown value or a duplicate."""
+    items = [t.strip() for t in str(text).split(",")]
+    if not any(items):
+        raise UserError(source, "give at least one cruise setting (e.g. 40,50,60,limit)")
+    if any(not t for t in items):
+        raise UserError(source, f"empty cruise setting in {text!r}")
+    labels = tuple(parse_cruise(t, source).label for t in items)
+    dup = sorted({x for x in labels if labels.count(x) > 1})
+    if dup:
+        raise UserError(source, f"cruise setting {dup[0]!r} is listed twice")
+    return labels
+
+
+@dataclass
+class SweepOptions:
+    """Options of a sweep. ``settings``: canonical cruise labels (`parse_settings`); every
+    planner also runs its default (EHMPP ``v_opt``, baseline ``limit``) so the replay's own
+    numbers sit on the plot. ``adapter``: `replay.adapters.mapping.AdapterSettings` as a dict
+    (third-party log options)."""
+
+    settings: tuple[str, ...]
+    planners: tuple[str, ...] = ("ehmpp", "baseline")
+    vehicle: str | None = None
+    config: str | None = None
+    start_s: float | None = None
+    end_s: float | None = None
+    hz: float = 10.0
+    jobs: int = 1
+    mapping: dict[str, str] | None = None
+    recover: bool = False
+    adapter: dict[str, Any] = field(default_factory=dict)
+
+    def replay_options(self, planner: str | None = None, cruise: str | None = None) -> Any:
+        """The `ReplayOptions` of one run (closed loop, one planner, no plans kept)."""
+        from replay.run import ReplayOptions
+
+        return ReplayOptions(mode="closed-loop", planners=(planner,) if planner else self.planners,
+                             vehicle=self.vehicle, config=self.config, start_s=self.start_s,
+                             end_s=self.end_s, hz=self.hz, workers=1, keep_plans="none",
+                             mapping=self.mapping, recover=self.recover, cruise=cruise)
+
+    def validate(self) -> None:
+        """`UserError` on options that cannot work, before any log is read or file written."""
+        if isinstance(self.jobs, bool) or not isinstance(self.jobs, int) or self.jobs < 1:
+            raise UserError("--jobs", f"must be a whole number >= 1, got {self.jobs!r}")
+        if not self.settings:
+            raise UserError("--cruise", "give at least one cruise setting (e.g. 40,50,60,limit)")
+        self.replay_options().validate()
+        vehicle = load_vehicle(self.vehicle)
+        for s in self.settings:
+            check_top_speed(parse_cruise(s, "--cruise"), vehicle.v_max_mps, "--cruise")
+
+
+def run_cruise(planner: str, settings: tuple[str, ...]) -> list[str]:
+    """The settings ``planner`` runs: ``settings`` plus its default when not listed."""
+    d = DEFAULT_CRUISE.get(planner)
+    return list(settings) + ([d] if d is not None and d not in settings else [])
+
+
+def sweep_tasks(log: str | Path, options: SweepOptions) -> list[dict[str, Any]]:
+    """One plain-data task per (planner, cruise setting) of ``log``."""
+    base = asdict(options)
+    base.pop("jobs")
+    return [{"log": str(log), "planner": p, "cruise": c, "default": c == DEFAULT_CRUISE.get(p),
+             "options": base} for p in options.planners for c in run_cruise(p, options.settings)]
+
+
+def driver_row(metrics: dict[str, Any], driver: str) -> dict[str, Any]:
+    """The sweep row fields of ``driver`` in a metrics.json dict."""
+    m = metrics["drivers"][driver]
+    e, p, s = m["energy"], m["progress"], m["safety"]
+    return {"trip_time_s": p["duration_s"], "distance_m": p["distance_m"],
+            "mean_speed_mps": p["mean_speed_mps"], "end_speed_mps": p.get("end_speed_mps"),
+            "net_kwh": e["net_kwh"], "net_kwh_normalised": e["net_kwh_normalised"],
+            "wh_per_km": e["wh_per_km"], "wh_per_km_normalised": e["wh_per_km_normalised"],
+            "completed": bool(p["completed"]), "collisions": int(s["collisions"]),
+            "red_violations": int(s["red_violations"])}
+
+
+def run_setting(task: dict[str, Any]) -> dict[str, Any]:
+    """Replay one planner at one cruise setting to the recorded driver's end station.
+
+    ``task``: a dict from `sweep_tasks` (plain data only). Returns ``{"row": ..., "logged": ...,
+    "info": {...}}`` with the rows in `ROW_SCHEMA`'s fields (``logged``: the recorded driver over
+    the same trip)."""
+    from metrics.summary import compute_metrics
+    from metrics.trip import crop_to_station, destination_station
+    from replay.adapters.mapping import AdapterSettings, use_settings
+    from replay.run import run_replay
+
+    o = dict(task["options"])
+    adapter = AdapterSettings(**o.pop("adapter", {}))
+    opts = SweepOptions(**o)
+    with use_settings(adapter):
+        run = run_replay(task["log"], opts.replay_options(task["planner"], task["cruise"]))
+    table = run.result.table
+    s_dest = destination_station(table)
+    trip, reached = crop_to_station(table, s_dest)
+    info = dict(run.run_info)
+    info["drivers"] = {d: {**info["drivers"].get(d, {}), **r} for d, r in reached.items()}
+    m = compute_metrics(trip, info, run.vehicle)
+    row = {"planner": task["planner"], "cruise": task["cruise"], "default": bool(task["default"]),
+           **driver_row(m, task["planner"])}
+    logged = {"planner": "logged", "cruise": "recorded", "default": False, **driver_row(m, "logged")}
+    s0 = float(table.filter(pl.col("driver") == "logged")["s"][0])
+    return {"row": row, "logged": logged,
+            "info": {"log": info["log"], "log_name": info["log_name"], "vehicle": run.vehicle.name,
+                     "window_s": info["window_s"], "trip_distance_m": s_dest - s0,
+                     "destination_s_m": s_dest}}
+
+
+def _pool_run(tasks: list[dict[str, Any]], jobs: int, progress: Progress | None) -> list[dict[str, Any]]:
+    results: list[dict[str, Any] | None] = [None] * len(tasks)
+    if jobs == 1 or len(tasks) == 1:
+        for i, t in enumerate(tasks):
+            results[i] = run_setting(t)
+            if progress is not None:
+                progress(i + 1, len(tasks), results[i]["row"])
+        return results  # type: ignore[return-value]
+    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=mp.get_context("spawn")) as ex:
+        futs = {ex.submit(run_setting, t): i for i, t in enumerate(tasks)}
+        try:
+            for done, f in enumerate(as_completed(futs), 1):
+                results[futs[f]] = f.result()
+                if progress is not None:
+                    progress(done, len(tasks), results[futs[f]]["row"])
+        except BaseException:
+            for f in futs:
+                f.cancel()
+            raise
+    return results  # type: ignore[return-value]
+
+
+@dataclass
+class SweepResult:
+    """One log's sweep: the runs table, the recorded driver's row and sweep.json's dict."""
+
+    rows: pl.DataFrame
+    summary: dict[str, Any]
+    out_dir: Path | None = None
+
+
+def run_sweep(log: str | Path, options: SweepOptions, progress: Progress | None = None) -> SweepResult:
+    """Run every (planner, setting) of ``log`` (nothing written)."""
+    from metrics.sweep_summary import summarise
+
+    options.validate()
+    tasks = sweep_tasks(log, options)
+    outs = _pool_run(tasks, options.jobs, progress)
+    rows = [o["row"] for o in outs]
+    logged = outs[0]["logged"]
+    summary: dict[str, Any] = {**outs[0]["info"], "mode": "closed-loop", "hz": options.hz,
+                               "config": options.config, "planners": list(options.planners),
+                               "settings": list(options.settings), "defaults": dict(DEFAULT_CRUISE),
+                               "energy": "wh_per_km_normalised", "runs": rows, "logged": logged}
+    summary.update(summarise(rows, logged, DEFAULT_CRUISE))
+    return SweepResult(rows=pl.DataFrame(rows, schema=ROW_SCHEMA), summary=summary)
+
+
+def sweep_dir(out_root: str | Path, log: str | Path) -> Path:
+    """DIR/<log name>/sweep/."""
+    return Path(out_root) / Path(log).stem / "sweep"
+
+
+def write_sweep(result: SweepResult, target: Path, *, force: bool = False,
+                extra_curves: list[dict[str, Any]] | None = None) -> Path:
+    """pareto.parquet, pareto.png, sweep.md and sweep.json in ``target``, atomically."""
+    from metrics.pareto_figure import write_pareto_figure
+    from metrics.summary import clean_json
+    from metrics.sweep_summary import sweep_markdown
+
+    if target.exists() and not force:
+        raise UserError(target, "output folder already exists; use --force to overwrite it")
+    summary = clean_json(result.summary)
+    with atomic_directory(target, force=force) as tmp:
+        result.rows.write_parquet(tmp / "pareto.parquet")
+        write_pareto_figure(summary, tmp / "pareto.png", extra_curves)
+        (tmp / "sweep.md").write_text(sweep_markdown(summary))
+        (tmp / "sweep.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o777 & ~mask)
+        for f in tmp.iterdir():
+            os.chmod(f, 0o666 & ~mask)
+    result.out_dir = target
+    return target
+
+
+def sweep_logs(logs: list[Path], out_root: Path, options: SweepOptions, *, force: bool = False,
+               progress: Progress | None = None,
+               on_log: Callable[[Path], None] | None = None) -> list[SweepResult]:
+    """Sweep several logs, DIR/<log>/sweep/ each; refuses before any work if a sweep folder
+    exists and ``force`` is not set. When DIR/<log>/ holds a replay with the same log, window,
+    vehicle and config, its report is rebuilt so that it leads with the time-matched saving."""
+    from replay.run import rebuild_report
+
+    options.validate()
+    names = [Path(p).stem for p in logs]
+    if len(set(names)) != len(names):
+        raise UserError(None, "two logs have the same name; their output folders would collide")
+    for p in logs:
+        if not Path(p).is_file():
+            raise UserError(p, "log file not found")
+        if sweep_dir(out_root, p).exists() and not force:
+            raise UserError(sweep_dir(out_root, p), "output folder already exists; use --force to overwrite it")
+    out = []
+    for p in logs:
+        if on_log is not None:
+            on_log(Path(p))
+        res = run_sweep(p, options, progress)
+        write_sweep(res, sweep_dir(out_root, p), force=force)
+        replay_dir = sweep_dir(out_root, p).parent
+        if (replay_dir / "results.parquet").is_file() and (replay_dir / "run.json").is_file():
+            rebuild_report(replay_dir, "md")
+        out.append(res)
+    return out
