@@ -89,7 +89,7 @@ def register(app: typer.Typer) -> None:
 
         from ehmpp_cli.cmd_replay import log_paths
         from jobs.sweep import SweepOptions, parse_settings, sweep_logs
-        from replay.adapters.mapping import use_settings
+        from replay.logs.adapters.mapping import use_settings
 
         setup = log_setup(mapping, ego_topic, obstacles_topic, route_topic, signals_topic,
                           speed_limit, no_infer_stops)

@@ -1,1 +1,2 @@
-"""Orchestration above replay and metrics: replay jobs, sweeps (`jobs.sweep`)."""
+"""Orchestration above ``replay`` and ``metrics``: read, replay, score, report, write outputs;
+cruise-speed sweeps (`jobs.sweep`)."""

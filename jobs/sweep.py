@@ -64,7 +64,7 @@ def parse_settings(text: str, source: str = "--cruise") -> tuple[str, ...]:
 class SweepOptions:
     """Options of a sweep. ``settings``: canonical cruise labels (`parse_settings`); every
     planner also runs its default (EHMPP ``v_opt``, baseline ``limit``) so the replay's own
-    numbers sit on the plot. ``adapter``: `replay.adapters.mapping.AdapterSettings` as a dict
+    numbers sit on the plot. ``adapter``: `replay.logs.adapters.mapping.AdapterSettings` as a dict
     (third-party log options)."""
 
     settings: tuple[str, ...]
@@ -81,7 +81,7 @@ class SweepOptions:
 
     def replay_options(self, planner: str | None = None, cruise: str | None = None) -> Any:
         """The `ReplayOptions` of one run (closed loop, one planner, no plans kept)."""
-        from replay.run import ReplayOptions
+        from jobs.replay_job import ReplayOptions
 
         return ReplayOptions(mode="closed-loop", planners=(planner,) if planner else self.planners,
                              vehicle=self.vehicle, config=self.config, start_s=self.start_s,
@@ -134,8 +134,8 @@ def run_setting(task: dict[str, Any]) -> dict[str, Any]:
     the same trip)."""
     from metrics.summary import compute_metrics
     from metrics.trip import crop_to_station, destination_station
-    from replay.adapters.mapping import AdapterSettings, use_settings
-    from replay.run import run_replay
+    from replay.logs.adapters.mapping import AdapterSettings, use_settings
+    from jobs.replay_job import run_replay
 
     o = dict(task["options"])
     adapter = AdapterSettings(**o.pop("adapter", {}))
@@ -241,7 +241,7 @@ def sweep_logs(logs: list[Path], out_root: Path, options: SweepOptions, *, force
     """Sweep several logs, DIR/<log>/sweep/ each; refuses before any work if a sweep folder
     exists and ``force`` is not set. When DIR/<log>/ holds a replay with the same log, window,
     vehicle and config, its report is rebuilt so that it leads with the time-matched saving."""
-    from replay.run import rebuild_report
+    from jobs.replay_job import rebuild_report
 
     options.validate()
     names = [Path(p).stem for p in logs]
