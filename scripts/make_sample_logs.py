@@ -10,7 +10,8 @@ Each log uses a drive cycle (data/drive_cycles/*.csv, 1 Hz) as the logged ego sp
 to 10 Hz with a monotone cubic (PCHIP: smooth, never overshoots, so the speed stays >= 0 and
 standstills stay exactly 0), integrated to distance and placed on the route centerline (l = 0,
 yaw = route heading). Everything else is built around the trace so that the logged drive is
-plausible: curve radii and speed limits that the trace respects, fixed-time signals that cycle
+plausible: posted speed limits of a road class (85th-percentile rule, see "speed limits"), curve
+radii the trace can drive, fixed-time signals that cycle
 over the whole log and are red whenever the trace waits at them (and green where it passes), and
 traffic it never touches.
 """
@@ -29,13 +30,14 @@ from scipy.interpolate import PchipInterpolator
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from replay.writer import DriveLogWriter  # noqa: E402
+from replay.logs.writer import DriveLogWriter  # noqa: E402
 
 EPOCH_NS = 1_704_067_200 * 10**9  # 2024-01-01T00:00:00Z
 DT = 0.1  # ego and obstacle snapshots at 10 Hz
 EGO_LENGTH, EGO_WIDTH = 4.5, 1.9  # conservative ego footprint (x, y is its centre)
 FRONT = EGO_LENGTH / 2
-A_LAT_MAX = 2.5  # m/s^2 at the speed LIMIT over each curve (so also at the logged speed)
+A_LAT_MAX = 2.5  # m/s^2 at max(limit, logged speed) over each curve
+YAW_ACC_MAX = 0.45  # rad/s^2 through a curve's clothoid at that speed (no yaw-rate steps)
 STOP_LINE_GAP = 3.0  # m between the ego's front at standstill and the stop line
 KMH = 1 / 3.6
 VEHICLE = "bolt_2020"
@@ -114,13 +116,24 @@ class RouteGeom:
         return np.interp(s, self.s, self.curv)
 
 
+def clothoid_radius(v: float, theta: float, ds: float, max_transition: float) -> float:
+    """Smallest arc radius whose clothoids (curvature rate 1 / (R lc), lc = min(max_transition,
+    0.3 R theta)) keep the logged yaw acceleration within YAW_ACC_MAX at speed ``v``: v^2 / (R lc)
+    along the curve, and v (ds / (R lc)) / DT at the route's ``ds`` vertices, where the heading
+    (interpolated linearly between vertices) changes its rate within one tick."""
+    k_rate = min(YAW_ACC_MAX / max(v, 1.0) ** 2, YAW_ACC_MAX * DT / (max(v, 1.0) * ds))
+    r = math.sqrt(1.0 / (0.3 * theta * k_rate))
+    return r if 0.3 * r * theta <= max_transition else 1.0 / (max_transition * k_rate)
+
+
 def build_route(length: float, vlim_at, rng: np.random.Generator, *, straight=(150.0, 400.0),
                 angle_deg=(25.0, 80.0), r_min: float = 30.0, first_straight: float = 120.0,
                 ds: float = 2.0, max_transition: float = 40.0) -> RouteGeom:
     """Straights and curves, heading kept within +-80 deg (x increases along the route, so it
     never crosses itself). A curve is a clothoid in (curvature ramping linearly from 0), a
     circular arc and a clothoid out, so curvature and the logged yaw rate are continuous. The
-    arc radius satisfies v_lim^2 / R <= A_LAT_MAX for the speed limit over the whole curve."""
+    arc radius satisfies v^2 / R <= A_LAT_MAX and v^2 / (R lc) <= YAW_ACC_MAX for the speed
+    ``vlim_at`` gives over the whole curve."""
     elems: list[tuple[float, float, float]] = [(first_straight, 0.0, 0.0)]  # (length, k0, k1)
     s, heading = first_straight, 0.0
     while s < length:
@@ -132,7 +145,7 @@ def build_route(length: float, vlim_at, rng: np.random.Generator, *, straight=(1
             lc = min(max_transition, 0.3 * r * theta)
             total = r * theta + lc  # heading theta = k * (arc + lc); length = arc + 2 lc
             v = float(np.max(vlim_at(np.linspace(s, s + total, 60))))
-            r = max(r_min, v * v / A_LAT_MAX * 1.02)
+            r = max(r_min, v * v / A_LAT_MAX * 1.02, clothoid_radius(v, theta, ds, max_transition))
         lc = min(max_transition, 0.3 * r * theta)
         arc = r * theta - lc
         k = sign / r
@@ -164,30 +177,41 @@ def build_route(length: float, vlim_at, rng: np.random.Generator, *, straight=(1
 
 
 # --- speed limits ------------------------------------------------------------------------------
+# Posted limits come from a road class, as a road authority sets them: the 85th-percentile rule
+# (the limit at or just above the speed that 85 % of the moving time stays under), rounded up to
+# the class's posted limit. So the limit is at or above what the recorded driver did except where
+# it was speeding (the top 15 % of its moving time on a stretch at most), and not the recorded
+# peak. Classes with their posted limits, all multiples of 10 km/h:
 
-def common_limit(v_mps: float, candidates_kmh: list[int]) -> float:
-    """Smallest common limit (km/h) at or above the speed, plus 1 km/h of slack, in m/s."""
-    need = v_mps / KMH + 1.0
-    for c in candidates_kmh:
-        if c >= need:
-            return c * KMH
-    return candidates_kmh[-1] * KMH
+ROAD_CLASSES_KMH = {"residential": 30, "urban": 50, "arterial": 70, "rural": 90, "expressway": 100,
+                    "motorway": 120, "fast motorway": 130}  # 130: e.g. France, Austria (WLTC is European)
+SPEEDING_PERCENTILE = 85.0  # the limit covers this percentile of the moving speed on a stretch
+MOVING_MPS = 1.0  # samples below this are standstills or creeping, not "what the driver did"
 
 
-def limits_from_trace(trace: Trace, bounds: list[float], candidates_kmh: list[int],
-                      route_len: float) -> list[dict[str, float]]:
-    """Piecewise-constant limits over [bounds[i], bounds[i+1]): each at or above the trace's
-    max speed there (equal neighbours merged)."""
+def road_class(v_kmh: float) -> str:
+    """The slowest road class whose posted limit is at or above ``v_kmh`` (the fastest above all)."""
+    for name, lim in ROAD_CLASSES_KMH.items():
+        if lim >= v_kmh:
+            return name
+    return "fast motorway"
+
+
+def limits_from_trace(trace: Trace, bounds: list[float], route_len: float) -> list[dict[str, float]]:
+    """Piecewise-constant posted limits over [bounds[i], bounds[i+1]): the road class of each
+    stretch from the 85th percentile of the trace's moving speed there (equal neighbours merged).
+    Entries carry the class name (``road_class``) beside ``s_m`` and ``limit_mps``."""
     edges = sorted(set([0.0] + [b for b in bounds if 0 < b < route_len]))
     out: list[dict[str, float]] = []
     for i, s0 in enumerate(edges):
         s1 = edges[i + 1] if i + 1 < len(edges) else route_len + 1
-        sel = (trace.s >= s0 - 1.0) & (trace.s < s1 + 1.0)
-        vmax = float(trace.v[sel].max()) if sel.any() else 0.0
-        lim = common_limit(vmax, candidates_kmh)
+        sel = (trace.s >= s0 - 1.0) & (trace.s < s1 + 1.0) & (trace.v >= MOVING_MPS)
+        v85 = float(np.percentile(trace.v[sel], SPEEDING_PERCENTILE)) / KMH if sel.any() else 0.0
+        cls = road_class(round(v85, 1))
+        lim = ROAD_CLASSES_KMH[cls] * KMH
         if out and abs(out[-1]["limit_mps"] - lim) < 1e-9:
             continue
-        out.append({"s_m": round(s0, 2), "limit_mps": lim})
+        out.append({"s_m": round(s0, 2), "limit_mps": lim, "road_class": cls})
     return out
 
 
@@ -195,6 +219,12 @@ def limit_fn(limits: list[dict[str, float]]):
     s_arr = np.array([e["s_m"] for e in limits])
     v_arr = np.array([e["limit_mps"] for e in limits])
     return lambda s: v_arr[np.clip(np.searchsorted(s_arr, np.asarray(s), side="right") - 1, 0, None)]
+
+
+def curve_speed_fn(trace: Trace, vlim):
+    """The speed a curve must be built for: the limit or, where the recorded driver was faster
+    (speeding), the driver's speed, so its lateral acceleration stays within A_LAT_MAX too."""
+    return lambda s: np.maximum(vlim(s), np.interp(np.asarray(s, float), trace.s, trace.v))
 
 
 # --- signals -----------------------------------------------------------------------------------
@@ -294,9 +324,9 @@ def stop_signal(trace: Trace, grp: list[tuple[int, int]], vlim, rng: np.random.G
 
 
 def pass_signals(trace: Trace, geom: RouteGeom, vlim, taken: list[float], rng: np.random.Generator, *,
-                 spacing: float = 650.0, clearance: float = 250.0, v_max_kmh: float = 60.0,
+                 spacing: float = 650.0, clearance: float = 250.0, v_max_kmh: float = 70.0,
                  v_pass_min: float = 5.0) -> list[SignalPlan]:
-    """Signals on long urban stretches (limit <= ``v_max_kmh``) that the logged ego passes on
+    """Signals on long urban and arterial stretches (limit <= ``v_max_kmh``) that the logged ego passes on
     green: one per ``spacing`` m of stretch, >= ``clearance`` m from other lines, on straight
     road, where the ego passes at >= ``v_pass_min``; the green phase is placed so that the
     ego's front crosses >= PASS_MARGIN_S inside it."""
@@ -545,11 +575,6 @@ def write_log(path: Path, *, description: str, trace: Trace, geom: RouteGeom,
             w.write_obstacles(None, objs, t_ns=t_ns)
 
 
-URBAN_LIMITS = [30, 40, 50, 60, 70, 80, 90, 100]
-HIGHWAY_LIMITS = [80, 90, 100, 110, 120, 130]
-FAST_LIMITS = [50, 60, 70, 80, 90, 100, 110, 120, 130, 140]
-
-
 def stop_bounds(trace: Trace) -> list[float]:
     """Speed-limit segment boundaries at the standstills (one limit per micro-trip)."""
     return [float(trace.s[i0]) for i0, _ in trace.stops()]
@@ -559,8 +584,9 @@ def make_urban(out: Path) -> None:
     rng = np.random.default_rng(20240101)
     trace = load_trace("udds")
     length = float(trace.s[-1]) + 300.0
-    limits = limits_from_trace(trace, stop_bounds(trace), URBAN_LIMITS, length)
-    geom = build_route(length, limit_fn(limits), rng, straight=(120.0, 350.0), angle_deg=(30.0, 80.0))
+    limits = limits_from_trace(trace, stop_bounds(trace), length)
+    geom = build_route(length, curve_speed_fn(trace, limit_fn(limits)), rng, straight=(120.0, 350.0),
+                       angle_deg=(30.0, 80.0))
     signals = plan_signals(trace, geom, limit_fn(limits), np.random.default_rng(20240201))
     tracks = parked_cars(trace, geom, signals, rng, n_groups=8, lane_width=3.5)
     tracks += lead_tracks(trace, geom, signals)
@@ -575,10 +601,9 @@ def make_highway(out: Path) -> None:
     rng = np.random.default_rng(20240102)
     trace = load_trace("hwfet")
     length = float(trace.s[-1]) + 400.0
-    bounds = list(np.arange(2000.0, length, 2000.0))
-    limits = limits_from_trace(trace, bounds, HIGHWAY_LIMITS, length)
-    geom = build_route(length, limit_fn(limits), rng, straight=(600.0, 1500.0), angle_deg=(8.0, 25.0),
-                       r_min=400.0)
+    limits = limits_from_trace(trace, [], length)  # one road (an expressway) end to end
+    geom = build_route(length, curve_speed_fn(trace, limit_fn(limits)), rng, straight=(600.0, 1500.0),
+                       angle_deg=(8.0, 25.0), r_min=400.0)
     lane = 3.7
     tracks = highway_traffic(trace, geom, lane)
     write_log(out / "highway_hwfet.mcap", description="HWFET highway drive on two lanes: a slow truck "
@@ -591,8 +616,9 @@ def make_aggressive(out: Path) -> None:
     rng = np.random.default_rng(20240103)
     trace = load_trace("us06")
     length = float(trace.s[-1]) + 300.0
-    limits = limits_from_trace(trace, stop_bounds(trace), FAST_LIMITS, length)
-    geom = build_route(length, limit_fn(limits), rng, straight=(200.0, 600.0), angle_deg=(15.0, 60.0))
+    limits = limits_from_trace(trace, stop_bounds(trace), length)
+    geom = build_route(length, curve_speed_fn(trace, limit_fn(limits)), rng, straight=(200.0, 600.0),
+                       angle_deg=(15.0, 60.0))
     write_log(out / "aggressive_us06.mcap", description="US06 aggressive drive: hard accelerations "
               "and stops at fixed-time signals", trace=trace, geom=geom, limits=limits, lane_width=3.5,
               lanes_left=0, lanes_right=0, grade=None, tracks=[],
@@ -624,8 +650,9 @@ def make_hilly(out: Path) -> None:
     rng = np.random.default_rng(20240104)
     trace = load_trace("wltc_class3b")
     length = float(trace.s[-1]) + 300.0
-    limits = limits_from_trace(trace, stop_bounds(trace), FAST_LIMITS, length)
-    geom = build_route(length, limit_fn(limits), rng, straight=(250.0, 700.0), angle_deg=(15.0, 60.0))
+    limits = limits_from_trace(trace, stop_bounds(trace), length)
+    geom = build_route(length, curve_speed_fn(trace, limit_fn(limits)), rng, straight=(250.0, 700.0),
+                       angle_deg=(15.0, 60.0))
     write_log(out / "hilly_wltc.mcap", description="WLTC class 3b on a hilly route (grades of 4-8 %), "
               "fixed-time signals (red at the stops)", trace=trace, geom=geom, limits=limits, lane_width=3.5,
               lanes_left=0, lanes_right=0, grade=grade_profile(geom.length),

@@ -1,5 +1,6 @@
 """The bundled sample logs are valid, reproducible and physically consistent: the logged ego never
-touches an obstacle, never crosses a red stop line, respects the limits and the curve radii."""
+touches an obstacle, never crosses a red stop line, keeps to road-class speed limits (but for the
+top 15 % of its moving time on a stretch) and to the curve radii."""
 
 from __future__ import annotations
 
@@ -13,8 +14,8 @@ import polars as pl
 import pytest
 from scipy.spatial import cKDTree
 
-from replay.reader import read_drive
-from replay.validate import validate_log
+from replay.logs.reader import read_drive
+from replay.logs.validate import validate_log
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = ROOT / "sample_logs"
@@ -279,7 +280,22 @@ def test_limits_and_curves_fit_the_logged_speed(drives, name):
     s, _ = proj(e["x"].to_numpy(), e["y"].to_numpy())
     v = e["v"].to_numpy()
     assert (v >= 0).all()
-    assert (r.speed_limit_at(s) >= v - 1e-9).all()
+    # Posted limits from road classes (multiples of 10 km/h), by the 85th-percentile rule: on
+    # every stretch of one limit the logged ego is at or below it for >= 85 % of its moving time
+    # (speeding on the rest at most), and the next lower class would be below that percentile.
+    classes = [30, 50, 70, 90, 100, 120, 130]
+    kmh = np.round(r.speed_limit_mps * 3.6, 6)
+    assert kmh.size and set(kmh.tolist()) <= set(classes)
+    lim = r.speed_limit_at(s)
+    moving = v >= 1.0
+    for val in np.unique(lim):
+        on = moving & (lim == val)
+        if not on.any():
+            continue
+        assert np.mean(v[on] > val + 1e-9) <= 0.16, (name, val * 3.6)
+        lower = [c for c in classes if c < round(val * 3.6)]
+        if lower:
+            assert np.percentile(v[on], 85) * 3.6 > lower[-1] - 1.0, (name, val * 3.6)
     # Curvature of the centerline from heading changes; lateral acceleration at the logged speed
     # and at the speed limit.
     # (over a 5-segment baseline: rounding of the stored points adds noise to single chords)
@@ -289,7 +305,7 @@ def test_limits_and_curves_fit_the_logged_speed(drives, name):
     kappa = np.abs(h[5:] - h[:-5]) / (s_seg[5:] - s_seg[:-5])
     s_mid = 0.5 * (s_seg[5:] + s_seg[:-5])
     k_at_ego = np.interp(s, s_mid, kappa)
-    assert (v ** 2 * k_at_ego).max() <= 2.6
+    assert (v ** 2 * k_at_ego).max() <= 2.6  # curves are built for the logged speed where it speeds
     assert (r.speed_limit_at(s_mid) ** 2 * kappa).max() <= 2.6
     assert kappa.max() > 1e-3  # the route does curve
     # Curves enter through clothoids: the logged yaw rate has no steps (<= 0.5 rad/s^2).
