@@ -9,7 +9,7 @@ import pytest
 from planner.config import baseline_config, ehmpp_config, load_config, with_cruise
 from planner.cruise import check_top_speed, parse_cruise
 from planner.errors import UserError
-from planner.phases import v_opt_fast, v_target
+from planner.speed_targets import v_opt_fast, v_target
 from planner.vehicle import load_vehicle
 from tests.test_planner_scenarios import PLANNERS, simulate, straight
 

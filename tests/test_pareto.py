@@ -89,3 +89,18 @@ def test_summarise_by_hand():
     assert te["baseline_wh_per_km"] == pytest.approx(want)
     assert te["saving_pct"] == pytest.approx(saving_pct(109.0, want))
     assert not math.isnan(te["saving_pct"])
+
+
+def test_pareto_figure_takes_extra_curves():
+    from metrics.pareto_figure import pareto_figure
+
+    runs = [dict(_row("ehmpp", c, t, e), default=c == "v_opt") for c, t, e in
+            (("50", 140.0, 100.0), ("v_opt", 121.0, 109.0), ("limit", 110.0, 120.0))]
+    runs.append(dict(_row("baseline", "limit", 108.0, 125.0), default=True))
+    sweep = {"runs": runs, "logged": _row("logged", "recorded", 130.0, 115.0), "log_name": "x",
+             "time_matched": {"trip_time_s": 108.0}}
+    fig = pareto_figure(sweep, extra_curves=[{"label": "oracle frontier", "trip_time_s": [110.0, 140.0],
+                                              "wh_per_km": [100.0, 90.0]}])
+    labels = fig.axes[0].get_legend_handles_labels()[1]
+    assert "oracle frontier" in labels and "recorded driver" in labels
+    assert "ehmpp default (v_opt)" in labels and "baseline default (limit)" in labels

@@ -142,3 +142,17 @@ def test_existing_sweep_needs_force(swept, flat_log):
     out, _ = swept
     r = ehmpp("sweep", str(flat_log), "--out", str(out), "--cruise", "50", timeout=120)
     assert r.returncode == 2 and "already exists; use --force" in r.stderr
+
+
+def test_replay_cruise_option(flat_log, tmp_path):
+    # both planners capped at 50 km/h on the 90 km/h road; the option is recorded in run.json
+    r = ehmpp("replay", str(flat_log), "--out", str(tmp_path), "--no-rrd", "--cruise", "50")
+    assert r.returncode == 0, r.stderr
+    info = json.loads((tmp_path / "flat" / "run.json").read_text())
+    assert info["options"]["cruise"] == "50"
+    t = pl.read_parquet(tmp_path / "flat" / "results.parquet")
+    for d in ("ehmpp", "baseline"):
+        assert t.filter(pl.col("driver") == d)["v"].max() <= 50 / 3.6 + 0.3
+    bad = ehmpp("replay", str(flat_log), "--out", str(tmp_path / "x"), "--cruise", "warp", timeout=120)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "--cruise" in bad.stderr
+    assert not (tmp_path / "x").exists()
