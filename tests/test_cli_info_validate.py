@@ -18,7 +18,7 @@ URBAN = ROOT / "sample_logs" / "urban_udds.mcap"
 
 def ehmpp(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "ehmpp_cli", *args], capture_output=True, text=True,
-                          cwd=ROOT, timeout=120)
+                          cwd=ROOT, timeout=900)  # a hang guard, not a speed limit (shared machine)
 
 
 @pytest.fixture(scope="module")

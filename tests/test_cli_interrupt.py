@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -14,10 +15,12 @@ def test_sigint_mid_replay_leaves_no_output(tmp_path: Path) -> None:
     proc = subprocess.Popen(
         [sys.executable, "-m", "ehmpp_cli", "replay", "--out", str(out), "--end", "600"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(6.0)  # imports + log read + some replay ticks
+    # imports + log read + some replay ticks: 6 s on an idle 2-core machine, longer when it is
+    # shared (a SIGINT during the imports ends Python before the CLI's handler is installed)
+    time.sleep(6.0 * max(1.0, os.getloadavg()[0] / (os.cpu_count() or 1)))
     assert proc.poll() is None, "replay finished before it could be interrupted"
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
+    _, err = proc.communicate(timeout=900)
     assert proc.returncode == 130
     lines = [ln for ln in err.strip().splitlines() if ln]
     assert len(lines) == 1 and "interrupted" in lines[0], err

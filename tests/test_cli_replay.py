@@ -30,7 +30,7 @@ VEH = load_vehicle("bolt_2020")
 def ehmpp(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
     env = dict(os.environ, PYTHONHASHSEED="0")
     return subprocess.run([sys.executable, "-m", "ehmpp_cli", *args], capture_output=True,
-                          text=True, timeout=120, cwd=cwd, env=env)
+                          text=True, timeout=900, cwd=cwd, env=env)  # hang guard only
 
 
 @pytest.fixture(scope="module")

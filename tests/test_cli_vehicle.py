@@ -15,7 +15,7 @@ from planner.vehicle import PRESETS
 
 def _run(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "ehmpp_cli", "vehicle", *args],
-                          capture_output=True, text=True, timeout=60)
+                          capture_output=True, text=True, timeout=900)  # hang guard only
 
 
 def test_json_default_vehicle() -> None:

@@ -471,7 +471,7 @@ def test_recording_id_is_stable_and_depends_on_content_and_options(tmp_path):
 
 def _ehmpp(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "ehmpp_cli", *args], capture_output=True, text=True,
-                          env=env, timeout=60, cwd=Path(__file__).resolve().parents[1])
+                          env=env, timeout=900, cwd=Path(__file__).resolve().parents[1])
 
 
 def _headless_env() -> dict:

@@ -131,7 +131,7 @@ def test_replay_keeps_the_sweep_and_leads_with_it(swept, flat_log):
 ])
 def test_bad_input(flat_log, tmp_path, args, needle):
     out = tmp_path / "o"
-    r = ehmpp("sweep", str(flat_log), "--out", str(out), *args, timeout=120)
+    r = ehmpp("sweep", str(flat_log), "--out", str(out), *args, timeout=900)
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0] and "Traceback" not in r.stderr
@@ -140,7 +140,7 @@ def test_bad_input(flat_log, tmp_path, args, needle):
 
 def test_existing_sweep_needs_force(swept, flat_log):
     out, _ = swept
-    r = ehmpp("sweep", str(flat_log), "--out", str(out), "--cruise", "50", timeout=120)
+    r = ehmpp("sweep", str(flat_log), "--out", str(out), "--cruise", "50", timeout=900)
     assert r.returncode == 2 and "already exists; use --force" in r.stderr
 
 
@@ -153,6 +153,6 @@ def test_replay_cruise_option(flat_log, tmp_path):
     t = pl.read_parquet(tmp_path / "flat" / "results.parquet")
     for d in ("ehmpp", "baseline"):
         assert t.filter(pl.col("driver") == d)["v"].max() <= 50 / 3.6 + 0.3
-    bad = ehmpp("replay", str(flat_log), "--out", str(tmp_path / "x"), "--cruise", "warp", timeout=120)
+    bad = ehmpp("replay", str(flat_log), "--out", str(tmp_path / "x"), "--cruise", "warp", timeout=900)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "--cruise" in bad.stderr
     assert not (tmp_path / "x").exists()
