@@ -31,6 +31,7 @@ from typing import Any, Callable
 import numpy as np
 import polars as pl
 
+from jobs.interrupt import deferred_sigint
 from planner.errors import UserError
 from planner.vehicle import Vehicle, load_vehicle
 from replay.atomic import atomic_directory, write_text_atomic
@@ -192,9 +193,10 @@ def _parallel(drive: Drive, vehicle: Vehicle, options: ReplayOptions, logged: Dr
             counter = ctx.Value("i", 0, lock=False)
             p = ctx.Process(target=_worker, args=(child, counter, drive, vehicle, name, options, logged),
                             daemon=True, name=f"ehmpp-{name}")
-            p.start()
+            with deferred_sigint():  # the child gets its whole drive before a Ctrl-C stops it
+                p.start()
+                procs[name], conns[name], counters[name] = p, parent, counter
             child.close()
-            procs[name], conns[name], counters[name] = p, parent, counter
         out: dict[str, tuple] = {}
         while len(out) < len(procs):
             for name, conn in conns.items():

@@ -29,6 +29,7 @@ from typing import Any, Callable
 
 import polars as pl
 
+from jobs.interrupt import deferred_sigint
 from planner.cruise import check_top_speed, parse_cruise
 from planner.errors import UserError
 from planner.vehicle import load_vehicle
@@ -167,7 +168,8 @@ def _pool_run(tasks: list[dict[str, Any]], jobs: int, progress: Progress | None)
                 progress(i + 1, len(tasks), results[i]["row"])
         return results  # type: ignore[return-value]
     with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=mp.get_context("spawn")) as ex:
-        futs = {ex.submit(run_setting, t): i for i, t in enumerate(tasks)}
+        with deferred_sigint():  # submit spawns the workers: let them get their start-up data
+            futs = {ex.submit(run_setting, t): i for i, t in enumerate(tasks)}
         try:
             for done, f in enumerate(as_completed(futs), 1):
                 results[futs[f]] = f.result()
