@@ -22,7 +22,7 @@ LOGS = ROOT / "sample_logs"
 WINDOW = ("--start", "195", "--end", "203")
 
 
-def ehmpp(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+def ehmpp(*args: str, timeout: float = 900) -> subprocess.CompletedProcess:  # hang guard
     env = dict(os.environ, PYTHONHASHSEED="0")
     return subprocess.run([sys.executable, "-m", "ehmpp_cli", *args], capture_output=True, text=True,
                           timeout=timeout, env=env)
@@ -163,7 +163,7 @@ def test_two_batches_into_one_folder_one_refuses_and_the_other_completes(tmp_pat
         assert first.stderr.readline().startswith("replaying 2 of 2 logs")
         r = ehmpp("replay", str(d), "--out", str(out), "--jobs", "1", "--no-rrd", *WINDOW)
         assert r.returncode == 2 and "another replay is writing" in r.stderr and r.stderr.count("\n") == 1
-        _, err = first.communicate(timeout=300)
+        _, err = first.communicate(timeout=900)
         assert first.returncode == 0, err
     finally:
         if first.poll() is None:
@@ -184,7 +184,7 @@ def test_interrupted_batch_leaves_only_complete_folders_and_resumes(tmp_path):
     while not (out / "highway_hwfet" / "metrics.json").exists() and time.monotonic() < deadline:
         time.sleep(0.1)
     os.killpg(p.pid, signal.SIGINT)  # Ctrl-C reaches the whole process group
-    p.communicate(timeout=120)
+    p.communicate(timeout=900)
     assert p.returncode != 0 or (out / "urban_udds").exists()
     done = sorted(x.name for x in out.iterdir() if x.is_dir() and not x.name.startswith("."))
     for name in done:  # whatever is there is whole

@@ -22,7 +22,8 @@ def test_sigint_mid_replay_leaves_no_output(tmp_path: Path) -> None:
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=900)
     assert proc.returncode == 130
-    lines = [ln for ln in err.strip().splitlines() if ln]
+    # progress heartbeats ("... 0/1 logs done", every 30 s off a terminal) are not errors
+    lines = [ln for ln in err.strip().splitlines() if ln and not ln.startswith("... ")]
     assert len(lines) == 1 and "interrupted" in lines[0], err
     assert "Traceback" not in err
     leftovers = list(out.rglob("*")) if out.exists() else []
