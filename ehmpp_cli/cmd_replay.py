@@ -27,6 +27,14 @@ def default_log() -> Path:
     return Path(planner.__file__).resolve().parent.parent / "sample_logs" / "urban_udds.mcap"
 
 
+def log_paths(logs: list[Path] | None) -> list[Path]:
+    """The logs given, or the bundled default log (`UserError` if it is missing)."""
+    paths = list(logs) if logs else [default_log()]
+    if not logs and not paths[0].is_file():
+        raise UserError(paths[0], "bundled sample log not found; give a LOG path")
+    return paths
+
+
 class BatchProgress:
     """Progress of a batch on stderr: on a terminal one redrawn line (logs done / total, ETA);
     otherwise one plain line per finished log and a heartbeat every `HEARTBEAT_S` seconds."""
@@ -98,6 +106,16 @@ def _clock(seconds: float) -> str:
     return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
 
 
+def _sweep_sentence(folder: Path | None) -> str | None:
+    """The time-matched headline of a matching sweep in a replay's folder (None if none)."""
+    from jobs.replay_job import sweep_sentence
+
+    info = Path(folder) / "run.json" if folder is not None else None
+    if info is None or not info.is_file():
+        return None
+    return sweep_sentence(Path(folder), json.loads(info.read_text()))
+
+
 def register(app: typer.Typer) -> None:
     """Add the `replay` command to `app`."""
 
@@ -122,6 +140,7 @@ def register(app: typer.Typer) -> None:
         workers: Optional[int] = typer.Option(None, "--workers", hidden=True, help="Old name of --jobs."),
         backend: str = typer.Option("local", "--backend", help="Where tasks run: local (processes here) or ray."),
         ray_address: Optional[str] = typer.Option(None, "--ray-address", help="Ray cluster to join with --backend ray (e.g. auto, ray://head:10001)."),
+        cruise: Optional[str] = typer.Option(None, "--cruise", help="Cruise policy for both planners: km/h, 'limit', 'v_opt' or '<fraction> limit' (default: EHMPP v_opt, baseline limit)."),
         recover: Recover = False,
         mapping: MappingFile = None,
         ego_topic: EgoTopic = None,
@@ -158,12 +177,14 @@ def register(app: typer.Typer) -> None:
         opts = ReplayOptions(mode=mode, planners=names, vehicle=vehicle,
                              config=str(config) if config is not None else None,
                              start_s=start, end_s=end, hz=hz, workers=1,
-                             mapping=setup.mapping, recover=recover, oracle=oracle,
+                             mapping=setup.mapping, recover=recover, cruise=cruise, oracle=oracle,
                              oracle_match=oracle_match)
         opts.validate()
-        if vehicle is not None:
-            from planner.vehicle import load_vehicle
-            load_vehicle(vehicle)  # fail fast on a bad vehicle, before any log is read
+        from planner.cruise import check_top_speed, parse_cruise
+        from planner.vehicle import load_vehicle
+        veh = load_vehicle(vehicle)  # fail fast on a bad vehicle, before any log is read
+        if cruise is not None:
+            check_top_speed(parse_cruise(cruise, "--cruise"), veh.v_max_mps, "--cruise")
         for item in logs or []:
             if item.lower() in _FLAG_VALUES and not Path(item).exists():
                 raise UserError(item, "no such log; on/off options take no value (write --force, not --force true)")
@@ -172,12 +193,7 @@ def register(app: typer.Typer) -> None:
         for item in logs or []:  # every log named by path: exists, readable, an MCAP, before any work
             if Path(item).exists() and not Path(item).is_dir():
                 check_file(Path(item))
-        if logs:
-            paths = expand_logs(list(logs))
-        else:
-            paths = [default_log()]
-            if not paths[0].is_file():
-                raise UserError(paths[0], "bundled sample log not found; give a LOG path")
+        paths = expand_logs(list(logs)) if logs else log_paths(None)
         if rrd is not None and len(paths) > 1:
             raise UserError("--rrd", "give --rrd with a single log only (each folder gets replay.rrd)")
         fleet = len(paths) > 1 or any(Path(p).is_dir() or not Path(p).exists() for p in logs or [])
@@ -191,7 +207,7 @@ def register(app: typer.Typer) -> None:
                 "failed": [{"log": o.log, "error": o.error} for o in batch.failed]}
             sys.stdout.write(json.dumps(payload, indent=2, allow_nan=False) + "\n")
         elif not fleet and done:
-            typer.echo(terminal_report(done[0].metrics))
+            typer.echo(terminal_report(done[0].metrics, _sweep_sentence(done[0].out_dir)))
             typer.echo(f"outputs: {done[0].out_dir}")
         else:
             for o in done:

@@ -15,7 +15,8 @@ from typing import Any
 import typer
 from typer import TyperException
 
-from ehmpp_cli import (cmd_convert, cmd_info, cmd_make_logs, cmd_oracle, cmd_replay, cmd_report, cmd_validate,
+from ehmpp_cli import (cmd_convert, cmd_info, cmd_make_logs, cmd_oracle, cmd_replay, cmd_report, cmd_sweep,
+                       cmd_validate,
                        cmd_vehicle, cmd_view)
 from planner.errors import UserError
 
@@ -64,8 +65,8 @@ def _global_options(
     del debug, show_version
 
 
-for _module in (cmd_info, cmd_validate, cmd_vehicle, cmd_replay, cmd_report, cmd_view, cmd_convert, cmd_make_logs,
-                cmd_oracle):
+for _module in (cmd_info, cmd_validate, cmd_vehicle, cmd_replay, cmd_sweep, cmd_report, cmd_view, cmd_convert,
+                cmd_make_logs, cmd_oracle):
     _module.register(app)
 
 

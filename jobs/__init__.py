@@ -1,1 +1,2 @@
-"""Orchestration above ``replay`` and ``metrics``: read, replay, score, report, write outputs."""
+"""Orchestration above ``replay`` and ``metrics``: read, replay, score, report, write outputs;
+cruise-speed sweeps (`jobs.sweep`)."""

@@ -68,6 +68,15 @@ def remove_if_empty(folder: Path) -> None:
         folder.rmdir()
 
 
+KEPT_SUBFOLDERS = ("sweep",)  # written by `ehmpp sweep` into OUT/<log>/: a replay keeps them
+
+
+def holds_only_kept(target: Path) -> bool:
+    """``target`` is a folder holding nothing but `KEPT_SUBFOLDERS` (no replay outputs yet)."""
+    return target.is_dir() and not target.is_symlink() and all(
+        p.name in KEPT_SUBFOLDERS for p in target.iterdir())
+
+
 def check_target(target: Path, force: bool) -> None:
     """A log's output folder ``target`` may be written: it does not exist, or ``force`` is set
     and it can be replaced. A file (or anything not a folder) in its place is named as such."""
@@ -79,6 +88,8 @@ def check_target(target: Path, force: bool) -> None:
         kind = "a file, not an output folder"
     else:
         kind = None
+    if kind is None and holds_only_kept(target):
+        return
     if not force:
         if kind is None:
             raise UserError(target, "output folder already exists; use --force to overwrite it")

@@ -24,6 +24,7 @@ import json
 import multiprocessing as mp
 import os
 import signal
+import shutil
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -71,6 +72,7 @@ class ReplayOptions:
     recover: bool = False  # salvage a truncated/damaged log by a linear read
     oracle: bool = False  # add the clairvoyant energy-optimal oracle as the driver "oracle"
     oracle_match: str = "baseline"  # whose trip time and distance the oracle is matched to
+    cruise: str | None = None  # cruise policy for every planner (planner.cruise); None = each one's own
 
     def validate(self) -> None:
         """Raise `UserError` on options that cannot work (before any log is read)."""
@@ -99,6 +101,9 @@ class ReplayOptions:
         if self.oracle and self.oracle_match != "logged" and self.oracle_match not in self.planners:
             raise UserError("--oracle-match", f"{self.oracle_match!r} is not among the replayed planners "
                                               f"({', '.join(self.planners)})")
+        if self.cruise is not None:
+            from planner.cruise import parse_cruise
+            parse_cruise(self.cruise, "--cruise")
         if self.keep_plans not in ("compact", "full", "none"):
             raise UserError("keep_plans", f"must be compact, full or none, got {self.keep_plans!r}")
 
@@ -114,6 +119,7 @@ class RunOutput:
     metrics: dict[str, Any]
     out_dir: Path | None = None
     timing_s: dict[str, float] = field(default_factory=dict)
+    sweep_sentence: str | None = None  # time-matched headline of a matching sweep in the folder
 
 
 # ---------------------------------------------------------------------------------------------
@@ -141,8 +147,14 @@ def planner_config(name: str, config_path: str | None, planners: tuple[str, ...]
 
 
 def make_planner(name: str, vehicle: Vehicle, options: ReplayOptions) -> Any:
-    """Build planner ``name`` through ``options.planner_factory``."""
-    return _factory(options.planner_factory)(name, vehicle, planner_config(name, options.config, options.planners))
+    """Build planner ``name`` through ``options.planner_factory`` (with ``options.cruise`` as its
+    cruise policy when set)."""
+    cfg = planner_config(name, options.config, options.planners)
+    if options.cruise is not None:
+        from planner.config import baseline_config, ehmpp_config, with_cruise
+        base = cfg if cfg is not None else (baseline_config() if name == "baseline" else ehmpp_config())
+        cfg = with_cruise(base, options.cruise)
+    return _factory(options.planner_factory)(name, vehicle, cfg)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -375,6 +387,15 @@ def output_dir(out_root: str | Path, drive_or_log: Drive | str | Path) -> Path:
     return Path(out_root) / name
 
 
+def sweep_sentence(folder: Path, run_info: dict[str, Any]) -> str | None:
+    """The time-matched headline of ``folder/sweep/sweep.json`` when that sweep was run on the same
+    log, window, vehicle and config as ``run_info`` (else None)."""
+    from metrics.sweep_summary import matches_run, read_sweep, time_matched_sentence
+
+    sweep = read_sweep(folder)
+    return time_matched_sentence(sweep) if sweep is not None and matches_run(sweep, run_info) else None
+
+
 def _write_rrd(path: Path, run: "RunOutput") -> None:
     """The Rerun recording of ``run`` at ``path`` (id stable for the same log and options)."""
     from replay.sim.recording import recording_id_for, write_recording
@@ -391,12 +412,13 @@ def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: boo
     ``progress``."""
     from metrics.figures import write_figures
     from metrics.report import render
-    from jobs.output_check import check_target
+    from jobs.output_check import KEPT_SUBFOLDERS, check_target
 
     progress = as_progress(progress)
     check_target(target, force)
     t0 = time.perf_counter()
-    with atomic_directory(target, force=force) as tmp:
+    run.sweep_sentence = sweep_sentence(target, run.run_info)
+    with atomic_directory(target, force=True) as tmp:
         os.chmod(tmp, shared_mode(0o777))  # mkdtemp makes it private; outputs are for sharing
         progress.stage("writing results.parquet and run.json")
         run.result.table.write_parquet(tmp / "results.parquet")
@@ -408,7 +430,8 @@ def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: boo
         t1 = time.perf_counter()
         progress.stage("writing figures and report.md")
         figs = write_figures(run.result.table, run.metrics, run.vehicle, run.run_info, tmp)
-        (tmp / "report.md").write_text(render(run.metrics, run.run_info, figs, "md"))
+        (tmp / "report.md").write_text(render(run.metrics, run.run_info, figs, "md",
+                                              sweep_sentence=run.sweep_sentence))
         run.timing_s["report_figures_s"] = time.perf_counter() - t1
         if rrd and rrd_path is None:
             t1 = time.perf_counter()
@@ -421,6 +444,9 @@ def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: boo
         m = dict(run.metrics)
         m["health"] = {**m.get("health", {}), "wall_s": {k: round(v, 4) for k, v in run.timing_s.items()}}
         (tmp / "metrics.json").write_text(json.dumps(m, indent=2, allow_nan=False) + "\n")
+        for keep in KEPT_SUBFOLDERS:  # another command's outputs in this folder survive the replay
+            if (target / keep).is_dir():
+                shutil.copytree(target / keep, tmp / keep)
     if rrd and rrd_path is not None:
         from replay.atomic import atomic_path
         progress.stage(f"writing {rrd_path}")
@@ -475,6 +501,7 @@ def rebuild_report(folder: str | Path, fmt: str = "md") -> Path:
     metrics = compute_metrics(table, run_info, vehicle, open_loop=ol)
     figs = write_figures(table, metrics, vehicle, run_info, folder, atomic=True)
     target = folder / f"report.{fmt}"
-    write_text_atomic(target, render(metrics, run_info, figs, fmt, base=folder))
+    write_text_atomic(target, render(metrics, run_info, figs, fmt, base=folder,
+                                     sweep_sentence=sweep_sentence(folder, run_info)))
     os.chmod(target, shared_mode(0o666))
     return target

@@ -17,9 +17,9 @@ Rule (evaluated once per cycle at the ego's current state):
    (speeding up would only have to be braked away again): then CRUISE (hold).
 4. Else CRUISE.
 
-v_target = min(V_OPT(grade), limit) for EHMPP (optionally floored at
-``strategy.v_target_floor_frac`` x limit), the limit for the baseline (per knot along the DP
-profile; here at the ego). The per-knot acceleration targets for the QP come from
+v_target comes from the cruise policy ``strategy.cruise``: by default min(V_OPT(grade), limit)
+for EHMPP (optionally floored at ``strategy.v_target_floor_frac`` x limit), the limit for the
+baseline (per knot along the DP profile; here at the ego); never above the limit. The per-knot acceleration targets for the QP come from
 `accel_targets`: a_acc_opt(v) in ACCELERATE, -a_dec_opt(v) in DECELERATE (EHMPP), 0 otherwise
 and always 0 for the baseline.
 """

@@ -14,6 +14,7 @@ import numpy as np
 
 from planner import targets
 from planner.config import PlannerConfig
+from planner.cruise import parse_cruise
 from planner.vehicle import Vehicle
 
 V_TAB = np.linspace(0.0, 60.0, 241)  # speed grid of the cached distance tables, m/s
@@ -55,16 +56,20 @@ def stop_distances_fast(v: np.ndarray | float, v_final: np.ndarray | float, grad
 
 
 def v_target(v_limit: np.ndarray, grade: np.ndarray, vehicle: Vehicle, cfg: PlannerConfig) -> np.ndarray:
-    """Reference speed: min(V_OPT(grade), limit) when energy aware (V_OPT floored at its flat-road
-    value on climbs unless ``strategy.climb_at_flat_v_opt`` is off), else the limit."""
+    """Reference speed from the cruise policy ``strategy.cruise`` (`planner.cruise`), never above
+    the limit: ``"v_opt"`` is min(V_OPT(grade), limit) (V_OPT floored at its flat-road value on
+    climbs unless ``strategy.climb_at_flat_v_opt`` is off), ``"limit"`` the limit, a speed
+    min(speed, limit), a fraction that share of the limit; then floored at
+    ``strategy.v_target_floor_frac`` x limit when that is set."""
     v_limit = np.asarray(v_limit, float)
-    if not cfg.strategy.energy_aware:
-        return v_limit
-    v_opt = v_opt_fast(vehicle, np.broadcast_to(np.asarray(grade, float), v_limit.shape))
-    if cfg.strategy.climb_at_flat_v_opt:  # see StrategyConfig: no crawling up hills
-        v_opt = np.maximum(v_opt, v_opt_fast(vehicle, 0.0))
-    vt = np.minimum(v_opt, v_limit)
-    f = cfg.strategy.v_target_floor_frac
+    policy = parse_cruise(cfg.strategy.cruise)
+    v_opt = None
+    if policy.kind == "v_opt":
+        v_opt = v_opt_fast(vehicle, np.broadcast_to(np.asarray(grade, float), v_limit.shape))
+        if cfg.strategy.climb_at_flat_v_opt:  # see StrategyConfig: no crawling up hills
+            v_opt = np.maximum(v_opt, v_opt_fast(vehicle, 0.0))
+    vt = policy.speed(v_limit, v_opt)
+    f = min(cfg.strategy.v_target_floor_frac, 1.0)
     return np.maximum(vt, f * v_limit) if f > 0 else vt
 
 

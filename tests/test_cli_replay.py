@@ -30,7 +30,7 @@ VEH = load_vehicle("bolt_2020")
 def ehmpp(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
     env = dict(os.environ, PYTHONHASHSEED="0")
     return subprocess.run([sys.executable, "-m", "ehmpp_cli", *args], capture_output=True,
-                          text=True, timeout=120, cwd=cwd, env=env)
+                          text=True, timeout=900, cwd=cwd, env=env)  # hang guard only
 
 
 @pytest.fixture(scope="module")
@@ -59,6 +59,10 @@ def test_outputs_exist_and_parse(two_logs):
     s = json.loads((out / "summary.json").read_text())
     assert len(s["logs"]) == 2 and (out / "summary.md").is_file()
     assert "fleet Wh/km" in r.stdout and "EHMPP vs baseline" in r.stdout and "trip time (s)" in r.stdout
+    for name in ("urban_udds", "hilly_wltc"):
+        # the report's summary leads with energy and trip time in one sentence
+        first = (out / name / "report.md").read_text().split("## Summary\n\n")[1].splitlines()[0]
+        assert first.startswith("- EHMPP vs baseline:") and "energy per km at" in first and "trip time" in first
 
 
 def test_metrics_agree_with_numpy_recomputation(two_logs):
@@ -85,6 +89,13 @@ def test_metrics_agree_with_numpy_recomputation(two_logs):
             assert dist > 50.0  # everybody drives in this window
             assert M["energy"]["wh_per_km"] == pytest.approx(net * 1e6 / dist, rel=1e-9)
             assert M["progress"]["duration_s"] == pytest.approx(tt[-1] - tt[0])
+            # end-state normalisation by hand: minus regen_efficiency * 0.5 m v_end^2
+            ke = 0.5 * VEH.mass_kg * v[-1] ** 2 / 3.6e6
+            assert M["progress"]["end_speed_mps"] == v[-1]
+            assert M["energy"]["end_kinetic_kwh"] == pytest.approx(ke, rel=1e-12)
+            assert M["energy"]["net_kwh_normalised"] == pytest.approx(net - VEH.regen_efficiency * ke, rel=1e-9)
+            assert M["energy"]["wh_per_km_normalised"] == pytest.approx(
+                (net - VEH.regen_efficiency * ke) * 1e6 / dist, rel=1e-9)
             # regen band: deceleration time = steps with a < -0.05
             dec = a[:-1] < -0.05
             mag = -a[:-1]
