@@ -34,7 +34,9 @@ def _text(veh: Vehicle, targets: dict[str, Any]) -> str:
     width = max(len(k) for k in veh.to_dict())
     for key, val in veh.to_dict().items():
         if key != "name":
-            lines.append(f"  {key:<{width}}  {val:g}")
+            shown = (" ".join(f"{x:g}" for x in val) if isinstance(val, (tuple, list))
+                     else val if isinstance(val, str) else f"{val:g}")
+            lines.append(f"  {key:<{width}}  {shown}")
     lines += ["", "derived targets (flat road unless stated):"]
     lines.append("  V_OPT  " + "   ".join(
         f"{k}: {v:.2f} m/s ({v * 3.6:.1f} km/h)" for k, v in targets["v_opt_mps"].items()))

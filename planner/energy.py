@@ -5,10 +5,32 @@ Conventions: speed ``v`` in m/s (negative values are clipped to 0: this model do
 reverse), acceleration ``a`` in m/s^2, ``grade`` as rise over run (0.05 = 5 %), road angle
 ``theta = atan(grade)``. All functions take scalars or numpy arrays and broadcast.
 
-Efficiencies are constant (battery->wheel `drivetrain_efficiency`, wheel->battery
-`regen_efficiency`); there is no motor efficiency map and no low-speed regen fade (FASTSim has
-both). That keeps the model simple and the planners' targets consistent with the metrics, at the
-price of over-crediting regen at very low speed and under-charging very light loads.
+Efficiency by operating point (``vehicle.efficiency_model == "map"``, the presets): traction
+power P_w at the wheel needs P_w / eta_t at the motor shaft and P_w / (eta_t eta_m(x)) from the
+battery, x = shaft power / peak motor power; regen returns P_r eta_t eta_m(x) of the wheel power
+P_r it absorbs, x = P_r eta_t / peak. eta_m is the vehicle's motor map (linear, clamped). The
+"constant" model uses the fixed ``drivetrain_efficiency`` and ``regen_efficiency`` instead.
+FASTSim 3.1 reads its map in traction only and regenerates at the map's first point (0.8736 for
+the Bolt) whatever the power; reading the same map at the absorbed power, as here, is what a
+motor does (its losses depend on torque and speed, not on the direction of the power flow).
+There is no low-speed regen fade (FASTSim 3.1 has none either).
+
+Rotating inertia: the inertial term uses ``vehicle.inertial_mass_kg`` (mass plus n J / r^2 of
+the wheels); rolling and grade forces use the mass.
+
+Battery (optional, ``vehicle.has_battery_model``): a pack of open-circuit voltage V_oc and
+internal resistance R delivering terminal power P (positive = discharge) carries the current
+I = (V_oc - sqrt(V_oc^2 - 4 R P)) / (2 R) and loses I^2 R in heat: ``battery_loss_w``. The
+battery power ``battery_w`` stays the terminal power (traction + aux - regen), the quantity
+FASTSim reports as the battery's electrical output; the loss is reported beside it.
+
+Regen band (one definition, `regen_force_band`, shared with `planner.targets`): the motor
+regenerates a braking demand F_b (the force the brakes must absorb, -(m_i a + F_resist)) only
+when F_b >= m * ``regen_min_decel_mps2`` (the paper: regen cannot engage below 0.5 m/s^2), and
+at most min(m * ``regen_max_decel_mps2``, ``max_regen_power_w`` / v); the friction brakes take
+the rest. The paper states the lower edge on the vehicle's deceleration; it is read on the brake
+demand because that is what the motor sees: holding speed down a hill with the brakes at a = 0
+regenerates once the hill needs at least 0.5 m/s^2 of braking (steeper than about 6 %).
 """
 
 from __future__ import annotations
@@ -20,6 +42,9 @@ import numpy as np
 from planner.vehicle import G, Vehicle, load_vehicle
 
 _J_PER_KWH = 3.6e6
+# Relative slack of the regen band's lower edge: a deceleration target placed exactly on the edge
+# (a_dec_opt at high speed) must not fall out of the band by a rounding error.
+_BAND_REL_TOL = 1e-9
 
 ArrayLike = float | np.ndarray
 
@@ -50,15 +75,85 @@ def resist_force(v: ArrayLike, grade: ArrayLike, vehicle: Vehicle) -> np.ndarray
     return air_drag_force(v, vehicle) + rolling_force(grade, vehicle) + slope_force(grade, vehicle)
 
 
+def motor_efficiency(frac: ArrayLike, vehicle: Vehicle) -> np.ndarray:
+    """Motor efficiency at shaft power fraction ``frac`` of the peak (the vehicle's map, linear
+    in between, clamped beyond its ends)."""
+    return np.interp(np.asarray(frac, dtype=float), vehicle.motor_map_power_frac,
+                     vehicle.motor_map_efficiency)
+
+
+def traction_battery_w(p_wheel_w: ArrayLike, vehicle: Vehicle) -> np.ndarray:
+    """Battery power that delivers wheel traction power ``p_wheel_w`` (W; values < 0 count as 0)."""
+    p = np.maximum(np.asarray(p_wheel_w, dtype=float), 0.0)
+    if vehicle.efficiency_model != "map":
+        return p / vehicle.drivetrain_efficiency
+    shaft = p / vehicle.transmission_efficiency
+    return shaft / motor_efficiency(shaft / vehicle.motor_power_w, vehicle)
+
+
+def regen_battery_w(p_wheel_w: ArrayLike, vehicle: Vehicle) -> np.ndarray:
+    """Battery power returned by regenerating wheel power ``p_wheel_w`` (W, >= 0 absorbed)."""
+    p = np.maximum(np.asarray(p_wheel_w, dtype=float), 0.0)
+    if vehicle.efficiency_model != "map":
+        return p * vehicle.regen_efficiency
+    shaft = p * vehicle.transmission_efficiency
+    return shaft * motor_efficiency(shaft / vehicle.motor_power_w, vehicle)
+
+
+def regen_efficiency_at(p_wheel_w: ArrayLike, vehicle: Vehicle) -> ArrayLike:
+    """Wheel -> battery efficiency of regenerating ``p_wheel_w`` (W > 0) at the wheel, the battery
+    model's charging loss included. Scalars in, float out."""
+    p = np.maximum(np.asarray(p_wheel_w, dtype=float), 1e-9)
+    back = regen_battery_w(p, vehicle)
+    eta = (back - battery_loss_w(-back, vehicle)) / p
+    return float(eta) if np.ndim(p_wheel_w) == 0 else eta
+
+
+def battery_loss_w(p_terminal_w: ArrayLike, vehicle: Vehicle) -> np.ndarray:
+    """I^2 R loss (W, >= 0) of the pack at terminal power ``p_terminal_w`` (positive =
+    discharge); zeros without a battery model. I = 2 P / (V_oc + sqrt(V_oc^2 - 4 R P)), the
+    cancellation-free root of P = V_oc I - R I^2."""
+    p = np.asarray(p_terminal_w, dtype=float)
+    if not vehicle.has_battery_model:
+        return np.zeros(p.shape)
+    v_oc, r = vehicle.battery_ocv_v, vehicle.battery_resistance_ohm
+    current = 2.0 * p / (v_oc + np.sqrt(np.maximum(v_oc * v_oc - 4.0 * r * p, 0.0)))
+    return r * current * current
+
+
+def regen_force_band(v: ArrayLike, vehicle: Vehicle) -> tuple[float, np.ndarray]:
+    """The regen band as brake forces at speed ``v`` (N): (f_lo, f_hi). A braking demand
+    F_b >= f_lo = m * regen_min_decel_mps2 is regenerated up to f_hi = min(m *
+    regen_max_decel_mps2, max_regen_power_w / v); below f_lo it is all friction. The one
+    definition `power_split` and `planner.targets.a_dec_opt` share."""
+    v = np.maximum(np.asarray(v, dtype=float), 0.0)
+    m = vehicle.mass_kg
+    power_cap = np.where(v > 0.0, vehicle.max_regen_power_w / np.where(v > 0.0, v, 1.0), np.inf)
+    return m * vehicle.regen_min_decel_mps2, np.minimum(m * vehicle.regen_max_decel_mps2, power_cap)
+
+
+def regen_decel_band(v: ArrayLike, grade: ArrayLike, vehicle: Vehicle) -> tuple[np.ndarray, np.ndarray]:
+    """The vehicle decelerations (m/s^2, positive = slowing) whose braking `power_split` books
+    entirely as regen at (v, grade): [(f_lo + F_resist) / m_i, (f_hi + F_resist) / m_i] with
+    `regen_force_band` and the inertial mass m_i. Empty (lo > hi) only where the regen power cap
+    is below f_lo, which validation rules out below ``v_max_mps``."""
+    f_lo, f_hi = regen_force_band(v, vehicle)
+    f = resist_force(v, grade, vehicle)
+    mi = vehicle.inertial_mass_kg
+    return (f_lo + f) / mi, (f_hi + f) / mi
+
+
 @dataclass(frozen=True)
 class PowerSplit:
     """Where the power goes at each instant (W, arrays broadcast from the inputs).
 
-    ``wheel_w`` = (m a + F_resist) v, signed. ``traction_w`` = positive wheel power /
-    drivetrain efficiency (battery side). ``regen_wheel_w`` = braking power absorbed by the
-    motor as a generator (wheel side), ``regen_w`` = regen_efficiency of it (battery side).
-    ``friction_w`` = the rest of the braking demand, dissipated in the friction brakes.
-    ``battery_w`` = traction_w + aux_w - regen_w (positive = drawn from the battery).
+    ``wheel_w`` = (m_i a + F_resist) v, signed (m_i = `Vehicle.inertial_mass_kg`).
+    ``traction_w`` = battery power for the positive wheel power (`traction_battery_w`).
+    ``regen_wheel_w`` = braking power absorbed by the motor as a generator (wheel side),
+    ``regen_w`` = what of it reaches the battery (`regen_battery_w`). ``friction_w`` = the rest
+    of the braking demand, dissipated in the friction brakes. ``battery_w`` = traction_w + aux_w
+    - regen_w, the battery's terminal power (positive = drawn from the battery).
+    ``battery_loss_w`` = the pack's I^2 R loss at that power (0 without a battery model).
     """
 
     wheel_w: np.ndarray
@@ -68,56 +163,58 @@ class PowerSplit:
     friction_w: np.ndarray
     aux_w: np.ndarray
     battery_w: np.ndarray
+    battery_loss_w: np.ndarray
 
 
 def power_split(v: ArrayLike, a: ArrayLike, grade: ArrayLike, vehicle: Vehicle) -> PowerSplit:
     """Split the wheel power of motion (v, a, grade) into traction, regen, friction and aux.
 
-    Regen model (paper section V, docs/ARCHITECTURE.md): a braking demand (wheel force < 0) is
-    regenerated only when the deceleration the brakes must supply, F_brake / m, is at least
-    ``regen_min_decel_mps2`` (the paper: regen cannot engage below 0.5 m/s^2). The paper states
-    its band on the vehicle's deceleration; on a flat road the two differ only by the road-load
-    deceleration (~0.1 m/s^2), but holding speed down a 5 % hill needs ~0.4 m/s^2 of braking at
-    a = 0, which the motor regenerates: reading the band on the vehicle's deceleration would book
-    every descent as friction loss, which is physically wrong. The regenerative force is capped at
-    ``m * regen_max_decel_mps2`` and at ``max_regen_power_w / v``; the excess goes to friction.
-    Gentle braking below the band is all friction, as the paper assumes. Traction and regen are
-    mutually exclusive (paper eq. 4-5).
+    Regen (module docstring, `regen_force_band`): a braking demand F_b = -(m_i a + F_resist) > 0
+    is regenerated when F_b >= m * ``regen_min_decel_mps2``, up to m * ``regen_max_decel_mps2``
+    and ``max_regen_power_w`` / v; the rest, and all of a demand below the band, goes to the
+    friction brakes. On a flat road at 10 m/s a = -0.4 m/s^2 asks the brakes for 0.30 m/s^2
+    (drag and rolling supply the rest): all friction with the paper's 0.5 m/s^2 edge. Holding
+    speed down a 5 % hill needs 0.39 m/s^2 of braking at 10 m/s and 0.17 at 30 m/s (the Bolt):
+    friction too, under the paper's edge; down 6 % at 15 m/s with a = -0.2 the brakes supply
+    0.66 m/s^2: regenerated. With ``regen_min_decel_mps2 = 0`` (the ``physical`` scoring model)
+    every braking demand regenerates up to the caps. Traction and regen are
+    mutually exclusive (paper eq. 4-5). The efficiencies follow ``vehicle.efficiency_model``.
     Nothing here enforces the motor power or braking limits: the motion is accounted as given.
+    Vectorised: arrays broadcast, no Python loop.
     """
     v = np.maximum(np.asarray(v, dtype=float), 0.0)
     a = np.asarray(a, dtype=float)
     grade = np.asarray(grade, dtype=float)
-    m = vehicle.mass_kg
-    wheel_force = m * a + resist_force(v, grade, vehicle)
+    wheel_force = vehicle.inertial_mass_kg * a + resist_force(v, grade, vehicle)
     wheel_w = wheel_force * v
-    traction_w = np.maximum(wheel_w, 0.0) / vehicle.drivetrain_efficiency
+    traction_w = traction_battery_w(wheel_w, vehicle)
 
     braking_force = np.maximum(-wheel_force, 0.0)  # N the wheels must absorb
-    in_band = (braking_force >= m * vehicle.regen_min_decel_mps2) & (wheel_w < 0.0)
-    power_cap_force = np.where(v > 0.0, vehicle.max_regen_power_w / np.where(v > 0, v, 1.0), np.inf)
-    regen_force = np.minimum(np.minimum(braking_force, m * vehicle.regen_max_decel_mps2),
-                             power_cap_force)
-    regen_wheel_w = np.where(in_band, regen_force * v, 0.0)
+    f_lo, f_hi = regen_force_band(v, vehicle)
+    in_band = (braking_force >= f_lo * (1.0 - _BAND_REL_TOL)) & (wheel_w < 0.0)
+    regen_wheel_w = np.where(in_band, np.minimum(braking_force, f_hi) * v, 0.0)
     friction_w = np.maximum(-wheel_w, 0.0) - regen_wheel_w
     friction_w = np.maximum(friction_w, 0.0)  # guard against -0.0 / rounding
-    regen_w = vehicle.regen_efficiency * regen_wheel_w
+    regen_w = regen_battery_w(regen_wheel_w, vehicle)
     aux_w = np.full(np.broadcast(wheel_w, regen_w).shape, float(vehicle.aux_power_w))
     battery_w = traction_w + aux_w - regen_w
     return PowerSplit(wheel_w=wheel_w, traction_w=traction_w, regen_wheel_w=regen_wheel_w,
-                      regen_w=regen_w, friction_w=friction_w, aux_w=aux_w, battery_w=battery_w)
+                      regen_w=regen_w, friction_w=friction_w, aux_w=aux_w, battery_w=battery_w,
+                      battery_loss_w=battery_loss_w(battery_w, vehicle))
 
 
 @dataclass(frozen=True)
 class EnergySummary:
     """Energy over a trace (kWh unless stated).
 
-    Battery side: ``traction_kwh``, ``regen_kwh`` (recovered), ``aux_kwh``, ``net_kwh`` =
-    traction + aux - regen. Wheel side: ``regen_wheel_kwh`` (absorbed by regen before its
-    efficiency), ``friction_kwh`` (friction brakes), and the road-load work ``drag_kwh``,
-    ``rolling_kwh``, ``grade_kwh`` (signed potential-energy change) and ``inertia_kwh`` (kinetic
-    energy change, signed). Balance: traction*eta_d - regen_wheel - friction = drag + rolling +
-    grade + inertia. ``wh_per_km`` = net Wh per km (NaN when the distance is 0).
+    Battery side (terminals): ``traction_kwh``, ``regen_kwh`` (recovered), ``aux_kwh``,
+    ``net_kwh`` = traction + aux - regen; ``battery_loss_kwh`` = the pack's I^2 R loss on top
+    (0 without a battery model; the cells give net + loss). Wheel side: ``wheel_traction_kwh``
+    (positive wheel work), ``regen_wheel_kwh`` (absorbed by regen before its efficiency),
+    ``friction_kwh`` (friction brakes), and the road-load work ``drag_kwh``, ``rolling_kwh``,
+    ``grade_kwh`` (signed potential-energy change) and ``inertia_kwh`` (kinetic energy change of
+    the inertial mass, signed). Balance: wheel_traction - regen_wheel - friction = drag +
+    rolling + grade + inertia. ``wh_per_km`` = net Wh per km (NaN when the distance is 0).
     """
 
     traction_kwh: float
@@ -133,6 +230,8 @@ class EnergySummary:
     distance_m: float
     duration_s: float
     wh_per_km: float
+    battery_loss_kwh: float = 0.0
+    wheel_traction_kwh: float = 0.0
 
 
 def trace_energy(t: ArrayLike, v: ArrayLike, a: ArrayLike | None = None,
@@ -143,7 +242,8 @@ def trace_energy(t: ArrayLike, v: ArrayLike, a: ArrayLike | None = None,
 
     Step i (between samples i-1 and i, dt = t_i - t_(i-1)) uses the mean speed
     (v_(i-1) + v_i)/2, the mean grade, and, when ``a`` is None, the step acceleration
-    (v_i - v_(i-1))/dt. Then the inertia power m a v_mean = m/(2 dt) (v_i^2 - v_(i-1)^2) exactly,
+    (v_i - v_(i-1))/dt. Then the inertia power m_i a v_mean = m_i/(2 dt) (v_i^2 - v_(i-1)^2)
+    exactly (m_i = `Vehicle.inertial_mass_kg`),
     so a trace that starts and ends at the same speed has zero net inertia energy.
     With ``a`` given, the step uses the mean of the sampled accelerations (the telescoping
     property then holds only as far as ``a`` matches the derivative of ``v``).
@@ -198,8 +298,10 @@ def trace_energy(t: ArrayLike, v: ArrayLike, a: ArrayLike | None = None,
         drag_kwh=kwh(air_drag_force(vm, vehicle) * vm),
         rolling_kwh=kwh(rolling_force(g_mean, vehicle) * vm),
         grade_kwh=kwh(slope_force(g_mean, vehicle) * vm),
-        inertia_kwh=kwh(vehicle.mass_kg * a_step * vm),
+        inertia_kwh=kwh(vehicle.inertial_mass_kg * a_step * vm),
         distance_m=distance,
         duration_s=float(t[-1] - t[0]),
         wh_per_km=net * 1e3 / (distance / 1e3) if distance > 0 else float("nan"),
+        battery_loss_kwh=kwh(split.battery_loss_w),
+        wheel_traction_kwh=kwh(np.maximum(split.wheel_w, 0.0)),
     )

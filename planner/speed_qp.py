@@ -126,11 +126,11 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
     v_hi[0] = max(v_hi[0], v0c)
     vv = np.maximum(v_dp, 1.0)
     grade = graph.grade_at(s_dp)
-    p_wheel = vehicle.motor_power_w * vehicle.drivetrain_efficiency
+    p_wheel = vehicle.peak_wheel_power_w
     # The planning limit (Apollo: 2 m/s^2, as in the DP) below the vehicle's own capability; the
     # traction power limit P_max / (m v) linearised along the DP profile.
     a_cap = min(vehicle.max_accel_mps2, cfg.st_grid.a_max_mps2)
-    a_hi = np.minimum(a_cap, (p_wheel / vv - resist_force(vv, grade, vehicle)) / vehicle.mass_kg)
+    a_hi = np.minimum(a_cap, (p_wheel / vv - resist_force(vv, grade, vehicle)) / vehicle.inertial_mass_kg)
     a_hi = np.maximum(a_hi, 0.1)
     # Braking beyond the regen band (friction) only where a hard s bound (stop, lead, yield) may
     # need it; shedding an over-speed or tracking a target never does. Relaxed: full braking.

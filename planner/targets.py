@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from planner.energy import resist_force
+from planner.energy import regen_decel_band, resist_force
 from planner.vehicle import Vehicle
 
 ArrayLike = float | np.ndarray
@@ -20,6 +20,9 @@ V_EPS = 0.1  # m/s
 # Floor of a_acc_opt: where P2 no longer beats the road load (steep climb, high speed) the
 # acceleration target would be <= 0; a small positive floor keeps an "accelerate" phase meaningful.
 A_ACC_OPT_MIN = 0.1  # m/s^2
+# Floor of a_dec_opt on descents steep enough that the regen band starts below 0 (the brakes
+# regenerate while the car still speeds up): a decelerate phase should still slow the car.
+A_DEC_OPT_MIN = 0.1  # m/s^2
 _BISECT_ITERS = 60  # halves [0, v_max] to ~1e-17 of its width: converged to float precision
 
 
@@ -60,33 +63,42 @@ def v_opt(vehicle: Vehicle, grade: ArrayLike = 0.0) -> ArrayLike:
 
 
 def a_acc_opt(v: ArrayLike, vehicle: Vehicle, grade: ArrayLike = 0.0) -> ArrayLike:
-    """Eq. 7: a_acc_opt = (P2 / v - F_resist(v, grade)) / m (m/s^2), constant-power acceleration.
+    """Eq. 7: a_acc_opt = (P2 / v - F_resist(v, grade)) / m_i (m/s^2), constant-power
+    acceleration (m_i = `Vehicle.inertial_mass_kg`: the wheels' rotating inertia accelerates too).
 
     Clamped to [A_ACC_OPT_MIN, comfort_accel_mps2] (comfort_accel <= max_accel by validation): the
     raw formula grows without bound as v -> 0 and is not an "eco" target above the comfort limit.
     P2/v is evaluated at max(v, V_EPS).
     """
     vv = np.maximum(np.asarray(v, dtype=float), V_EPS)
-    raw = (vehicle.p2_w / vv - resist_force(vv, grade, vehicle)) / vehicle.mass_kg
+    raw = (vehicle.p2_w / vv - resist_force(vv, grade, vehicle)) / vehicle.inertial_mass_kg
     hi = min(vehicle.comfort_accel_mps2, vehicle.max_accel_mps2)
     return _out(np.clip(raw, A_ACC_OPT_MIN, hi), v, grade)
 
 
 def a_dec_opt(v: ArrayLike, vehicle: Vehicle, grade: ArrayLike = 0.0) -> ArrayLike:
-    """Eq. 8: a_dec_opt = (P_m / v + F_resist(v, grade)) / m, a positive deceleration magnitude.
+    """Eq. 8: a_dec_opt = (P_m / v + F_resist(v, grade)) / m_i, a positive deceleration magnitude
+    (m_i = `Vehicle.inertial_mass_kg`).
 
-    The braking force the wheels then need is P_m / v, all of it regenerative. Clamped into the
-    regen band [regen_min_decel, hi] with hi = min(regen_max_decel, (max_regen_power_w / v +
-    F_resist) / m), the largest deceleration regen alone can give at v (so the target never needs
-    friction brakes); if hi < regen_min_decel (e.g. steep downhill) the result is regen_min_decel.
-    P/v is evaluated at max(v, V_EPS).
+    The braking force the wheels then need is P_m / v, all of it regenerative. Clamped into
+    `planner.energy.regen_decel_band`, the decelerations whose braking the energy model books
+    entirely as regen (brake demand inside the regen band, below the regen force and power
+    caps), so a stop along a_dec_opt needs no friction brake at any speed up to ``v_max_mps``.
+    The paper's band [0.5, 3] m/s^2 is on the brake demand (see `planner.energy`): at high speed
+    drag and rolling resistance supply part of the deceleration, so the target sits above
+    0.5 m/s^2 by F_resist / m_i there (0.81 m/s^2 at 30 m/s for the Bolt), and it never
+    exceeds ``regen_max_decel_mps2`` either (the band's top). Where the band is
+    empty (never below v_max, by validation) the result is its lower edge. P/v is evaluated at
+    max(v, V_EPS). On a steep descent the band's lower edge can be below 0 (the brakes hold the
+    car at a = 0); the target is then floored at A_DEC_OPT_MIN, a gentle deceleration, which
+    is still regenerative there.
     """
     vv = np.maximum(np.asarray(v, dtype=float), V_EPS)
-    m = vehicle.mass_kg
     f = resist_force(vv, grade, vehicle)
-    raw = (vehicle.p_m_w / vv + f) / m
-    lo = vehicle.regen_min_decel_mps2
-    hi = np.minimum(vehicle.regen_max_decel_mps2, (vehicle.max_regen_power_w / vv + f) / m)
+    raw = (vehicle.p_m_w / vv + f) / vehicle.inertial_mass_kg
+    lo, hi = regen_decel_band(vv, grade, vehicle)
+    lo = np.maximum(lo, A_DEC_OPT_MIN)
+    hi = np.minimum(hi, vehicle.regen_max_decel_mps2)  # the paper's band top, on the vehicle too
     return _out(np.clip(raw, lo, np.maximum(hi, lo)), v, grade)
 
 

@@ -4,9 +4,9 @@ The replayed ego follows the planned speed at the next tick; the model clips the
 that needs to what the vehicle can deliver and integrates speed and distance exactly for a
 constant acceleration over the tick:
 
-* traction: net acceleration <= ``max_accel_mps2`` and the motor's wheel power
-  ``motor_power_w * drivetrain_efficiency`` divided by ``m v`` minus the road load
-  (drag + rolling + grade) per unit mass, i.e. ``(P_wheel / v - F_resist) / m``;
+* traction: net acceleration <= ``max_accel_mps2`` and the motor's peak wheel power
+  (`Vehicle.peak_wheel_power_w`) divided by ``v`` minus the road load (drag + rolling + grade)
+  per unit inertial mass, i.e. ``(P_wheel / v - F_resist) / m_i``;
 * braking: deceleration <= ``max_decel_mps2`` (tyre-limited, regen and friction brakes
   together). How the braking is split between regen (inside the band
   ``[regen_min_decel, regen_max_decel]``, capped by regen power) and friction is pure energy
@@ -39,9 +39,9 @@ class Step:
 
 def accel_limits(v: float, grade: float, vehicle: Vehicle) -> tuple[float, float]:
     """(a_min, a_max) the vehicle can deliver at speed ``v`` on ``grade`` (m/s^2)."""
-    m = vehicle.mass_kg
+    m = vehicle.inertial_mass_kg
     f_res = float(resist_force(v, grade, vehicle))
-    p_wheel = vehicle.motor_power_w * vehicle.drivetrain_efficiency
+    p_wheel = vehicle.peak_wheel_power_w
     a_max = vehicle.max_accel_mps2
     if v > 1e-3:
         a_max = min(a_max, (p_wheel / v - f_res) / m)

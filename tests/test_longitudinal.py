@@ -15,8 +15,8 @@ VEH = load_vehicle("bolt_2020")
 def test_power_limit_at_speed():
     v = 30.0
     a_min, a_max = accel_limits(v, 0.0, VEH)
-    p_wheel = VEH.motor_power_w * VEH.drivetrain_efficiency
-    expect = (p_wheel / v - float(resist_force(v, 0.0, VEH))) / VEH.mass_kg
+    p_wheel = 149.14e3 * 0.98  # peak motor output through the transmission
+    expect = (p_wheel / v - float(resist_force(v, 0.0, VEH))) / (1626.1 + 4 * 0.815 / 0.3234**2)
     assert a_max == pytest.approx(expect)
     assert a_max < VEH.max_accel_mps2  # at 30 m/s power, not grip, limits
     assert a_min == -VEH.max_decel_mps2
@@ -27,7 +27,7 @@ def test_accel_limit_at_low_speed_and_uphill_power():
     # steep uphill at speed: the power limit drops by about g * sin(theta)
     flat = accel_limits(25.0, 0.0, VEH)[1]
     hill = accel_limits(25.0, 0.10, VEH)[1]
-    assert flat - hill == pytest.approx(9.81 * np.sin(np.arctan(0.1)), rel=0.01)
+    assert flat - hill == pytest.approx(9.80665 * np.sin(np.arctan(0.1)) * 1626.1 / 1657.27, rel=0.01)
 
 
 def test_step_exact_constant_accel():

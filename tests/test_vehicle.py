@@ -21,11 +21,17 @@ def test_default_is_bolt_with_public_parameters() -> None:
     v = load_vehicle(None)
     assert v is PRESETS["bolt_2020"]
     assert (v.mass_kg, v.cd, v.frontal_area_m2, v.crr) == (1626.1, 0.309, 2.397, 0.00777)
-    assert v.motor_power_w == 149.1e3 and v.battery_kwh == 66.0
-    assert v.air_density == 1.2 and v.aux_power_w == 250.0
+    assert v.motor_power_w == 149.14e3 and v.battery_kwh == 66.0
+    assert v.air_density == 1.196 and v.aux_power_w == 250.0
     assert v.regen_min_decel_mps2 == 0.5 and v.regen_max_decel_mps2 == 3.0
     assert v.regen_min_decel == 0.5 and v.regen_max_decel == 3.0  # aliases
-    assert v.drivetrain_efficiency == 0.875 and v.regen_efficiency == 0.82
+    assert v.efficiency_model == "map" and v.transmission_efficiency == 0.98
+    assert v.motor_map_power_frac == (0.0, 0.02, 0.04, 0.06, 0.08, 0.1, 0.2, 0.4, 0.6, 0.8, 1.0)
+    assert v.motor_map_efficiency == (0.8736, 0.8943, 0.9151, 0.9358, 0.9462, 0.9565, 0.9772,
+                                      0.9876, 0.9876, 0.9772, 0.9669)
+    assert (v.wheel_inertia_kg_m2, v.num_wheels, v.wheel_radius_m) == (0.815, 4.0, 0.3234)
+    assert (v.battery_ocv_v, v.battery_resistance_ohm) == (350.0, 0.0388) and v.has_battery_model
+    assert v.drivetrain_efficiency == 0.875 and v.regen_efficiency == 0.82  # "constant" model
 
 
 def test_presets_include_the_four_reference_cars() -> None:
@@ -55,7 +61,8 @@ def test_toml_base_override(tmp_path: Path) -> None:
 def test_toml_full_without_base(tmp_path: Path) -> None:
     fields = PRESETS["nissan_leaf_2016"].to_dict()
     fields["name"] = "my_leaf"
-    text = "\n".join(f"{k} = {v!r}" if not isinstance(v, str) else f'{k} = "{v}"'
+    text = "\n".join(f'{k} = "{v}"' if isinstance(v, str) else
+                     f"{k} = {list(v)!r}" if isinstance(v, tuple) else f"{k} = {v!r}"
                      for k, v in fields.items())
     v = load_vehicle(_write(tmp_path, text))
     assert v == dataclasses.replace(PRESETS["nissan_leaf_2016"], name="my_leaf")
@@ -72,6 +79,25 @@ def test_toml_full_without_base(tmp_path: Path) -> None:
     ("cd = -0.1", "cd"),
     ("p_m_w = 1e6", "p_m_w"),
     ("wheelbase_m = 9.0", "wheelbase_m"),
+    ("drivetrain_efficiency = 0.9", "drivetrain_efficiency"),  # the base uses the map
+    ('efficiency_model = "constant"\nmotor_map_efficiency = [0.9, 0.9]', "motor_map_efficiency"),
+    ('efficiency_model = "magic"', "efficiency_model"),
+    ("motor_map_power_frac = [0, 0.5, 0.4, 0.6, 0.7, 0.8, 0.85, 0.9, 0.95, 0.97, 1]",
+     "motor_map_power_frac"),
+    ("motor_map_power_frac = [-0.1, 0.02, 0.04, 0.06, 0.08, 0.1, 0.2, 0.4, 0.6, 0.8, 1]",
+     "motor_map_power_frac"),
+    ("motor_map_efficiency = [0.9, 0.9]", "motor_map_efficiency"),  # 2 points for 11 fractions
+    ("motor_map_efficiency = [0.8, 0.9, 0.9, 0.9, 0.9, 0.9, 0.9, 0.9, 0.9, 0.9, 1.2]",
+     "motor_map_efficiency"),
+    ("motor_map_efficiency = [0, 0.9, 0.9, 0.9, 0.9, 0.9, 0.9, 0.9, 0.9, 0.9, 0.9]",
+     "motor_map_efficiency"),
+    ('motor_map_efficiency = "high"', "motor_map_efficiency"),
+    ("transmission_efficiency = 1.01", "transmission_efficiency"),
+    ("wheel_inertia_kg_m2 = -1", "wheel_inertia_kg_m2"),
+    ("wheel_radius_m = 0", "wheel_radius_m"),
+    ("battery_ocv_v = 0", "battery_ocv_v"),
+    ("battery_resistance_ohm = 5.0", "battery_resistance_ohm"),
+    ("max_regen_power_w = 25000.0\np_m_w = 20000.0", "max_regen_power_w"),
 ])
 def test_toml_bad_values_name_the_key_and_the_file(tmp_path: Path, body: str, key: str) -> None:
     p = _write(tmp_path, f'base = "bolt_2020"\n{body}\n')
@@ -79,7 +105,34 @@ def test_toml_bad_values_name_the_key_and_the_file(tmp_path: Path, body: str, ke
         load_vehicle(p)
     assert err.value.source == str(p)
     assert key in err.value.problem
-    assert str(p) in err.value.one_line()
+    assert str(p) in err.value.one_line() and "\n" not in err.value.one_line()
+
+
+def test_toml_written_before_the_map_still_loads(tmp_path: Path) -> None:
+    # a full file with only the pre-map keys: constant efficiencies, no inertia, no battery model
+    old = {k: val for k, val in PRESETS["nissan_leaf_2016"].to_dict().items()
+           if k not in ("efficiency_model", "motor_map_power_frac", "motor_map_efficiency",
+                        "transmission_efficiency", "wheel_inertia_kg_m2", "num_wheels",
+                        "wheel_radius_m", "battery_ocv_v", "battery_resistance_ohm", "name")}
+    v = load_vehicle(_write(tmp_path, "\n".join(f"{k} = {val!r}" for k, val in old.items())))
+    assert v.efficiency_model == "constant" and v.inertial_mass_kg == v.mass_kg
+    assert not v.has_battery_model and v.drivetrain_efficiency == 0.875
+
+
+def test_toml_constant_model_and_own_map(tmp_path: Path) -> None:
+    v = load_vehicle(_write(tmp_path, 'base = "bolt_2020"\nefficiency_model = "constant"\n'
+                                      "drivetrain_efficiency = 0.9\n"))
+    assert v.efficiency_model == "constant" and v.drivetrain_efficiency == 0.9
+    v = load_vehicle(_write(tmp_path, 'base = "bolt_2020"\nmotor_map_power_frac = [0, 0.5, 1]\n'
+                                      "motor_map_efficiency = [0.8, 0.95, 0.9]\n"))
+    assert v.motor_map_power_frac == (0.0, 0.5, 1.0) and v.motor_map_efficiency == (0.8, 0.95, 0.9)
+
+
+def test_vehicle_from_json_lists() -> None:
+    # run.json stores the map as lists; Vehicle(**dict) turns them back into tuples
+    import json
+    d = json.loads(json.dumps(PRESETS["bolt_2020"].to_dict()))
+    assert Vehicle(**d) == PRESETS["bolt_2020"]
 
 
 def test_toml_missing_keys_without_base(tmp_path: Path) -> None:
