@@ -11,7 +11,7 @@ PAPER_BELOW_BAND_REL_CHANGE = -0.1174
 # (section, key) of every compared scalar; lower is better unless listed in HIGHER_IS_BETTER
 COMPARED: tuple[tuple[str, str], ...] = (
     ("energy", "net_kwh"), ("energy", "wh_per_km"), ("energy", "traction_kwh"),
-    ("energy", "regen_kwh"), ("energy", "friction_kwh"), ("energy", "aux_kwh"), ("energy", "proxy"),
+    ("energy", "regen_kwh"), ("energy", "friction_kwh"), ("energy", "aux_kwh"), ("energy", "battery_loss_kwh"), ("energy", "proxy"),
     ("regen_band", "below"), ("regen_band", "inside"), ("regen_band", "above"),
     ("progress", "duration_s"), ("progress", "distance_m"), ("progress", "mean_speed_mps"),
     ("safety", "collisions"), ("safety", "min_gap_m"), ("safety", "min_ttc_s"),

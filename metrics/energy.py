@@ -95,6 +95,7 @@ def physical_energy(df: pl.DataFrame, vehicle: Vehicle) -> dict[str, dict[str, f
             "regen_kwh": e.regen_kwh, "friction_kwh": e.friction_kwh, "aux_kwh": e.aux_kwh,
             "regen_wheel_kwh": e.regen_wheel_kwh, "drag_kwh": e.drag_kwh,
             "rolling_kwh": e.rolling_kwh, "grade_kwh": e.grade_kwh, "inertia_kwh": e.inertia_kwh,
+            "battery_loss_kwh": e.battery_loss_kwh, "wheel_traction_kwh": e.wheel_traction_kwh,
             "distance_m": e.distance_m, "duration_s": e.duration_s,
         }
     return out

@@ -40,6 +40,8 @@ ROWS: tuple[tuple[str, str, Callable[[Any], str], bool], ...] = (
     ("Regen recovered (kWh)", "energy.regen_kwh", _num(".3f"), False),
     ("Friction-brake loss (kWh)", "energy.friction_kwh", _num(".3f"), False),
     ("Auxiliary (kWh)", "energy.aux_kwh", _num(".3f"), False),
+    ("Battery I^2 R loss (kWh)", "energy.battery_loss_kwh", _num(".3f"), False),
+    ("Energy, physical scoring (Wh/km)", "energy.scoring.physical.wh_per_km", _num(".1f"), True),
     ("Proxy energy, integral of abs(a) v dt (J/kg)", "energy.proxy", _num(".0f"), False),
     ("Trip time (s)", "progress.duration_s", _num(".1f"), True),
     ("Distance (km)", "progress.distance_m", _num(".3f", 1e-3), False),
@@ -148,6 +150,9 @@ def plain_summary(metrics: dict[str, Any]) -> list[str]:
             out.append(f"Over the {sd['distance_m'] / 1e3:.2f} km every driver covered: EHMPP {se:.3f} kWh vs "
                        f"baseline {sb:.3f} kWh ({(se - sb) / abs(sb) * 100:+.1f}%), in "
                        f"{sd['time_s']['ehmpp']:.0f} vs {sd['time_s']['baseline']:.0f} s.")
+        ra = regen_assumption_sentence(metrics)
+        if ra:
+            out.append(ra)
         re_, rb = e["energy"]["regen_kwh"], b["energy"]["regen_kwh"]
         fe, fb = e["energy"]["friction_kwh"], b["energy"]["friction_kwh"]
         out.append(f"Regeneration recovered {re_:.3f} kWh with EHMPP vs {rb:.3f} kWh with the baseline; "
@@ -189,6 +194,80 @@ def plain_summary(metrics: dict[str, Any]) -> list[str]:
     return out
 
 
+SCORING_TEXT = {"paper": "paper (no regen below the band's lower edge)",
+                "physical": "physical (regen at any deceleration, as FASTSim)"}
+
+
+def scoring_rows(metrics: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
+    """(header, rows) of the energy under each scoring model, per driver, with trip time."""
+    header = ["driver", "scoring", "Wh/km", "net kWh", "net kWh, end-state normalised",
+              "regen kWh", "friction kWh", "battery loss kWh", "trip time (s)"]
+    rows = []
+    for d in [d for d in DRIVERS if d in metrics["drivers"]] + [
+            d for d in metrics["drivers"] if d not in DRIVERS]:
+        for name, e in (_get(metrics["drivers"][d], "energy.scoring") or {}).items():
+            rows.append([d, name, _num(".1f")(e.get("wh_per_km")), _num(".3f")(e.get("net_kwh")),
+                         _num(".3f")(e.get("normalised_net_kwh")), _num(".3f")(e.get("regen_kwh")),
+                         _num(".3f")(e.get("friction_kwh")), _num(".3f")(e.get("battery_loss_kwh")),
+                         _num(".1f")(e.get("duration_s"))])
+    return header, rows
+
+
+def regen_assumption_sentence(metrics: dict[str, Any]) -> str | None:
+    """How much of EHMPP's per-km saving against the baseline rests on the paper's regen
+    assumption (None without both drivers)."""
+    ra = _get(metrics, "comparison.scoring.regen_assumption")
+    if not ra:
+        return None
+    sav = ra["wh_per_km_saving"]
+    paper, phys = sav.get("paper"), sav.get("physical")
+    if paper is None or phys is None:
+        return None
+    dt = ra.get("trip_time_delta_s")
+    s = (f"Scoring models: EHMPP's energy per km is {_signed_saving(paper)} the baseline's under "
+         f"the paper's regen assumption (no regen below the band's lower edge) and "
+         f"{_signed_saving(phys)} it under physical scoring (regen at any deceleration, as "
+         "FASTSim)")
+    share = ra.get("saving_share_from_paper_regen_assumption")
+    if share is not None:
+        s += (f": {share * 100:.0f}% of the paper-scored saving depends on the paper's regen "
+              "assumption")
+    if dt is not None:
+        s += f" (trip time {dt:+.1f} s)"
+    return s + "."
+
+
+def _signed_saving(x: float) -> str:
+    return f"{_pct(x)} below" if x >= 0 else f"{_pct(x)} above"
+
+
+def _scoring_md(metrics: dict[str, Any]) -> str:
+    header, rows = scoring_rows(metrics)
+    if not rows:
+        return ""
+    lines = ["## Energy under two scoring models", "",
+             "The same executed motion, booked two ways: " + "; ".join(
+                 f"**{v}**" for v in SCORING_TEXT.values()) + ". The planners' targets are the "
+             "paper's under both.", "", markdown_table(header, rows), ""]
+    cmp_ = _get(metrics, "comparison.scoring") or {}
+    pair_rows = []
+    for pair, models in cmp_.items():
+        if pair == "regen_assumption":
+            continue
+        for name, deltas in models.items():
+            w = deltas["wh_per_km"]
+            pair_rows.append([pair.replace("_vs_", " vs "), name,
+                              _num("+.1f")(w["delta"]), _num("+.1f", 100)(w["rel"]),
+                              _num("+.3f")(deltas["normalised_net_kwh"]["delta"])])
+    if pair_rows:
+        lines += [markdown_table(["comparison", "scoring", "Wh/km delta", "Wh/km delta (%)",
+                                  "normalised net kWh delta"], pair_rows), ""]
+    sentence = regen_assumption_sentence(metrics)
+    if sentence:
+        lines += [sentence, ""]
+    return "\n".join(lines)
+
+
 def _open_loop_md(metrics: dict[str, Any]) -> str:
     rows = []
     for d, m in metrics["drivers"].items():
@@ -221,6 +300,9 @@ def render_markdown(metrics: dict[str, Any], run_info: dict[str, Any], figures: 
               "Deceleration time = steps with a < -0.05 m/s^2; the regen band is the vehicle's "
               f"{_get(next(iter(metrics['drivers'].values())), 'regen_band.band_mps2')} m/s^2. "
               "Energy: planner.energy model on the executed speed trace.", ""]
+    sc = _scoring_md(metrics)
+    if sc:
+        lines.append(sc)
     ol = _open_loop_md(metrics)
     if ol:
         lines.append(ol)
@@ -238,6 +320,11 @@ def render_html(metrics: dict[str, Any], run_info: dict[str, Any], figures: list
     th = "".join(f"<th>{esc(h)}</th>" for h in header)
     trs = "".join("<tr>" + "".join(f"<td>{esc(c)}</td>" for c in r) + "</tr>" for r in rows)
     summ = "".join(f"<li>{esc(s)}</li>" for s in plain_summary(metrics))
+    sc_head, sc_rows = scoring_rows(metrics)
+    sc_html = ("<h2>Energy under two scoring models</h2><table><tr>"
+               + "".join(f"<th>{esc(h)}</th>" for h in sc_head) + "</tr>"
+               + "".join("<tr>" + "".join(f"<td>{esc(c)}</td>" for c in r) + "</tr>" for r in sc_rows)
+               + "</table>") if sc_rows else ""
     imgs = []
     for f in figures:
         src = esc(f)
@@ -252,7 +339,8 @@ def render_html(metrics: dict[str, Any], run_info: dict[str, Any], figures: list
             "img{max-width:100%}</style></head><body>"
             f"<h1>{title}</h1><p>Log {esc(str(metrics.get('log')))}, vehicle {esc(str(metrics.get('vehicle')))}, "
             f"mode {esc(str(metrics.get('mode')))}.</p><h2>Summary</h2><ul>{summ}</ul>"
-            f"<h2>Comparison</h2><table><tr>{th}</tr>{trs}</table><h2>Figures</h2>{''.join(imgs)}"
+            f"<h2>Comparison</h2><table><tr>{th}</tr>{trs}</table>{sc_html}"
+            f"<h2>Figures</h2>{''.join(imgs)}"
             "</body></html>\n")
 
 
@@ -265,7 +353,9 @@ def render(metrics: dict[str, Any], run_info: dict[str, Any], figures: list[str]
         return render_html(metrics, run_info, figures, base)
     if fmt == "json":
         header, rows = comparison_rows(metrics)
+        sc_head, sc_rows = scoring_rows(metrics)
         return json.dumps({"summary": plain_summary(metrics), "table": {"header": header, "rows": rows},
+                           "scoring_table": {"header": sc_head, "rows": sc_rows},
                            "figures": figures, "metrics": metrics}, indent=2, allow_nan=False) + "\n"
     raise ValueError(fmt)
 

@@ -2,7 +2,9 @@
 
 Shape: ``{"log", "vehicle", "mode", "drivers": {driver: M}, "comparison": {...}}`` where M has
 energy, regen_band, accel_histogram, safety, progress, comfort, health (and open_loop in
-open-loop mode). Wall-clock numbers live only under ``health`` (per driver) and the top-level
+open-loop mode). ``energy`` is the vehicle as given (the ``paper`` scoring model); its
+``scoring`` holds every scoring model's energy (`metrics.scoring`), and ``comparison.scoring``
+their deltas and how much of EHMPP's saving rests on the paper's regen assumption. Wall-clock numbers live only under ``health`` (per driver) and the top-level
 ``timing``; everything else is a deterministic function of the table. NaN/inf become null.
 """
 
@@ -19,6 +21,7 @@ from metrics.energy import by_driver, physical_energy, proxy_energy, same_distan
 from metrics.histogram import accel_histogram
 from metrics.regen_band import DECEL_THRESHOLD_MPS2, regen_band
 from metrics.safety import progress, safety
+from metrics.scoring import scoring_comparison, scoring_energy
 from planner.vehicle import Vehicle
 
 DRIVER_ORDER = ("ehmpp", "baseline", "logged")
@@ -77,6 +80,7 @@ def compute_metrics(results: pl.DataFrame, run_info: dict[str, Any], vehicle: Ve
     df = results if key.is_sorted() else results.with_columns(_k=key).sort("_k").drop("_k")
     steps = with_steps(df)
     phys = physical_energy(df, vehicle)
+    scoring = scoring_energy(df, vehicle)
     proxy = proxy_energy(steps)
     band = regen_band(steps, vehicle, decel_threshold)
     hist = accel_histogram(steps, hist_edges)
@@ -91,6 +95,7 @@ def compute_metrics(results: pl.DataFrame, run_info: dict[str, Any], vehicle: Ve
         energy["proxy"] = proxy.get(d, {}).get("total", 0.0)
         energy["proxy_unit"] = "J/kg (integral of |a| v dt)"
         energy["proxy_by_phase"] = proxy.get(d, {}).get("by_phase", {})
+        energy["scoring"] = scoring.get(d, {})
         m = {"energy": energy, "regen_band": band.get(d, {"below": None, "inside": None, "above": None}),
              "accel_histogram": hist[d], "safety": saf[d], "progress": prog[d], "comfort": com[d],
              "health": hea[d]}
@@ -107,6 +112,7 @@ def compute_metrics(results: pl.DataFrame, run_info: dict[str, Any], vehicle: Ve
         "comparison": compare(drivers),
     }
     out["comparison"]["same_distance"] = same_distance(df, vehicle)
+    out["comparison"]["scoring"] = scoring_comparison(scoring)
     if run_info.get("mode") == "open-loop":
         out["note"] = ("open loop: planner rows carry the logged pose and speed; energy and "
                        "progress are the log's, accelerations are the planners' commands")

@@ -204,7 +204,9 @@ def test_same_distance_energy_by_hand():
                     table("b", tb, [10.0] * tb.size, [0.0] * tb.size)])
     r = same_distance(df, VEH)
     assert r["distance_m"] == pytest.approx(100.0)
-    p = (float(air_drag_force(10.0, VEH)) + float(rolling_force(0.0, VEH))) * 10 / VEH.drivetrain_efficiency
+    wheel = (float(air_drag_force(10.0, VEH)) + float(rolling_force(0.0, VEH))) * 10  # 1682 W
+    shaft = wheel / 0.98  # transmission; x = shaft / 149.14 kW = 0.0115, between map points 0 and 0.02
+    p = shaft / (0.8736 + shaft / 149.14e3 / 0.02 * (0.8943 - 0.8736))
     expect = (p + VEH.aux_power_w) * 10.0 / 3.6e6
     assert r["net_kwh"]["a"] == pytest.approx(expect, rel=1e-6)
     assert r["net_kwh"]["b"] == pytest.approx(expect, rel=1e-6)
