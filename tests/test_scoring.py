@@ -13,7 +13,7 @@ from metrics.summary import compute_metrics
 from planner.errors import UserError
 from planner.scoring import SCORING_MODELS, scoring_model, split, trace
 from planner.vehicle import PRESETS
-from replay.results import SCHEMA
+from replay.sim.results import SCHEMA
 
 BOLT = PRESETS["bolt_2020"]
 M, MI, RHO, CD, AREA, CRR, G = 1626.1, 1626.1 + 4 * 0.815 / 0.3234**2, 1.196, 0.309, 2.397, 0.00777, 9.80665
