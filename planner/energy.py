@@ -82,22 +82,29 @@ def motor_efficiency(frac: ArrayLike, vehicle: Vehicle) -> np.ndarray:
                      vehicle.motor_map_efficiency)
 
 
+def battery_side_w(traction_wheel_w: ArrayLike, regen_wheel_w: ArrayLike,
+                   vehicle: Vehicle) -> tuple[np.ndarray, np.ndarray]:
+    """(battery power for the traction power, battery power back from the regen power) of wheel
+    powers that never overlap (each >= 0, at most one non-zero per element), W. The motor map is
+    read once: at the shaft output in traction, at the shaft input in regen."""
+    trac = np.maximum(np.asarray(traction_wheel_w, dtype=float), 0.0)
+    regen = np.maximum(np.asarray(regen_wheel_w, dtype=float), 0.0)
+    if vehicle.efficiency_model != "map":
+        return trac / vehicle.drivetrain_efficiency, regen * vehicle.regen_efficiency
+    shaft_out = trac / vehicle.transmission_efficiency
+    shaft_in = regen * vehicle.transmission_efficiency
+    eta = motor_efficiency((shaft_out + shaft_in) / vehicle.motor_power_w, vehicle)
+    return shaft_out / eta, shaft_in * eta
+
+
 def traction_battery_w(p_wheel_w: ArrayLike, vehicle: Vehicle) -> np.ndarray:
     """Battery power that delivers wheel traction power ``p_wheel_w`` (W; values < 0 count as 0)."""
-    p = np.maximum(np.asarray(p_wheel_w, dtype=float), 0.0)
-    if vehicle.efficiency_model != "map":
-        return p / vehicle.drivetrain_efficiency
-    shaft = p / vehicle.transmission_efficiency
-    return shaft / motor_efficiency(shaft / vehicle.motor_power_w, vehicle)
+    return battery_side_w(p_wheel_w, 0.0, vehicle)[0]
 
 
 def regen_battery_w(p_wheel_w: ArrayLike, vehicle: Vehicle) -> np.ndarray:
     """Battery power returned by regenerating wheel power ``p_wheel_w`` (W, >= 0 absorbed)."""
-    p = np.maximum(np.asarray(p_wheel_w, dtype=float), 0.0)
-    if vehicle.efficiency_model != "map":
-        return p * vehicle.regen_efficiency
-    shaft = p * vehicle.transmission_efficiency
-    return shaft * motor_efficiency(shaft / vehicle.motor_power_w, vehicle)
+    return battery_side_w(0.0, p_wheel_w, vehicle)[1]
 
 
 def regen_efficiency_at(p_wheel_w: ArrayLike, vehicle: Vehicle) -> ArrayLike:
@@ -148,9 +155,9 @@ class PowerSplit:
     """Where the power goes at each instant (W, arrays broadcast from the inputs).
 
     ``wheel_w`` = (m_i a + F_resist) v, signed (m_i = `Vehicle.inertial_mass_kg`).
-    ``traction_w`` = battery power for the positive wheel power (`traction_battery_w`).
+    ``traction_w`` = battery power for the positive wheel power (`battery_side_w`).
     ``regen_wheel_w`` = braking power absorbed by the motor as a generator (wheel side),
-    ``regen_w`` = what of it reaches the battery (`regen_battery_w`). ``friction_w`` = the rest
+    ``regen_w`` = what of it reaches the battery (`battery_side_w`). ``friction_w`` = the rest
     of the braking demand, dissipated in the friction brakes. ``battery_w`` = traction_w + aux_w
     - regen_w, the battery's terminal power (positive = drawn from the battery).
     ``battery_loss_w`` = the pack's I^2 R loss at that power (0 without a battery model).
@@ -187,7 +194,6 @@ def power_split(v: ArrayLike, a: ArrayLike, grade: ArrayLike, vehicle: Vehicle) 
     grade = np.asarray(grade, dtype=float)
     wheel_force = vehicle.inertial_mass_kg * a + resist_force(v, grade, vehicle)
     wheel_w = wheel_force * v
-    traction_w = traction_battery_w(wheel_w, vehicle)
 
     braking_force = np.maximum(-wheel_force, 0.0)  # N the wheels must absorb
     f_lo, f_hi = regen_force_band(v, vehicle)
@@ -195,7 +201,7 @@ def power_split(v: ArrayLike, a: ArrayLike, grade: ArrayLike, vehicle: Vehicle) 
     regen_wheel_w = np.where(in_band, np.minimum(braking_force, f_hi) * v, 0.0)
     friction_w = np.maximum(-wheel_w, 0.0) - regen_wheel_w
     friction_w = np.maximum(friction_w, 0.0)  # guard against -0.0 / rounding
-    regen_w = regen_battery_w(regen_wheel_w, vehicle)
+    traction_w, regen_w = battery_side_w(wheel_w, regen_wheel_w, vehicle)
     aux_w = np.full(np.broadcast(wheel_w, regen_w).shape, float(vehicle.aux_power_w))
     battery_w = traction_w + aux_w - regen_w
     return PowerSplit(wheel_w=wheel_w, traction_w=traction_w, regen_wheel_w=regen_wheel_w,
