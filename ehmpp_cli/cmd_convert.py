@@ -7,6 +7,7 @@ from typing import Optional
 
 import typer
 
+from ehmpp_cli.short_text import clip
 from planner.errors import UserError
 
 
@@ -15,8 +16,8 @@ def register(app: typer.Typer) -> None:
 
     @app.command("convert")
     def _cmd(
-        trace: Path = typer.Argument(..., help="Speed trace CSV (header row; time and speed columns)."),
-        out: Path = typer.Argument(..., help="Drive log to write (format v1 MCAP; written atomically)."),
+        trace: Path = typer.Argument(..., metavar="TRACE.csv", help="Speed trace CSV (header row; time and speed columns)."),
+        out: Path = typer.Argument(..., metavar="OUT.mcap", help="Drive log to write (format v1 MCAP; written atomically)."),
         time_col: str = typer.Option("time_s", "--time-col", help="Time column, seconds."),
         speed_col: str = typer.Option("speed_mps", "--speed-col", help="Speed column."),
         units: str = typer.Option("m/s", "--units", help="Speed unit: m/s, km/h or mph."),
@@ -50,5 +51,9 @@ def register(app: typer.Typer) -> None:
                                 speed_limit_kmh=speed_limit, infer_stops=not no_infer_stops)
         typer.echo(f"wrote {summary.out}: {summary.duration_s:.1f} s, {summary.distance_m / 1000:.2f} km, "
                    f"{summary.samples} ego samples at 10 Hz, {len(summary.stops)} stops inferred")
-        for line in summary.inferred:
-            typer.echo(f"  inferred: {line}")
+        shown = 5
+        for line in summary.inferred[:shown]:
+            typer.echo(f"  inferred: {clip(line)}")
+        if len(summary.inferred) > shown:
+            typer.echo(f"  ... and {len(summary.inferred) - shown} more inferred items "
+                       f"(ehmpp info {out} --json lists them all)")

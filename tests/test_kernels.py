@@ -1,0 +1,254 @@
+"""Compiled kernels (planner/kernels/) against their numpy references: bit-identical results on
+random inputs and on the inputs the planners pass them on frames of the sample logs; and the
+whole planner giving the same trajectories with the kernels on and off."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from planner import kernels
+from planner.kernels import polyline_projection, speed_dp_forward, speed_dp_tables
+from planner.pipeline import make_planner
+from planner.types import EgoState, PlanningRequest
+from planner.vehicle import load_vehicle
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# name -> (module, reference function name, compiled function name)
+KERNELS = {
+    "speed_dp_forward": (speed_dp_forward, "forward_reference", "_forward_compiled"),
+    "speed_dp_tables": (speed_dp_tables, "tables_reference", "_tables_compiled"),
+    "polyline_projection": (polyline_projection, "project_reference", "_project_compiled"),
+}
+
+
+def _same(a, b) -> bool:
+    """Bitwise equality of nested results (arrays compared with NaN == NaN)."""
+    if isinstance(a, tuple):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    a, b = np.asarray(a), np.asarray(b)
+    return a.shape == b.shape and a.dtype == b.dtype and np.array_equal(a, b, equal_nan=True)
+
+
+def _frames(n: int = 40) -> list[list[PlanningRequest]]:
+    """Requests at ``n`` logged ego states spread over the urban sample log (signals, leads,
+    parked cars), with the ego's s from the route projection as the replay engine passes it."""
+    from replay.logs import read_drive
+    from replay.sim.results import project_path
+
+    drive = read_drive(ROOT / "sample_logs" / "urban_udds.mcap")
+    ego = drive.ego
+    t = ego["t"].to_numpy()
+    x, y, yaw, v = (ego[c].to_numpy() for c in ("x", "y", "yaw", "v"))
+    a = np.nan_to_num(ego["a"].to_numpy())
+    s_hint, _ = project_path(drive.route, x, y)
+    return [[PlanningRequest(EgoState(float(x[i]), float(y[i]), float(yaw[i]), float(v[i]), float(a[i])), drive.route,
+                             drive.obstacles_at(float(t[i])), drive.signals_at(float(t[i])), float(t[i]),
+                             float(s_hint[i]))
+             for i in np.linspace(0, len(t) - 1, n).astype(int)]]
+
+
+def _run(frames, name: str) -> list:
+    veh = load_vehicle()
+    out = []
+    for reqs in frames:
+        planner = make_planner(name, veh)
+        out.extend(planner.plan(r) for r in reqs)
+    return out
+
+
+@pytest.fixture(scope="module")
+def frames():
+    return _frames()
+
+
+@pytest.fixture(scope="module")
+def recorded(frames):
+    """The arguments each kernel's reference is called with by both planners (kernels off)."""
+    calls: dict[str, list[tuple]] = {k: [] for k in KERNELS}
+    saved = {}
+    for key, (mod, ref_name, _) in KERNELS.items():
+        fn = getattr(mod, ref_name)
+        saved[key] = fn
+
+        def rec(*args, _fn=fn, _key=key):
+            calls[_key].append(tuple(a.copy() if isinstance(a, np.ndarray) else a for a in args))
+            return _fn(*args)
+        setattr(mod, ref_name, rec)
+    prev = kernels.set_enabled(False)
+    try:
+        for name in ("ehmpp", "baseline"):
+            _run(frames, name)
+    finally:
+        kernels.set_enabled(prev)
+        for key, (mod, ref_name, _) in KERNELS.items():
+            setattr(mod, ref_name, saved[key])
+    return calls
+
+
+@pytest.mark.parametrize("key", sorted(KERNELS))
+def test_kernel_equals_reference_on_recorded_inputs(recorded, key):
+    mod, ref_name, jit_name = KERNELS[key]
+    calls = recorded[key]
+    assert len(calls) >= 40, "the planners should call every kernel on these frames"
+    ref, jit = getattr(mod, ref_name), getattr(mod, jit_name)
+    for args in calls:
+        assert _same(ref(*args), jit(*args))
+
+
+def _random_dp(seed: int, w_jerk: float):
+    rng = np.random.default_rng(seed)
+    R, V, K = int(rng.integers(5, 40)), int(rng.integers(3, 15)), int(rng.integers(2, 9))
+    da = np.arange(-int(rng.integers(1, 4)), int(rng.integers(1, 3)) + 1)
+    n, vo, d = np.arange(R)[None, :, None], np.arange(V)[None, None, :], da[:, None, None]
+    ok = (n - vo >= 0) & (vo - d >= 0) & (vo - d < V)
+    idx = np.where(ok, (n - vo) * V + vo - d, R * V)  # predecessor flat index, R*V = none
+    C = rng.uniform(0, 10, (R, V))
+    C[rng.uniform(size=C.shape) < 0.4] = np.inf  # unreachable states
+    Aacc = rng.uniform(-3, 2, (R, V))
+    acc_b = rng.uniform(0, 5, (len(da), V))
+    acc_b[0] = np.inf  # a disallowed step
+    acc_d = rng.uniform(0, 5, (len(da), V))
+    zone = rng.uniform(size=(K + 1, R, V)) < 0.3
+    node = rng.uniform(0, 100, (K + 1, R, V))
+    node[rng.uniform(size=node.shape) < 0.1] = 1e6
+    node[..., 0] = 0.0  # exact ties between candidates
+    a_steps = da * 1.0
+    top_flat = np.flatnonzero(np.arange(R)[:, None] + np.arange(V)[None, :] >= R)
+    top_v = rng.uniform(0, 3, V)[top_flat % V]
+    return C, Aacc, idx, acc_b, acc_d, zone, node, a_steps, w_jerk, top_flat, top_v, K
+
+
+@pytest.mark.parametrize("seed", range(25))
+@pytest.mark.parametrize("w_jerk", [0.0, 0.35])
+def test_speed_dp_forward_equals_reference_on_random_grids(seed, w_jerk):
+    args = _random_dp(seed, w_jerk)
+    assert _same(speed_dp_forward.forward_reference(*args), speed_dp_forward._forward_compiled(*args))
+
+
+def _random_tables(seed: int):
+    rng = np.random.default_rng(seed)
+    R, V, K = int(rng.integers(4, 30)), int(rng.integers(3, 12)), int(rng.integers(2, 9))
+    sg, vg = np.arange(R) * 1.5, np.arange(V) * 1.5
+    vref = rng.uniform(0, 15, (K + 1, R))
+    over = np.maximum(vg[None, :] - rng.uniform(5, 15, (R, 1)), 0.0)
+    hard = np.where(over > 1.0, 1e6 * (1 + over), 0.0)
+    m, z = int(rng.integers(0, 4)), int(rng.integers(0, 3))
+    bound = rng.uniform(-5, 40, (m, K))
+    bound[rng.uniform(size=bound.shape) < 0.2] = np.nan  # region absent at some columns
+    hi = bound + rng.uniform(2, 10, (m, K))
+    d2 = rng.uniform(0, 10, (m, V))
+    d1 = d2 + rng.uniform(0, 30, (m, V))
+    gap = rng.uniform(-5, 40, (z, K))
+    gap[rng.uniform(size=gap.shape) < 0.2] = np.inf
+    return (vg, sg, vref, 0.5 * over ** 2, 0.1 * over ** 2, hard, 2.0, 0.3, 1.0, 40.0, bound, hi, d1, d2,
+            rng.uniform(size=(m, V)) < 0.7, rng.uniform(0, 30, (m, V)), rng.integers(0, 3, m).astype(np.int64),
+            rng.uniform(size=m) < 0.5, bool(rng.uniform() < 0.2), gap, rng.uniform(0, 30, (z, V)),
+            rng.uniform(size=(z, V)) < 0.7)
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_speed_dp_tables_equal_reference_on_random_inputs(seed):
+    args = _random_tables(seed)
+    assert _same(speed_dp_tables.tables_reference(*args), speed_dp_tables._tables_compiled(*args))
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_polyline_projection_equals_reference_on_random_paths(seed):
+    rng = np.random.default_rng(seed)
+    m = int(rng.integers(2, 60))
+    heading = np.cumsum(rng.normal(0, 0.2, m))
+    step = rng.uniform(0.0, 2.0, m)
+    step[rng.uniform(size=m) < 0.1] = 0.0  # repeated vertices (zero-length segments)
+    x, y = np.cumsum(step * np.cos(heading)), np.cumsum(step * np.sin(heading))
+    d = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))]) - rng.uniform(0, 5)
+    q = int(rng.integers(1, 90))
+    qx = rng.uniform(x.min() - 10, x.max() + 10, q)  # beyond both ends too
+    qy = rng.uniform(y.min() - 10, y.max() + 10, q)
+    assert _same(polyline_projection.project_reference(x, y, d, qx, qy),
+                 polyline_projection._project_compiled(x, y, d, qx, qy))
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_reference_line_projection_same_with_kernel_on_and_off(seed):
+    """to_frenet / around on a winding route (points near it, far off it, beyond both ends, with
+    and without a hint) give bit-identical (s, l) with the compiled projection and without."""
+    from planner.reference_line import ReferenceLine
+    from planner.route import Route
+
+    rng = np.random.default_rng(seed)
+    th = np.linspace(0, rng.uniform(1, 4) * np.pi, int(rng.integers(50, 400)))
+    centre = np.column_stack([rng.uniform(20, 90) * th, rng.uniform(5, 70) * np.sin(th)])
+    ref = ReferenceLine.for_route(Route(centerline=centre, lanes_left=1, speed_limit_mps=np.array([15.0])))
+    n = int(rng.integers(1, 33))
+    x = rng.uniform(centre[:, 0].min() - 30, centre[:, 0].max() + 30, n)
+    y = rng.uniform(centre[:, 1].min() - 30, centre[:, 1].max() + 30, n)
+    hint = float(rng.uniform(0, ref.s_end))
+    win = ref.window(hint, 40.0, 150.0)
+    cases = [(ref, None), (ref, hint), (win, None), (win, hint)]
+    for line, h in cases:
+        on = line.to_frenet(x, y, s_hint=h)
+        prev = kernels.set_enabled(False)
+        try:
+            off = line.to_frenet(x, y, s_hint=h)
+        finally:
+            kernels.set_enabled(prev)
+        assert _same(on, off)
+    on = ref.around(float(x[0]), float(y[0]), s_hint=hint, behind_m=10.0, ahead_m=120.0)
+    prev = kernels.set_enabled(False)
+    try:
+        off = ref.around(float(x[0]), float(y[0]), s_hint=hint, behind_m=10.0, ahead_m=120.0)
+    finally:
+        kernels.set_enabled(prev)
+    assert on[1:] == off[1:] and _same(on[0].s, off[0].s)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_reference_line_evaluation_same_with_kernel_on_and_off(seed):
+    """evaluate / to_cartesian / frenet_to_cartesian_path on a window of a winding route, at s
+    inside it, beyond both ends, on knots and NaN: bit-identical with the compiled spline
+    evaluation and without."""
+    from planner.reference_line import ReferenceLine
+    from planner.route import Route
+
+    rng = np.random.default_rng(seed)
+    th = np.linspace(0, 3 * np.pi, 300)
+    centre = np.column_stack([rng.uniform(20, 90) * th, rng.uniform(5, 70) * np.sin(th)])
+    ref = ReferenceLine.for_route(Route(centerline=centre, lanes_left=1, speed_limit_mps=np.array([15.0])))
+    win = ref.window(float(rng.uniform(50, ref.s_end - 50)), 30.0, 120.0)
+    s = np.concatenate([rng.uniform(win.s_start - 20, win.s_end + 20, 200), win.s[::7], [np.nan]])
+    l = rng.uniform(-3, 3, s.shape)
+
+    def outputs():
+        return (win.evaluate(s), win.to_cartesian(s, l),
+                win.frenet_to_cartesian_path(s[:-1], l[:-1], 0.1 * l[:-1], 0.01 * l[:-1]))
+    on = outputs()
+    prev = kernels.set_enabled(False)
+    try:
+        off = outputs()
+    finally:
+        kernels.set_enabled(prev)
+    assert _same(on, off)
+
+
+def test_planners_give_the_same_trajectories_with_kernels_on_and_off(frames):
+    sub = [reqs[::2] for reqs in frames]
+    for name in ("ehmpp", "baseline"):
+        prev = kernels.set_enabled(False)
+        try:
+            ref = _run(sub, name)
+        finally:
+            kernels.set_enabled(prev)
+        kernels.set_enabled(True)
+        try:
+            new = _run(sub, name)
+        finally:
+            kernels.set_enabled(prev)
+        for a, b in zip(ref, new):
+            for k in ("x", "y", "s", "v", "a"):
+                np.testing.assert_allclose(getattr(b, k), getattr(a, k), rtol=0, atol=1e-9)
+            assert a.diagnostics.st_decisions == b.diagnostics.st_decisions
+            assert a.diagnostics.fallback_rung == b.diagnostics.fallback_rung
