@@ -13,7 +13,7 @@ PAPER_BELOW_BAND_REL_CHANGE = -0.1174
 COMPARED: tuple[tuple[str, str], ...] = (
     ("energy", "net_kwh_normalised"), ("energy", "wh_per_km_normalised"), ("energy", "end_kinetic_kwh"),
     ("energy", "net_kwh"), ("energy", "wh_per_km"), ("energy", "traction_kwh"),
-    ("energy", "regen_kwh"), ("energy", "friction_kwh"), ("energy", "aux_kwh"), ("energy", "proxy"),
+    ("energy", "regen_kwh"), ("energy", "friction_kwh"), ("energy", "aux_kwh"), ("energy", "battery_loss_kwh"), ("energy", "proxy"),
     ("regen_band", "below"), ("regen_band", "inside"), ("regen_band", "above"),
     ("progress", "duration_s"), ("progress", "distance_m"), ("progress", "mean_speed_mps"),
     ("progress", "end_speed_mps"),

@@ -44,7 +44,8 @@ def test_toy_known_optimum_constant_speed() -> None:
     """Lossless drivetrain, flat road, no limits, v0 = D/T: every profile's normalised energy is
     int F_resist v dt - 1/2 m v0^2 + friction + aux T, and by Jensen int v^3 dt >= T (D/T)^3, so
     the optimum is cruising at D/T: E* = (F_roll + F_drag(D/T)) D + aux T - 1/2 m v0^2."""
-    veh = replace(BOLT, drivetrain_efficiency=1.0, regen_efficiency=1.0)
+    veh = replace(BOLT, efficiency_model="constant", drivetrain_efficiency=1.0, regen_efficiency=1.0,
+                  wheel_inertia_kg_m2=0.0, battery_resistance_ohm=0.0)  # lossless, no rotating mass
     T, D, v = 60.0, 600.0, 10.0
     r = solve_oracle(toy_drive(v), veh, T, D)
     e_star = ((float(rolling_force(0.0, veh)) + float(air_drag_force(v, veh))) * D + veh.aux_power_w * T

@@ -115,12 +115,12 @@ class StepTables:
 
 def accel_cap(v: np.ndarray, grade: np.ndarray, vehicle: Vehicle) -> np.ndarray:
     """Highest acceleration (m/s^2) that ends a step at speed ``v``: ``max_accel_mps2`` and the
-    motor's wheel power ``(m a + F_resist(v)) v <= motor_power_w * drivetrain_efficiency``
+    motor's wheel power ``(m_i a + F_resist(v)) v <= vehicle.peak_wheel_power_w``
     (checked at the step's end speed, the highest of the step)."""
     v = np.asarray(v, float)
-    p_wheel = vehicle.motor_power_w * vehicle.drivetrain_efficiency
+    p_wheel = vehicle.peak_wheel_power_w
     with np.errstate(divide="ignore", invalid="ignore"):
-        a_pow = (p_wheel / np.where(v > 1e-3, v, 1.0) - resist_force(v, grade, vehicle)) / vehicle.mass_kg
+        a_pow = (p_wheel / np.where(v > 1e-3, v, 1.0) - resist_force(v, grade, vehicle)) / vehicle.inertial_mass_kg
     return np.where(v > 1e-3, np.minimum(vehicle.max_accel_mps2, a_pow), vehicle.max_accel_mps2)
 
 
