@@ -1,5 +1,5 @@
-"""`ehmpp replay`: replay logs through EHMPP, the baseline and the logged driver; write the
-results, metrics, report and figures; print a short comparison."""
+"""`ehmpp replay`: replay logs through EHMPP, the baseline, users' planners (``--planner``) and the
+logged driver; write the results, metrics, report and figures; print a short comparison."""
 
 from __future__ import annotations
 
@@ -63,6 +63,10 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(Path("ehmpp_out"), "--out", "-o", help="Output root; one folder per log."),
         mode: str = typer.Option("closed-loop", "--mode", help="closed-loop (planners drive) or open-loop."),
         planners: str = typer.Option("ehmpp,baseline", "--planners", help="Comma-separated: ehmpp, baseline."),
+        user_planners: Optional[list[str]] = typer.Option(
+            None, "--planner", metavar="NAME=module:function",
+            help="Also replay your planner as driver NAME: a factory (name, vehicle, config) -> Planner "
+                 "(docs/ARCHITECTURE.md); module may be a dotted name or a .py path. Repeatable."),
         vehicle: Optional[str] = typer.Option(None, "--vehicle", help="Vehicle preset or TOML file (default bolt_2020)."),
         config: Optional[Path] = typer.Option(None, "--config", help="Planner config TOML (applies to the planner it names; default EHMPP)."),
         start: Optional[float] = typer.Option(None, "--start", help="Window start, s from the log start."),
@@ -94,12 +98,14 @@ def register(app: typer.Typer) -> None:
         setup = log_setup(mapping, ego_topic, obstacles_topic, route_topic, signals_topic,
                           speed_limit, no_infer_stops)
         names = tuple(p.strip() for p in planners.split(",") if p.strip())
+        from planner.registry import parse_spec
+        users = tuple(parse_spec(text) for text in user_planners or ())
         if workers is not None and workers < 1:
             raise UserError("--workers", "must be >= 1")
         opts = ReplayOptions(mode=mode, planners=names, vehicle=vehicle,
                              config=str(config) if config is not None else None,
                              start_s=start, end_s=end, hz=hz, workers=workers,
-                             mapping=setup.mapping, recover=recover)
+                             mapping=setup.mapping, recover=recover, user_planners=users)
         opts.validate()
         if vehicle is not None:
             from planner.vehicle import load_vehicle

@@ -3,7 +3,8 @@ write the outputs. Importable (the CLI is a thin layer over it).
 
 Entry points:
 
-* `ReplayOptions`: everything a replay depends on (mode, planners, vehicle, config, window, hz).
+* `ReplayOptions`: everything a replay depends on (mode, planners, users' planners, vehicle,
+  config, window, hz).
 * `replay_drive(drive, vehicle, options)` -> `ReplayResult` (engines + table, in memory).
 * `run_replay(log, options)` -> `RunOutput` (read + replay + metrics, nothing written).
 * `write_outputs(run, out_dir, force=, rrd=)`: results.parquet, run.json, metrics.json,
@@ -12,8 +13,10 @@ Entry points:
   summary.json / summary.md.
 * `load_saved(dir)` / `rebuild_report(dir, fmt)`: the report from saved results, no replay.
 
-The two planners are independent, so with ``workers >= 2`` each runs in its own spawned process
-(polars is not fork-safe); the drive is pickled to them once.
+The planners are independent, so with ``workers >= 2`` each runs in its own spawned process
+(polars is not fork-safe); the drive is pickled to them once. Planners are built through
+`planner.registry` (built-ins by name; a user's ``module:function`` factory with the
+`planner.interface` signature), each replayed as its own driver through the same engines.
 """
 
 from __future__ import annotations
@@ -30,7 +33,10 @@ from typing import Any, Callable
 import numpy as np
 import polars as pl
 
+from planner import registry
 from planner.errors import UserError
+from planner.interface import Planner
+from planner.types import PlanningRequest, Trajectory
 from planner.vehicle import Vehicle, load_vehicle
 from replay.atomic import atomic_directory, write_text_atomic
 from replay.sim.closed_loop import run_closed_loop, tick_times
@@ -38,9 +44,9 @@ from replay.logs.drive import Drive
 from replay.sim.open_loop import OPEN_LOOP_SCHEMA, run_open_loop
 from replay.sim.results import DriverTrace, ReplayResult, build_table, logged_trace
 
-PLANNER_NAMES = ("ehmpp", "baseline")
+PLANNER_NAMES = registry.builtin_names()
 MODES = ("closed-loop", "open-loop")
-DEFAULT_FACTORY = "planner.pipeline:make_planner"
+DEFAULT_FACTORY = "planner.registry:make"
 
 Progress = Callable[[str, int, int], None]  # (driver, done, total)
 
@@ -50,8 +56,10 @@ class ReplayOptions:
     """Options of one replay. ``config``: a planner TOML file; it applies to the planner it names
     (``name = "baseline"``), otherwise to EHMPP; the other planner keeps its defaults.
     ``workers``: processes for the planners (None = one per planner when the machine has the
-    cores). ``planner_factory``: ``"module:function"`` building a planner from
-    ``(name, vehicle, config)`` (tests substitute doubles)."""
+    cores). ``planner_factory``: ``"module:function"`` building the built-in planners from
+    ``(name, vehicle, config)`` (tests substitute doubles). ``user_planners``: (driver name,
+    ``"module:function"``) of users' planners replayed beside the built-ins (``--planner``); a
+    config file whose ``name`` is one of them goes to that planner (as the TOML table)."""
 
     mode: str = "closed-loop"
     planners: tuple[str, ...] = PLANNER_NAMES
@@ -65,13 +73,25 @@ class ReplayOptions:
     planner_factory: str = DEFAULT_FACTORY
     mapping: dict[str, str] | None = None  # role -> topic, for logs with several candidates
     recover: bool = False  # salvage a truncated/damaged log by a linear read
+    user_planners: tuple[tuple[str, str], ...] = ()
+
+    @property
+    def drivers(self) -> tuple[str, ...]:
+        """The planner drivers to replay: the built-ins, then the users' planners."""
+        return tuple(self.planners) + tuple(name for name, _ in self.user_planners)
 
     def validate(self) -> None:
         """Raise `UserError` on options that cannot work (before any log is read)."""
         if self.mode not in MODES:
             raise UserError("--mode", f"unknown mode {self.mode!r}; choose one of {', '.join(MODES)}")
-        if not self.planners:
-            raise UserError("--planners", "give at least one planner (ehmpp, baseline)")
+        if not self.planners and not self.user_planners:
+            raise UserError("--planners", "give at least one planner (ehmpp, baseline or --planner)")
+        users = [name for name, _ in self.user_planners]
+        if len(set(users)) != len(users):
+            raise UserError("--planner", "two --planner options have the same name")
+        for name, spec in self.user_planners:
+            registry.check_name(name)
+            registry.load_factory(spec, f"--planner {name}")
         for p in self.planners:
             if p not in PLANNER_NAMES:
                 raise UserError("--planners", f"unknown planner {p!r}; known planners: {', '.join(PLANNER_NAMES)}")
@@ -114,23 +134,84 @@ def _factory(spec: str) -> Callable[..., Any]:
         raise UserError(None, f"planner factory {spec!r} is not available: {err}") from None
 
 
-def planner_config(name: str, config_path: str | None) -> Any:
-    """The `PlannerConfig` for planner ``name`` (None = the planner's default)."""
+def planner_config(name: str, config_path: str | None, user_names: tuple[str, ...] = ()) -> Any:
+    """The config for planner ``name`` (None = the planner's default): a `PlannerConfig` for a
+    built-in, the TOML table for a user's planner the file names (``name = "..."``)."""
     if config_path is None:
         return None
     from planner.config import baseline_config, ehmpp_config, load_config
     from planner.toml_file import read_toml
 
-    named = read_toml(config_path, "config file").get("name")
+    data = read_toml(config_path, "config file")
+    named = data.get("name")
+    if named in user_names:
+        return data if name == named else None
+    if name in user_names:
+        return None
     target = "baseline" if named == "baseline" else "ehmpp"
     if name != target:
         return None
     return load_config(config_path, base=baseline_config() if name == "baseline" else ehmpp_config())
 
 
-def make_planner(name: str, vehicle: Vehicle, options: ReplayOptions) -> Any:
-    """Build planner ``name`` through ``options.planner_factory``."""
-    return _factory(options.planner_factory)(name, vehicle, planner_config(name, options.config))
+class _UserPlanner:
+    """A user's planner, with its failures and malformed plans reported as one-line UserErrors
+    naming it (a bug in a user's planner is the user's to fix, not a traceback of ours)."""
+
+    def __init__(self, name: str, spec: str, planner: Any) -> None:
+        self.source = f"--planner {name}={spec}"
+        self.planner = planner
+
+    def plan(self, request: PlanningRequest) -> Trajectory:
+        try:
+            plan = self.planner.plan(request)
+        except UserError:
+            raise
+        except Exception as err:  # noqa: BLE001 - any failure in the user's code
+            raise UserError(self.source, f"plan() failed at t={request.t:.2f} s: "
+                                         f"{type(err).__name__}: {err}") from None
+        problem = _plan_problem(plan)
+        if problem:
+            raise UserError(self.source, f"plan() at t={request.t:.2f} s returned {problem}")
+        return plan
+
+
+def _plan_problem(plan: Any) -> str | None:
+    """What is wrong with a plan the engines cannot use (None = usable)."""
+    if not isinstance(plan, Trajectory):
+        return f"a {type(plan).__name__}, not a planner.types.Trajectory"
+    arrays = {k: np.asarray(getattr(plan, k), float)
+              for k in ("t", "s", "l", "x", "y", "yaw", "kappa", "v", "a", "jerk")}
+    n = arrays["t"].shape
+    bad = [k for k, arr in arrays.items() if arr.ndim != 1 or arr.shape != n]
+    if bad or n[0] < 2:
+        return f"arrays of different lengths or fewer than 2 points ({', '.join(bad) or 't'})"
+    bad = [k for k in ("t", "s", "x", "y", "yaw", "v") if not np.all(np.isfinite(arrays[k]))]
+    if bad:
+        return f"non-finite values in {', '.join(bad)}"
+    if np.any(np.diff(arrays["t"]) <= 0):
+        return "times t that do not increase"
+    return None
+
+
+def make_planner(name: str, vehicle: Vehicle, options: ReplayOptions) -> Planner:
+    """Build planner ``name``: a user's through its factory, a built-in through
+    ``options.planner_factory``."""
+    users = dict(options.user_planners)
+    config = planner_config(name, options.config, tuple(users))
+    if name in users:
+        source = f"--planner {name}={users[name]}"
+        try:
+            planner = registry.load_factory(users[name], source)(name, vehicle, config)
+        except UserError:
+            raise
+        except Exception as err:  # noqa: BLE001 - the user's factory failed
+            raise UserError(source, f"building the planner failed: {type(err).__name__}: {err}") from None
+        if not callable(getattr(planner, "plan", None)):
+            raise UserError(source, f"the factory returned {type(planner).__name__!r}, which has no "
+                                    f"plan(request) method")
+        return _UserPlanner(name, users[name], planner)
+    return _factory(options.planner_factory)(name, vehicle, config)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -175,7 +256,7 @@ def _parallel(drive: Drive, vehicle: Vehicle, options: ReplayOptions, logged: Dr
     ctx = mp.get_context("spawn")
     procs, conns, counters = {}, {}, {}
     try:
-        for name in options.planners:
+        for name in options.drivers:
             parent, child = ctx.Pipe(duplex=False)
             counter = ctx.Value("i", 0, lock=False)
             p = ctx.Process(target=_worker, args=(child, counter, drive, vehicle, name, options, logged),
@@ -218,29 +299,30 @@ def replay_drive(drive: Drive, vehicle: Vehicle, options: ReplayOptions,
     t0 = time.perf_counter()
     logged = logged_trace(drive)
     total = int(tick_times(drive, options.hz).size)
-    workers = options.workers if options.workers is not None else default_workers(len(options.planners))
-    if workers > 1 and len(options.planners) > 1:
+    names = options.drivers
+    workers = options.workers if options.workers is not None else default_workers(len(names))
+    if workers > 1 and len(names) > 1:
         outs = _parallel(drive, vehicle, options, logged, progress, total)
     else:
         outs = {}
-        for name in options.planners:
+        for name in names:
             cb = (lambda d, n, _name=name: progress(_name, d, n)) if progress else None
             outs[name] = _run_one(drive, vehicle, name, options, logged, cb)
     timing["planners_s"] = time.perf_counter() - t0
-    for n in options.planners:
+    for n in names:
         # where a planner's wall time went: inside plan() vs the engine around it
         cyc = float(np.nansum(outs[n][0].timings.get("cycle_ms", np.zeros(0)))) / 1e3
         timing[f"{n}_loop_s"] = outs[n][3]
         timing[f"{n}_plan_calls_s"] = cyc
     t1 = time.perf_counter()
-    traces = [outs[n][0] for n in options.planners] + [logged]
+    traces = [outs[n][0] for n in names] + [logged]
     table = build_table(traces, drive, vehicle, logged=logged)
     timing["table_s"] = time.perf_counter() - t1
-    errors = [outs[n][2] for n in options.planners if outs[n][2] is not None]
+    errors = [outs[n][2] for n in names if outs[n][2] is not None]
     drivers = {tr.driver: {"completed": tr.completed, "behind_m": tr.behind_m,
                            "end_reason": tr.end_reason, "ticks": len(tr)} for tr in traces}
     return ReplayResult(table=table, drivers=drivers, mode=options.mode, dt=1.0 / options.hz,
-                        plans={n: outs[n][1] for n in options.planners},
+                        plans={n: outs[n][1] for n in names},
                         open_loop=pl.concat(errors) if errors else (
                             pl.DataFrame(schema=OPEN_LOOP_SCHEMA) if options.mode == "open-loop" else None),
                         timing_s=timing)
@@ -254,6 +336,9 @@ def run_info_for(drive: Drive, vehicle: Vehicle, options: ReplayOptions, result:
     opts.pop("workers")
     opts.pop("keep_plans")
     opts["planners"] = list(options.planners)
+    users = opts.pop("user_planners")
+    if users:  # only then: run.json (and the recording id) of a plain replay stay as they were
+        opts["user_planners"] = {name: spec for name, spec in users}
     return {
         "log": str(drive.path), "log_name": drive.name,
         "vehicle": vehicle.to_dict(), "options": opts, "mode": options.mode,

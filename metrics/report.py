@@ -76,8 +76,11 @@ def _delta_text(a: Any, b: Any, fmt: Callable[[Any], str], path: str) -> str:
 
 
 def comparison_rows(metrics: dict[str, Any], terminal: bool = False) -> tuple[list[str], list[list[str]]]:
-    """(header, rows) of the comparison table; the last column is EHMPP minus baseline."""
-    drv = [d for d in DRIVERS if d in metrics["drivers"]]
+    """(header, rows) of the comparison table; the last column is EHMPP minus baseline. Users'
+    planners (``--planner``) get a column each, after the built-ins and before the logged driver."""
+    present = metrics["drivers"]
+    drv = ([d for d in DRIVERS if d in present and d != "logged"] + [d for d in present if d not in DRIVERS]
+           + (["logged"] if "logged" in present else []))
     both = "ehmpp" in drv and "baseline" in drv
     header = ["metric", *drv] + (["EHMPP vs baseline"] if both else [])
     rows = []

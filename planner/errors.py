@@ -22,6 +22,9 @@ class UserError(Exception):
         self.index = index
         super().__init__(self.one_line())
 
+    def __reduce__(self):  # picklable (replay workers send errors back to the parent process)
+        return (type(self), (self.source, self.problem), {"topic": self.topic, "index": self.index})
+
     def one_line(self) -> str:
         """``file: topic /x message 12: problem`` with the parts that apply."""
         where = []

@@ -23,6 +23,7 @@ import numpy as np
 import polars as pl
 
 from planner.energy import power_split
+from planner.errors import UserError
 from planner.route import Route
 from planner.types import Diagnostics, Phase
 from planner.vehicle import Vehicle
@@ -485,6 +486,8 @@ def plan_tick(planner: Any, request: Any, driver: str, k: int, timings: dict[str
     c0 = time.perf_counter()
     try:
         plan = planner.plan(request)
+    except UserError:  # e.g. a user's planner that failed: already one line naming it
+        raise
     except Exception as err:  # a planner crash is a bug: say where it happened
         raise RuntimeError(f"planner {driver!r} failed at tick {k} (t={request.t:.2f} s): {err!r}") from err
     timings["cycle_ms"][k] = (time.perf_counter() - c0) * 1e3
