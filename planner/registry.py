@@ -104,3 +104,18 @@ def load_factory(spec: str, source: str = "--planner") -> PlannerFactory:
     if not callable(factory):
         raise UserError(source, f"{spec} is not callable (a factory (name, vehicle, config) -> Planner)")
     return factory
+
+
+def source_file(spec: str) -> Path | None:
+    """The file defining the module of ``"module:function"`` (None when it cannot be found), so
+    that a change to a user's planner makes earlier results stale."""
+    mod = spec.rpartition(":")[0]
+    if mod.endswith(".py") or os.sep in mod or "/" in mod:
+        path = Path(mod).resolve()
+        return path if path.is_file() else None
+    try:
+        found = importlib.util.find_spec(mod)
+    except (ImportError, ValueError):
+        return None
+    origin = getattr(found, "origin", None)
+    return Path(origin) if origin and Path(origin).is_file() else None
