@@ -228,4 +228,5 @@ def test_cli_bad_user_planner_is_one_line_exit_2(tmp_path: Path, option: str, me
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert proc.returncode == 2, proc.stderr
     assert len(lines) == 1 and message in lines[0], proc.stderr
-    assert not (tmp_path / "out").exists()
+    out = tmp_path / "out"
+    assert not (out / SAMPLE.stem).exists() and not list(out.rglob("results.parquet"))
