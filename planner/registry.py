@@ -25,7 +25,7 @@ BUILTIN: dict[str, PlannerFactory] = {
     "ehmpp": _pipeline_factory,  # PlannerConfig from planner.config.ehmpp_config()
     "baseline": _pipeline_factory,  # planner.config.baseline_config()
 }
-RESERVED = ("logged",)  # driver names that are not planners
+RESERVED = ("logged", "oracle")  # driver names that are not planners
 NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,31}$")
 
 
