@@ -127,6 +127,10 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(Path("ehmpp_out"), "--out", "-o", help="Output root; one folder per log."),
         mode: str = typer.Option("closed-loop", "--mode", help="closed-loop (planners drive) or open-loop."),
         planners: str = typer.Option("ehmpp,baseline", "--planners", help="Comma-separated: ehmpp, baseline."),
+        user_planners: Optional[list[str]] = typer.Option(
+            None, "--planner", metavar="NAME=module:function",
+            help="Also replay your planner as driver NAME: a factory (name, vehicle, config) -> Planner "
+                 "(docs/ARCHITECTURE.md); module may be a dotted name or a .py path. Repeatable."),
         vehicle: Optional[str] = typer.Option(None, "--vehicle", help="Vehicle preset or TOML file (default bolt_2020)."),
         config: Optional[Path] = typer.Option(None, "--config", help="Planner config TOML (applies to the planner it names; default EHMPP)."),
         start: Optional[float] = typer.Option(None, "--start", help="Window start, s from the log start."),
@@ -170,6 +174,8 @@ def register(app: typer.Typer) -> None:
         setup = log_setup(mapping, ego_topic, obstacles_topic, route_topic, signals_topic,
                           speed_limit, no_infer_stops)
         names = tuple(p.strip() for p in planners.split(",") if p.strip())
+        from planner.registry import parse_spec
+        users = tuple(parse_spec(text) for text in user_planners or ())
         if jobs is None and workers is not None:
             jobs = workers
         if jobs is not None and jobs < 1:
@@ -178,7 +184,7 @@ def register(app: typer.Typer) -> None:
                              config=str(config) if config is not None else None,
                              start_s=start, end_s=end, hz=hz, workers=1,
                              mapping=setup.mapping, recover=recover, cruise=cruise, oracle=oracle,
-                             oracle_match=oracle_match)
+                             oracle_match=oracle_match, user_planners=users)
         opts.validate()
         from planner.cruise import check_top_speed, parse_cruise
         from planner.vehicle import load_vehicle

@@ -153,7 +153,7 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
     outcomes: dict[str, LogOutcome] = {}
     if not jobs:
         return outcomes
-    planners = options.planners
+    planners = options.drivers  # built-ins and users' planners (--planner)
     units = len(jobs) * (len(planners) + FINISH_WEIGHT)
     credit = 0.0
     executor = make_executor(backend, n_jobs, address=address)

@@ -66,6 +66,12 @@ def options_sha256(options: Any, vehicle: Any, settings: Any = None) -> str:
         opts.pop(k, None)
     if opts.get("config"):
         opts["config"] = {"name": Path(opts["config"]).name, "sha256": file_sha256(opts["config"])}
+    users = opts.pop("user_planners", None)
+    if users:  # a user's planner: its spec and its source file's content (None if not found)
+        from planner.registry import source_file
+
+        opts["user_planners"] = {name: {"spec": spec, "sha256": file_sha256(src) if (src := source_file(spec)) else None}
+                                 for name, spec in users}
     key = {"options": opts, "vehicle": _plain(vehicle.to_dict()), "settings": _plain(settings),
            "ehmpp": _version()}
     return hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()
