@@ -682,8 +682,23 @@ def _get(obj: Any, name: str) -> Any:
     return getattr(obj, name, None)
 
 
+# Plans are drawn this many ticks at a time, so the arrays collected for one send stay bounded
+# however long the replay (the plans themselves may stream from disk: `replay.sim.plan_spool`).
+PLAN_WINDOW = CHUNK_MAX_ROWS
+
+
 def _log_plans(rec: rr.RecordingStream, d: str, part: pl.DataFrame, plans: Sequence[Any], stride: int) -> None:
-    """Planned path, SL and ST stages of every ``stride``-th tick and of every fallback tick.
+    """Planned path, SL and ST stages of every ``stride``-th tick and of every fallback tick,
+    `PLAN_WINDOW` ticks at a time."""
+    styled: set[str] = set()
+    for i0 in range(0, len(plans), PLAN_WINDOW):
+        _log_plan_window(rec, d, part, plans, stride, i0, min(len(plans), i0 + PLAN_WINDOW), styled)
+
+
+def _log_plan_window(rec: rr.RecordingStream, d: str, part: pl.DataFrame, plans: Sequence[Any],
+                     stride: int, i0: int, i1: int, styled: set[str]) -> None:
+    """`_log_plans` for the plans of ticks ``i0 .. i1 - 1``; the static style of an entity is
+    logged once (``styled``: entities already styled).
 
     The loop only collects references to the plans' arrays; all arithmetic happens in bulk in
     `_Rows` (per-plan numpy calls dominated the write time otherwise).
@@ -699,7 +714,8 @@ def _log_plans(rec: rr.RecordingStream, d: str, part: pl.DataFrame, plans: Seque
     regions: list[list[Mapping[str, Any]]] = []
     every = (path, lattice, dp_path, corridor, qp_path, st_dp, st_qp)
     has_diag = False
-    for i, plan in enumerate(plans):
+    for i in range(i0, i1):
+        plan = plans[i]
         if i % stride and not (rung is not None and rung[i] > 0):
             continue
         if plan is None:  # no plan this tick: clear what the previous one drew
@@ -754,13 +770,19 @@ def _log_plans(rec: rr.RecordingStream, d: str, part: pl.DataFrame, plans: Seque
                                 (f"/{d}/st/dp", st_dp, light, 0.4),
                                 (f"/{d}/st/qp", st_qp, color, 0.6)):
         if rows.a:  # entities no plan ever drew are left out (e.g. SL stages of snapshots)
-            _style(rec, ent, col, rad)
+            if ent not in styled:
+                _style(rec, ent, col, rad)
+                styled.add(ent)
             rows.send_strips(rec, ent, t, tick)
     if lattice.a:
-        _style(rec, f"/{d}/sl/lattice", (150, 150, 150), 0.06, points=True)
+        if f"/{d}/sl/lattice" not in styled:
+            _style(rec, f"/{d}/sl/lattice", (150, 150, 150), 0.06, points=True)
+            styled.add(f"/{d}/sl/lattice")
         lattice.send_points(rec, f"/{d}/sl/lattice", t, tick)
     if has_diag:
-        rec.log(f"/{d}/st/obstacles", rr.LineStrips2D.from_fields(radii=[0.4]), static=True)
+        if f"/{d}/st/obstacles" not in styled:
+            rec.log(f"/{d}/st/obstacles", rr.LineStrips2D.from_fields(radii=[0.4]), static=True)
+            styled.add(f"/{d}/st/obstacles")
         _send_st_regions(rec, f"/{d}/st/obstacles", st_rows, regions, t, tick)
 
 

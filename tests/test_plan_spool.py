@@ -1,0 +1,64 @@
+"""Plans kept on disk (`PlanSpool`): a sequence like the list it replaces, picklable to another
+process, and the recording drawn from it (in windows of ticks) holds what it holds from the
+in-memory list."""
+
+from __future__ import annotations
+
+import pickle
+import numpy as np
+import pytest
+
+import replay.sim.recording as recording
+from jobs.replay_job import ReplayOptions, replay_drive
+from planner.vehicle import load_vehicle
+from replay.logs.reader import read_drive
+from replay.sim.plan_spool import PlanSpool
+from replay.sim.results import PlanSnapshot
+from test_closed_loop import write_log
+from test_recording import read_static, read_temporal
+
+VEH = load_vehicle("bolt_2020")
+
+
+def snap(k: int) -> PlanSnapshot:
+    a = np.arange(5, dtype=np.float32) + k
+    return PlanSnapshot(t0=0.1 * k, t=a, s=a, l=a * 0, x=a, y=a, yaw=a * 0, v=a, a=a * 0,
+                        phase="cruise", fallback_rung=k % 2)
+
+
+def test_spool_is_a_sequence_and_pickles_as_a_reference(tmp_path):
+    sp = PlanSpool(tmp_path / "w" / "plans.pkl")
+    for k in range(50):
+        sp.append(snap(k))
+    assert len(sp) == 50 and sp[7].t0 == pytest.approx(0.7) and sp[-1].fallback_rung == 1
+    assert [p.t0 for p in sp][:3] == pytest.approx([0.0, 0.1, 0.2])
+    assert [p.t0 for p in sp[10:13]] == pytest.approx([1.0, 1.1, 1.2])
+    with pytest.raises(IndexError):
+        sp[50]
+    blob = pickle.dumps(sp)
+    assert len(blob) < 2000  # the path and offsets, not the plans
+    other = pickle.loads(blob)
+    np.testing.assert_array_equal(other[33].x, snap(33).x)
+    sp.append(snap(50))  # appending after a pickle reopens the file
+    assert len(sp) == 51 and sp[50].t0 == pytest.approx(5.0)
+    sp.remove()
+    assert not (tmp_path / "w" / "plans.pkl").exists()
+
+
+def test_recording_from_a_spool_in_small_windows_equals_the_list(tmp_path, monkeypatch):
+    drive = read_drive(write_log(tmp_path / "d.mcap", duration=12.0, red=(60.0, 6.0), parked=150.0))
+    res = replay_drive(drive, VEH, ReplayOptions(planner_factory="test_closed_loop:make_double", workers=1))
+    a = recording.write_recording(tmp_path / "list.rrd", drive, res.table, res.plans, None, recording_id="x")
+    spools = {}
+    for name, plans in res.plans.items():
+        spools[name] = PlanSpool(tmp_path / f"{name}.pkl")
+        for p in plans:
+            spools[name].append(p)
+    monkeypatch.setattr(recording, "PLAN_WINDOW", 7)  # many windows over 120 ticks
+    b = recording.write_recording(tmp_path / "spool.rrd", drive, res.table, spools, None, recording_id="x")
+    ta, tb = read_temporal(a), read_temporal(b)  # same rows; only the chunking differs
+    assert set(ta) == set(tb) and "/ehmpp/plan/path" in ta and "/baseline/st/qp" in ta
+    for ent in ta:
+        assert ta[ent].num_rows == tb[ent].num_rows, ent
+        assert ta[ent].to_pylist() == tb[ent].select(ta[ent].column_names).to_pylist(), ent
+    assert read_static(a) == read_static(b)
