@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
-from jobs.backends import make_executor
+from jobs.backends import get_backend, make_executor
 from jobs.output_lock import output_lock
 from jobs.resume import Hashes, file_sha256, folder_state, options_sha256
 from jobs.tasks import LogJob, LogOutcome, PlannerOutput, error_line, finish_log, plan_log
@@ -205,6 +205,9 @@ def run_batch(logs: list[Path], out_root: str | Path, options: ReplayOptions, *,
     more than one log). Holds ``out_root``'s lock for the whole batch, so a second batch into
     the same folder refuses with one line."""
     options.validate()
+    get_backend(backend)  # an unknown backend fails before any work
+    if address is not None and backend != "ray":
+        raise UserError("--ray-address", "only applies with --backend ray")
     if rrd_path is not None and len(logs) != 1:
         raise UserError("--rrd", "give --rrd with a single log only (each folder gets replay.rrd)")
     out_root = Path(out_root)

@@ -195,3 +195,12 @@ def test_interrupted_batch_leaves_only_complete_folders_and_resumes(tmp_path):
     for name in done:
         assert f"{name}: up to date" in r.stderr
     assert not [x for x in out.iterdir() if x.name.endswith(".tmp")]
+
+
+@pytest.mark.parametrize("args, words", [(["--backend", "nope"], "unknown backend"),
+                                         (["--ray-address", "auto"], "only applies with --backend ray"),
+                                         (["--jobs", "0"], "--jobs")])
+def test_bad_batch_options_are_one_line_user_errors(tmp_path, args, words):
+    r = ehmpp("replay", str(LOGS / "urban_udds.mcap"), "--out", str(tmp_path / "out"), *args)
+    assert r.returncode == 2 and words in r.stderr and r.stderr.count("\n") == 1, r.stderr
+    assert not (tmp_path / "out" / "urban_udds").exists()
