@@ -204,3 +204,33 @@ def test_bad_batch_options_are_one_line_user_errors(tmp_path, args, words):
     r = ehmpp("replay", str(LOGS / "urban_udds.mcap"), "--out", str(tmp_path / "out"), *args)
     assert r.returncode == 2 and words in r.stderr and r.stderr.count("\n") == 1, r.stderr
     assert not (tmp_path / "out" / "urban_udds").exists()
+
+
+def test_progress_plain_lines_heartbeat_and_terminal_bar():
+    import io
+
+    from ehmpp_cli.cmd_replay import BatchProgress
+    from jobs.tasks import LogOutcome
+
+    plain = io.StringIO()
+    p = BatchProgress(stream=plain, tty=False)
+    p.start(3, 2, ["a"])
+    p.HEARTBEAT_S = 0.0  # a heartbeat on every tick (30 s in use)
+    p.tick(1, 3, 0.5)
+    m = {"drivers": {"ehmpp": {"energy": {"wh_per_km": 100.0}, "progress": {"duration_s": 60.0}}}}
+    p.log_done(LogOutcome("b.mcap", "b", "done", metrics=m, wall_s=12.0), 2, 3)
+    p.log_done(LogOutcome("c.mcap", "c", "failed", error="c.mcap: not an MCAP file"), 3, 3)
+    p.close()
+    lines = plain.getvalue().splitlines()
+    assert lines[0].startswith("a: up to date") and lines[1] == "replaying 2 of 3 logs"
+    assert lines[2].startswith("... 1/3 logs done, 50% of the work") and "ETA" in lines[2]
+    assert lines[3] == "[2/3] b: done in 12 s (ehmpp 100.0 Wh/km in 60 s)"
+    assert lines[4] == "[3/3] c: FAILED: c.mcap: not an MCAP file"
+    assert "\r" not in plain.getvalue()
+    term = io.StringIO()
+    p = BatchProgress(stream=term, tty=True)
+    p.start(4, 4, [])
+    p.last = 0.0
+    p.tick(1, 4, 0.25)
+    p.close()
+    assert "\rlogs 1/4" in term.getvalue().replace("\033[K", "") and "ETA" in term.getvalue()
