@@ -17,6 +17,9 @@ from ehmpp_cli.log_options import (EgoTopic, MappingFile, NoInferStops, Obstacle
 from planner.errors import UserError
 
 
+_FLAG_VALUES = ("true", "false", "yes", "no", "on", "off", "1", "0")
+
+
 def default_log() -> Path:
     """The bundled sample log, relative to the installed package."""
     import planner
@@ -101,7 +104,7 @@ def register(app: typer.Typer) -> None:
     @app.command("replay")
     def replay(
         logs: Optional[list[str]] = typer.Argument(
-            None, help="Logs, folders of logs (*.mcap) or quoted glob patterns "
+            None, metavar="LOG", help="Logs, folders of logs (*.mcap) or quoted glob patterns "
                        "(default: the bundled sample_logs/urban_udds.mcap)."),
         out: Path = typer.Option(Path("ehmpp_out"), "--out", "-o", help="Output root; one folder per log."),
         mode: str = typer.Option("closed-loop", "--mode", help="closed-loop (planners drive) or open-loop."),
@@ -161,6 +164,14 @@ def register(app: typer.Typer) -> None:
         if vehicle is not None:
             from planner.vehicle import load_vehicle
             load_vehicle(vehicle)  # fail fast on a bad vehicle, before any log is read
+        for item in logs or []:
+            if item.lower() in _FLAG_VALUES and not Path(item).exists():
+                raise UserError(item, "no such log; on/off options take no value (write --force, not --force true)")
+        from replay.logs.reader import check_file
+
+        for item in logs or []:  # every log named by path: exists, readable, an MCAP, before any work
+            if Path(item).exists() and not Path(item).is_dir():
+                check_file(Path(item))
         if logs:
             paths = expand_logs(list(logs))
         else:

@@ -18,6 +18,7 @@ figure are written by `jobs.summary`.
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import json
 import os
@@ -29,6 +30,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from jobs.backends import get_backend, make_executor
+from jobs.output_check import check_rrd_path, check_target, prepare_output_root, remove_if_empty
 from jobs.output_lock import output_lock
 from jobs.resume import Hashes, file_sha256, folder_state, options_sha256
 from jobs.tasks import LogJob, LogOutcome, PlannerOutput, error_line, finish_log, plan_log
@@ -128,6 +130,8 @@ def _plan_jobs(logs: list[Path], out_root: Path, options: ReplayOptions, setting
                 skipped[p.stem] = LogOutcome(str(p), p.stem, "up_to_date", metrics=metrics,
                                              out_dir=str(target))
                 continue
+        if (target.exists() or target.is_symlink()) and not target.is_dir():
+            check_target(target, force)  # a file in the folder's place: say what it is
         if state in ("stale", "foreign") and not force:
             raise UserError(target, f"output folder already exists ({why}); use --force to overwrite it")
         jobs.append(LogJob(log=str(p), name=p.stem, out_dir=str(target), work_dir=str(work / p.stem),
@@ -195,6 +199,21 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
     return outcomes
 
 
+def _lock_outputs(out_root: Path, logs: list[Path]) -> contextlib.ExitStack:
+    """The locks of every log's output folder (`jobs.output_lock`: one writer per folder; stale
+    temporaries of killed runs cleared) and of the batch's scratch folder, all held until the
+    returned stack closes. `UserError` naming the folder when another replay holds one."""
+    stack = contextlib.ExitStack()
+    try:
+        for p in logs:
+            stack.enter_context(output_lock(out_root / Path(p).stem))
+        stack.enter_context(output_lock(out_root / WORK_DIR, busy=out_root))
+    except BaseException:
+        stack.close()
+        raise
+    return stack
+
+
 def run_batch(logs: list[Path], out_root: str | Path, options: ReplayOptions, *,
               settings: Any = None, force: bool = False, rrd: bool = True,
               rrd_path: Path | None = None, backend: str = "local", jobs: int | None = None,
@@ -202,8 +221,10 @@ def run_batch(logs: list[Path], out_root: str | Path, options: ReplayOptions, *,
               reporter: Reporter | None = None) -> BatchResult:
     """Replay ``logs`` into ``out_root/<log name>/`` (see the module docstring). ``jobs``:
     tasks at once (default one per core); ``summary``: write the fleet summary (default: with
-    more than one log). Holds ``out_root``'s lock for the whole batch, so a second batch into
-    the same folder refuses with one line."""
+    more than one log). Before any work the output root is created and probed for writing,
+    the ``--rrd`` path is checked, and every log's output folder is locked
+    (`jobs.output_lock`) for the whole batch, so a second batch writing any of them refuses
+    with one line."""
     options.validate()
     get_backend(backend)  # an unknown backend fails before any work
     if address is not None and backend != "ray":
@@ -214,8 +235,27 @@ def run_batch(logs: list[Path], out_root: str | Path, options: ReplayOptions, *,
     n_jobs = jobs if jobs is not None else default_jobs()
     if n_jobs < 1:
         raise UserError("--jobs", f"must be >= 1, got {n_jobs}")
-    out_root.mkdir(parents=True, exist_ok=True)
-    with output_lock(out_root):
+    names = [Path(p).stem for p in logs]
+    if len(set(names)) != len(names):
+        dup = sorted({n for n in names if names.count(n) > 1})[0]
+        raise UserError(None, f"two logs are named {dup!r}; their output folders would collide")
+    if rrd and rrd_path is not None:
+        check_rrd_path(Path(rrd_path))
+    created = prepare_output_root(out_root)
+    try:
+        return _locked_batch(logs, out_root, options, settings=settings, force=force, rrd=rrd,
+                             rrd_path=rrd_path, backend=backend, n_jobs=n_jobs, address=address,
+                             summary=summary, reporter=reporter)
+    finally:
+        if created:
+            remove_if_empty(out_root)  # only if nothing was written (a refusal before any work)
+
+
+def _locked_batch(logs: list[Path], out_root: Path, options: ReplayOptions, *, settings: Any,
+                  force: bool, rrd: bool, rrd_path: Path | None, backend: str, n_jobs: int,
+                  address: str | None, summary: bool | None, reporter: Reporter | None) -> BatchResult:
+    """`run_batch` once the checks are done: under the output locks."""
+    with _lock_outputs(out_root, logs):
         todo, skipped = _plan_jobs(logs, out_root, options, settings, force=force, rrd=rrd,
                                    rrd_path=rrd_path)
         work = out_root / WORK_DIR

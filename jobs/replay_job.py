@@ -18,10 +18,12 @@ The two planners are independent, so with ``workers >= 2`` each runs in its own 
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import json
 import multiprocessing as mp
 import os
+import signal
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -30,9 +32,10 @@ from typing import Any, Callable
 import numpy as np
 import polars as pl
 
+from jobs.progress import Progress, as_progress
 from planner.errors import UserError
 from planner.vehicle import Vehicle, load_vehicle
-from replay.atomic import atomic_directory, shared_mode, write_text_atomic
+from replay.atomic import atomic_directory, shared_mode, signals_deferred, write_text_atomic
 from replay.sim.closed_loop import run_closed_loop, tick_times
 from replay.logs.drive import Drive
 from replay.sim.open_loop import OPEN_LOOP_SCHEMA, run_open_loop
@@ -43,7 +46,6 @@ MODES = ("closed-loop", "open-loop")
 ORACLE_MATCHES = ("baseline", "ehmpp", "logged")  # drivers the oracle's T and D can be matched to
 DEFAULT_FACTORY = "planner.pipeline:make_planner"
 
-Progress = Callable[[str, int, int], None]  # (driver, done, total)
 
 
 @dataclass
@@ -87,8 +89,9 @@ class ReplayOptions:
                 raise UserError(name, f"must be a finite number of seconds >= 0, got {val!r}")
         if self.start_s is not None and self.end_s is not None and self.start_s >= self.end_s:
             raise UserError("--start", f"start ({self.start_s:g} s) must be before end ({self.end_s:g} s)")
-        if self.config is not None and not Path(self.config).is_file():
-            raise UserError(self.config, "config file not found")
+        if self.config is not None:
+            for name in self.planners:  # the whole config, in this process, before any work
+                planner_config(name, self.config, self.planners)
         if self.oracle_match not in ORACLE_MATCHES:
             raise UserError("--oracle-match", f"unknown driver {self.oracle_match!r}; choose one of "
                                               f"{', '.join(ORACLE_MATCHES)}")
@@ -123,30 +126,29 @@ def _factory(spec: str) -> Callable[..., Any]:
         raise UserError(None, f"planner factory {spec!r} is not available: {err}") from None
 
 
-def planner_config(name: str, config_path: str | None) -> Any:
-    """The `PlannerConfig` for planner ``name`` (None = the planner's default)."""
+def planner_config(name: str, config_path: str | None, planners: tuple[str, ...] = PLANNER_NAMES) -> Any:
+    """The `PlannerConfig` for planner ``name`` (None = the planner's default). The config file
+    applies to the planner its ``name`` key gives (default ehmpp), which must be among
+    ``planners``."""
     if config_path is None:
         return None
-    from planner.config import baseline_config, ehmpp_config, load_config
-    from planner.toml_file import read_toml
+    from planner.config import baseline_config, config_planner, ehmpp_config, load_config
 
-    named = read_toml(config_path, "config file").get("name")
-    target = "baseline" if named == "baseline" else "ehmpp"
-    if name != target:
+    if name != config_planner(config_path, planners, PLANNER_NAMES):
         return None
     return load_config(config_path, base=baseline_config() if name == "baseline" else ehmpp_config())
 
 
 def make_planner(name: str, vehicle: Vehicle, options: ReplayOptions) -> Any:
     """Build planner ``name`` through ``options.planner_factory``."""
-    return _factory(options.planner_factory)(name, vehicle, planner_config(name, options.config))
+    return _factory(options.planner_factory)(name, vehicle, planner_config(name, options.config, options.planners))
 
 
 # ---------------------------------------------------------------------------------------------
 # Engines
 
 def run_planner(drive: Drive, vehicle: Vehicle, name: str, options: ReplayOptions, logged: DriverTrace,
-                progress: Callable[[int, int], None] | None = None, plans: Any = None
+                progress: Callable[[int, int, float], None] | None = None, plans: Any = None
                 ) -> tuple[DriverTrace, Any, pl.DataFrame | None, float]:
     """Replay planner ``name``: (trace, plans, open-loop errors or None, engine wall seconds).
     ``plans``: where the engine keeps the plans (a list by default; `replay.sim.plan_spool.PlanSpool`
@@ -168,36 +170,57 @@ def run_planner(drive: Drive, vehicle: Vehicle, name: str, options: ReplayOption
     return trace, plans, errors, time.perf_counter() - t0
 
 
-def _worker(conn: Any, counter: Any, drive: Drive, vehicle: Vehicle, name: str,
+def _worker(signals: Any, conn: Any, counter: Any, drive: Drive, vehicle: Vehicle, name: str,
             options: ReplayOptions, logged: DriverTrace) -> None:
     """Process entry: replay one planner, send the result (or the error) back."""
     try:
-        def prog(done: int, total: int) -> None:
-            counter.value = done
+        ticks, route = counter
+
+        def prog(done: int, total: int, route_frac: float) -> None:
+            ticks.value, route.value = done, route_frac
         out = run_planner(drive, vehicle, name, options, logged, prog)
         conn.send(("ok", out))
     except BaseException as err:  # noqa: BLE001 - reported to the parent, which re-raises
-        try:
-            conn.send(("error", err))
-        except Exception:
-            conn.send(("error", RuntimeError(repr(err))))
+        for payload in (err, RuntimeError(repr(err))):  # an unpicklable error as its repr
+            try:
+                conn.send(("error", payload))
+                break
+            except (OSError, EOFError):  # the parent is gone (interrupted): nothing to report to
+                break
+            except Exception:  # noqa: BLE001 - pickling failed: try the repr
+                continue
     finally:
         conn.close()
 
 
+class _WorkerSignals:
+    """Passed first to each worker so that unpickling it, before the (large) drive, sets the
+    worker's signals: Ctrl-C on a terminal reaches the whole process group, but only the parent
+    acts on it (it terminates the workers); SIGTERM ends a worker quietly."""
+
+    def __reduce__(self) -> tuple:
+        return (_worker_signals, ())
+
+
+def _worker_signals() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def _parallel(drive: Drive, vehicle: Vehicle, options: ReplayOptions, logged: DriverTrace,
-              progress: Progress | None, total: int) -> dict[str, tuple]:
+              progress: Progress, total: int) -> dict[str, tuple]:
     ctx = mp.get_context("spawn")
     procs, conns, counters = {}, {}, {}
     try:
         for name in options.planners:
             parent, child = ctx.Pipe(duplex=False)
-            counter = ctx.Value("i", 0, lock=False)
-            p = ctx.Process(target=_worker, args=(child, counter, drive, vehicle, name, options, logged),
+            counter = (ctx.Value("i", 0, lock=False), ctx.Value("d", 0.0, lock=False))
+            p = ctx.Process(target=_worker, args=(_WorkerSignals(), child, counter, drive, vehicle, name, options, logged),
                             daemon=True, name=f"ehmpp-{name}")
-            p.start()
-            child.close()
             procs[name], conns[name], counters[name] = p, parent, counter
+            with signals_deferred():
+                p.start()
+            child.close()
         out: dict[str, tuple] = {}
         while len(out) < len(procs):
             for name, conn in conns.items():
@@ -210,12 +233,16 @@ def _parallel(drive: Drive, vehicle: Vehicle, options: ReplayOptions, logged: Dr
                     out[name] = payload
                 elif not procs[name].is_alive() and not conn.poll(0):
                     raise RuntimeError(f"planner worker {name!r} died (exit code {procs[name].exitcode})")
-            if progress is not None:
-                for name in procs:
-                    progress(name, total if name in out else int(counters[name].value), total)
+            for name in procs:
+                if name in out:
+                    progress.update(name, total, total, 1.0)
+                else:
+                    progress.update(name, int(counters[name][0].value), total, float(counters[name][1].value))
         return out
     finally:
         for p in procs.values():
+            if p.pid is None:  # a stop signal came before it started
+                continue
             if p.is_alive():
                 p.terminate()
             p.join(timeout=5)
@@ -227,8 +254,9 @@ def default_workers(n_planners: int) -> int:
 
 
 def replay_drive(drive: Drive, vehicle: Vehicle, options: ReplayOptions,
-                 progress: Progress | None = None) -> ReplayResult:
+                 progress: Progress | Callable[[str, int, int], None] | None = None) -> ReplayResult:
     """Replay the planners of ``options`` and the logged ego through ``drive``."""
+    progress = as_progress(progress)
     timing: dict[str, float] = {}
     t0 = time.perf_counter()
     logged = logged_trace(drive)
@@ -239,7 +267,7 @@ def replay_drive(drive: Drive, vehicle: Vehicle, options: ReplayOptions,
     else:
         outs = {}
         for name in options.planners:
-            cb = (lambda d, n, _name=name: progress(_name, d, n)) if progress else None
+            cb = (lambda d, n, f, _name=name: progress.update(_name, d, n, f))
             outs[name] = run_planner(drive, vehicle, name, options, logged, cb)
     timing["planners_s"] = time.perf_counter() - t0
     return assemble_result(drive, vehicle, options, logged, outs, timing)
@@ -320,15 +348,19 @@ def finish_run(drive: Drive, vehicle: Vehicle, options: ReplayOptions, result: R
                      metrics=metrics, timing_s=timing)
 
 
-def run_replay(log: str | Path, options: ReplayOptions, progress: Progress | None = None) -> RunOutput:
+def run_replay(log: str | Path, options: ReplayOptions,
+               progress: Progress | Callable[[str, int, int], None] | None = None) -> RunOutput:
     """Read ``log``, replay it and compute the metrics (nothing written)."""
+    progress = as_progress(progress)
     options.validate()
     vehicle = load_vehicle(options.vehicle)
     timing: dict[str, float] = {}
     t0 = time.perf_counter()
+    progress.stage(f"reading {Path(log).name}")
     drive = read_log(log, options)
     timing["read_s"] = time.perf_counter() - t0
     result = replay_drive(drive, vehicle, options, progress)
+    progress.stage("computing metrics")
     return finish_run(drive, vehicle, options, result, timing)
 
 
@@ -341,12 +373,6 @@ def output_dir(out_root: str | Path, drive_or_log: Drive | str | Path) -> Path:
     return Path(out_root) / name
 
 
-def check_writable(target: Path, force: bool) -> None:
-    """UserError if ``target`` exists and ``force`` is not set."""
-    if target.exists() and not force:
-        raise UserError(target, "output folder already exists; use --force to overwrite it")
-
-
 def _write_rrd(path: Path, run: "RunOutput") -> None:
     """The Rerun recording of ``run`` at ``path`` (id stable for the same log and options)."""
     from replay.sim.recording import recording_id_for, write_recording
@@ -357,15 +383,20 @@ def _write_rrd(path: Path, run: "RunOutput") -> None:
 
 
 def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: bool = True,
-                  rrd_path: Path | None = None) -> Path:
-    """Write one run's folder atomically (temp dir, then rename)."""
+                  rrd_path: Path | None = None,
+                  progress: Progress | Callable[[str, int, int], None] | None = None) -> Path:
+    """Write one run's folder atomically (temp dir, then rename); each stage is reported to
+    ``progress``."""
     from metrics.figures import write_figures
     from metrics.report import render
+    from jobs.output_check import check_target
 
-    check_writable(target, force)
+    progress = as_progress(progress)
+    check_target(target, force)
     t0 = time.perf_counter()
     with atomic_directory(target, force=force) as tmp:
         os.chmod(tmp, shared_mode(0o777))  # mkdtemp makes it private; outputs are for sharing
+        progress.stage("writing results.parquet and run.json")
         run.result.table.write_parquet(tmp / "results.parquet")
         if run.result.open_loop is not None:
             run.result.open_loop.write_parquet(tmp / "open_loop.parquet")
@@ -373,21 +404,24 @@ def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: boo
         info["timing_s"] = {k: round(v, 4) for k, v in run.timing_s.items()}
         (tmp / "run.json").write_text(json.dumps(info, indent=2, allow_nan=False) + "\n")
         t1 = time.perf_counter()
+        progress.stage("writing figures and report.md")
         figs = write_figures(run.result.table, run.metrics, run.vehicle, run.run_info, tmp)
         (tmp / "report.md").write_text(render(run.metrics, run.run_info, figs, "md"))
         run.timing_s["report_figures_s"] = time.perf_counter() - t1
         if rrd and rrd_path is None:
             t1 = time.perf_counter()
+            progress.stage("writing replay.rrd")
             _write_rrd(tmp / "replay.rrd", run)
             run.timing_s["recording_s"] = time.perf_counter() - t1
         for f in tmp.iterdir():  # temp files are private (mkstemp); outputs are for sharing
             os.chmod(f, shared_mode(0o666))
         run.timing_s["write_s"] = time.perf_counter() - t0
         m = dict(run.metrics)
-        m["health"] = {"wall_s": {k: round(v, 4) for k, v in run.timing_s.items()}}
+        m["health"] = {**m.get("health", {}), "wall_s": {k: round(v, 4) for k, v in run.timing_s.items()}}
         (tmp / "metrics.json").write_text(json.dumps(m, indent=2, allow_nan=False) + "\n")
     if rrd and rrd_path is not None:
         from replay.atomic import atomic_path
+        progress.stage(f"writing {rrd_path}")
         with atomic_path(rrd_path) as p:
             _write_rrd(p, run)
         os.chmod(rrd_path, shared_mode(0o666))
@@ -430,8 +464,11 @@ def rebuild_report(folder: str | Path, fmt: str = "md") -> Path:
 
     if fmt not in ("md", "json", "html"):
         raise UserError("--format", f"unknown report format {fmt!r}; choose md, json or html")
+    from jobs.output_check import probe_writable
+
     folder = Path(folder)
     table, run_info, ol = load_saved(folder)
+    probe_writable(folder, "replay output folder (the report is written into it)")
     vehicle = vehicle_from_run(run_info)
     metrics = compute_metrics(table, run_info, vehicle, open_loop=ol)
     figs = write_figures(table, metrics, vehicle, run_info, folder, atomic=True)
