@@ -5,12 +5,19 @@ ego state, obstacles and signals at evenly spaced times (open loop: each planner
 stateful planner over the frames of one log in time order). Without logs, frames are synthesised
 (straight road, random lead / parked car / red light).
 
-    python benchmarks/bench_planner.py [--frames N] [--logs DIR] [--synthetic]
+    python benchmarks/bench_planner.py [--frames N] [--logs DIR] [--synthetic] [--repeat N] [--cpu] [--compare]
+
+``--compare`` times the numpy references of the compiled kernels (planner/kernels/, "ref") and the
+kernels ("jit") back to back in one run: two planners of each kind over the same frames, the
+two modes alternating frame by frame, so both see the same machine load. It prints both
+profiles, the ratios ref / jit (of the medians, of the p99s, and the median over frames of the
+per-frame ratio, "paired"), and the largest trajectory difference between the modes.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import glob
 import os
 import time
@@ -18,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from planner import kernels
 from planner.pipeline import make_planner
 from planner.route import Route
 from planner.types import EgoState, Obstacle, PlanningRequest, Signal
@@ -71,7 +79,30 @@ def synthetic_frames(n: int, seed: int = 0) -> list[list[PlanningRequest]]:
     return [reqs]
 
 
-def run(groups: list[list[PlanningRequest]], name: str) -> dict[str, np.ndarray]:
+_clock = time.perf_counter  # --cpu: time.thread_time (this thread's CPU time, blind to preemption)
+
+
+def timed_plan(planner, req: PlanningRequest, repeat: int):
+    """Plan one frame; with ``repeat`` > 1 the frame is also planned on repeat - 1 copies of the
+    planner's state and each stage's minimum is kept (robust to a loaded machine). Returns the
+    trajectory of the real planner and {stage: ms} ("total" is the wall time of plan(), or its CPU
+    time with --cpu)."""
+    best: dict[str, float] = {}
+    tr = None
+    for r in range(max(repeat, 1)):
+        p = planner if r == 0 else copy.deepcopy(planner)
+        c0 = _clock()
+        out = p.plan(req)
+        wall = (_clock() - c0) * 1e3
+        ms = {k: float(out.diagnostics.stage_ms.get(k, 0.0)) for k in STAGES[:-1]}
+        ms["total"] = wall
+        best = ms if not best else {k: min(best[k], ms[k]) for k in STAGES}
+        if r == 0:
+            tr = out
+    return tr, best
+
+
+def run(groups: list[list[PlanningRequest]], name: str, repeat: int = 1) -> dict[str, np.ndarray]:
     veh = load_vehicle()
     times: dict[str, list[float]] = {k: [] for k in STAGES}
     rungs = np.zeros(3, int)
@@ -84,13 +115,9 @@ def run(groups: list[list[PlanningRequest]], name: str) -> dict[str, np.ndarray]
         make_planner(name, veh).plan(reqs[0])
         cold.append((time.perf_counter() - c0) * 1e3)
         for req in reqs:
-            c0 = time.perf_counter()
-            tr = planner.plan(req)
-            wall = (time.perf_counter() - c0) * 1e3
-            ms = tr.diagnostics.stage_ms
-            for k in STAGES[:-1]:
-                times[k].append(float(ms.get(k, 0.0)))
-            times["total"].append(wall)
+            tr, ms = timed_plan(planner, req, repeat)
+            for k in STAGES:
+                times[k].append(ms[k])
             rungs[int(tr.diagnostics.fallback_rung)] += 1
     out = {k: np.asarray(v) for k, v in times.items()}
     out["rungs"] = rungs
@@ -98,12 +125,57 @@ def run(groups: list[list[PlanningRequest]], name: str) -> dict[str, np.ndarray]
     return out
 
 
+def compare(groups: list[list[PlanningRequest]], name: str, repeat: int = 1) -> dict[str, dict[str, np.ndarray]]:
+    """Kernels off ("ref") and on ("jit"), alternating frame by frame; per-stage times per mode,
+    plus the largest |difference| of the trajectories (x, y, s in m; v in m/s) between modes."""
+    veh = load_vehicle()
+    modes = {"ref": False, "jit": True}
+    times = {m: {k: [] for k in STAGES} for m in modes}
+    diff = {"pos_m": 0.0, "v_mps": 0.0, "decisions": 0}
+    for reqs in groups:
+        planners = {}
+        for m, on in modes.items():
+            kernels.set_enabled(on)
+            make_planner(name, veh).plan(reqs[0])  # cold cycle (route smoothing, kernel load)
+            planners[m] = make_planner(name, veh)
+        for i, req in enumerate(reqs):
+            out = {}
+            order = list(modes) if i % 2 == 0 else list(modes)[::-1]
+            for m in order:
+                kernels.set_enabled(modes[m])
+                tr, ms = timed_plan(planners[m], req, repeat)
+                for k in STAGES:
+                    times[m][k].append(ms[k])
+                out[m] = tr
+            a, b = out["ref"], out["jit"]
+            diff["pos_m"] = max(diff["pos_m"], *(float(np.max(np.abs(getattr(a, k) - getattr(b, k))))
+                                                 for k in ("x", "y", "s")))
+            diff["v_mps"] = max(diff["v_mps"], float(np.max(np.abs(a.v - b.v))))
+            diff["decisions"] += int(a.diagnostics.st_decisions != b.diagnostics.st_decisions
+                                     or a.diagnostics.fallback_rung != b.diagnostics.fallback_rung)
+    kernels.set_enabled(True)
+    res = {m: {k: np.asarray(v) for k, v in t.items()} for m, t in times.items()}
+    res["diff"] = diff  # type: ignore[assignment]
+    return res
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=150, help="frames per log (default 150)")
     ap.add_argument("--logs", type=Path, default=Path(__file__).resolve().parent.parent / "sample_logs")
     ap.add_argument("--synthetic", action="store_true", help="synthesise frames instead of reading logs")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="plan each frame N times (on copies of the planner state) and keep each stage's "
+                         "minimum: robust timings on a loaded machine (default 1)")
+    ap.add_argument("--cpu", action="store_true",
+                    help="time the whole cycle ('total') as this thread's CPU time instead of wall time "
+                         "(a loaded machine preempts a cycle often; its CPU time stays honest)")
+    ap.add_argument("--compare", action="store_true",
+                    help="numpy references vs compiled kernels, alternating frame by frame")
     args = ap.parse_args()
+    global _clock
+    if args.cpu:
+        _clock = time.thread_time
     groups = [] if args.synthetic else frames_from_logs(args.logs, args.frames)
     source = f"{sum(map(len, groups))} frames from {len(groups)} logs in {args.logs}"
     if not groups:
@@ -113,9 +185,29 @@ def main() -> None:
         load = os.getloadavg()[0]
     except OSError:
         load = float("nan")
-    print(f"ehmpp planner benchmark: {source}; {os.cpu_count()} CPUs, load average {load:.1f}")
+    rep = f"; each stage the minimum of {args.repeat} runs per frame" if args.repeat > 1 else ""
+    rep += "; total = CPU time of plan()" if args.cpu else ""
+    print(f"ehmpp planner benchmark: {source}; {os.cpu_count()} CPUs, load average {load:.1f}{rep}")
+    if args.compare:
+        for name in ("ehmpp", "baseline"):
+            res = compare(groups, name, args.repeat)
+            d = res.pop("diff")
+            print(f"\n{name}: ref = numpy references, jit = compiled kernels (alternating); max |diff| "
+                  f"{d['pos_m']:.2e} m, {d['v_mps']:.2e} m/s; frames with other decisions/rung: {d['decisions']}")
+            print(f"  {'stage':<15}{'ref med':>9}{'jit med':>9}{'ratio':>7}{'ref p99':>9}{'jit p99':>9}{'ratio':>7}"
+                  f"{'paired':>8}")
+            for k in STAGES:
+                r, j = res["ref"][k], res["jit"][k]
+                mr, mj, pr, pj = np.median(r), np.median(j), np.percentile(r, 99), np.percentile(j, 99)
+                # Median over frames of ref / jit on the same frame (frames where the stage ran).
+                ran = (r > 0) & (j > 0)
+                paired = f"{np.median(r[ran] / j[ran]):>8.2f}" if ran.any() else f"{'-':>8}"
+                print(f"  {k:<15}{mr:>9.3f}{mj:>9.3f}{mr / max(mj, 1e-9):>7.2f}{pr:>9.3f}{pj:>9.3f}{pr / max(pj, 1e-9):>7.2f}"
+                      f"{paired}")
+        print(f"\nload average after: {os.getloadavg()[0]:.1f}")
+        return
     for name in ("ehmpp", "baseline"):
-        res = run(groups, name)
+        res = run(groups, name, args.repeat)
         print(f"\n{name}  (fallback rungs nominal/relaxed/stop: {res['rungs'].tolist()}; "
               f"cold first cycle per route: {', '.join(f'{c:.0f}' for c in res['cold'])} ms)")
         print(f"  {'stage':<15}{'median ms':>11}{'p99 ms':>10}{'max ms':>10}")

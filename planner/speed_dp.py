@@ -35,14 +35,16 @@ from functools import lru_cache
 import numpy as np
 
 from planner.config import PlannerConfig, SpeedWeights
+from planner.kernels import speed_dp_forward, speed_dp_tables
+from planner.kernels.speed_dp_tables import BIG, BIG_D2
 from planner.phases import PhaseDecision, accel_targets, reference_cap, slow_distances, trigger_distance
 from planner.speed_targets import v_target
 from planner.st_graph import StGraph, StRegion
 from planner.types import Phase
 from planner.vehicle import Vehicle
 
-BIG = 1e6  # "infinite": hard violations (inside an ST region / beyond a stop / over the limit)
-BIG_D2 = 1e5  # "infinite" below d2 (cannot slow enough even at a_dec_max)
+# BIG: "infinite" for hard violations (inside an ST region / beyond a stop / over the limit);
+# BIG_D2: "infinite" below d2 (cannot slow enough even at a_dec_max). Defined with the kernel.
 
 
 @dataclass
@@ -99,20 +101,25 @@ class SpeedDpResult:
 
 
 @lru_cache(maxsize=32)
-def _gather_index(R: int, V: int, da: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
-    """Flat predecessor index (A, R, V) into an (R*V + 1) cost vector (sentinel R*V = invalid),
-    and the predecessor speed index (A, V) clipped for table look-ups."""
+def _grid_index(R: int, V: int, da: tuple[int, ...]) -> dict[str, np.ndarray]:
+    """Index tables of an (R, V) grid with steps ``da`` (read-only, cached): ``idx`` the flat
+    predecessor index (A, R, V) into an (R*V + 1) cost vector (sentinel R*V = invalid), ``vi``
+    the predecessor speed index (A, V) clipped for table look-ups, ``top_flat``/``top_v`` the
+    states whose constant-speed continuation leaves the grid top (C order, so the first minimum is
+    the same state as over the full masked array) and their speed index, ``pred`` the
+    predecessor row (R, V) of each incoming edge clipped to the grid."""
     n = np.arange(R)[None, :, None]
     vo = np.arange(V)[None, None, :]
     d = np.asarray(da)[:, None, None]
     r = n - vo
     vi = vo - d
     ok = (r >= 0) & (vi >= 0) & (vi < V)
-    idx = np.where(ok, r * V + vi, R * V)
-    vi2 = np.clip(np.arange(V)[None, :] - np.asarray(da)[:, None], 0, V - 1)
-    idx.setflags(write=False)
-    vi2.setflags(write=False)
-    return idx, vi2
+    top_flat = np.flatnonzero(np.arange(R)[:, None] + np.arange(V)[None, :] >= R)
+    out = {"idx": np.where(ok, r * V + vi, R * V), "vi": vi_tab_for(np.asarray(da), V), "top_flat": top_flat,
+           "top_v": top_flat % V, "pred": np.clip(np.arange(R)[:, None] - np.arange(V)[None, :], 0, R - 1)}
+    for a in out.values():
+        a.setflags(write=False)
+    return out
 
 
 def solve_speed_dp(p: SpeedDpProblem) -> SpeedDpResult:
@@ -120,7 +127,8 @@ def solve_speed_dp(p: SpeedDpProblem) -> SpeedDpResult:
     R, V, K, dt, ds = p.R, p.V, p.K, p.dt, p.ds
     da = np.asarray(p.da)
     a_steps = da * ds / (dt * dt)
-    idx, _ = _gather_index(R, V, tuple(int(x) for x in da))
+    gi = _grid_index(R, V, tuple(int(x) for x in da))
+    idx = gi["idx"]
     vg = p.speeds
     # Column 1 from (s = 0, v0): next row n has incoming speed index n.
     C = np.full((R, V), np.inf)
@@ -136,42 +144,13 @@ def solve_speed_dp(p: SpeedDpProblem) -> SpeedDpResult:
     C[n1[ok1], n1[ok1]] = c1[ok1] + p.node_cost[1][n1[ok1], n1[ok1]]
     Aacc[n1, n1] = a1
     a_ok = ((a_steps >= p.a_min - 1e-9) & (a_steps <= p.a_max + 1e-9))[:, None]
-    acc_base = np.where(a_ok, p.acc_base, np.inf)[:, None, :]
-    acc_dec = np.where(a_ok, p.acc_dec, np.inf)[:, None, :]
-    best_da = np.zeros((K + 1, R, V), dtype=np.int8)
-    cand_cost = []  # (cost, column, flat state)
-    rows_idx = np.arange(R)[:, None]
-    vo_idx = np.arange(V)[None, :]
-    top_mask = rows_idx + vo_idx >= R  # constant-speed continuation leaves the grid
-    # Flat states leaving the top (C order, so the first minimum is the same state as over the
-    # full masked array) and their speed index.
-    top_flat = np.flatnonzero(top_mask)
-    top_v = top_flat % V
-    wj = p.w_jerk / dt
-    RV = R * V
-    Cext = np.empty(RV + 1)  # cost vector + the invalid-predecessor sentinel, reused per column
-    Cext[RV] = np.inf
-    Aext = np.empty(RV + 1)
-    Aext[RV] = 0.0
-    a_steps3 = a_steps[:, None, None]
-    flat_rv = np.arange(RV)
-    n_a = len(da)
-    for k in range(1, K):
-        if top_flat.size:
-            tc = C.ravel()[top_flat] + (K - k) * p.top_cost[top_v]
-            jt = int(np.argmin(tc))
-            cand_cost.append((float(tc[jt]), k, int(top_flat[jt])))
-        Cext[:RV] = C.ravel()
-        Aext[:RV] = Aacc.ravel()
-        g = Cext[idx]
-        z = p.zone[k + 1]
-        g += np.where(z[None], acc_dec, acc_base) if z.any() else acc_base
-        if wj > 0:
-            g += wj * (a_steps3 - Aext[idx]) ** 2
-        b = np.argmin(g, axis=0)
-        C = g.reshape(n_a, RV)[b.ravel(), flat_rv].reshape(R, V) + p.node_cost[k + 1]
-        Aacc = a_steps[b]
-        best_da[k + 1] = b
+    acc_base = np.where(a_ok, p.acc_base, np.inf)
+    acc_dec = np.where(a_ok, p.acc_dec, np.inf)
+    top_flat = gi["top_flat"]
+    C, best_da, top_c, top_s = speed_dp_forward.forward(C, Aacc, idx, acc_base, acc_dec, p.zone, p.node_cost,
+                                                        a_steps, p.w_jerk / dt, top_flat,
+                                                        p.top_cost[gi["top_v"]], K)
+    cand_cost = [(float(top_c[k]), k, int(top_s[k])) for k in range(1, K)] if top_flat.size else []
     j = int(np.argmin(C))
     cand_cost.append((float(C.flat[j]), K, j))
     cost, k_end, j_end = min(cand_cost, key=lambda c: c[0])
@@ -277,7 +256,8 @@ def build_dp_problem(graph: StGraph, phase: PhaseDecision, v0: float, a0: float,
     grade = graph.grade_at(sg)
     vt = graph.target_at(sg) if graph.target_v is not None else v_target(lim, grade, vehicle, cfg)
     # Speed terms (R, V): incoming edge from row n - v_idx to n.
-    pred = np.clip(np.arange(R)[:, None] - np.arange(V)[None, :], 0, R - 1)
+    gi = _grid_index(R, V, tuple(int(x) for x in da))
+    pred = gi["pred"]
     lim_edge = np.minimum(lim[:, None], lim[pred])
     over = np.maximum(vg[None, :] - lim_edge, 0.0)
     tol = ds / dt + np.maximum(v0 - lim_edge, 0.0)
@@ -286,36 +266,32 @@ def build_dp_problem(graph: StGraph, phase: PhaseDecision, v0: float, a0: float,
     # Reference speed per (column, row): v_target capped by EHMPP's regen envelope of every
     # stop/lead constraint (`planner.phases.reference_cap`; no cap for the baseline).
     vref = np.minimum(vt[None, :], reference_cap(graph, t_idx, np.broadcast_to(sg, (K, R)), vehicle, cfg))
-    vref = np.concatenate([vref[:1], vref])[:, :, None]  # (K + 1, R, 1)
-    over_c = w.w_over * over ** 2 * dt
+    vref = np.concatenate([vref[:1], vref])  # (K + 1, R)
+    over2 = over ** 2
     hard = np.where(over > tol, BIG * (1.0 + over), 0.0)
-    dv2 = (vg[None, None, :] - vref) ** 2
-    speed = w.w_ref * dv2 * dt + (over_c + hard)[None]
-    node = speed.copy()
-    # Obstacles.
+    # Obstacles and decelerate zones: small per-region vectors here, the (K + 1, R, V) tables in
+    # one kernel (`planner.kernels.speed_dp_tables`).
     half = int(round(0.5 * dt / cfg.dt_s))
     half_ot = half + int(round(cfg.safety.overtake_time_s / cfg.dt_s))
     grade0 = float(grade[0])
-    for reg in graph.regions:
-        _add_region_cost(node, reg, sg, vg, t_idx, half, half_ot, grade0, w, vehicle, cfg)
-    zone = np.zeros((K + 1, R, V), bool)
-    if over_speed:
-        zone[:] = True  # decelerating toward a lower target speed: everywhere
-    for reg in graph.regions:
-        _add_zone(zone, reg, sg, vg, t_idx, grade0, vehicle, cfg)
+    rc = [r for r in (_region_inputs(reg, vg, t_idx, half, half_ot, grade0, vehicle, cfg) for reg in graph.regions)
+          if r is not None]
+    zn = [z for z in (_zone_inputs(reg, vg, t_idx, grade0, vehicle, cfg) for reg in graph.regions) if z is not None]
+    node, zone = speed_dp_tables.tables(
+        vg, sg, vref, w.w_over * over2 * dt, wdec.w_over * over2 * dt, hard, w.w_ref, wdec.w_ref, dt, w.w_obs,
+        _stack([r[0] for r in rc], K), _stack([r[1] for r in rc], K), _stack([r[2] for r in rc], V),
+        _stack([r[3] for r in rc], V), _stack([r[4] for r in rc], V, bool), _stack([r[5] for r in rc], V),
+        np.array([r[6] for r in rc], np.int64), np.array([r[7] for r in rc], np.bool_), over_speed,
+        _stack([z[0] for z in zn], K), _stack([z[1] for z in zn], V), _stack([z[2] for z in zn], V, bool))
     wd = wdec
     vfin = phase.v_final if phase.phase == Phase.DECELERATE else 0.0
-    vi_spd = vg[vi_tab_for(da, V)]  # (A, V) predecessor speeds
+    vi_spd = vg[gi["vi"]]  # (A, V) predecessor speeds
     a_step = (da * ds / (dt * dt))[:, None]
     gr = np.full(vi_spd.shape, grade0)
     tb, mb = accel_targets(base_phase, vi_spd, np.full(vi_spd.shape, vt[0]), gr, vehicle, cfg)
     td, md = accel_targets(Phase.DECELERATE, vi_spd, np.full(vi_spd.shape, vt[0]), gr, vehicle, cfg, v_final=vfin)
     acc_base = w.w_acc * mb * (a_step - tb) ** 2 * dt
     acc_dec = wd.w_acc * md * (a_step - td) ** 2 * dt
-    # The speed term inside the zone uses the decelerate phase's (small) reference weight.
-    if zone.any():
-        speed_d = wdec.w_ref * dv2 * dt + (wdec.w_over * over ** 2 * dt + hard)[None]
-        node = np.where(zone, node - speed + speed_d, node)
     a1 = (vg[np.minimum(np.arange(R), V - 1)] - v0) / dt
     t0b, m0b = accel_targets(base_phase, np.array([v0]), vt[:1], np.array([grade0]), vehicle, cfg)
     t0d, m0d = accel_targets(Phase.DECELERATE, np.array([v0]), vt[:1], np.array([grade0]), vehicle, cfg, v_final=vfin)
@@ -331,58 +307,51 @@ def vi_tab_for(da: np.ndarray, V: int) -> np.ndarray:
     return np.clip(np.arange(V)[None, :] - np.asarray(da)[:, None], 0, V - 1)
 
 
-def _add_zone(zone: np.ndarray, reg: StRegion, sg: np.ndarray, vg: np.ndarray, t_idx: np.ndarray,
-              grade0: float, vehicle: Vehicle, cfg: PlannerConfig) -> None:
-    """Mark the nodes inside this constraint's decelerate zone (gap <= d1(v -> v_f))."""
+def _stack(rows: list[np.ndarray], n: int, dtype=np.float64) -> np.ndarray:
+    """Rows (each (n,)) as one C-contiguous (len(rows), n) array (also when there are none)."""
+    if not rows:
+        return np.zeros((0, n), dtype)
+    return np.ascontiguousarray(np.array(rows, dtype))
+
+
+def _zone_inputs(reg: StRegion, vg: np.ndarray, t_idx: np.ndarray, grade0: float, vehicle: Vehicle,
+                 cfg: PlannerConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """This constraint's decelerate zone (gap <= d1(v -> v_f)) for the tables kernel: the gap
+    bound per column (K,), d1 per speed (V,) and the speeds still closing on it (V,); None when
+    it has no zone."""
     if not reg.slows_ego:
-        return
+        return None
     lo = reg.lo[t_idx]
     if not np.any(np.isfinite(lo)):
-        return
+        return None
     v_f = reg.final_speed()
     d1 = trigger_distance(vg, np.full(len(vg), v_f), grade0, vehicle, cfg)  # (V,)
-    gap = (lo - reg.hard_gap(cfg))[:, None] - sg[None, :]  # (K, R)
-    z = np.isfinite(gap)[:, :, None] & (gap[:, :, None] <= d1[None, None, :]) & (vg > v_f + 0.2)[None, None, :]
-    zone[1:] |= z
+    return lo - reg.hard_gap(cfg), np.asarray(d1, float), vg > v_f + 0.2
 
 
-def _add_region_cost(node: np.ndarray, reg: StRegion, sg: np.ndarray, vg: np.ndarray, t_idx: np.ndarray,
-                     half: int, half_ot: int, grade0: float, w: SpeedWeights, vehicle: Vehicle,
-                     cfg: PlannerConfig) -> None:
-    """Add one region's obstacle cost to ``node`` (K + 1, R, V) in place."""
+def _region_inputs(reg: StRegion, vg: np.ndarray, t_idx: np.ndarray, half: int, half_ot: int, grade0: float,
+                   vehicle: Vehicle, cfg: PlannerConfig) -> tuple | None:
+    """One region's obstacle-cost inputs for the tables kernel (see
+    `planner.kernels.speed_dp_tables`): bound and hi per column (K,), d1, d2, closing and the
+    terminal stopping need per speed (V,), mode and whether the terminal check applies; None
+    when the region costs nothing."""
     if reg.decision not in ("stop", "follow", "yield", "overtake"):
-        return
+        return None
     gap = reg.hard_gap(cfg)
     two_sided = reg.decision in ("yield", "overtake")
     lo = _window_stats(reg.lo, t_idx, half_ot if two_sided else half, np.min)  # (K,)
     if not np.any(np.isfinite(lo)):
-        return
+        return None
     bound = lo - gap
     v_f = reg.final_speed()
     d1, d2 = slow_distances(vg, np.full(len(vg), v_f), grade0, vehicle, cfg)  # (V,)
     closing = vg > v_f + 0.1
-    d = bound[:, None] - sg[None, :]  # (K, R)
-    valid = np.isfinite(d)
-    dd = np.where(valid, d, np.inf)[:, :, None]
-    soft = w.w_obs * (1.0 / np.maximum(dd - d2 + 1.0, 1.0) - 1.0 / (d1 - d2 + 1.0))
-    cost = np.where((dd >= d2) & (dd < d1) & closing, soft, 0.0)
-    cost += np.where((dd < d2) & (dd >= 0) & closing, BIG_D2 * (1.0 + d2 - dd), 0.0)
-    if reg.decision == "overtake":  # pre-decided pass ahead: only the region itself is blocked
-        cost[:] = 0.0
-    if two_sided:
-        hi = _window_stats(reg.hi, t_idx, half_ot, np.max) + cfg.safety.overtake_margin_m
-        inside = (sg[None, :] >= bound[:, None]) & (sg[None, :] <= hi[:, None])
-        depth = np.minimum(sg[None, :] - bound[:, None], hi[:, None] - sg[None, :])
-        cost += np.where(inside, BIG * (1.0 + depth), 0.0)[:, :, None]
-        ahead = sg[None, :] > hi[:, None]
-        cost = np.where(ahead[:, :, None], 0.0, cost)
-    else:
-        cost += np.where(dd < 0, BIG * (1.0 - dd), 0.0)
+    hi = (_window_stats(reg.hi, t_idx, half_ot, np.max) + cfg.safety.overtake_margin_m if two_sided
+          else np.full(len(bound), np.nan))
     # Terminal: at the end of the horizon the ego must still be able to stop (or match a lead's
     # speed) before the bound at the terminal braking deceleration.
     b = cfg.safety.terminal_brake_mps2
     need = np.maximum(vg * vg - v_f * v_f, 0.0) / (2 * b)
-    dend = dd[-1]
-    if np.isfinite(bound[-1]) and not two_sided:
-        cost[-1] += np.where((dend >= 0) & (need[None, :] > dend), BIG_D2 * (1.0 + need[None, :] - dend), 0.0)
-    node[1:] += cost
+    mode = {"yield": 1, "overtake": 2}.get(reg.decision, 0)
+    terminal = bool(np.isfinite(bound[-1]) and not two_sided)
+    return bound, hi, np.broadcast_to(d1, vg.shape), np.broadcast_to(d2, vg.shape), closing, need, mode, terminal

@@ -26,6 +26,7 @@ from typing import Sequence
 import numpy as np
 
 from planner.config import PlannerConfig
+from planner.kernels import polyline_projection
 from planner.speed_targets import target_profile
 from planner.types import EgoState, Obstacle, Signal
 from planner.vehicle import Vehicle
@@ -67,7 +68,7 @@ class PathGeom:
         along the last heading)."""
         d = np.asarray(d, float)
         out = {k: np.interp(d, self.d, getattr(self, k)) for k in ("s", "l", "x", "y", "kappa")}
-        yaw_u = np.unwrap(self.yaw)
+        yaw_u = _unwrap(self.yaw)
         out["yaw"] = np.interp(d, self.d, yaw_u)
         beyond = d - self.d[-1]
         if np.any(beyond > 0):
@@ -85,34 +86,25 @@ class PathGeom:
         return out
 
 
+def _unwrap(yaw: np.ndarray) -> np.ndarray:
+    """``np.unwrap(yaw)`` (bit for bit), without its general-case work when no step reaches pi
+    (the usual path: then it only adds zeros)."""
+    dd = yaw[1:] - yaw[:-1]
+    if not (np.abs(dd) < np.pi).all():
+        return np.unwrap(yaw)
+    up = yaw.copy()
+    up[1:] = yaw[1:] + 0.0  # what np.unwrap adds here (-0.0 becomes 0.0 as there)
+    return up
+
+
 def project_points(geom: PathGeom, qx: np.ndarray, qy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Project points on the path polyline: (arc length of the foot point in ``geom.d`` units
     when called on a built geom (raw arc length while building), signed lateral distance, left +).
 
-    Vectorised brute force over segments (paths are ~100-300 points and callers pass few points);
-    beyond either end the end segment is extended."""
-    x, y = geom.x, geom.y
-    px, py = x[:-1], y[:-1]
-    ex, ey = np.diff(x), np.diff(y)
-    seg_len2 = np.maximum(ex * ex + ey * ey, 1e-12)
-    qx = np.asarray(qx, float)[:, None]
-    qy = np.asarray(qy, float)[:, None]
-    u = ((qx - px) * ex + (qy - py) * ey) / seg_len2  # (Q, M)
-    last = len(px) - 1
-    lo = np.zeros_like(u)
-    hi = np.ones_like(u)
-    lo[:, 0] = -np.inf
-    hi[:, last] = np.inf
-    uc = np.clip(u, lo, hi)
-    fx = px + uc * ex
-    fy = py + uc * ey
-    dist2 = (qx - fx) ** 2 + (qy - fy) ** 2
-    j = np.argmin(dist2, axis=1)
-    rows = np.arange(len(j))
-    seg_len = np.sqrt(seg_len2[j])
-    along = geom.d[j] + uc[rows, j] * seg_len
-    cross = (ex[j] * (qy[:, 0] - py[j]) - ey[j] * (qx[:, 0] - px[j])) / seg_len
-    return along, cross
+    Brute force over segments (paths are ~100-300 points and callers pass few points; the
+    compiled kernel `planner.kernels.polyline_projection`); beyond either end the end segment is
+    extended."""
+    return polyline_projection.project(geom.x, geom.y, geom.d, np.asarray(qx, float), np.asarray(qy, float))
 
 
 @dataclass
@@ -185,13 +177,16 @@ class StGraph:
         return np.interp(d, self.limit_d, self.grade_d)
 
 
+_THIRDS = np.ones(3) / 3.0
+
+
 def curvature_speed_limit(kappa: np.ndarray, a_lat_max_mps2: float) -> np.ndarray:
     """The planners' curvature speed limit v <= sqrt(a_lat / |kappa|) at curvature samples
     ``kappa`` (1/m). Curvature is smoothed over ~3 samples so a single noisy polyline vertex
     cannot stop the car. Also used by the oracle (`replay.sim.oracle`), so both obey one limit."""
     k = np.abs(np.asarray(kappa, dtype=float))
     if len(k) >= 3:
-        k = np.convolve(np.pad(k, 1, mode="edge"), np.ones(3) / 3.0, mode="valid")
+        k = np.convolve(np.concatenate((k[:1], k, k[-1:])), _THIRDS, mode="valid")  # edge-padded
     return np.sqrt(a_lat_max_mps2 / np.maximum(k, 1e-6))
 
 
