@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
-from jobs.backends import make_executor
+from jobs.backends import get_backend, make_executor
 from jobs.output_check import check_rrd_path, check_target, prepare_output_root, remove_if_empty
 from jobs.output_lock import output_lock
 from jobs.resume import Hashes, file_sha256, folder_state, options_sha256
@@ -226,6 +226,9 @@ def run_batch(logs: list[Path], out_root: str | Path, options: ReplayOptions, *,
     (`jobs.output_lock`) for the whole batch, so a second batch writing any of them refuses
     with one line."""
     options.validate()
+    get_backend(backend)  # an unknown backend fails before any work
+    if address is not None and backend != "ray":
+        raise UserError("--ray-address", "only applies with --backend ray")
     if rrd_path is not None and len(logs) != 1:
         raise UserError("--rrd", "give --rrd with a single log only (each folder gets replay.rrd)")
     out_root = Path(out_root)
