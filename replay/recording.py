@@ -1,28 +1,31 @@
 """The Rerun recording (``replay.rrd``) of a replay: the recorded world, what each driver did and
-planned, time series that overlay the drivers, a summary, and an embedded side-by-side blueprint.
+planned, time series that overlay the drivers, a summary, and an embedded layout built for a person
+reading it (`replay.recording_blueprint`).
 
 Plain data in: a `Drive`, the results table (docs/ARCHITECTURE.md), per planner driver the plan of
 each tick (`planner.types.Trajectory` with `Diagnostics`, the engine's compact `PlanSnapshot`, or
 None) and the metrics dict. Everything time-varying is sent in columns (`send_columns`), never row
 by row, so a 13,700-tick x 3-driver replay is written in a few seconds.
 
-Entity layout (``D`` is ``ehmpp``, ``baseline`` or ``logged``):
+Entity layout (``D`` is ``ehmpp``, ``baseline`` or ``logged``), one function per group:
 
-* ``/world/route/{centerline,lane_edges,lane_dividers}`` static; ``/world/obstacles`` oriented
-  box outlines per obstacle snapshot; ``/world/signals`` a point per stop line coloured by state
-  with a label, ``/world/signals/stop_lines`` the stop lines across the road.
+* world (`replay.recording_world`): ``/world/route/**`` static, ``/world/obstacles`` box
+  outlines per snapshot, ``/world/signals`` stop lines coloured by state; per driver
+  ``/D/follow`` (the ego's pose, the origin of its ego-following world view), ``/D/ahead``
+  (labels of what is within the planning horizon ahead), ``/overview/D`` (a dot on the route map).
 * ``/D/ego/footprint`` per tick, ``/D/ego/trace`` (static: the whole driven path),
-  ``/D/plan/path`` the planned path per plan tick.
+  ``/D/plan/path`` the planned path per plan tick (`_log_driver`, `_log_plans`).
 * ``/D/sl/{lattice,dp_path,corridor,qp_path}``: the path stage in its own 2D space,
-  ``/D/st/{obstacles,dp,qp}``: the speed stage in its own 2D space.
-* ``/D/series/<name>`` scalar series (`SERIES`), ``/D/events`` text log (phase changes INFO,
+  ``/D/st/{obstacles,dp,qp}``: the speed stage in its own 2D space (`_log_plans`).
+* ``/D/series/<name>`` scalar series (`SERIES`, named by driver, coloured per driver),
+  ``/D/series/stage_ms/<stage>`` stage times, ``/D/events`` text log (phase changes INFO,
   fallbacks WARN, collisions and red-light crossings ERROR).
+* ``/guides/**`` and ``/D/follow/ruler``: reading aids (regen band, SL/ST axes, distance marks;
+  `replay.recording_guides`).
 * ``/summary/accel_histogram/D`` bar charts, ``/summary/comparison`` Markdown table.
 
 Timelines: ``drive_time`` (duration, seconds from the log start) and ``tick`` (per-driver tick
-index). World data has no tick of its own: each snapshot gets the first tick of the reference
-driver (the first planner present) at or after its time, which is the tick whose planning
-request first saw it (`Drive.obstacles_at` takes the latest snapshot at or before t). No
+index). World data is mapped onto the reference driver's ticks (`replay.recording_world`). No
 wall-clock timeline (`set_log_time_enabled(False)`), so two writes of the same inputs compare
 equal with ``rerun rrd compare``.
 
@@ -30,21 +33,24 @@ Display conventions (geometry only; the series carry the table's values unchange
 
 * Rerun's 2D view draws +y downwards (rerun-io/rerun#1387, open in 0.41). A map drawn that way is
   mirrored (left turns look like right turns), so every 2D entity is logged with its vertical
-  coordinate negated: world ``(x, -y)``, SL ``(s - s_ego, -l)`` (left of travel is up), ST
-  ``(t * ST_T_SCALE, -s)`` (further along is up).
+  coordinate negated: world ``(x, -y)``, SL ``(s - s_ego, -l * SL_L_SCALE)`` (left of travel is
+  up), ST ``(t * ST_T_SCALE, -s)`` (further along is up).
 * SL stations are relative to the ego's route station at that tick, so the SL space stays
-  around the origin instead of sliding along a multi-kilometre route.
-* ST time is stretched by `ST_T_SCALE` (10 units per second): the 2D view keeps a 1:1 aspect,
-  and an 8 s horizon next to 100+ m of distance would otherwise be a sliver.
+  around the origin instead of sliding along a multi-kilometre route; lateral offsets are
+  stretched by `SL_L_SCALE` (the 2D view keeps a 1:1 aspect and a 0.5 m lattice step beside
+  100 m of path would be a hair).
+* ST time is stretched by `ST_T_SCALE`, so an 8 s, 160 m ST view is square.
 * The path DP lattice, DP path, corridor, ST regions and speed DP profile exist only for plans
-  that are full `Trajectory` objects (engine option ``keep_plans="full"``). The engine's default
-  compact `PlanSnapshot` carries the executed plan only: the recording then draws its path,
-  its (s, l) in the SL space and its (t, s) in the ST space.
+  that carry `Diagnostics`. A compact `PlanSnapshot` without them carries the executed plan only:
+  the recording then draws its path, its (s, l) in the SL space and its (t, s) in the ST space.
 * ST region outlines go through every `ST_KNOT_STEP`-th knot and the last one.
 * Oriented boxes are closed `LineStrips2D` outlines: `Boxes2D` in 0.41 has centres and half
   sizes but no rotation, and obstacles and the ego are rarely axis-aligned.
+* A static colour shadows per-row colours in Rerun, so entities coloured per instance (obstacles,
+  signals, labels) log only their radius and draw order statically.
 
-Columns are sent in chunks of at most `CHUNK_MAX_BYTES` / `CHUNK_MAX_ROWS` (see there).
+Columns are sent in chunks of at most ``CHUNK_MAX_BYTES`` / ``CHUNK_MAX_ROWS``
+(`replay.recording_columns`).
 """
 
 from __future__ import annotations
@@ -54,70 +60,33 @@ import json
 import math
 import os
 import uuid
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 import polars as pl
-import pyarrow as pa
 import rerun as rr
-import rerun.blueprint as rrb
 
 from replay.atomic import atomic_path
 from replay.drive import Drive
+from replay.recording_blueprint import build_blueprint
+from replay.recording_columns import (Rows, box_outlines, flat_strips, float_column, send_chunked,
+                                      strip_bytes, strips_array, style, to_display)
+from replay.recording_guides import log_guides
+from replay.recording_world import (ORDER_EGO, ORDER_ROAD, index_world, log_ahead_labels, log_follow_frame,
+                                    log_overview_marker, log_world, reference_grid)
+from replay.recording_style import (APPLICATION_ID, DECISION_COLORS, DRIVER_COLORS, DRIVER_ORDER,
+                                    DRIVER_TITLES, OTHER_COLOR, SL_L_SCALE, ST_T_SCALE, STAGE_COLORS,
+                                    STAGE_SERIES)
 
-APPLICATION_ID = "ehmpp"
-DRIVER_ORDER = ("ehmpp", "baseline", "logged")
-PLANNER_DRIVERS = ("ehmpp", "baseline")
-DRIVER_COLORS: dict[str, tuple[int, int, int]] = {
-    "ehmpp": (46, 160, 67),  # green
-    "baseline": (255, 127, 14),  # orange
-    "logged": (140, 140, 140),  # grey
-}
-OTHER_COLOR = (31, 119, 180)
-DRIVER_TITLES = {"ehmpp": "EHMPP", "baseline": "Baseline", "logged": "Logged"}
 # Ego footprint when the caller gives none: the default vehicle preset (bolt_2020) footprint.
 DEFAULT_EGO_SIZE_M = (4.5, 1.8)
-ST_T_SCALE = 10.0  # display units per second of plan time in the ST space
 # ST region outlines go through every n-th knot (and the last): 0.5 s apart at the planner's
 # 0.1 s knots, visually the same region at a fifth of the points (they were most of the file).
 ST_KNOT_STEP = 5
 PHASE_CODES = {"decelerate": -1.0, "cruise": 0.0, "accelerate": 1.0}
 # Shared histogram bins when the metrics carry none (metrics.histogram's defaults).
 HIST_EDGES = tuple(float(x) for x in np.round(np.arange(-5.0, 3.0 + 1e-9, 0.25), 10))
-
-_STRIP_TYPE = rr.components.LineStrip2DBatch._ARROW_DATATYPE  # list<fixed_size_list<f32>[2]>
-
-
-@dataclass(frozen=True)
-class Series:
-    """One scalar time series per driver: entity ``/D/series/<name>``."""
-
-    name: str
-    label: str
-    unit: str
-
-
-# Order = order of the time-series panels in the blueprint.
-SERIES: tuple[Series, ...] = (
-    Series("speed", "speed", "m/s"),
-    Series("acceleration", "acceleration", "m/s²"),
-    Series("jerk", "jerk", "m/s³"),
-    Series("battery_power", "battery power", "kW"),
-    Series("net_energy", "cumulative net battery energy", "Wh"),
-    Series("regen_recovered", "cumulative regen recovered", "Wh"),
-    Series("gap", "gap to lead", "m"),
-    Series("phase", "motion phase (-1 decel, 0 cruise, +1 accel)", "code"),
-    Series("cycle_ms", "planner cycle time", "ms"),
-)
-STAGE_SERIES = (("path_dp_ms", "path DP"), ("path_qp_ms", "path QP"),
-                ("speed_dp_ms", "speed DP"), ("speed_qp_ms", "speed QP"))
-
-
-def to_display(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(n, 2) float32 display coordinates of a 2D point set: ``(a, -b)`` (Rerun's 2D +y is down)."""
-    return np.column_stack([np.asarray(a, np.float32), -np.asarray(b, np.float32)])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -146,7 +115,8 @@ def recording_id_for(log_path: str | Path, options: Mapping[str, Any]) -> str:
 def write_recording(path: str | Path, drive: Drive, table: Any,
                     plans: Mapping[str, Sequence[Any]] | Any = None,
                     metrics: Mapping[str, Any] | None = None, *, recording_id: str | None = None,
-                    plan_stride: int = 1, ego_size: tuple[float, float] | None = None) -> Path:
+                    plan_stride: int = 1, ego_size: tuple[float, float] | None = None,
+                    regen_band: tuple[float, float] | None = None) -> Path:
     """Write the Rerun recording of a replay to ``path`` atomically; returns ``path``.
 
     ``table``: the results table (one row per tick per driver). ``plans[driver][i]``: the plan of
@@ -156,6 +126,8 @@ def write_recording(path: str | Path, drive: Drive, table: Any,
     metrics.json dict (comparison table and histograms), optional. ``plan_stride``: draw the
     plans of every n-th tick only (the series and footprints are always every tick).
     ``ego_size``: (length, width) of the ego footprint in metres (default: `ego_size_for`).
+    ``regen_band``: (lowest, highest) deceleration in m/s² the motor regenerates in, shaded on
+    the acceleration plot (default: `regen_band_for`).
 
     Also accepts the replay engine's call form ``write_recording(path, drive, result, metrics)``
     with a `ReplayResult` (anything with ``.table`` and ``.plans``) in place of ``table``.
@@ -164,7 +136,7 @@ def write_recording(path: str | Path, drive: Drive, table: Any,
         # replay.run's form: (path, drive, result, metrics), so the third slot holds the metrics
         return write_replay_recording(path, drive, table, metrics if metrics is not None else plans,
                                       recording_id=recording_id, plan_stride=plan_stride,
-                                      ego_size=ego_size)
+                                      ego_size=ego_size, regen_band=regen_band)
     if plan_stride < 1:
         raise ValueError(f"plan_stride must be >= 1, got {plan_stride}")
     plans = plans or {}
@@ -180,19 +152,28 @@ def write_recording(path: str | Path, drive: Drive, table: Any,
             "window": [float(table["t"].min()), float(table["t"].max())] if table.height else None,
             "plan_stride": plan_stride})
     size = ego_size or ego_size_for(metrics)
+    band = regen_band or regen_band_for(metrics)
     drivers = list(parts)
     with atomic_path(path) as tmp:
-        rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
+        # no time-based batching: flushes at timer ticks interleave with send_columns differently
+        # from run to run (and so the file); everything logged row-wise goes out at rec.flush()
+        rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id,
+                                 batcher_config=rr.ChunkBatcherConfig.NEVER())
         try:
             rec.save(tmp, default_blueprint=build_blueprint(drivers))
             rr.set_log_time_enabled(False, recording=rec)
             rr.set_log_tick_enabled(False, recording=rec)
             rec.send_recording_name(drive.name)
             rec.send_recording_start_time_nanos(int(drive.start_time_ns))
-            _log_world(rec, drive, _reference_grid(parts))
+            world = index_world(drive)
+            log_world(rec, drive, world, reference_grid(parts))
+            log_guides(rec, drive, drivers, _drive_window(table), band)
             for name, part in parts.items():
                 seq = plans.get(name) or []
                 _log_driver(rec, name, part, size, _fallback_reasons(part, seq))
+                log_follow_frame(rec, name, part)
+                log_overview_marker(rec, name, part)
+                log_ahead_labels(rec, name, part, drive, world)
                 if seq:
                     _log_plans(rec, name, part, seq, plan_stride)
             _log_summary(rec, parts, metrics)
@@ -209,16 +190,35 @@ def _umask() -> int:
     return mask
 
 
+def _preset_of(metrics: Mapping[str, Any] | None) -> Any:
+    """The vehicle preset named by metrics.json's ``vehicle``, or None."""
+    name = (metrics or {}).get("vehicle") if isinstance(metrics, Mapping) else None
+    if not isinstance(name, str):
+        return None
+    from planner.vehicle import PRESETS  # planner is below replay: allowed
+    return PRESETS.get(name)
+
+
 def ego_size_for(metrics: Mapping[str, Any] | None) -> tuple[float, float]:
     """(length, width) of the ego: the preset named by metrics.json's ``vehicle`` when it is one,
     else the default preset's (`DEFAULT_EGO_SIZE_M`)."""
-    name = (metrics or {}).get("vehicle") if isinstance(metrics, Mapping) else None
-    if isinstance(name, str):
-        from planner.vehicle import PRESETS  # planner is below replay: allowed
-        veh = PRESETS.get(name)
-        if veh is not None:
-            return float(veh.length_m), float(veh.width_m)
-    return DEFAULT_EGO_SIZE_M
+    veh = _preset_of(metrics)
+    return (float(veh.length_m), float(veh.width_m)) if veh is not None else DEFAULT_EGO_SIZE_M
+
+
+def regen_band_for(metrics: Mapping[str, Any] | None) -> tuple[float, float]:
+    """(lowest, highest) regenerating deceleration (m/s²) of the preset named by metrics.json's
+    ``vehicle``, else the default preset's."""
+    from planner.vehicle import DEFAULT_PRESET, PRESETS
+    veh = _preset_of(metrics) or PRESETS[DEFAULT_PRESET]
+    return float(veh.regen_min_decel_mps2), float(veh.regen_max_decel_mps2)
+
+
+def _drive_window(table: pl.DataFrame) -> tuple[float, float]:
+    """(first, last) drive time of the table, (0, 0) when empty."""
+    if table.height == 0:
+        return 0.0, 0.0
+    return float(table["t"].min()), float(table["t"].max())
 
 
 def write_replay_recording(path: str | Path, drive: Drive, result: Any,
@@ -226,49 +226,6 @@ def write_replay_recording(path: str | Path, drive: Drive, result: Any,
     """`write_recording` for a `replay.results.ReplayResult` (its ``.table`` and ``.plans``)."""
     return write_recording(path, drive, result.table, getattr(result, "plans", None) or {},
                            metrics, **kwargs)
-
-
-# ---------------------------------------------------------------------------------------------
-# Blueprint
-
-def build_blueprint(drivers: Sequence[str]) -> rrb.Blueprint:
-    """Side by side: one column per planner (world + its SL and ST spaces), time series below
-    overlaying every driver; a second tab with the summary and the event logs."""
-    planners = [d for d in drivers if d in PLANNER_DRIVERS] or [d for d in drivers][:1]
-    reference = [d for d in drivers if d not in planners]  # e.g. logged: drawn in every world view
-
-    def column(d: str) -> rrb.Vertical:
-        world = ["/world/**", f"/{d}/ego/**", f"/{d}/plan/**"] + [f"/{r}/ego/**" for r in reference]
-        views: list[Any] = [rrb.Spatial2DView(origin="/", contents=world,
-                                              name=f"{DRIVER_TITLES.get(d, d)}: world (y up)")]
-        if d in PLANNER_DRIVERS:
-            views.append(rrb.Horizontal(
-                rrb.Spatial2DView(origin=f"/{d}/sl", name=f"{DRIVER_TITLES[d]}: path SL (s from ego, l up)",
-                                  visual_bounds=rrb.VisualBounds2D(x_range=[-10.0, 120.0], y_range=[-12.0, 12.0])),
-                rrb.Spatial2DView(origin=f"/{d}/st", name=f"{DRIVER_TITLES[d]}: speed ST (x = t x {ST_T_SCALE:g}, s up)",
-                                  visual_bounds=rrb.VisualBounds2D(x_range=[-5.0, 85.0], y_range=[-250.0, 10.0]))))
-        return rrb.Vertical(*views, row_shares=[3, 2][:len(views)], name=DRIVER_TITLES.get(d, d))
-
-    def series_view(s: Series) -> rrb.TimeSeriesView:
-        return rrb.TimeSeriesView(origin="/", contents=[f"/{d}/series/{s.name}" for d in drivers],
-                                  name=f"{s.label} [{s.unit}]")
-
-    compare = rrb.Vertical(
-        rrb.Horizontal(*[column(d) for d in planners]),
-        rrb.Grid(*[series_view(s) for s in SERIES]),
-        row_shares=[3, 2], name="Compare")
-    stages = rrb.TimeSeriesView(origin="/", contents=[f"/{d}/series/stage_ms/**" for d in planners],
-                                name="planner stage times [ms]")
-    summary = rrb.Vertical(
-        rrb.Horizontal(*[rrb.BarChartView(origin=f"/summary/accel_histogram/{d}",
-                                          name=f"{DRIVER_TITLES.get(d, d)}: acceleration histogram (% of time)")
-                         for d in drivers]),
-        rrb.Horizontal(rrb.TextDocumentView(origin="/summary/comparison", name="comparison"),
-                       *[rrb.TextLogView(origin=f"/{d}/events", name=f"{DRIVER_TITLES.get(d, d)}: events")
-                         for d in drivers], stages),
-        name="Summary")
-    return rrb.Blueprint(rrb.Tabs(compare, summary), rrb.TimePanel(timeline="drive_time"),
-                         collapse_panels=False)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -281,296 +238,8 @@ def _split_drivers(table: pl.DataFrame) -> dict[str, pl.DataFrame]:
     return {d: table.filter(pl.col("driver") == d).sort("tick") for d in order}
 
 
-def _indexes(t: np.ndarray, tick: np.ndarray | None) -> list[rr.TimeColumn]:
-    idx = [rr.TimeColumn("drive_time", duration=np.asarray(t, np.float64))]
-    if tick is not None:
-        idx.append(rr.TimeColumn("tick", sequence=np.asarray(tick, np.int64)))
-    return idx
-
-
-def _strips_array(strips: np.ndarray) -> pa.Array:
-    """A LineStrip2D arrow array from an (n, k, 2) array of equal-length strips."""
-    strips = np.asarray(strips, np.float32)
-    if strips.ndim != 3 or strips.shape[-1] != 2:
-        raise ValueError(f"expected (n, k, 2) strips, got shape {strips.shape}")
-    lens = np.full(strips.shape[0], strips.shape[1], np.int32)
-    return _flat_strips(strips[..., 0].reshape(-1), strips[..., 1].reshape(-1), lens)
-
-
-def _box_outlines(x: np.ndarray, y: np.ndarray, yaw: np.ndarray, length: np.ndarray,
-                  width: np.ndarray) -> np.ndarray:
-    """(n, 5, 2) closed outlines of oriented boxes (centre, yaw, length along yaw, width),
-    in display coordinates."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    hl, hw = np.asarray(length, float) / 2, np.asarray(width, float) / 2
-    ux = np.array([1, -1, -1, 1, 1], float)
-    uy = np.array([1, 1, -1, -1, 1], float)
-    lx = hl[:, None] * ux[None, :]
-    ly = hw[:, None] * uy[None, :]
-    px = x[:, None] + lx * c[:, None] - ly * s[:, None]
-    py = y[:, None] + lx * s[:, None] + ly * c[:, None]
-    return np.stack([px, -py], axis=-1).astype(np.float32)
-
-
-# Rows per chunk: the viewer compacts chunks up to ~384 KiB or 4096 rows ("live" profile of
-# `rerun rrd optimize`); whole-column chunks of 13,700 plans (~9 MB) are far past that, and
-# `rerun rrd verify` time grows with rows x values per chunk (minutes for such a file).
-CHUNK_MAX_BYTES = 384 * 1024
-CHUNK_MAX_ROWS = 4096
-
-
-def _slice(v: Any, i0: int, i1: int) -> Any:
-    if isinstance(v, pa.Array):
-        return v.slice(i0, i1 - i0)
-    return v[i0:i1]
-
-
-def _send(rec: rr.RecordingStream, entity: str, archetype: Any, t: np.ndarray, tick: np.ndarray | None,
-          counts: Sequence[int] | np.ndarray | None = None, value_bytes: float = 8.0, **cols: Any) -> None:
-    """``send_columns`` of ``archetype.columns(**cols)`` over rows (times ``t``, ``tick``), row k
-    holding ``counts[k]`` instances (default 1), in chunks of at most `CHUNK_MAX_BYTES` (about
-    ``value_bytes`` per instance) and `CHUNK_MAX_ROWS` rows. Columns are sliced zero-copy."""
-    n = len(t)
-    if n == 0:
-        return
-    counts = np.ones(n, np.int64) if counts is None else np.asarray(counts, np.int64)
-    starts = np.zeros(n + 1, np.int64)
-    np.cumsum(counts, out=starts[1:])
-    row_bytes = max(1.0, value_bytes * float(starts[-1]) / n)
-    step = int(np.clip(CHUNK_MAX_BYTES // row_bytes, 1, CHUNK_MAX_ROWS))
-    for r0 in range(0, n, step):
-        r1 = min(n, r0 + step)
-        i0, i1 = int(starts[r0]), int(starts[r1])
-        part = archetype.columns(**{k: _slice(v, i0, i1) for k, v in cols.items()})
-        rec.send_columns(entity, indexes=_indexes(t[r0:r1], None if tick is None else tick[r0:r1]),
-                         columns=part.partition(counts[r0:r1]))
-
-
-def _strip_bytes(strips: pa.Array) -> float:
-    """Average bytes of one strip of a LineStrip2D array."""
-    return 8.0 * len(strips.flatten()) / max(1, len(strips))
-
-
-def _flat_strips(a: np.ndarray, b: np.ndarray, lens: np.ndarray) -> pa.Array:
-    """A LineStrip2D arrow array from flat display coordinates and the length of each strip."""
-    xy = np.empty(2 * a.size, np.float32)
-    xy[0::2] = a
-    xy[1::2] = b
-    offsets = np.zeros(lens.size + 1, np.int32)
-    np.cumsum(lens, out=offsets[1:])
-    inner = pa.FixedSizeListArray.from_arrays(pa.array(xy, pa.float32()), type=_STRIP_TYPE.value_type)
-    return pa.ListArray.from_arrays(pa.array(offsets), inner, type=_STRIP_TYPE)
-
-
-@dataclass
-class _Rows:
-    """Rows of a partitioned geometry column, collected cheaply per tick and converted in bulk.
-
-    Each row holds items (strips, or one point set); an item is two raw 1-D arrays ``(a, b)``
-    with an offset ``off`` subtracted from ``a``. At send time, all items are concatenated once
-    and turned into display coordinates ``((a - off) * scale, -b)``; non-finite points are
-    dropped (an item may end up empty, the row keeps its item count).
-    """
-
-    scale: float = 1.0
-    rows: list[int] = field(default_factory=list)
-    counts: list[int] = field(default_factory=list)
-    a: list[np.ndarray] = field(default_factory=list)
-    b: list[np.ndarray] = field(default_factory=list)
-    off: list[float] = field(default_factory=list)
-    rep: list[int] = field(default_factory=list)  # each a value stands for rep consecutive b values
-    labels: list[str] = field(default_factory=list)
-    colors: list[tuple[int, int, int]] = field(default_factory=list)
-
-    def add(self, row: int, items: Sequence[tuple[Any, Any]], off: float = 0.0,
-            labels: Sequence[str] | None = None,
-            colors: Sequence[tuple[int, int, int]] | None = None, rep: int = 1) -> None:
-        self.rows.append(row)
-        self.counts.append(len(items))
-        for a, b in items:
-            self.a.append(a)
-            self.b.append(b)
-            self.off.append(off)
-            self.rep.append(rep)
-        if labels is not None:
-            self.labels.extend(labels)
-        if colors is not None:
-            self.colors.extend(colors)
-
-    def _display(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(x, y, item lengths) of all items in display coordinates, non-finite points dropped."""
-        if not self.a:
-            z = np.zeros(0, np.float32)
-            return z, z, np.zeros(0, np.int32)
-        a_lens = np.fromiter((len(v) for v in self.a), dtype=np.int64, count=len(self.a))
-        a = np.concatenate(self.a).astype(np.float64, copy=False)
-        b = np.concatenate(self.b).astype(np.float64, copy=False)
-        reps = np.asarray(self.rep, np.int64)
-        if (reps != 1).any():
-            a = np.repeat(a, np.repeat(reps, a_lens))
-        lens = a_lens * reps
-        x = (a - np.repeat(np.asarray(self.off, np.float64), lens)) * self.scale
-        y = -b
-        ok = np.isfinite(x) & np.isfinite(y)
-        if not ok.all():
-            item = np.repeat(np.arange(lens.size), lens)
-            lens = np.bincount(item[ok], minlength=lens.size)
-            x, y = x[ok], y[ok]
-        return x.astype(np.float32), y.astype(np.float32), lens.astype(np.int32)
-
-    def send_strips(self, rec: rr.RecordingStream, entity: str, t: np.ndarray, tick: np.ndarray) -> None:
-        if not self.rows:
-            return
-        rows = np.asarray(self.rows)
-        x, y, lens = self._display()
-        kw: dict[str, Any] = {"strips": _flat_strips(x, y, lens)}
-        if self.labels:
-            kw["labels"] = self.labels
-        if self.colors:
-            kw["colors"] = np.asarray(self.colors, np.uint8)
-        _send(rec, entity, rr.LineStrips2D, t[rows], tick[rows], self.counts,
-              _strip_bytes(kw["strips"]), **kw)
-
-    def send_points(self, rec: rr.RecordingStream, entity: str, t: np.ndarray, tick: np.ndarray) -> None:
-        """One point set per row (the row's items are merged)."""
-        if not self.rows:
-            return
-        rows = np.asarray(self.rows)
-        x, y, lens = self._display()
-        item_row = np.repeat(np.arange(len(self.counts)), self.counts)
-        per_row = np.bincount(item_row, weights=lens, minlength=len(self.counts)).astype(np.int64)
-        _send(rec, entity, rr.Points2D, t[rows], tick[rows], per_row, 8.0,
-              positions=np.column_stack([x, y]))
-
-
-def _style(rec: rr.RecordingStream, entity: str, color: tuple[int, int, int], radius: float,
-           points: bool = False) -> None:
-    """Static colour and radius of a time-varying geometry entity."""
-    arche = rr.Points2D.from_fields(colors=[color], radii=[radius]) if points else \
-        rr.LineStrips2D.from_fields(colors=[color], radii=[radius])
-    rec.log(entity, arche, static=True)
-
-
-# ---------------------------------------------------------------------------------------------
-# World
-
-KIND_COLORS = {"vehicle": (31, 119, 180), "pedestrian": (214, 39, 40), "cyclist": (148, 103, 189),
-               "static": (127, 127, 127)}
-STATE_COLORS = {"red": (220, 30, 30), "yellow": (240, 200, 0), "green": (40, 180, 40)}
-
-
-def _reference_grid(parts: Mapping[str, pl.DataFrame]) -> tuple[np.ndarray, np.ndarray] | None:
-    """(t, tick) of the driver whose ticks world snapshots are mapped to."""
-    for d in [*PLANNER_DRIVERS, *parts]:
-        if d in parts and parts[d].height:
-            return parts[d]["t"].to_numpy(), parts[d]["tick"].to_numpy()
-    return None
-
-
-def _world_ticks(times: np.ndarray, grid: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray | None:
-    if grid is None:
-        return None
-    gt, gk = grid
-    i = np.clip(np.searchsorted(gt, times - 1e-9, side="left"), 0, len(gk) - 1)
-    return gk[i]
-
-
-def _route_frame(drive: Drive) -> tuple[np.ndarray, np.ndarray]:
-    """Centerline points and unit left normals."""
-    pts = drive.route.centerline
-    tan = np.gradient(pts, axis=0)
-    norm = np.hypot(tan[:, 0], tan[:, 1])
-    tan = tan / np.where(norm > 0, norm, 1.0)[:, None]
-    return pts, np.column_stack([-tan[:, 1], tan[:, 0]])
-
-
-def _point_on_route(drive: Drive, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(xy, left normal) at arc lengths ``s``."""
-    route = drive.route
-    pts = route.centerline
-    x = np.interp(s, route.s, pts[:, 0])
-    y = np.interp(s, route.s, pts[:, 1])
-    seg = np.diff(pts, axis=0)
-    k = np.clip(np.searchsorted(route.s, s, side="right") - 1, 0, len(seg) - 1)
-    h = np.arctan2(seg[k, 1], seg[k, 0])
-    return np.column_stack([x, y]), np.column_stack([-np.sin(h), np.cos(h)])
-
-
-def _log_world(rec: rr.RecordingStream, drive: Drive, grid: tuple[np.ndarray, np.ndarray] | None) -> None:
-    route = drive.route
-    pts, nrm = _route_frame(drive)
-    rec.log("/world/route/centerline",
-            rr.LineStrips2D([to_display(pts[:, 0], pts[:, 1])], colors=[(90, 90, 90)], radii=[0.1],
-                            labels=["route"]), static=True)
-    edges = [to_display(*(pts + off * nrm).T) for off in (route.left_bound_m, route.right_bound_m)]
-    rec.log("/world/route/lane_edges", rr.LineStrips2D(edges, colors=[(40, 40, 40)], radii=[0.15]),
-            static=True)
-    w = route.lane_width_m
-    offs = [w * (k + 0.5) for k in range(-route.lanes_right, route.lanes_left)]
-    offs = [o for o in offs if abs(o) > 1e-9 and route.right_bound_m < o < route.left_bound_m]
-    if offs:
-        rec.log("/world/route/lane_dividers",
-                rr.LineStrips2D([to_display(*(pts + o * nrm).T) for o in offs], colors=[(170, 170, 170)],
-                                radii=[0.07]), static=True)
-    _log_obstacles(rec, drive, grid)
-    _log_signals(rec, drive, grid)
-
-
-def _by_snapshot(frame: pl.DataFrame, times: np.ndarray) -> tuple[pl.DataFrame, np.ndarray]:
-    """``frame`` sorted by time and the number of its rows in each snapshot of ``times``."""
-    frame = frame.sort("t", maintain_order=True)
-    snap = np.clip(np.searchsorted(times, frame["t"].to_numpy().astype(float) - 1e-9, side="left"),
-                   0, times.size - 1)
-    return frame, np.bincount(snap, minlength=times.size)
-
-
-def _log_obstacles(rec: rr.RecordingStream, drive: Drive, grid: tuple[np.ndarray, np.ndarray] | None) -> None:
-    times = np.asarray(drive.obstacle_times, float)
-    if times.size == 0:
-        return
-    obs, counts = _by_snapshot(drive.obstacles, times)
-    outlines = _box_outlines(obs["x"].to_numpy(), obs["y"].to_numpy(), obs["yaw"].to_numpy(),
-                             obs["length"].to_numpy(), obs["width"].to_numpy())
-    kinds = obs["kind"].to_list()
-    colors = np.asarray([KIND_COLORS.get(k, (31, 119, 180)) for k in kinds], np.uint8).reshape(-1, 3)
-    labels = [f"{i} ({k}, {v:.1f} m/s)" for i, k, v in zip(obs["id"].to_list(), kinds, obs["v"].to_list())]
-    _style(rec, "/world/obstacles", (31, 119, 180), 0.12)
-    _send(rec, "/world/obstacles", rr.LineStrips2D, times, _world_ticks(times, grid), counts, 60.0,
-          strips=_strips_array(outlines), colors=colors, labels=labels)
-
-
-def _log_signals(rec: rr.RecordingStream, drive: Drive, grid: tuple[np.ndarray, np.ndarray] | None) -> None:
-    times = np.asarray(drive.signal_times, float)
-    if times.size == 0:
-        return
-    sig, counts = _by_snapshot(drive.signals, times)
-    s_m = sig["s_m"].to_numpy().astype(float)
-    xy, nrm = _point_on_route(drive, s_m)
-    states = sig["state"].to_list()
-    colors = np.asarray([STATE_COLORS.get(str(s), (128, 128, 128)) for s in states], np.uint8).reshape(-1, 3)
-    labels = [f"{i}: {s}" for i, s in zip(sig["id"].to_list(), states)]
-    ticks = _world_ticks(times, grid)
-    rec.log("/world/signals", rr.Points2D.from_fields(radii=[0.8]), static=True)
-    _send(rec, "/world/signals", rr.Points2D, times, ticks, counts, 24.0,
-          positions=to_display(xy[:, 0], xy[:, 1]), colors=colors, labels=labels)
-    route = drive.route
-    a = xy + route.left_bound_m * nrm
-    b = xy + route.right_bound_m * nrm
-    lines = np.stack([to_display(a[:, 0], a[:, 1]), to_display(b[:, 0], b[:, 1])], axis=1)
-    rec.log("/world/signals/stop_lines", rr.LineStrips2D.from_fields(radii=[0.3]), static=True)
-    _send(rec, "/world/signals/stop_lines", rr.LineStrips2D, times, ticks, counts, 20.0,
-          strips=_strips_array(lines), colors=colors)
-
-
 # ---------------------------------------------------------------------------------------------
 # Per driver: ego, series, events
-
-def _np(part: pl.DataFrame, col: str) -> np.ndarray:
-    """A float column as numpy with nulls as NaN (absent column: all NaN)."""
-    if col not in part.columns:
-        return np.full(part.height, np.nan)
-    return part[col].cast(pl.Float64).fill_null(np.nan).to_numpy()
-
 
 def series_values(part: pl.DataFrame) -> dict[str, np.ndarray]:
     """The series of one driver's rows (sorted by tick), NaN where the table has null.
@@ -580,19 +249,19 @@ def series_values(part: pl.DataFrame) -> dict[str, np.ndarray]:
     row 0 is 0. metrics.json's net energy comes from `trace_energy` on (t, v) and can differ
     from the last value here by the difference of the two quadratures.
     """
-    t = _np(part, "t")
+    t = float_column(part, "t")
     w = np.diff(t, append=t[-1] if t.size else 0.0)
-    battery = np.nan_to_num(_np(part, "battery_w"))
-    regen = np.nan_to_num(_np(part, "regen_w"))
+    battery = np.nan_to_num(float_column(part, "battery_w"))
+    regen = np.nan_to_num(float_column(part, "regen_w"))
     cum = lambda p: np.concatenate([[0.0], np.cumsum(p * w)[:-1]]) / 3600.0 if t.size else p  # noqa: E731
     phase = part["phase"].to_list() if "phase" in part.columns else [None] * part.height
     return {
-        "speed": _np(part, "v"), "acceleration": _np(part, "a"), "jerk": _np(part, "jerk"),
-        "battery_power": _np(part, "battery_w") / 1e3, "net_energy": cum(battery),
-        "regen_recovered": cum(regen), "gap": _np(part, "gap_m"),
+        "speed": float_column(part, "v"), "acceleration": float_column(part, "a"), "jerk": float_column(part, "jerk"),
+        "battery_power": float_column(part, "battery_w") / 1e3, "net_energy": cum(battery),
+        "regen_recovered": cum(regen), "gap": float_column(part, "gap_m"),
         "phase": np.asarray([PHASE_CODES.get(str(p), np.nan) for p in phase], float),
-        "cycle_ms": _np(part, "cycle_ms"),
-        **{f"stage_ms/{c.removesuffix('_ms')}": _np(part, c) for c, _ in STAGE_SERIES},
+        "cycle_ms": float_column(part, "cycle_ms"),
+        **{f"stage_ms/{c.removesuffix('_ms')}": float_column(part, c) for c, _ in STAGE_SERIES},
     }
 
 
@@ -602,34 +271,32 @@ def _log_driver(rec: rr.RecordingStream, d: str, part: pl.DataFrame, size: tuple
         return
     color = DRIVER_COLORS.get(d, OTHER_COLOR)
     title = DRIVER_TITLES.get(d, d)
-    t = _np(part, "t")
+    t = float_column(part, "t")
     tick = part["tick"].to_numpy()
-    x, y, yaw = _np(part, "x"), _np(part, "y"), _np(part, "yaw")
-    # ego footprint per tick, whole trace static
+    x, y, yaw = float_column(part, "x"), float_column(part, "y"), float_column(part, "yaw")
+    # ego footprint per tick (on top of the world), whole trace static (below it)
     n = part.height
-    fp = _box_outlines(x, y, yaw, np.full(n, size[0]), np.full(n, size[1]))
-    _style(rec, f"/{d}/ego/footprint", color, 0.12)
-    _send(rec, f"/{d}/ego/footprint", rr.LineStrips2D, t, tick, None, 40.0, strips=_strips_array(fp))
+    fp = box_outlines(x, y, yaw, np.full(n, size[0]), np.full(n, size[1]))
+    style(rec, f"/{d}/ego/footprint", color, 0.2, draw_order=ORDER_EGO)
+    send_chunked(rec, f"/{d}/ego/footprint", rr.LineStrips2D, t, tick, None, 40.0, strips=strips_array(fp))
     ok = np.isfinite(x) & np.isfinite(y)
     rec.log(f"/{d}/ego/trace", rr.LineStrips2D([to_display(x[ok], y[ok])], colors=[color], radii=[0.08],
-                                                labels=[f"{title} trace"]), static=True)
-    # series: only rows with a value (gap is null with no lead; timings are null for logged)
-    vals = series_values(part)
-    units = {s.name: s for s in SERIES}
-    for key, arr in vals.items():
+                                                draw_order=ORDER_ROAD + 1.0), static=True)
+    # series: only rows with a value (gap is null with no lead; timings are null for logged).
+    # Plots name a series by its driver only: the plot's title names the quantity.
+    for key, arr in series_values(part).items():
         m = np.isfinite(arr)
         if not m.any():
             continue
-        if key in units:
-            name = f"{title} {units[key].label} [{units[key].unit}]"
-        else:
-            name = f"{title} {dict(STAGE_SERIES)[key.split('/')[1] + '_ms']} [ms]"
-        rec.log(f"/{d}/series/{key}", rr.SeriesLines(colors=[color], names=[name], widths=[1.5]), static=True)
-        _send(rec, f"/{d}/series/{key}", rr.Scalars, t[m], tick[m], None, 8.0, scalars=arr[m])
+        stage = key.split("/")[1] if key.startswith("stage_ms/") else None
+        name = f"{title} {dict(STAGE_SERIES)[stage + '_ms']}" if stage else title
+        line = STAGE_COLORS.get(stage, color) if stage else color
+        rec.log(f"/{d}/series/{key}", rr.SeriesLines(colors=[line], names=[name], widths=[1.5]), static=True)
+        send_chunked(rec, f"/{d}/series/{key}", rr.Scalars, t[m], tick[m], None, 8.0, scalars=arr[m])
     rows, text, level = _events(part, reasons)
     if rows:
         r = np.asarray(rows)
-        _send(rec, f"/{d}/events", rr.TextLog, t[r], tick[r], None, 64.0, text=text, level=level)
+        send_chunked(rec, f"/{d}/events", rr.TextLog, t[r], tick[r], None, 64.0, text=text, level=level)
 
 
 def _events(part: pl.DataFrame, reasons: Mapping[int, str]) -> tuple[list[int], list[str], list[str]]:
@@ -686,15 +353,16 @@ def _log_plans(rec: rr.RecordingStream, d: str, part: pl.DataFrame, plans: Seque
     """Planned path, SL and ST stages of every ``stride``-th tick and of every fallback tick.
 
     The loop only collects references to the plans' arrays; all arithmetic happens in bulk in
-    `_Rows` (per-plan numpy calls dominated the write time otherwise).
+    `Rows` (per-plan numpy calls dominated the write time otherwise).
     """
     color = DRIVER_COLORS.get(d, OTHER_COLOR)
-    t = _np(part, "t")
+    t = float_column(part, "t")
     tick = part["tick"].to_numpy()
-    s_ego = _np(part, "s")
+    s_ego = float_column(part, "s")
     rung = part["fallback_rung"].fill_null(0).to_numpy() if "fallback_rung" in part.columns else None
-    path, lattice, dp_path, corridor, qp_path = _Rows(), _Rows(), _Rows(), _Rows(), _Rows()
-    st_dp, st_qp = _Rows(scale=ST_T_SCALE), _Rows(scale=ST_T_SCALE)
+    path = Rows()
+    lattice, dp_path, corridor, qp_path = (Rows(b_scale=SL_L_SCALE) for _ in range(4))
+    st_dp, st_qp = Rows(scale=ST_T_SCALE), Rows(scale=ST_T_SCALE)
     st_rows: list[int] = []
     regions: list[list[Mapping[str, Any]]] = []
     every = (path, lattice, dp_path, corridor, qp_path, st_dp, st_qp)
@@ -747,26 +415,25 @@ def _log_plans(rec: rr.RecordingStream, d: str, part: pl.DataFrame, plans: Seque
         if qt is not None and qss is not None:
             st_qp.add(i, [(qt, qss)])
     light = tuple(int(c + (255 - c) * 0.5) for c in color)
-    for ent, rows, col, rad in ((f"/{d}/plan/path", path, color, 0.25),
-                                (f"/{d}/sl/dp_path", dp_path, light, 0.06),
-                                (f"/{d}/sl/corridor", corridor, (90, 90, 90), 0.05),
-                                (f"/{d}/sl/qp_path", qp_path, color, 0.08),
-                                (f"/{d}/st/dp", st_dp, light, 0.4),
-                                (f"/{d}/st/qp", st_qp, color, 0.6)):
+    # world path in metres; SL/ST lines in UI points (their spaces are stretched, see the module)
+    for ent, rows, col, rad in ((f"/{d}/plan/path", path, color, 0.3),
+                                (f"/{d}/sl/dp_path", dp_path, light, -1.5),
+                                (f"/{d}/sl/corridor", corridor, (90, 90, 90), -1.0),
+                                (f"/{d}/sl/qp_path", qp_path, color, -2.0),
+                                (f"/{d}/st/dp", st_dp, light, -1.5),
+                                (f"/{d}/st/qp", st_qp, color, -2.5)):
         if rows.a:  # entities no plan ever drew are left out (e.g. SL stages of snapshots)
-            _style(rec, ent, col, rad)
+            style(rec, ent, col, rad, draw_order=ORDER_EGO - 1.0)
             rows.send_strips(rec, ent, t, tick)
     if lattice.a:
-        _style(rec, f"/{d}/sl/lattice", (150, 150, 150), 0.06, points=True)
+        style(rec, f"/{d}/sl/lattice", (150, 150, 150), -1.5, points=True)
         lattice.send_points(rec, f"/{d}/sl/lattice", t, tick)
     if has_diag:
-        rec.log(f"/{d}/st/obstacles", rr.LineStrips2D.from_fields(radii=[0.4]), static=True)
+        rec.log(f"/{d}/st/obstacles", rr.LineStrips2D.from_fields(radii=[-1.5], show_labels=True), static=True)
         _send_st_regions(rec, f"/{d}/st/obstacles", st_rows, regions, t, tick)
 
 
 _GREY = (120, 120, 120)
-DECISION_COLORS = {"stop": (214, 39, 40), "follow": (31, 119, 180), "yield": (255, 187, 120),
-                   "overtake": (148, 103, 189), "ignore": (180, 180, 180)}
 
 
 def st_polygons(t: np.ndarray, lo: np.ndarray, hi: np.ndarray, lens: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -825,9 +492,9 @@ def _send_st_regions(rec: rr.RecordingStream, entity: str, rows: list[int],
         item = np.repeat(np.arange(plen.size), plen)
         plen = np.bincount(item[ok], minlength=plen.size)
         x, y = x[ok], y[ok]
-    strips_arr = _flat_strips(x.astype(np.float32), y.astype(np.float32), np.asarray(plen, np.int32))
+    strips_arr = flat_strips(x.astype(np.float32), y.astype(np.float32), np.asarray(plen, np.int32))
     r = np.asarray(rows)
-    _send(rec, entity, rr.LineStrips2D, t[r], tick[r], counts, _strip_bytes(strips_arr) + 16.0,
+    send_chunked(rec, entity, rr.LineStrips2D, t[r], tick[r], counts, strip_bytes(strips_arr) + 16.0,
           strips=strips_arr, labels=labels, colors=np.asarray(colors, np.uint8).reshape(-1, 3))
 
 
@@ -853,7 +520,7 @@ def accel_shares(d: str, part: pl.DataFrame, metrics: Mapping[str, Any] | None) 
     if h and h.get("edges") and h.get("shares") is not None:
         return np.asarray(h["edges"], float), np.asarray(h["shares"], float)
     edges = np.asarray(HIST_EDGES)
-    t, a = _np(part, "t"), _np(part, "a")
+    t, a = float_column(part, "t"), float_column(part, "a")
     w = np.diff(t, append=t[-1]) if t.size else t
     m = np.isfinite(a)
     hist, _ = np.histogram(a[m], bins=edges, weights=w[m])
@@ -900,7 +567,7 @@ def _table_stats(part: pl.DataFrame) -> dict[str, float | None]:
     if part.height == 0:
         return {"ticks": 0}
     vals = series_values(part)
-    t, s = _np(part, "t"), _np(part, "s")
+    t, s = float_column(part, "t"), float_column(part, "s")
 
     def mx(a: np.ndarray, f=np.nanmax) -> float | None:
         return float(f(a)) if np.isfinite(a).any() else None

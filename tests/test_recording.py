@@ -12,6 +12,7 @@ import shutil
 import subprocess
 import sys
 import time
+import uuid
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -24,9 +25,11 @@ from rerun.chunk import RrdReader
 
 from planner.route import Route
 from planner.types import Diagnostics, FallbackRung, Phase, Trajectory
-from replay import recording
+from replay import recording, recording_columns
 from replay.drive import OBSTACLE_SCHEMA, SIGNAL_SCHEMA, Drive
-from replay.recording import ST_T_SCALE, recording_id_for, write_recording, write_replay_recording
+from replay.recording import SL_L_SCALE, ST_T_SCALE, recording_id_for, write_recording, write_replay_recording
+from replay.recording_blueprint import TABS, build_blueprint
+from replay.recording_style import STATE_COLORS
 from replay.results import SCHEMA, snapshot
 
 DT = 0.1
@@ -173,14 +176,17 @@ def test_expected_entities_for_every_driver(rrd):
     static = read_static(rrd)
     ents = set(temporal) | set(static)
     for world in ("/world/route/centerline", "/world/route/lane_edges", "/world/obstacles",
-                  "/world/signals", "/world/signals/stop_lines", "/summary/comparison"):
+                  "/world/signals", "/summary/comparison", "/guides/regen_band", "/guides/sl/grid",
+                  "/guides/sl/road", "/guides/st/grid"):
         assert world in ents, world
+    assert "/world/signals/stop_lines" not in ents  # the stop lines are the signals
     for d in ("ehmpp", "baseline", "logged"):
         for sub in ("ego/footprint", "ego/trace", "series/speed", "series/acceleration", "series/jerk",
                     "series/battery_power", "series/net_energy", "series/regen_recovered",
-                    "series/gap", "series/phase", "events"):
+                    "series/gap", "series/phase", "events", "follow", "follow/ruler", "ahead"):
             assert f"/{d}/{sub}" in ents, f"/{d}/{sub}"
         assert f"/summary/accel_histogram/{d}" in static
+        assert f"/overview/{d}" in temporal
     for d in ("ehmpp", "baseline"):
         for sub in ("plan/path", "sl/qp_path", "st/qp", "series/cycle_ms"):
             assert f"/{d}/{sub}" in temporal, f"/{d}/{sub}"
@@ -229,7 +235,14 @@ def test_series_are_named_and_coloured_per_driver(rrd):
     colors = {d: static[f"/{d}/series/speed"]["SeriesLines:colors"][0][0] for d in N}
     assert len(set(colors.values())) == 3
     assert colors["ehmpp"] == int.from_bytes(bytes((*recording.DRIVER_COLORS["ehmpp"], 255)), "big")
-    assert static["/baseline/series/speed"]["SeriesLines:names"][0] == ["Baseline speed [m/s]"]
+    # a plot's title names the quantity; its series are named by driver only
+    assert static["/baseline/series/speed"]["SeriesLines:names"][0] == ["Baseline"]
+    assert static["/logged/series/acceleration"]["SeriesLines:names"][0] == ["Logged"]
+    # stage times: one plot per planner, one colour per stage
+    stage = {k: static[f"/ehmpp/series/stage_ms/{k}"]["SeriesLines:colors"][0][0]
+             for k in ("path_dp", "path_qp", "speed_dp", "speed_qp")}
+    assert len(set(stage.values())) == 4
+    assert static["/ehmpp/series/stage_ms/speed_qp"]["SeriesLines:names"][0] == ["EHMPP speed QP"]
 
 
 def test_world_geometry_in_display_coordinates(rrd):
@@ -240,16 +253,18 @@ def test_world_geometry_in_display_coordinates(rrd):
     assert len(first) == 1 and strips(obs, 2) == []
     # car1 at (30, 0), 4 x 2 m, yaw 0: corners (32, 1), (28, 1), (28, -1), (32, -1), y negated
     np.testing.assert_allclose(first[0], [[32, -1], [28, -1], [28, 1], [32, 1], [32, -1]], atol=1e-5)
-    assert obs.column("LineStrips2D:labels")[0].as_py() == ["car1 (vehicle, 2.0 m/s)"]
+    assert "LineStrips2D:labels" not in obs.column_names  # labels are per driver, within its horizon
+    # the signal is its stop line across the road, coloured by state (red, then green)
     sig = temporal["/world/signals"]
     assert sig.num_rows == 2
-    np.testing.assert_allclose(sig.column("Points2D:positions")[0].as_py(), [[100.0, 0.0]])
-    assert sig.column("Points2D:labels").to_pylist() == [["sig1: red"], ["sig1: green"]]
-    red, green = (c[0] for c in sig.column("Points2D:colors").to_pylist())
-    assert red != green
-    lines = strips(temporal["/world/signals/stop_lines"], 0)[0]
-    np.testing.assert_allclose(lines, [[100.0, -5.25], [100.0, 1.75]], atol=1e-5)  # left edge is up
+    np.testing.assert_allclose(strips(sig, 0)[0], [[100.0, -5.25], [100.0, 1.75]], atol=1e-5)  # left edge up
+    red, green = (c[0] for c in sig.column("LineStrips2D:colors").to_pylist())
+    rgba = lambda c: int.from_bytes(bytes((*c, 255)), "big")  # noqa: E731
+    assert (red, green) == (rgba(STATE_COLORS["red"]), rgba(STATE_COLORS["green"]))
     static = read_static(rrd)
+    # a static colour would shadow the per-row colours: only radius and draw order are static
+    assert "LineStrips2D:colors" not in static["/world/signals"]
+    assert "LineStrips2D:colors" not in static["/world/obstacles"]
     edges = [np.asarray(s) for s in static["/world/route/lane_edges"]["LineStrips2D:strips"][0]]
     np.testing.assert_allclose(edges[0][:, 1], -5.25)
     np.testing.assert_allclose(edges[1][:, 1], 1.75)
@@ -266,13 +281,14 @@ def test_plans_in_world_sl_and_st(rrd, inputs):
     p3 = plans["ehmpp"][3]
     np.testing.assert_allclose(strips(path, 3)[0], np.column_stack([p3.x, -p3.y]), rtol=1e-6)
     s0 = part["s"][3]
-    qp = strips(temporal["/ehmpp/sl/qp_path"], 3)[0]
-    np.testing.assert_allclose(qp, [[0.0, 0.0], [15.0, -1.5], [30.0, -2.0]], atol=1e-4)
+    qp = strips(temporal["/ehmpp/sl/qp_path"], 3)[0]  # (s - s_ego, -l x SL_L_SCALE)
+    k = SL_L_SCALE
+    np.testing.assert_allclose(qp, [[0.0, 0.0], [15.0, -1.5 * k], [30.0, -2.0 * k]], atol=1e-4)
     lat = np.asarray(temporal["/ehmpp/sl/lattice"].column("Points2D:positions")[3].as_py())
     assert lat.shape == (12, 2)
-    np.testing.assert_allclose(lat[:4], [[10.0, 1.0], [10.0, 0.0], [10.0, -1.0], [10.0, -2.0]], atol=1e-4)
+    np.testing.assert_allclose(lat[:4], [[10.0, k], [10.0, 0.0], [10.0, -k], [10.0, -2 * k]], atol=1e-4)
     corr = strips(temporal["/ehmpp/sl/corridor"], 3)
-    np.testing.assert_allclose(corr[1], [[0.0, -5.25], [30.0, -5.25]], atol=1e-4)
+    np.testing.assert_allclose(corr[1], [[0.0, -5.25 * k], [30.0, -5.25 * k]], atol=1e-4)
     # tick 6 ran no path DP: its lattice, DP path and corridor rows are empty (not the old ones)
     assert temporal["/ehmpp/sl/lattice"].column("Points2D:positions")[6].as_py() == []
     assert strips(temporal["/ehmpp/sl/dp_path"], 6) == [] and strips(temporal["/ehmpp/sl/corridor"], 6) == []
@@ -286,7 +302,7 @@ def test_plans_in_world_sl_and_st(rrd, inputs):
     np.testing.assert_allclose(region, [[t * ST_T_SCALE, -s] for t, s in want], atol=1e-4)
     assert st.column("LineStrips2D:labels")[3].as_py() == ["car1: follow"]
     dp = strips(temporal["/ehmpp/st/dp"], 3)[0]
-    np.testing.assert_allclose(dp, [[0, 0], [40, -30], [80, -60]], atol=1e-4)
+    np.testing.assert_allclose(dp, [[0, 0], [4 * ST_T_SCALE, -30], [8 * ST_T_SCALE, -60]], atol=1e-4)
     # compact snapshots: ST from their own (t, s); the None plan at tick 2 is an empty row
     bst = temporal["/baseline/st/qp"]
     assert bst.num_rows == N["baseline"] and strips(bst, 2) == []
@@ -350,22 +366,89 @@ def test_histogram_from_metrics_when_given(inputs):
     assert shares[int(np.searchsorted(edges, 0.5, side="right")) - 1] == pytest.approx(1.0)
 
 
-def test_blueprint_embedded_with_side_by_side_and_overlaid_series(rrd):
+def read_blueprint(path: Path) -> tuple[dict[str, dict], dict[str, dict], list[str]]:
+    """(views, containers, tab names) of the recording's embedded blueprint, read back with
+    RrdReader: views and containers by blueprint path (``view/<id>``, ``container/<id>``), each a
+    dict of its components, those of its property archetypes (``view/<id>/PlotLegend``...)
+    included; the tab names in order."""
+    reader = RrdReader(path)
+    assert reader.blueprints()
+    views: dict[str, dict] = {}
+    containers: dict[str, dict] = {}
+    viewport: dict[str, object] = {}
+    for ch in reader.stream(store=reader.blueprints()[0]).to_chunks():
+        rb = ch.to_record_batch()
+        parts = ch.entity_path.strip("/").split("/")
+        target = {"view": views, "container": containers}.get(parts[0])
+        for name in rb.schema.names:
+            if ":" not in name:
+                continue
+            value = rb.column(name).to_pylist()[-1]
+            if name not in ("ViewContents:query", "ContainerBlueprint:contents"):  # lists, even of one
+                value = value[0] if isinstance(value, list) and len(value) == 1 else value
+            if target is not None:
+                target.setdefault(f"{parts[0]}/{parts[1]}", {})[name] = value
+            elif parts[0] == "viewport":
+                viewport[name] = value
+    root = containers[f"container/{uuid.UUID(bytes=bytes(viewport['ViewportBlueprint:root_container']))}"]
+    tabs = [containers[c]["ContainerBlueprint:display_name"] for c in root["ContainerBlueprint:contents"]]
+    return views, containers, tabs
+
+
+def views_under(container: str, views: dict, containers: dict) -> list[dict]:
+    """Every view inside ``container`` (depth first, in layout order)."""
+    out = []
+    for c in containers[container].get("ContainerBlueprint:contents") or []:
+        out += [views[c]] if c in views else views_under(c, views, containers)
+    return out
+
+
+def test_blueprint_tabs_views_and_legends_read_back(rrd):
     reader = RrdReader(rrd)
     assert len(reader.recordings()) == 1 and reader.recordings()[0].application_id == "ehmpp"
-    blueprints = reader.blueprints()
-    assert blueprints
-    queries, origins = [], []
-    for ch in reader.stream(store=blueprints[0]).to_chunks():
-        rb = ch.to_record_batch()
-        if "ViewContents:query" in rb.schema.names:
-            queries += rb.column("ViewContents:query").to_pylist()
-        if "ViewBlueprint:space_origin" in rb.schema.names:
-            origins += [o[0] for o in rb.column("ViewBlueprint:space_origin").to_pylist() if o]
-    assert ["/ehmpp/series/speed", "/baseline/series/speed", "/logged/series/speed"] in queries
-    assert ["/world/**", "/ehmpp/ego/**", "/ehmpp/plan/**", "/logged/ego/**"] in queries
-    assert ["/world/**", "/baseline/ego/**", "/baseline/plan/**", "/logged/ego/**"] in queries
-    assert "/ehmpp/sl" in origins and "/baseline/st" in origins
+    views, containers, tabs = read_blueprint(rrd)
+    assert tabs == list(TABS) == ["Compare", "Planner stages", "More series", "Summary"]
+    by_tab = {c["ContainerBlueprint:display_name"]: views_under(cid, views, containers)
+              for cid, c in containers.items() if c.get("ContainerBlueprint:display_name") in TABS}
+    compare = by_tab["Compare"]
+    # ego-following world views: origin at the ego frame, 50 m behind to 150 m ahead
+    worlds = [v for v in compare if str(v["ViewBlueprint:space_origin"]).endswith("/follow")]
+    assert [v["ViewBlueprint:space_origin"] for v in worlds] == ["/ehmpp/follow", "/baseline/follow"]
+    for w in worlds:
+        assert w["VisualBounds2D:range"]["x_range"] == [-50.0, 150.0]
+    # contents: the shared world, the driver's own ego, plan and labels, the logged ghost
+    assert worlds[0]["ViewContents:query"] == ["/world/**", "/ehmpp/follow/**", "/ehmpp/ego/**",
+                                                "/ehmpp/plan/**", "/ehmpp/ahead", "/logged/ego/footprint"]
+    # a route overview
+    assert [v["ViewContents:query"] for v in compare if v["ViewBlueprint:space_origin"] == "/"
+            and v["ViewBlueprint:class_identifier"] == "2D"] == [["/world/route/**", "/overview/**"]]
+    # four plots, one legend (speed), the regen band with the acceleration, whole-drive time axes
+    plots = [v for v in compare if v["ViewBlueprint:class_identifier"] == "TimeSeries"]
+    assert [v["ViewContents:query"] for v in plots] == [
+        ["/ehmpp/series/speed", "/baseline/series/speed", "/logged/series/speed"],
+        ["/guides/regen_band", "/ehmpp/series/acceleration", "/baseline/series/acceleration",
+         "/logged/series/acceleration"],
+        ["/ehmpp/series/battery_power", "/baseline/series/battery_power", "/logged/series/battery_power"],
+        ["/ehmpp/series/net_energy", "/baseline/series/net_energy", "/logged/series/net_energy"]]
+    assert [v["PlotLegend:visible"] for v in plots] == [True, False, False, False]
+    assert plots[1]["ScalarAxis:range"] == [-3.5, 2.5]
+    assert all(v["TimeAxis:view_range"] == {"start": None, "end": None} for v in plots)
+    # SL and ST views of each planner on their own tab, with their axes
+    stages = by_tab["Planner stages"]
+    assert [v["ViewBlueprint:space_origin"] for v in stages] == ["/ehmpp/sl", "/ehmpp/st", "/baseline/sl",
+                                                                  "/baseline/st"]
+    assert stages[0]["ViewContents:query"] == ["/ehmpp/sl/**", "/guides/sl/**"]
+    # the other series on a tab of their own, none repeated from Compare
+    more = [q for v in by_tab["More series"] for q in v["ViewContents:query"]]
+    assert "/ehmpp/series/jerk" in more and "/ehmpp/series/stage_ms/**" in more, more
+    assert not any(q.endswith(("/speed", "/acceleration", "/battery_power", "/net_energy")) for q in more)
+    assert "/ehmpp/events" in [v["ViewBlueprint:space_origin"] for v in by_tab["Summary"]]
+
+
+def test_blueprint_active_tab():
+    with pytest.raises(ValueError, match="Nope"):
+        build_blueprint(["ehmpp", "baseline"], active_tab="Nope")
+    assert build_blueprint(["ehmpp"], active_tab="Summary") is not None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -564,8 +647,8 @@ def test_real_planner_trajectories_are_drawn(tmp_path):
 
 def test_columns_split_into_bounded_chunks_without_changing_content(rrd, inputs, tmp_path, monkeypatch):
     drive, table, plans = inputs
-    monkeypatch.setattr(recording, "CHUNK_MAX_ROWS", 5)
-    monkeypatch.setattr(recording, "CHUNK_MAX_BYTES", 2000)  # a few plans per chunk
+    monkeypatch.setattr(recording_columns, "CHUNK_MAX_ROWS", 5)
+    monkeypatch.setattr(recording_columns, "CHUNK_MAX_BYTES", 2000)  # a few plans per chunk
     small = write_recording(tmp_path / "small.rrd", drive, table, plans, None)
     per_entity: dict[str, int] = {}
     for ch in RrdReader(small).stream().to_chunks():
