@@ -83,7 +83,7 @@ def drivers_in(rrd: Path) -> list[str]:
     """The drivers a recording holds (top-level entities with a ``series`` group), in its order."""
     from rerun.chunk import RrdReader
 
-    from replay.recording_style import DRIVER_ORDER
+    from replay.sim.recording_style import DRIVER_ORDER
 
     paths = RrdReader(rrd).store().schema().entity_paths()
     found = {p.split("/")[1] for p in paths if p.count("/") >= 3 and p.split("/")[2] == "series"}
@@ -92,8 +92,8 @@ def drivers_in(rrd: Path) -> list[str]:
 
 def write_tab_blueprint(rrd: Path, tab: str, folder: Path) -> Path:
     """The recording's layout with ``tab`` active, as an ``.rbl`` file in ``folder``."""
-    from replay.recording_blueprint import TABS, build_blueprint
-    from replay.recording_style import APPLICATION_ID
+    from replay.sim.recording_blueprint import TABS, build_blueprint
+    from replay.sim.recording_style import APPLICATION_ID
 
     if tab not in TABS:
         raise ToolError(f"--tab: unknown tab {tab!r}; expected one of {', '.join(TABS)}")

@@ -25,12 +25,12 @@ from rerun.chunk import RrdReader
 
 from planner.route import Route
 from planner.types import Diagnostics, FallbackRung, Phase, Trajectory
-from replay import recording, recording_columns
-from replay.drive import OBSTACLE_SCHEMA, SIGNAL_SCHEMA, Drive
-from replay.recording import SL_L_SCALE, ST_T_SCALE, recording_id_for, write_recording, write_replay_recording
-from replay.recording_blueprint import TABS, build_blueprint
-from replay.recording_style import STATE_COLORS
-from replay.results import SCHEMA, snapshot
+from replay.logs.drive import OBSTACLE_SCHEMA, SIGNAL_SCHEMA, Drive
+from replay.sim import recording, recording_columns, recording_world
+from replay.sim.recording import SL_L_SCALE, ST_T_SCALE, recording_id_for, write_recording, write_replay_recording
+from replay.sim.recording_blueprint import TABS, build_blueprint
+from replay.sim.recording_style import STATE_COLORS
+from replay.sim.results import SCHEMA, snapshot
 
 DT = 0.1
 N = {"ehmpp": 12, "baseline": 12, "logged": 15}  # logged at its own rate: more rows
@@ -270,6 +270,83 @@ def test_world_geometry_in_display_coordinates(rrd):
     np.testing.assert_allclose(edges[1][:, 1], 1.75)
     # world snapshots are mapped onto the reference driver's ticks (first tick at or after them)
     assert obs.column("tick").to_pylist() == [0, 5, 10]
+
+
+def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate 3-vector ``v`` by the unit quaternion ``q`` (x, y, z, w)."""
+    u, w = np.asarray(q[:3], float), float(q[3])
+    return v + 2.0 * np.cross(u, np.cross(u, v) + w * v)
+
+
+def test_follow_frame_is_the_ego_pose_in_display_coordinates(inputs, tmp_path):
+    drive, table, plans = inputs
+    yawed = table.with_columns(pl.when(pl.col("driver") == "ehmpp").then(pl.col("tick") * 0.1)
+                               .otherwise(pl.col("yaw")).alias("yaw"))
+    path = write_recording(tmp_path / "follow.rrd", drive, yawed, plans, None)
+    tf = read_temporal(path)["/ehmpp/follow"]
+    part = yawed.filter(pl.col("driver") == "ehmpp").sort("tick")
+    assert tf.num_rows == N["ehmpp"] and tf.column("tick").to_pylist() == list(range(N["ehmpp"]))
+    for k in (0, 3, 11):
+        row = part.row(k, named=True)
+        trans = np.asarray(tf.column("Transform3D:translation")[k].as_py()[0])
+        quat = np.asarray(tf.column("Transform3D:quaternion")[k].as_py()[0])
+        np.testing.assert_allclose(trans, [row["x"], -row["y"], 0.0], atol=1e-5)
+        # the frame's +x is the ego's forward, drawn in display coordinates (x, -y)
+        fwd = quat_rotate(quat, np.array([1.0, 0.0, 0.0]))
+        np.testing.assert_allclose(fwd, [np.cos(row["yaw"]), -np.sin(row["yaw"]), 0.0], atol=1e-6)
+    # the distance marks live under the frame: drawn in the ego's frame, 25 m apart
+    ruler = read_static(path)["/ehmpp/follow/ruler/labels"]["Points2D:labels"][0]
+    assert ruler == ["-25 m", "+25 m", "+50 m", "+75 m", "+100 m", "+125 m"]
+
+
+def test_labels_only_within_the_planning_horizon(rrd):
+    """Ego at s = 10 + v k dt with v = 5 + 0.5 k, horizon max(60 m, 8 s x v): car1 (s = 30, then 31
+    from 0.5 s, gone at 1.0 s) is ahead on ticks 0-9; sig1 (s = 100) enters the horizon at tick 10
+    (s = 20, horizon 80 m), green from 1.0 s."""
+    ahead = read_temporal(rrd)["/ehmpp/ahead"]
+    assert ahead.num_rows == N["ehmpp"]
+    labels = ahead.column("Points2D:labels").to_pylist()
+    assert labels[0] == ["car1 2 m/s, 20 m"] and labels[9] == ["car1 2 m/s, 12 m"]
+    assert all(len(labels[k]) == 1 and labels[k][0].startswith("car1 ") for k in range(10))
+    assert labels[10] == ["sig1 green, 80 m"] and labels[11] == ["sig1 green, 78 m"]
+    np.testing.assert_allclose(ahead.column("Points2D:positions")[0].as_py(), [[30.0, 0.0]], atol=1e-5)
+    # the signal's label sits left of the road (left bound 5.25 m + 4 m), clear of the ego's path
+    np.testing.assert_allclose(ahead.column("Points2D:positions")[10].as_py(), [[100.0, -9.25]], atol=1e-5)
+    assert read_static(rrd)["/ehmpp/ahead"]["Points2D:show_labels"] == [[True]]
+    assert recording_world.ahead_horizon_m(np.array([0.0, 5.0, 10.0])).tolist() == [60.0, 60.0, 80.0]
+
+
+def test_overview_marker_and_guides(rrd, inputs):
+    _, table, _ = inputs
+    temporal, static = read_temporal(rrd), read_static(rrd)
+    part = table.filter(pl.col("driver") == "baseline").sort("tick")
+    dots = temporal["/overview/baseline"]
+    assert dots.num_rows == N["baseline"]
+    np.testing.assert_allclose([p[0] for p in dots.column("Points2D:positions").to_pylist()],
+                               np.column_stack([part["x"], -part["y"]]), atol=1e-5)
+    assert static["/overview/baseline"]["Points2D:radii"][0][0] < 0  # UI points: visible at route scale
+    # regen band: a zigzag between the default preset's band edges over the whole drive
+    lo, hi = recording.regen_band_for(None)
+    band = temporal["/guides/regen_band"]
+    vals = [x[0] for x in band.column("Scalars:scalars").to_pylist()]
+    assert vals[:4] == [-lo, -hi, -lo, -hi] and set(vals) == {-lo, -hi}
+    ns = band.column("drive_time").cast(pa.int64()).to_pylist()
+    assert ns[0] == 0 and ns[-1] * 1e-9 >= float(table["t"].max()) - 1e-9
+    policy = static["/guides/regen_band"]["SeriesLines:aggregation_policy"][0][0]
+    assert policy == rr.components.AggregationPolicy.MinMax.value
+    # SL guides: the road edges at the stretched lateral offsets
+    road = [np.asarray(s) for s in static["/guides/sl/road"]["LineStrips2D:strips"][0]]
+    np.testing.assert_allclose([r[0, 1] for r in road], [-5.25 * SL_L_SCALE, 1.75 * SL_L_SCALE])
+
+
+def test_regen_band_from_the_vehicle(inputs, tmp_path):
+    drive, table, plans = inputs
+    path = write_recording(tmp_path / "band.rrd", drive, table, plans, None, regen_band=(0.3, 2.0))
+    vals = {x[0] for x in read_temporal(path)["/guides/regen_band"].column("Scalars:scalars").to_pylist()}
+    assert vals == {-0.3, -2.0}
+    from planner.vehicle import PRESETS
+    for name, veh in PRESETS.items():
+        assert recording.regen_band_for({"vehicle": name}) == (veh.regen_min_decel_mps2, veh.regen_max_decel_mps2)
 
 
 def test_plans_in_world_sl_and_st(rrd, inputs):
@@ -527,7 +604,7 @@ def test_more_plans_than_ticks_is_an_error(inputs, tmp_path):
 
 
 def test_replay_engine_call_form(inputs, tmp_path):
-    """replay.run calls write_recording(path, drive, result, metrics) with a ReplayResult."""
+    """jobs.replay_job calls write_recording(path, drive, result, metrics) with a ReplayResult."""
     drive, table, plans = inputs
     result = SimpleNamespace(table=table, plans=plans)
     metrics = {"drivers": {"ehmpp": {"accel_histogram": {"edges": [0.0, 1.0], "shares": [1.0]}}}}

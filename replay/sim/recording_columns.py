@@ -3,7 +3,7 @@ oriented box outlines, and `send_columns` in viewer-sized chunks.
 
 Rerun's 2D view draws +y downwards (rerun-io/rerun#1387, open in 0.41); every 2D entity of the
 recording is logged in display coordinates ``(a, -b)`` so maps are not mirrored (see
-`replay.recording`).
+`replay.sim.recording`).
 """
 
 from __future__ import annotations

@@ -20,7 +20,7 @@ from typing import Any, Sequence
 
 import rerun.blueprint as rrb
 
-from replay.recording_style import (COLOR_NAMES, COMPARE_SERIES, DRIVER_TITLES, PLANNER_DRIVERS,
+from replay.sim.recording_style import (COLOR_NAMES, COMPARE_SERIES, DRIVER_TITLES, PLANNER_DRIVERS,
                                     SERIES, SL_L_SCALE, SL_VIEW_L_M, SL_VIEW_S_M, ST_T_SCALE, ST_VIEW_S_M,
                                     ST_VIEW_T_S, VIEW_AHEAD_M, VIEW_BEHIND_M, VIEW_HALF_WIDTH_M, Series)
 

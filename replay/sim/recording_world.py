@@ -30,9 +30,9 @@ import numpy as np
 import polars as pl
 import rerun as rr
 
-from replay.drive import Drive
-from replay.recording_columns import box_outlines, float_column, send_chunked, strips_array, to_display
-from replay.recording_style import (DRIVER_COLORS, KIND_COLORS, LABEL_HORIZON_S, LABEL_MIN_AHEAD_M,
+from replay.logs.drive import Drive
+from replay.sim.recording_columns import box_outlines, float_column, send_chunked, strips_array, to_display
+from replay.sim.recording_style import (DRIVER_COLORS, KIND_COLORS, LABEL_HORIZON_S, LABEL_MIN_AHEAD_M,
                                     OTHER_COLOR, PLANNER_DRIVERS, STATE_COLORS)
 
 # Obstacles this far beyond the road edges are still labelled (parked cars sit just outside it).

@@ -1,5 +1,5 @@
-"""What the recording looks like, shared by the data (`replay.recording`) and its layout
-(`replay.recording_blueprint`): driver colours and titles, the series, the display scales of the
+"""What the recording looks like, shared by the data (`replay.sim.recording`) and its layout
+(`replay.sim.recording_blueprint`): driver colours and titles, the series, the display scales of the
 SL and ST spaces, and the extent of the ego-following world views.
 
 One colour per driver everywhere (world, SL/ST, every plot), explained once in the Compare tab.

@@ -1,6 +1,6 @@
 """The Rerun recording (``replay.rrd``) of a replay: the recorded world, what each driver did and
 planned, time series that overlay the drivers, a summary, and an embedded layout built for a person
-reading it (`replay.recording_blueprint`).
+reading it (`replay.sim.recording_blueprint`).
 
 Plain data in: a `Drive`, the results table (docs/ARCHITECTURE.md), per planner driver the plan of
 each tick (`planner.types.Trajectory` with `Diagnostics`, the engine's compact `PlanSnapshot`, or
@@ -9,7 +9,7 @@ by row, so a 13,700-tick x 3-driver replay is written in a few seconds.
 
 Entity layout (``D`` is ``ehmpp``, ``baseline`` or ``logged``), one function per group:
 
-* world (`replay.recording_world`): ``/world/route/**`` static, ``/world/obstacles`` box
+* world (`replay.sim.recording_world`): ``/world/route/**`` static, ``/world/obstacles`` box
   outlines per snapshot, ``/world/signals`` stop lines coloured by state; per driver
   ``/D/follow`` (the ego's pose, the origin of its ego-following world view), ``/D/ahead``
   (labels of what is within the planning horizon ahead), ``/overview/D`` (a dot on the route map).
@@ -21,11 +21,11 @@ Entity layout (``D`` is ``ehmpp``, ``baseline`` or ``logged``), one function per
   ``/D/series/stage_ms/<stage>`` stage times, ``/D/events`` text log (phase changes INFO,
   fallbacks WARN, collisions and red-light crossings ERROR).
 * ``/guides/**`` and ``/D/follow/ruler``: reading aids (regen band, SL/ST axes, distance marks;
-  `replay.recording_guides`).
+  `replay.sim.recording_guides`).
 * ``/summary/accel_histogram/D`` bar charts, ``/summary/comparison`` Markdown table.
 
 Timelines: ``drive_time`` (duration, seconds from the log start) and ``tick`` (per-driver tick
-index). World data is mapped onto the reference driver's ticks (`replay.recording_world`). No
+index). World data is mapped onto the reference driver's ticks (`replay.sim.recording_world`). No
 wall-clock timeline (`set_log_time_enabled(False)`), so two writes of the same inputs compare
 equal with ``rerun rrd compare``.
 
@@ -50,7 +50,7 @@ Display conventions (geometry only; the series carry the table's values unchange
   signals, labels) log only their radius and draw order statically.
 
 Columns are sent in chunks of at most ``CHUNK_MAX_BYTES`` / ``CHUNK_MAX_ROWS``
-(`replay.recording_columns`).
+(`replay.sim.recording_columns`).
 """
 
 from __future__ import annotations
@@ -68,16 +68,16 @@ import polars as pl
 import rerun as rr
 
 from replay.atomic import atomic_path
-from replay.drive import Drive
-from replay.recording_blueprint import build_blueprint
-from replay.recording_columns import (Rows, box_outlines, flat_strips, float_column, send_chunked,
-                                      strip_bytes, strips_array, style, to_display)
-from replay.recording_guides import log_guides
-from replay.recording_world import (ORDER_EGO, ORDER_ROAD, index_world, log_ahead_labels, log_follow_frame,
-                                    log_overview_marker, log_world, reference_grid)
-from replay.recording_style import (APPLICATION_ID, DECISION_COLORS, DRIVER_COLORS, DRIVER_ORDER,
-                                    DRIVER_TITLES, OTHER_COLOR, SL_L_SCALE, ST_T_SCALE, STAGE_COLORS,
-                                    STAGE_SERIES)
+from replay.logs.drive import Drive
+from replay.sim.recording_blueprint import build_blueprint
+from replay.sim.recording_columns import (Rows, box_outlines, flat_strips, float_column, send_chunked,
+                                          strip_bytes, strips_array, style, to_display)
+from replay.sim.recording_guides import log_guides
+from replay.sim.recording_style import (APPLICATION_ID, DECISION_COLORS, DRIVER_COLORS, DRIVER_ORDER,
+                                        DRIVER_TITLES, OTHER_COLOR, SL_L_SCALE, ST_T_SCALE, STAGE_COLORS,
+                                        STAGE_SERIES)
+from replay.sim.recording_world import (ORDER_EGO, ORDER_ROAD, index_world, log_ahead_labels, log_follow_frame,
+                                        log_overview_marker, log_world, reference_grid)
 
 # Ego footprint when the caller gives none: the default vehicle preset (bolt_2020) footprint.
 DEFAULT_EGO_SIZE_M = (4.5, 1.8)
@@ -133,7 +133,7 @@ def write_recording(path: str | Path, drive: Drive, table: Any,
     with a `ReplayResult` (anything with ``.table`` and ``.plans``) in place of ``table``.
     """
     if not isinstance(table, pl.DataFrame) and hasattr(table, "table"):
-        # replay.run's form: (path, drive, result, metrics), so the third slot holds the metrics
+        # jobs.replay_job's form: (path, drive, result, metrics), so the third slot holds the metrics
         return write_replay_recording(path, drive, table, metrics if metrics is not None else plans,
                                       recording_id=recording_id, plan_stride=plan_stride,
                                       ego_size=ego_size, regen_band=regen_band)
@@ -223,7 +223,7 @@ def _drive_window(table: pl.DataFrame) -> tuple[float, float]:
 
 def write_replay_recording(path: str | Path, drive: Drive, result: Any,
                            metrics: Mapping[str, Any] | None = None, **kwargs: Any) -> Path:
-    """`write_recording` for a `replay.results.ReplayResult` (its ``.table`` and ``.plans``)."""
+    """`write_recording` for a `replay.sim.results.ReplayResult` (its ``.table`` and ``.plans``)."""
     return write_recording(path, drive, result.table, getattr(result, "plans", None) or {},
                            metrics, **kwargs)
 

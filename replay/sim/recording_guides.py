@@ -9,7 +9,7 @@ the data readable (2D views in Rerun have no axes).
 * ``/D/follow/ruler`` distance marks ahead of and behind the ego in its world view (children
   of ``/D/follow``, so drawn in the ego's frame).
 
-All are static, in display coordinates (see `replay.recording_columns`).
+All are static, in display coordinates (see `replay.sim.recording_columns`).
 """
 
 from __future__ import annotations
@@ -19,9 +19,9 @@ from typing import Sequence
 import numpy as np
 import rerun as rr
 
-from replay.drive import Drive
-from replay.recording_columns import send_chunked
-from replay.recording_style import (GUIDE_COLOR, REGEN_BAND_COLOR, SL_L_SCALE, SL_VIEW_L_M, SL_VIEW_S_M,
+from replay.logs.drive import Drive
+from replay.sim.recording_columns import send_chunked
+from replay.sim.recording_style import (GUIDE_COLOR, REGEN_BAND_COLOR, SL_L_SCALE, SL_VIEW_L_M, SL_VIEW_S_M,
                                     ST_T_SCALE, ST_VIEW_S_M, ST_VIEW_T_S, VIEW_AHEAD_M, VIEW_BEHIND_M,
                                     VIEW_HALF_WIDTH_M)
 
