@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -29,7 +30,12 @@ from pathlib import Path
 CHROME_FLAGS = ("--headless=new", "--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader",
                 "--enable-unsafe-swiftshader", "--disable-background-networking",
                 "--disable-component-update", "--disable-sync", "--no-first-run",
-                "--disable-dev-shm-usage")
+                "--disable-dev-shm-usage", "--disable-renderer-backgrounding",
+                "--disable-background-timer-throttling", "--disable-backgrounding-occluded-windows")
+
+
+# Where the time panel's time field sits, from the viewer's bottom-right corner (pixels).
+TIME_FIELD_FROM_CORNER = (100, 14)
 
 
 class ToolError(Exception):
@@ -131,22 +137,41 @@ def make_driver(width: int, height: int, chromium: str | None, chromedriver: str
     return driver
 
 
-def save_screenshot(driver, out: Path, attempts: int = 4) -> None:
-    """``driver.save_screenshot`` retried: the software renderer can be too busy to answer."""
+def save_screenshot(driver, out: Path, attempts: int = 12, pause_s: float = 15.0) -> None:
+    """A PNG of the page, retried: the software renderer can be too busy (a frame of the viewer
+    takes seconds on a loaded machine) to answer in time."""
     from selenium.common.exceptions import WebDriverException
 
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp.png")
-    for k in range(attempts):
+    last = "no answer"
+    for _ in range(attempts):
         try:
+            tmp = out.with_name(f".{out.name}.tmp.png")
             if driver.save_screenshot(str(tmp)):
                 tmp.replace(out)
                 return
         except WebDriverException as err:
-            if k == attempts - 1:
-                raise ToolError(f"screenshot failed: {str(err).splitlines()[0]}") from err
-        time.sleep(10.0)
-    raise ToolError("screenshot failed")
+            last = str(err).splitlines()[0]
+        time.sleep(pause_s)
+    raise ToolError(f"screenshot failed after {attempts} attempts: {last}")
+
+
+def set_time(driver, width: int, height: int, t: float) -> None:
+    """Type ``t`` seconds into the time panel's time field (bottom right of the viewer).
+
+    The viewer is an egui canvas, so the field is reached by position: the collapsed time panel
+    of the recording's layout keeps it ``TIME_FIELD_FROM_CORNER`` from the bottom-right corner.
+    """
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.keys import Keys
+
+    canvas = driver.find_element("id", "the_canvas_id")
+    dx, dy = TIME_FIELD_FROM_CORNER
+    x, y = width - dx - width / 2, height - dy - height / 2  # offsets from the canvas centre
+    ActionChains(driver).move_to_element_with_offset(canvas, int(x), int(y)).double_click().perform()
+    time.sleep(2.0)
+    ActionChains(driver).key_down(Keys.CONTROL).send_keys("a").key_up(Keys.CONTROL) \
+        .send_keys(f"{t:g}s").send_keys(Keys.ENTER).perform()
 
 
 def screenshot(args: argparse.Namespace) -> Path:
@@ -171,6 +196,9 @@ def screenshot(args: argparse.Namespace) -> Path:
             driver.set_page_load_timeout(120)
             driver.get(viewer_url(web_port, grpc_port, args.time))
             time.sleep(args.wait)
+            if args.time is not None:
+                set_time(driver, width, height, args.time)
+                time.sleep(args.wait / 3)
             save_screenshot(driver, args.out)
         finally:
             if driver is not None:
@@ -185,8 +213,13 @@ def screenshot(args: argparse.Namespace) -> Path:
     return args.out
 
 
+def _stop(signum: int, _frame: object) -> None:
+    raise SystemExit(128 + signum)  # unwinds through `screenshot`'s cleanup
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    signal.signal(signal.SIGTERM, _stop)  # e.g. `timeout`: still stop the server and browser
     try:
         out = screenshot(args)
     except ToolError as err:
