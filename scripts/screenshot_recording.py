@@ -17,6 +17,7 @@ active) next to the recording; the time by the ``#when=drive_time@<S>s`` fragmen
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import signal
 import socket
@@ -74,6 +75,23 @@ def wait_for_port(port: int, proc: subprocess.Popen, timeout_s: float) -> None:
                 return
         time.sleep(0.5)
     raise ToolError(f"rerun --serve-web did not listen on port {port} within {timeout_s:.0f} s")
+
+
+def stop_group(proc: subprocess.Popen) -> None:
+    """Stop ``proc`` and its children: the ``rerun`` on PATH is a wrapper that starts the viewer
+    binary as a child, which outlives a plain terminate. ``proc`` leads its own session (started
+    with ``start_new_session``), so its process group is exactly what this script started."""
+    for sig, wait_s in ((signal.SIGTERM, 10.0), (signal.SIGKILL, 5.0)):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            break
+        try:
+            proc.wait(timeout=wait_s)
+            os.killpg(proc.pid, 0)  # the group may outlive its leader
+            time.sleep(0.5)
+        except (subprocess.TimeoutExpired, ProcessLookupError):
+            continue
 
 
 def rerun_executable() -> str:
@@ -188,7 +206,7 @@ def screenshot(args: argparse.Namespace) -> Path:
         log = open(Path(tmp) / "rerun.log", "w")
         server = subprocess.Popen([rerun_executable(), "--serve-web", "--web-viewer-port", str(web_port),
                                    "--port", str(grpc_port), str(args.rrd), *extra],
-                                  stdout=log, stderr=subprocess.STDOUT)
+                                  stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
         driver = None
         try:
             wait_for_port(web_port, server, 60.0)
@@ -203,12 +221,7 @@ def screenshot(args: argparse.Namespace) -> Path:
         finally:
             if driver is not None:
                 driver.quit()
-            server.terminate()
-            try:
-                server.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                server.kill()
-                server.wait()
+            stop_group(server)
             log.close()
     return args.out
 
