@@ -20,9 +20,10 @@ from typing import Any, Sequence
 
 import rerun.blueprint as rrb
 
-from replay.sim.recording_style import (COLOR_NAMES, COMPARE_SERIES, DRIVER_TITLES, PLANNER_DRIVERS,
-                                    SERIES, SL_L_SCALE, SL_VIEW_L_M, SL_VIEW_S_M, ST_T_SCALE, ST_VIEW_S_M,
-                                    ST_VIEW_T_S, VIEW_AHEAD_M, VIEW_BEHIND_M, VIEW_HALF_WIDTH_M, Series)
+from replay.sim.recording_style import (COLOR_NAMES, COMPARE_SERIES, DRIVER_TITLES, GHOST_NOTES,
+                                        PLANNER_DRIVERS, SERIES, SL_L_SCALE, SL_VIEW_L_M, SL_VIEW_S_M, ST_T_SCALE,
+                                        ST_VIEW_S_M, ST_VIEW_T_S, VIEW_AHEAD_M, VIEW_BEHIND_M, VIEW_HALF_WIDTH_M,
+                                        Series)
 
 TABS = ("Compare", "Planner stages", "More series", "Summary")
 ACCEL_RANGE = (-3.5, 2.5)  # initial y range of the acceleration plot: the whole regen band shows
@@ -43,7 +44,7 @@ def world_view(d: str, reference: Sequence[str]) -> rrb.Spatial2DView:
     drive) appear as ghosts."""
     contents = ["/world/**", f"/{d}/follow/**", f"/{d}/ego/**", f"/{d}/plan/**", f"/{d}/ahead"]
     contents += [f"/{r}/ego/footprint" for r in reference]
-    ghosts = ", ".join(f"{_key(r)}: recorded drive" for r in reference)
+    ghosts = ", ".join(f"{_key(r)}: {GHOST_NOTES.get(r, 'reference')}" for r in reference)
     return rrb.Spatial2DView(
         origin=f"/{d}/follow", contents=contents,
         name=f"{_key(d)}: following the ego, forward →" + (f"  ·  {ghosts}" if ghosts else ""),

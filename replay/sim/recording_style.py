@@ -12,16 +12,19 @@ from dataclasses import dataclass
 from planner.config import PlannerConfig  # planner is below replay: allowed
 
 APPLICATION_ID = "ehmpp"
-DRIVER_ORDER = ("ehmpp", "baseline", "logged")
+DRIVER_ORDER = ("ehmpp", "baseline", "logged", "oracle")
 PLANNER_DRIVERS = ("ehmpp", "baseline")
 DRIVER_COLORS: dict[str, tuple[int, int, int]] = {
     "ehmpp": (46, 160, 67),  # green
     "baseline": (255, 127, 14),  # orange
     "logged": (140, 140, 140),  # grey
+    "oracle": (30, 30, 30),  # near black: the clairvoyant energy-optimal bound
 }
 OTHER_COLOR = (31, 119, 180)
-DRIVER_TITLES = {"ehmpp": "EHMPP", "baseline": "Baseline", "logged": "Logged"}
-COLOR_NAMES = {"ehmpp": "green", "baseline": "orange", "logged": "grey"}
+DRIVER_TITLES = {"ehmpp": "EHMPP", "baseline": "Baseline", "logged": "Logged", "oracle": "Oracle"}
+COLOR_NAMES = {"ehmpp": "green", "baseline": "orange", "logged": "grey", "oracle": "black"}
+# What a reference driver drawn as a ghost in the planners' world views is.
+GHOST_NOTES = {"logged": "recorded drive", "oracle": "energy-optimal bound"}
 
 # The world views follow their ego (its frame: forward is right, left of travel is up) and show
 # this much of the road around it.
