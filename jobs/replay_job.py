@@ -490,7 +490,8 @@ def _write_rrd(path: Path, run: "RunOutput") -> None:
 
     write_recording(path, run.drive, run.result.table, run.result.plans, run.metrics,
                     recording_id=recording_id_for(run.drive.path, run.run_info["options"]),
-                    ego_size=(run.vehicle.length_m, run.vehicle.width_m))
+                    ego_size=(run.vehicle.length_m, run.vehicle.width_m),
+                    regen_band=(run.vehicle.regen_min_decel_mps2, run.vehicle.regen_max_decel_mps2))
 
 
 def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: bool = True,
