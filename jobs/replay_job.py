@@ -21,7 +21,6 @@ The planners are independent, so with ``workers >= 2`` each runs in its own spaw
 
 from __future__ import annotations
 
-import contextlib
 import importlib
 import json
 import multiprocessing as mp
