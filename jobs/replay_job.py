@@ -114,7 +114,7 @@ class ReplayOptions:
         if self.config is not None:
             users = tuple(name for name, _ in self.user_planners)
             for name in self.planners:  # the whole config, in this process, before any work
-                planner_config(name, self.config, self.planners, users)
+                planner_config(name, self.config, users, planners=self.planners)
         if self.oracle_match not in ORACLE_MATCHES:
             raise UserError("--oracle-match", f"unknown driver {self.oracle_match!r}; choose one of "
                                               f"{', '.join(ORACLE_MATCHES)}")
@@ -153,8 +153,8 @@ def _factory(spec: str) -> Callable[..., Any]:
         raise UserError(None, f"planner factory {spec!r} is not available: {err}") from None
 
 
-def planner_config(name: str, config_path: str | None, planners: tuple[str, ...] = PLANNER_NAMES,
-                   user_names: tuple[str, ...] = ()) -> Any:
+def planner_config(name: str, config_path: str | None, user_names: tuple[str, ...] = (), *,
+                   planners: tuple[str, ...] = PLANNER_NAMES) -> Any:
     """The config for planner ``name`` (None = the planner's default): a `PlannerConfig` for a
     built-in, the TOML table for a user's planner the file names (``name = "..."``). A file for a
     built-in applies to the planner its ``name`` key gives (default ehmpp), which must be among
@@ -219,7 +219,7 @@ def make_planner(name: str, vehicle: Vehicle, options: ReplayOptions) -> Planner
     """Build planner ``name``: a user's through its factory, a built-in through
     ``options.planner_factory`` (with ``options.cruise`` as its cruise policy when set)."""
     users = dict(options.user_planners)
-    config = planner_config(name, options.config, options.planners, tuple(users))
+    config = planner_config(name, options.config, tuple(users), planners=options.planners)
     if name in users:
         source = f"--planner {name}={users[name]}"
         try:

@@ -172,7 +172,8 @@ def test_cli_replays_a_user_planner_beside_ehmpp_and_the_baseline(tmp_path: Path
     info = json.loads((folder / "run.json").read_text())
     assert info["options"]["user_planners"] == {"acc": f"{EXAMPLE}:make_planner"}
     assert "| metric | ehmpp | baseline | acc | logged |" in (folder / "report.md").read_text()
-    assert " acc " in proc.stdout.splitlines()[1]  # the terminal comparison has its column
+    # the terminal comparison table (after the trade-off headline) has its column
+    assert any(" acc " in line and "baseline" in line for line in proc.stdout.splitlines())
 
 
 BAD_PLANNER = '''
