@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from planner.errors import UserError
+from jobs.output_check import holds_only_kept
 
 REQUIRED = ("run.json", "metrics.json", "results.parquet", "report.md")
 RECORDING = "replay.rrd"
@@ -96,6 +97,8 @@ def folder_state(folder: str | Path, hashes: Hashes, *, rrd: bool) -> tuple[str,
     folder = Path(folder)
     if not folder.exists():
         return "missing", "no output folder"
+    if holds_only_kept(folder):  # e.g. only an `ehmpp sweep` result: no replay outputs yet
+        return "missing", "no replay outputs in the folder"
     info_path = folder / "run.json"
     if not folder.is_dir() or not info_path.is_file():
         return "foreign", "not the output folder of 'ehmpp replay'"
