@@ -15,7 +15,7 @@ import polars as pl
 import pytest
 
 from metrics.summary import strip_timing
-from planner.energy import power_split, trace_energy
+from planner.energy import power_split, regen_efficiency_at, trace_energy
 from planner.vehicle import load_vehicle
 from replay.logs.reader import read_drive
 
@@ -89,13 +89,17 @@ def test_metrics_agree_with_numpy_recomputation(two_logs):
             assert dist > 50.0  # everybody drives in this window
             assert M["energy"]["wh_per_km"] == pytest.approx(net * 1e6 / dist, rel=1e-9)
             assert M["progress"]["duration_s"] == pytest.approx(tt[-1] - tt[0])
-            # end-state normalisation by hand: minus regen_efficiency * 0.5 m v_end^2
-            ke = 0.5 * VEH.mass_kg * v[-1] ** 2 / 3.6e6
+            # end-state normalisation by hand: minus eta_regen * 0.5 m_i v_end^2, with m_i the
+            # inertial mass (wheels included) and eta_regen the map's wheel-to-battery efficiency
+            # at the regen power of best efficiency p_m_w (planner.end_state)
+            ke = 0.5 * VEH.inertial_mass_kg * v[-1] ** 2 / 3.6e6
+            eta = regen_efficiency_at(VEH.p_m_w, VEH)
+            assert 0.8 < eta < 1.0
             assert M["progress"]["end_speed_mps"] == v[-1]
             assert M["energy"]["end_kinetic_kwh"] == pytest.approx(ke, rel=1e-12)
-            assert M["energy"]["net_kwh_normalised"] == pytest.approx(net - VEH.regen_efficiency * ke, rel=1e-9)
+            assert M["energy"]["net_kwh_normalised"] == pytest.approx(net - eta * ke, rel=1e-9)
             assert M["energy"]["wh_per_km_normalised"] == pytest.approx(
-                (net - VEH.regen_efficiency * ke) * 1e6 / dist, rel=1e-9)
+                (net - eta * ke) * 1e6 / dist, rel=1e-9)
             # regen band: deceleration time = steps with a < -0.05
             dec = a[:-1] < -0.05
             mag = -a[:-1]

@@ -675,7 +675,8 @@ def test_view_with_a_display_spawns_the_rerun_viewer(rrd, tmp_path, monkeypatch)
         pytest.skip("shell stand-in")
     seen = tmp_path / "args.txt"
     fake = tmp_path / "rerun"
-    fake.write_text(f"#!/bin/sh\necho \"$@\" > {seen}\n")
+    # a viewer stays up: the stand-in lives past `ehmpp view`'s exited-at-once check
+    fake.write_text(f"#!/bin/sh\necho \"$@\" > {seen}\nexec sleep 5\n")
     fake.chmod(0o755)
     monkeypatch.setattr(cmd_view, "rerun_executable", lambda: str(fake))
     monkeypatch.setenv("DISPLAY", ":99")
