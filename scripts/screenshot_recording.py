@@ -238,6 +238,10 @@ def main(argv: list[str] | None = None) -> int:
     except ToolError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    except Exception as err:  # noqa: BLE001 - the browser or its driver went away: one line, not a trace
+        print(f"error: the browser failed ({type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''})",
+              file=sys.stderr)
+        return 1
     print(out)
     return 0
 
