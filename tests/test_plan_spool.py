@@ -60,5 +60,7 @@ def test_recording_from_a_spool_in_small_windows_equals_the_list(tmp_path, monke
     assert set(ta) == set(tb) and "/ehmpp/plan/path" in ta and "/baseline/st/qp" in ta
     for ent in ta:
         assert ta[ent].num_rows == tb[ent].num_rows, ent
-        assert ta[ent].to_pylist() == tb[ent].select(ta[ent].column_names).to_pylist(), ent
+        # Table.equals compares the contents whatever the chunking; to_pylist() would need pandas
+        # for the duration columns (not a dependency)
+        assert ta[ent].equals(tb[ent].select(ta[ent].column_names)), ent
     assert read_static(a) == read_static(b)
