@@ -66,7 +66,7 @@ class ReplayOptions:
     config file whose ``name`` is one of them goes to that planner (as the TOML table)."""
 
     mode: str = "closed-loop"
-    planners: tuple[str, ...] = PLANNER_NAMES
+    planners: tuple[str, ...] = registry.DEFAULT_PLANNERS
     vehicle: str | None = None
     config: str | None = None
     start_s: float | None = None
@@ -161,7 +161,7 @@ def planner_config(name: str, config_path: str | None, user_names: tuple[str, ..
     ``planners``."""
     if config_path is None:
         return None
-    from planner.config import baseline_config, config_planner, ehmpp_config, load_config
+    from planner.config import config_planner, default_config, load_config
     from planner.toml_file import read_toml
 
     data = read_toml(config_path, "config file")
@@ -172,7 +172,7 @@ def planner_config(name: str, config_path: str | None, user_names: tuple[str, ..
         return None
     if name != config_planner(config_path, planners, PLANNER_NAMES):
         return None
-    return load_config(config_path, base=baseline_config() if name == "baseline" else ehmpp_config())
+    return load_config(config_path, base=default_config(name))
 
 
 class _UserPlanner:
@@ -233,8 +233,8 @@ def make_planner(name: str, vehicle: Vehicle, options: ReplayOptions) -> Planner
                                     f"plan(request) method")
         return _UserPlanner(name, users[name], planner)
     if options.cruise is not None:
-        from planner.config import baseline_config, ehmpp_config, with_cruise
-        base = config if config is not None else (baseline_config() if name == "baseline" else ehmpp_config())
+        from planner.config import default_config, with_cruise
+        base = config if config is not None else default_config(name)
         config = with_cruise(base, options.cruise)
     return _factory(options.planner_factory)(name, vehicle, config)
 

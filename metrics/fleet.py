@@ -31,7 +31,7 @@ import numpy as np
 BOOT_SAMPLES = 10_000
 BOOT_SEED = 20240101
 CI_LEVEL = 0.95
-DRIVER_ORDER = ("ehmpp", "baseline", "logged")
+DRIVER_ORDER = ("ehmpp", "ehmpp_spat", "baseline", "logged")
 
 
 def _path(m: Any, *keys: str) -> Any:
@@ -63,6 +63,22 @@ def _trip_delta(metrics: dict[str, Any]) -> float | None:
     return None if e is None or b is None else float(e) - float(b)
 
 
+def _spat_trip(metrics: dict[str, Any], key: str) -> float | None:
+    """100 (x_spat / x_ehmpp - 1) (None without both planners) of the distance driven
+    (``key = "distance_m"``) or the trip time, the time to the distance every driver covered
+    (``comparison.same_distance.time_s``; in a fixed window every driver's duration is the
+    window's)."""
+    if key == "duration_s":
+        t = _path(metrics, "comparison", "same_distance", "time_s") or {}
+        s, e = t.get("ehmpp_spat"), t.get("ehmpp")
+    else:
+        d = metrics.get("drivers", {})
+        s, e = _path(d.get("ehmpp_spat"), "progress", key), _path(d.get("ehmpp"), "progress", key)
+    if s is None or e is None or not float(e):
+        return None
+    return 100.0 * (float(s) / float(e) - 1.0)
+
+
 # per-log quantities summarised across the fleet: (key, label, unit, extractor)
 QUANTITIES: tuple[tuple[str, str, str, Callable[[dict[str, Any]], float | None]], ...] = (
     ("energy_saving_pct", "Net energy saving, EHMPP vs baseline", "%",
@@ -73,6 +89,14 @@ QUANTITIES: tuple[tuple[str, str, str, Callable[[dict[str, Any]], float | None]]
     ("normalised_saving_pct", "End-state normalised energy saving", "%",
      lambda m: _saving(*_pair(m, "energy", "net_kwh_normalised"))),
     ("trip_time_delta_s", "Trip time, EHMPP minus baseline", "s", _trip_delta),
+    # With --oracle (matched to the baseline) and `ehmpp_spat` among the planners: the share of the
+    # baseline's normalised-energy gap to the oracle each EHMPP closes (`metrics.optimality.gap_closed`)
+    ("gap_closed_ehmpp_pct", "Baseline-to-oracle gap closed by EHMPP", "%",
+     lambda m: _path(m, "comparison", "gap_closed", "ehmpp")),
+    ("gap_closed_ehmpp_spat_pct", "Baseline-to-oracle gap closed by EHMPP + SPaT", "%",
+     lambda m: _path(m, "comparison", "gap_closed", "ehmpp_spat")),
+    ("spat_trip_time_pct", "Trip time to the common distance, EHMPP + SPaT vs EHMPP", "%", lambda m: _spat_trip(m, "duration_s")),
+    ("spat_distance_pct", "Distance, EHMPP + SPaT vs EHMPP", "%", lambda m: _spat_trip(m, "distance_m")),
 )
 SAVING_FOR_FIGURE = "same_distance_saving_pct"
 

@@ -70,6 +70,38 @@ def optimality_gap(drivers: dict[str, dict[str, Any]], v_end: dict[str, float],
     return out
 
 
+def gap_closed(drivers: dict[str, dict[str, Any]], v_end: dict[str, float], opt: dict[str, Any],
+               vehicle: Vehicle, reference: str = "baseline") -> dict[str, Any]:
+    """How much of the reference driver's (the baseline's) normalised-energy gap to the oracle
+    each other planner closes: ``100 (e_ref - e_d) / (e_ref - e_oracle)`` with ``e`` the
+    end-state-normalised Wh/km (`normalised_wh_per_km`) and ONE oracle, the one of ``opt``
+    (`optimality_gap`'s result). Time-matched by construction: a driver counts only when both it
+    and the reference are comparable to the oracle (its distance in its time, `optimality_gap`'s
+    rule), i.e. both drove the same distance in the same time; otherwise null with the reason.
+    100 % = as good as the clairvoyant bound, 0 % = no better than the reference, negative =
+    worse. ``{"pct": {driver: pct or None}, "reasons": {...}, "reference": reference}``."""
+    out: dict[str, Any] = {"pct": {}, "reasons": {}, "reference": reference}
+    gaps, why = opt.get("gap_pct", {}), opt.get("reasons", {})
+    e_o = opt.get("oracle_normalised_wh_per_km")
+    for d in drivers:
+        if d in ("oracle", "logged", reference):
+            continue
+        if reference not in drivers:
+            out["pct"][d], out["reasons"][d] = None, f"no {reference} driver"
+        elif gaps.get(reference) is None:
+            out["pct"][d], out["reasons"][d] = None, f"{reference}: {why.get(reference, 'no optimality gap')}"
+        elif gaps.get(d) is None:
+            out["pct"][d], out["reasons"][d] = None, f"{d}: {why.get(d, 'no optimality gap')}"
+        else:
+            e_r = normalised_wh_per_km(drivers[reference]["energy"], v_end.get(reference, 0.0), vehicle)
+            e_d = normalised_wh_per_km(drivers[d]["energy"], v_end.get(d, 0.0), vehicle)
+            if e_r is None or e_d is None or e_o is None or e_r - e_o <= 0:
+                out["pct"][d], out["reasons"][d] = None, f"{reference} is not above the oracle"
+            else:
+                out["pct"][d] = 100.0 * (e_r - e_d) / (e_r - e_o)
+    return out
+
+
 def oracle_sentences(metrics: dict[str, Any]) -> list[str]:
     """Report sentences on the oracle and the optimality gaps (none when no oracle was asked for)."""
     comp = metrics.get("comparison", {})

@@ -12,7 +12,7 @@ from typing import Any, Callable
 
 from metrics.optimality import oracle_sentences
 
-DRIVERS = ("ehmpp", "baseline", "logged")
+DRIVERS = ("ehmpp", "ehmpp_spat", "baseline", "logged")
 
 
 def _get(m: dict[str, Any], path: str) -> Any:

@@ -18,14 +18,14 @@ import polars as pl
 from metrics.comfort import comfort
 from metrics.compare import compare
 from metrics.energy import by_driver, driver_slices, end_state, physical_energy, proxy_energy, same_distance, with_steps
-from metrics.optimality import optimality_gap
+from metrics.optimality import gap_closed, optimality_gap
 from metrics.histogram import accel_histogram
 from metrics.regen_band import DECEL_THRESHOLD_MPS2, regen_band
 from metrics.safety import progress, safety
 from metrics.scoring import scoring_comparison, scoring_energy
 from planner.vehicle import Vehicle
 
-DRIVER_ORDER = ("ehmpp", "baseline", "logged")
+DRIVER_ORDER = ("ehmpp", "ehmpp_spat", "baseline", "logged")
 # A planner that fell back (relaxed or stop rung) on more than this share of its ticks did not
 # run as designed: its numbers are reported, flagged as not a valid comparison.
 DEGRADED_SHARE = 0.05
@@ -142,8 +142,11 @@ def compute_metrics(results: pl.DataFrame, run_info: dict[str, Any], vehicle: Ve
     if "oracle" in drivers or run_info.get("oracle") is not None:
         v_end = {d: float(df["v"][sl.stop - 1]) for d, sl in driver_slices(df)}
         opt = optimality_gap(drivers, v_end, run_info.get("oracle"), vehicle)
+        closed = gap_closed(drivers, v_end, opt, vehicle)
         out["comparison"]["optimality_gap"] = opt.pop("gap_pct")
         out["comparison"]["optimality"] = opt
+        out["comparison"]["gap_closed"] = closed.pop("pct")
+        opt["gap_closed"] = closed
     if run_info.get("mode") == "open-loop":
         out["note"] = ("open loop: planner rows carry the logged pose and speed; energy and "
                        "progress are the log's, accelerations are the planners' commands")

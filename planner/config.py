@@ -14,7 +14,7 @@ Both planners run the same code; they differ only by the values here:
   constraints and the same failure handling.
 
 TOML layout mirrors the dataclasses: top-level scalars of `PlannerConfig`, then tables
-``[st_grid]``, ``[phase]``, ``[safety]``, ``[strategy]``, ``[skip]``, ``[path]``,
+``[st_grid]``, ``[phase]``, ``[safety]``, ``[strategy]``, ``[skip]``, ``[spat]``, ``[path]``,
 ``[dp_weights.accelerate]`` / ``.cruise`` / ``.decelerate``, ``[qp_weights.<phase>]``.
 Any unknown key raises `UserError` naming it.
 
@@ -157,6 +157,35 @@ class StrategyConfig:
     # flat-road V_OPT, descents keep the paper's higher V_OPT(grade) (store energy as speed
     # instead of braking). False = the paper's V_OPT(grade) everywhere.
     climb_at_flat_v_opt: bool = True
+    # Beyond the paper (off by default, so the paper's EHMPP stays reproducible; the planner
+    # `ehmpp_spat` turns both on): ``spat`` uses the signals' SPaT timing (`planner.spat`: a red
+    # with a known end is a time window, the approach is shaped to cross after green); ``coast``
+    # lets the speed stage coast (no traction, no regen: `planner.coasting`) where SPaT says the
+    # line ahead will not be green on arrival.
+    spat: bool = False
+    coast: bool = False
+
+
+@dataclass(frozen=True)
+class SpatConfig:
+    """The signal-aware approach (`planner.spat`, used with ``strategy.spat = true``).
+
+    ``window_margin_s``: a red's line opens this long after its earliest end (``min_end_s``);
+    ``lookahead_m``: signals up to this far ahead shape the approach; ``min_speed_mps``: no glide
+    or coast below this speed (below it the ego stops as without SPaT); ``coast_slack_s``: coast
+    when coasting from now reaches the line at most this long after it opens (earlier: hold the
+    speed and coast later); ``w_coast``: speed-QP weight of the coasting acceleration target;
+    ``safe_decel_mps2``: until a red's earliest end the plan stays able to stop before the line at
+    this deceleration after ``brake_delay_s`` (the approach speed and the speed DP's hard rule),
+    so a red that outlasts its promise is met with a stop about this hard."""
+
+    window_margin_s: float = 1.0
+    lookahead_m: float = 400.0
+    min_speed_mps: float = 3.0
+    coast_slack_s: float = 2.0
+    w_coast: float = 20.0
+    safe_decel_mps2: float = 3.0  # until a red's earliest end the ego can stop at this deceleration
+    brake_delay_s: float = 0.6  # ... after this long at its speed (the jerk-limited ramp into braking)
 
 
 @dataclass(frozen=True)
@@ -186,6 +215,7 @@ class PlannerConfig:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     strategy: StrategyConfig = field(default_factory=StrategyConfig)
     skip: SkipConfig = field(default_factory=SkipConfig)
+    spat: SpatConfig = field(default_factory=SpatConfig)
     path: PathConfig = field(default_factory=ehmpp_path_config)
 
     @property
@@ -197,6 +227,13 @@ class PlannerConfig:
 def ehmpp_config() -> PlannerConfig:
     """The paper's energy-aware tuning (defaults of `PlannerConfig`)."""
     return PlannerConfig()
+
+
+def ehmpp_spat_config() -> PlannerConfig:
+    """EHMPP with the signal-aware approach and coasting (``strategy.spat`` and
+    ``strategy.coast`` on): the planner `ehmpp_spat`, beyond the paper."""
+    base = ehmpp_config()
+    return replace(base, name="ehmpp_spat", strategy=replace(base.strategy, spat=True, coast=True))
 
 
 def baseline_config() -> PlannerConfig:
@@ -213,6 +250,12 @@ def baseline_config() -> PlannerConfig:
         strategy=StrategyConfig(energy_aware=False, cruise="limit"),
         path=baseline_path_config(),
     )
+
+
+def default_config(name: str) -> PlannerConfig:
+    """The default tuning of built-in planner ``name`` (ehmpp, ehmpp_spat or baseline; anything
+    else gets EHMPP's)."""
+    return {"baseline": baseline_config, "ehmpp_spat": ehmpp_spat_config}.get(name, ehmpp_config)()
 
 
 _PHASES = ("accelerate", "cruise", "decelerate")
@@ -270,13 +313,13 @@ def config_planner(path: str | Path, planners: tuple[str, ...], known: tuple[str
 
 
 def load_config(path: str | Path, base: PlannerConfig | None = None) -> PlannerConfig:
-    """Read a TOML file over ``base`` (default: `ehmpp_config()`, or `baseline_config()` when the
-    file sets ``name = "baseline"``). Unknown keys, wrong types or unreadable files raise
+    """Read a TOML file over ``base`` (default: the `default_config` of the planner the file's
+    ``name`` gives, EHMPP's without one). Unknown keys, wrong types or unreadable files raise
     `UserError` naming the file and the key."""
     p = Path(path)
     data = read_toml(p, "config file")
     if base is None:
-        base = baseline_config() if data.get("name") == "baseline" else ehmpp_config()
+        base = default_config(str(data.get("name", "ehmpp")))
     cfg = _apply(base, data, str(p), "")
     check_config(cfg, p)
     return cfg

@@ -79,12 +79,14 @@ def select_phase(v0: float, graph: StGraph, vehicle: Vehicle, cfg: PlannerConfig
     grade0 = float(graph.grade_at(np.array([0.0]))[0])
     lim0 = float(graph.speed_limit_at(np.array([0.0]))[0])
     vt = float(v_target(np.array([lim0]), np.array([grade0]), vehicle, cfg)[0])
+    if graph.spat_cap_mps is not None:  # SPaT shapes the approach to a signal (`planner.spat`)
+        vt = min(vt, graph.spat_cap_mps)
     d1_stop, d2_stop = (float(x) for x in stop_distances_fast(max(v0, 0.0), 0.0, grade0, vehicle))
     best: PhaseDecision | None = None
     best_margin = np.inf
     stop_gaps: list[float] = []
     for reg in graph.regions:
-        if not reg.slows_ego:
+        if not reg.holds_ego:
             continue
         ex = reg.exists()
         if not np.any(ex):
@@ -165,7 +167,7 @@ def knot_decel_zone(graph: StGraph, t_idx: np.ndarray, s: np.ndarray, v: np.ndar
     vfin = np.full(np.shape(s), np.inf)
     grade0 = float(graph.grade_at(np.array([0.0]))[0])
     for reg in graph.regions:
-        if not reg.slows_ego:
+        if not reg.holds_ego:
             continue
         lo = reg.lo[t_idx]
         ok = np.isfinite(lo)
@@ -205,7 +207,7 @@ def reference_cap(graph: StGraph, t_idx: np.ndarray, s: np.ndarray, vehicle: Veh
     cap = np.full(s.shape, np.inf)
     grade0 = float(graph.grade_at(np.array([0.0]))[0])
     for reg in graph.regions:
-        if not reg.slows_ego:
+        if not reg.holds_ego:
             continue
         lo = reg.lo[t_idx]
         if not np.any(np.isfinite(lo)):

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from planner.config import PlannerConfig, baseline_config, ehmpp_config
+from planner.config import PlannerConfig, default_config, ehmpp_config
 from planner.cruise import check_top_speed, parse_cruise
 from planner.errors import UserError
 from planner.fallback import SpeedOutcome, closed_form_stop, solve_with_fallback
@@ -34,6 +34,7 @@ from planner.sl_obstacles import sl_boxes
 from planner.speed_dp import build_dp_problem, solve_speed_dp
 from planner.speed_qp import build_speed_qp, finalize_decisions
 from planner.speed_targets import stop_distances_fast, v_opt_fast, v_target
+from planner.spat import apply_spat
 from planner.st_graph import PathGeom, build_st_graph
 from planner.types import Diagnostics, FallbackRung, Phase, PlanningRequest, Trajectory
 from planner.vehicle import Vehicle
@@ -99,6 +100,7 @@ class Planner:
         # ---- ST graph ---------------------------------------------------------------------
         tic = time.perf_counter()
         graph = build_st_graph(geom, req.route, ego, s_ego, req.obstacles, req.signals, veh, cfg)
+        spat = apply_spat(graph, req.signals, geom, s_ego, v0, veh, cfg) if cfg.strategy.spat else []
         phase = select_phase(v0, graph, veh, cfg, self._prev_phase)
         ms["st_graph"] = (time.perf_counter() - tic) * 1e3
         # ---- 5. speed DP --------------------------------------------------------------------
@@ -123,6 +125,11 @@ class Planner:
         diag.fallback_rung = out.rung
         diag.fallback_reason = out.reason
         diag.solver.update(out.solver)
+        if spat:
+            diag.solver["spat"] = {"status": "; ".join(
+                f"{d.signal_id}: {d.mode} at {d.distance_m:.0f} m"
+                + (f", opens in {d.t_open_s:.1f} s" if d.t_open_s is not None else "")
+                + (f", cap {d.cap_mps:.1f} m/s" if d.cap_mps is not None else "") for d in spat)}
         diag.st_obstacles = [{"id": r.id, "decision": r.decision, "t": tt, "s_lo": r.lo, "s_hi": r.hi,
                               "motion": r.motion, "reason": r.reason} for r in graph.regions]
         diag.st_decisions = {r.id: r.decision for r in graph.regions}
@@ -292,10 +299,9 @@ def _plan_path(ref: ReferenceLine, req: PlanningRequest, s_ego: float, l_ego: fl
 
 
 def make_planner(name: str, vehicle: Vehicle, config: PlannerConfig | None = None) -> Planner:
-    """``"ehmpp"`` or ``"baseline"`` (UserError otherwise); ``config`` overrides the tuning."""
+    """``"ehmpp"``, ``"ehmpp_spat"`` (EHMPP with SPaT and coasting) or ``"baseline"`` (UserError
+    otherwise); ``config`` overrides the tuning."""
     key = str(name).strip().lower()
-    if key == "ehmpp":
-        return Planner(vehicle, config or ehmpp_config())
-    if key == "baseline":
-        return Planner(vehicle, config or baseline_config())
-    raise UserError("planner", f"unknown planner '{name}' (choose 'ehmpp' or 'baseline')")
+    if key in ("ehmpp", "ehmpp_spat", "baseline"):
+        return Planner(vehicle, config or default_config(key))
+    raise UserError("planner", f"unknown planner '{name}' (choose 'ehmpp', 'ehmpp_spat' or 'baseline')")

@@ -24,7 +24,11 @@ from planner.vehicle import Vehicle
 BUILTIN: dict[str, PlannerFactory] = {
     "ehmpp": _pipeline_factory,  # PlannerConfig from planner.config.ehmpp_config()
     "baseline": _pipeline_factory,  # planner.config.baseline_config()
+    # EHMPP with the signal-aware approach and coasting (planner.config.ehmpp_spat_config(),
+    # beyond the paper); not replayed unless asked for (--planners ehmpp,baseline,ehmpp_spat).
+    "ehmpp_spat": _pipeline_factory,
 }
+DEFAULT_PLANNERS = ("ehmpp", "baseline")  # what a replay or a sweep runs unless told otherwise
 RESERVED = ("logged", "oracle")  # driver names that are not planners
 NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,31}$")
 

@@ -39,6 +39,7 @@ from planner.kernels import speed_dp_forward, speed_dp_tables
 from planner.kernels.speed_dp_tables import BIG, BIG_D2
 from planner.phases import PhaseDecision, accel_targets, reference_cap, slow_distances, trigger_distance
 from planner.speed_targets import v_target
+from planner.spat import stop_need
 from planner.st_graph import StGraph, StRegion
 from planner.types import Phase
 from planner.vehicle import Vehicle
@@ -319,7 +320,7 @@ def _zone_inputs(reg: StRegion, vg: np.ndarray, t_idx: np.ndarray, grade0: float
     """This constraint's decelerate zone (gap <= d1(v -> v_f)) for the tables kernel: the gap
     bound per column (K,), d1 per speed (V,) and the speeds still closing on it (V,); None when
     it has no zone."""
-    if not reg.slows_ego:
+    if not reg.holds_ego:
         return None
     lo = reg.lo[t_idx]
     if not np.any(np.isfinite(lo)):
@@ -345,6 +346,11 @@ def _region_inputs(reg: StRegion, vg: np.ndarray, t_idx: np.ndarray, half: int, 
     bound = lo - gap
     v_f = reg.final_speed()
     d1, d2 = slow_distances(vg, np.full(len(vg), v_f), grade0, vehicle, cfg)  # (V,)
+    if reg.window_end_s is not None:
+        # A SPaT window (`planner.spat`): until it opens the ego must stay able to stop at the safe
+        # deceleration (the red may outlast its promised end), not only at the braking limit.
+        d2 = np.maximum(d2, stop_need(vg, cfg.spat.safe_decel_mps2, cfg.spat.brake_delay_s))
+        d1 = np.maximum(d1, d2)
     closing = vg > v_f + 0.1
     hi = (_window_stats(reg.hi, t_idx, half_ot, np.max) + cfg.safety.overtake_margin_m if two_sided
           else np.full(len(bound), np.nan))

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from planner import coasting
 from planner.config import PlannerConfig
 from planner.energy import resist_force
 from planner.phases import PhaseDecision, accel_targets, knot_decel_zone, reference_cap
@@ -103,7 +104,7 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
             if reg.decision != "stop":
                 bound = np.maximum(bound, np.minimum(reg.lo - 1.0, s_brake))
             s_hi = np.where(ex, np.minimum(s_hi, bound), s_hi)
-            if reg.decision in ("stop",) or (reg.decision == "yield" and ex[-1]):
+            if (reg.decision == "stop" and ex[-1]) or (reg.decision == "yield" and ex[-1]):
                 stop_bounds.append(float(reg.lo[-1] - gap))
         elif reg.decision == "overtake":
             s_lo = np.where(ex, np.maximum(s_lo, reg.hi + sf.min_gap_m * (0.5 if relax else 1.0)), s_lo)
@@ -176,6 +177,9 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
     td, md = accel_targets(Phase.DECELERATE, v_dp, v_tar, grade, vehicle, cfg, v_final=vfin)
     a_tar = np.where(zone, td, tb)
     w_acc = np.where(zone, wd.w_acc * md, wb.w_acc * mb)
+    if cfg.strategy.coast:  # coast where SPaT says so (`planner.coasting`)
+        a_tar, w_acc = coasting.qp_targets(a_tar, w_acc, s_dp, v_dp, grade, graph.coast_until_d,
+                                           cfg.spat.w_coast, vehicle)
     w_ref = np.where(zone, wd.w_ref, wb.w_ref)
     w_jerk = max(wb.w_jerk, wd.w_jerk) if zone.any() else wb.w_jerk
     prob = PiecewiseJerkProblem(

@@ -125,6 +125,14 @@ class StRegion:
     reason: str = ""
     gap_speed: float | None = None  # speed the time gap is taken at (min of lead and ego speeds)
     d_now: float = float("nan")  # obstacle centre's projection on the path now (t = 0)
+    window_end_s: float | None = None  # SPaT (`planner.spat`): a red line that opens at this time
+
+    @property
+    def holds_ego(self) -> bool:
+        """Whether the ego must slow for this region over the whole horizon (`slows_ego` and not a
+        SPaT time window, which only keeps the ego behind the line until it opens): what the
+        phase rule and the regen envelope brake for."""
+        return self.slows_ego and self.window_end_s is None
 
     def exists(self) -> np.ndarray:
         """Mask of the time knots where the region is present."""
@@ -161,6 +169,8 @@ class StGraph:
     path_end_d: float
     notes: list[str] = field(default_factory=list)
     target_v: np.ndarray | None = None  # `planner.speed_targets.target_profile` on limit_d
+    coast_until_d: float = float("-inf")  # coast (`planner.coasting`) before this path position
+    spat_cap_mps: float | None = None  # SPaT's cap on the reference speed at the ego (`planner.spat`)
 
     def target_at(self, d: np.ndarray) -> np.ndarray:
         """Reference speed (v_target made reachable ahead of drops) at path positions ``d``."""

@@ -55,11 +55,18 @@ class Obstacle:
 
 @dataclass(frozen=True)
 class Signal:
-    """A traffic signal with its stop line at arc length ``s_m`` along the route."""
+    """A traffic signal with its stop line at arc length ``s_m`` along the route.
+
+    ``min_end_s`` / ``likely_end_s`` (optional, as SAE J2735 SPaT gives them): seconds from the
+    planning time to the earliest and the likely end of the current state; None when unknown.
+    The state may last longer than ``min_end_s`` (a planner must still be able to stop) and
+    ``likely_end_s`` is a prediction, not a promise."""
 
     id: str
     s_m: float
     state: str  # "red" | "yellow" | "green"
+    min_end_s: float | None = None
+    likely_end_s: float | None = None
 
 
 @dataclass(frozen=True)

@@ -31,6 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from replay.logs.writer import DriveLogWriter  # noqa: E402
+from replay.logs.spat_timing import spat_entry, time_to_change  # noqa: E402
 
 EPOCH_NS = 1_704_067_200 * 10**9  # 2024-01-01T00:00:00Z
 DT = 0.1  # ego and obstacle snapshots at 10 Hz
@@ -379,11 +380,15 @@ def plan_signals(trace: Trace, geom: RouteGeom, vlim, rng: np.random.Generator, 
 
 
 def signal_snapshots(plans: list[SignalPlan], n: int) -> list[tuple[int, list[dict]]]:
-    """Snapshots (tick, all signals) at tick 0 and at every tick where any signal changes."""
-    k = np.arange(n)
+    """Snapshots (tick, all signals) at tick 0 and at every tick where any signal changes, each
+    signal with its SPaT timing (`replay.logs.spat_timing`: seconds to its next change, from the
+    fixed-time cycle, also past the log's end)."""
+    k = np.arange(n + max(p.cycle for p in plans) + 1)  # one more cycle: every next change is known
     codes = np.stack([p.codes(k) for p in plans])
+    left = time_to_change(codes, DT)
+    codes = codes[:, :n]
     change = np.concatenate([[True], np.any(codes[:, 1:] != codes[:, :-1], axis=0)])
-    return [(int(i), [{"id": p.id, "s_m": p.s_m, "state": str(STATE_NAMES[codes[j, i]])}
+    return [(int(i), [spat_entry({"id": p.id, "s_m": p.s_m, "state": str(STATE_NAMES[codes[j, i]])}, left[j, i])
                       for j, p in enumerate(plans)]) for i in np.nonzero(change)[0]]
 
 

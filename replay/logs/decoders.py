@@ -243,7 +243,7 @@ def _decode_obstacles(msg: Any, log_time_ns: int) -> list[dict[str, Any]]:
 
 def _decode_signals(msg: Any, log_time_ns: int) -> list[dict[str, Any]]:
     _checked(lf.SIGNALS_JSON_SCHEMA, msg)
-    return [{"id": s["id"], "s_m": float(s["s_m"]), "state": s["state"]} for s in msg["signals"]]
+    return [lf.spat_fields({"id": s["id"], "s_m": float(s["s_m"]), "state": s["state"]}, s) for s in msg["signals"]]
 
 
 # Format v1 ranks above any adapter of a third-party schema for the same role.

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +18,10 @@ EGO_SCHEMA = {"t": pl.Float64, "x": pl.Float64, "y": pl.Float64, "yaw": pl.Float
 OBSTACLE_SCHEMA = {"t": pl.Float64, "id": pl.Utf8, "kind": pl.Utf8, "x": pl.Float64,
                    "y": pl.Float64, "yaw": pl.Float64, "v": pl.Float64,
                    "length": pl.Float64, "width": pl.Float64}
-SIGNAL_SCHEMA = {"t": pl.Float64, "id": pl.Utf8, "s_m": pl.Float64, "state": pl.Utf8}
+# min_end_s / likely_end_s: optional SPaT timing (null when the log has none), seconds from the
+# snapshot's time ``t`` to the earliest / likely end of the state.
+SIGNAL_SCHEMA = {"t": pl.Float64, "id": pl.Utf8, "s_m": pl.Float64, "state": pl.Utf8,
+                 "min_end_s": pl.Float64, "likely_end_s": pl.Float64}
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,11 +66,20 @@ class Drive:
         return [] if snap is None else snap
 
     def signals_at(self, t: float) -> list[Signal]:
-        """Signal states of the latest snapshot at or before ``t``."""
+        """Signal states of the latest snapshot at or before ``t``. SPaT timing (``min_end_s``,
+        ``likely_end_s``) counts down from the snapshot to ``t``, as a SPaT receiver's would, and
+        stops at 0 (a state that outlasts its promised end reads 0 until it changes)."""
         i = int(np.searchsorted(self.signal_times, t, side="right")) - 1
         if i < 0:
             return []
-        return self._signal_groups().get(float(self.signal_times[i]), [])
+        t_snap = float(self.signal_times[i])
+        snap = self._signal_groups().get(t_snap, [])
+        elapsed = float(t) - t_snap
+        if elapsed <= 0.0:
+            return snap
+        return [s if s.min_end_s is None and s.likely_end_s is None else replace(
+            s, min_end_s=_count_down(s.min_end_s, elapsed), likely_end_s=_count_down(s.likely_end_s, elapsed))
+            for s in snap]
 
     def _obstacle_groups(self) -> dict[float, list[Obstacle]]:
         cache = self.__dict__.get("_obs_cache")
@@ -86,6 +98,12 @@ class Drive:
             cache = {}
             for row in self.signals.iter_rows(named=True):
                 cache.setdefault(float(row["t"]), []).append(
-                    Signal(id=str(row["id"]), s_m=row["s_m"], state=row["state"]))
+                    Signal(id=str(row["id"]), s_m=row["s_m"], state=row["state"],
+                           min_end_s=row.get("min_end_s"), likely_end_s=row.get("likely_end_s")))
             self.__dict__["_sig_cache"] = cache
         return cache
+
+
+def _count_down(remaining: float | None, elapsed: float) -> float | None:
+    """Seconds left of a SPaT countdown ``elapsed`` s after it read ``remaining`` (None stays None)."""
+    return None if remaining is None else max(float(remaining) - elapsed, 0.0)

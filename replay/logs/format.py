@@ -30,6 +30,7 @@ SCHEMA_SIGNALS = "ehmpp.Signals"
 
 OBSTACLE_KINDS = ("vehicle", "pedestrian", "cyclist", "static")
 SIGNAL_STATES = ("red", "yellow", "green")
+SPAT_FIELDS = ("min_end_s", "likely_end_s")  # optional signal timing (SPaT), seconds from the snapshot
 
 # Ego must be logged at >= 1 Hz; a gap longer than this is a validation problem.
 MAX_EGO_GAP_S = 1.0 + 1e-6
@@ -119,8 +120,28 @@ SIGNALS_JSON_SCHEMA: dict[str, Any] = {
         "properties": {"id": {"type": "string"},
                        "s_m": {"description": "Stop line, arc length along the route, m.",
                                "type": "number", "minimum": 0},
-                       "state": {"type": "string", "enum": list(SIGNAL_STATES)}}}}},
+                       "state": {"type": "string", "enum": list(SIGNAL_STATES)},
+                       "min_end_s": {"description": "SPaT (SAE J2735 minEndTime), optional: seconds "
+                                                    "from this message to the earliest end of the "
+                                                    "current state.",
+                                     "type": "number", "minimum": 0},
+                       "likely_end_s": {"description": "SPaT (SAE J2735 likelyTime), optional: "
+                                                       "seconds from this message to the likely end "
+                                                       "of the current state (>= min_end_s).",
+                                        "type": "number", "minimum": 0}}}}},
 }
+
+
+
+def spat_fields(out: dict[str, Any], src: Any) -> dict[str, Any]:
+    """``out`` plus the optional SPaT timing keys (`SPAT_FIELDS`) that ``src`` holds (not None),
+    as floats: a snapshot without them stays as it was (format v1 is backward compatible)."""
+    for key in SPAT_FIELDS:
+        val = src.get(key)
+        if val is not None:
+            out[key] = float(val)
+    return out
+
 
 # role -> (topic, schema name, JSON Schema)
 TOPICS: dict[str, tuple[str, str, dict[str, Any]]] = {

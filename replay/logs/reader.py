@@ -672,12 +672,20 @@ def _decode(path: Path, raw: _Raw, selection: dict[str, str], sink: ProblemSink,
         if not all(_finite(s["s_m"]) for s in signals):
             sink.report("NaN or infinite signal s_m", sig_topic, i)
             continue
+        early = [s["id"] for s in signals if s.get("likely_end_s") is not None
+                 and s.get("min_end_s") is not None and s["likely_end_s"] < s["min_end_s"]]
+        if early:
+            sink.report(f"signal {early[0]!r}: likely_end_s is before min_end_s (the likely end of a "
+                        f"state cannot come before its earliest end)", sig_topic, i)
+            continue
         sig_times.append(ts)
         for s in signals:
             sig_cols["t"].append(ts)
             sig_cols["id"].append(s["id"])
             sig_cols["s_m"].append(s["s_m"])
             sig_cols["state"].append(s["state"])
+            for key in lf.SPAT_FIELDS:
+                sig_cols[key].append(s.get(key))
 
     # File order is time order within each topic (backwards steps were dropped above); the
     # stable sort only matters for topics written by several channels.

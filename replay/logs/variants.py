@@ -42,9 +42,11 @@ from replay.logs.drive import Drive
 from replay.logs.reader import read_drive
 from replay.logs.route_geometry import project_path, project_windowed
 from replay.logs.writer import DriveLogWriter
+from replay.logs.spat_timing import spat_entry, time_to_change
 
 DT = 0.1  # s, grid of the written signal and obstacle snapshots where the source has none
 CYCLE_SCALE = (0.8, 1.25)
+SPAT_LOOKAHEAD_S = 300.0  # the next state change of a signal is looked for this far past the log's end
 CROSS_GREEN_S = (1.5, 0.5)  # green from this long before to this long after the logged crossing
 MAX_TRIES = 200
 P_DROP_LEAD = 0.5
@@ -202,13 +204,18 @@ def vary_signal(sig: SignalTimeline, ego: EgoTrack, rng: np.random.Generator):
 
 def signal_snapshots(timelines: list[SignalTimeline], fns: list, t0: float, t1: float
                      ) -> list[tuple[float, list[dict[str, Any]]]]:
-    """(t, all signals) at ``t0`` and wherever a state changes, on the `DT` grid."""
+    """(t, all signals) at ``t0`` and wherever a state changes, on the `DT` grid, each signal with
+    its SPaT timing (`replay.logs.spat_timing`: seconds to its next change under the varied
+    timing, looked up to `SPAT_LOOKAHEAD_S` past the log's end)."""
     if not timelines:
         return []
-    grid = t0 + DT * np.arange(int(math.floor((t1 - t0) / DT + 1e-9)) + 1)
+    n = int(math.floor((t1 - t0) / DT + 1e-9)) + 1
+    grid = t0 + DT * np.arange(n + int(round(SPAT_LOOKAHEAD_S / DT)))
     states = np.stack([fn(grid) for fn in fns])
+    left = time_to_change(states, DT)
+    states, grid = states[:, :n], grid[:n]
     change = np.concatenate([[True], np.any(states[:, 1:] != states[:, :-1], axis=0)])
-    return [(float(grid[i]), [{"id": s.id, "s_m": s.s_m, "state": str(states[j, i])}
+    return [(float(grid[i]), [spat_entry({"id": s.id, "s_m": s.s_m, "state": str(states[j, i])}, left[j, i])
                               for j, s in enumerate(timelines)]) for i in np.nonzero(change)[0]]
 
 

@@ -146,8 +146,11 @@ class DriveLogWriter:
 
     def write_signals(self, t_s: float | None, signals: Iterable[Mapping[str, Any]], *,
                       t_ns: int | None = None) -> None:
-        """A snapshot of all signals [{id, s_m, state}], written whenever one changes."""
-        sigs = [{"id": str(s["id"]), "s_m": float(s["s_m"]), "state": s["state"]} for s in signals]
+        """A snapshot of all signals [{id, s_m, state}, optionally min_end_s and likely_end_s
+        (SPaT timing: seconds from this snapshot to the earliest / likely end of the state)],
+        written whenever one changes."""
+        sigs = [lf.spat_fields({"id": str(s["id"]), "s_m": float(s["s_m"]), "state": s["state"]}, s)
+                for s in signals]
         self._write(lf.TOPIC_SIGNALS, self._time(t_s, t_ns), {"signals": sigs}, lf.SIGNALS_JSON_SCHEMA)
 
     # --- internals ---

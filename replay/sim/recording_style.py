@@ -12,17 +12,19 @@ from dataclasses import dataclass
 from planner.config import PlannerConfig  # planner is below replay: allowed
 
 APPLICATION_ID = "ehmpp"
-DRIVER_ORDER = ("ehmpp", "baseline", "logged", "oracle")
-PLANNER_DRIVERS = ("ehmpp", "baseline")
+DRIVER_ORDER = ("ehmpp", "ehmpp_spat", "baseline", "logged", "oracle")
+PLANNER_DRIVERS = ("ehmpp", "ehmpp_spat", "baseline")
 DRIVER_COLORS: dict[str, tuple[int, int, int]] = {
     "ehmpp": (46, 160, 67),  # green
+    "ehmpp_spat": (148, 103, 189),  # purple: EHMPP with SPaT and coasting
     "baseline": (255, 127, 14),  # orange
     "logged": (140, 140, 140),  # grey
     "oracle": (30, 30, 30),  # near black: the clairvoyant energy-optimal bound
 }
 OTHER_COLOR = (31, 119, 180)
-DRIVER_TITLES = {"ehmpp": "EHMPP", "baseline": "Baseline", "logged": "Logged", "oracle": "Oracle"}
-COLOR_NAMES = {"ehmpp": "green", "baseline": "orange", "logged": "grey", "oracle": "black"}
+DRIVER_TITLES = {"ehmpp": "EHMPP", "ehmpp_spat": "EHMPP + SPaT", "baseline": "Baseline", "logged": "Logged",
+                 "oracle": "Oracle"}
+COLOR_NAMES = {"ehmpp": "green", "ehmpp_spat": "purple", "baseline": "orange", "logged": "grey", "oracle": "black"}
 # What a reference driver drawn as a ghost in the planners' world views is.
 GHOST_NOTES = {"logged": "recorded drive", "oracle": "energy-optimal bound"}
 

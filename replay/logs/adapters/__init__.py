@@ -256,6 +256,8 @@ def add_stop_signals(parts: Any, stops: list[infer.InferredStop], t0: float) -> 
             rows["id"].append(s["id"])
             rows["s_m"].append(s["s_m"])
             rows["state"].append(s["state"])
+            rows["min_end_s"].append(None)  # inferred stops carry no SPaT timing
+            rows["likely_end_s"].append(None)
     parts.signals = pl.DataFrame(rows, schema=SIGNAL_SCHEMA)
     parts.signal_times = np.asarray([ts for ts, _ in snaps], dtype=float)
     for k, st in enumerate(stops):
