@@ -50,6 +50,16 @@ def console_summary(summary: dict[str, Any]) -> str:
         out.append(f"  cruise {m['cruise']:>10}: EHMPP vs baseline {pct:>7} energy "
                    f"(trip time {tt(m['ehmpp_trip_time_s'])} vs {tt(m['baseline_trip_time_s'])}"
                    + ("" if m["both_completed"] else "; not both reached the destination") + ")")
+    gaps = {(g["planner"], g["cruise"]): g for g in summary.get("oracle_gaps", [])}
+    defaults = [(p, c) for p, c in (summary.get("defaults") or {}).items() if (p, c) in gaps]
+    if gaps:
+        parts = [f"{p}@{c} {gaps[(p, c)]['gap_pct']:.1f}% (trip time {gaps[(p, c)]['trip_time_s']:.0f} s)"
+                 for p, c in defaults if gaps[(p, c)]["gap_pct"] is not None]
+        if parts:
+            out.append("  optimality gap (the clairvoyant oracle's saving at the same trip time and "
+                       "distance): " + "; ".join(parts))
+    elif (summary.get("oracle") or {}).get("reason"):
+        out.append(f"  oracle: {summary['oracle']['reason']}")
     return "\n".join(out)
 
 
@@ -72,6 +82,7 @@ def register(app: typer.Typer) -> None:
         end: Optional[float] = typer.Option(None, "--end", help="Window end, s from the log start."),
         hz: float = typer.Option(10.0, "--hz", help="Replay rate, Hz."),
         force: bool = typer.Option(False, "--force", help="Overwrite existing sweep folders."),
+        oracle: bool = typer.Option(False, "--oracle", help="Add the clairvoyant oracle's frontier (one solve per run's trip time) and each run's optimality gap."),
         recover: Recover = False,
         mapping: MappingFile = None,
         ego_topic: EgoTopic = None,
@@ -97,7 +108,7 @@ def register(app: typer.Typer) -> None:
                             planners=tuple(p.strip() for p in planners.split(",") if p.strip()),
                             vehicle=vehicle, config=str(config) if config is not None else None,
                             start_s=start, end_s=end, hz=hz, jobs=jobs, mapping=setup.mapping,
-                            recover=recover, adapter=asdict(setup.settings))
+                            recover=recover, adapter=asdict(setup.settings), oracle=oracle)
         opts.validate()
         paths = log_paths(logs)
         bar = _RunBar() if sys.stderr.isatty() else None

@@ -79,6 +79,7 @@ class SweepOptions:
     mapping: dict[str, str] | None = None
     recover: bool = False
     adapter: dict[str, Any] = field(default_factory=dict)
+    oracle: bool = False  # add the oracle's frontier and each run's optimality gap (jobs.sweep_oracle)
 
     def replay_options(self, planner: str | None = None, cruise: str | None = None) -> Any:
         """The `ReplayOptions` of one run (closed loop, one planner, no plans kept)."""
@@ -205,6 +206,10 @@ def run_sweep(log: str | Path, options: SweepOptions, progress: Progress | None 
                                "settings": list(options.settings), "defaults": dict(DEFAULT_CRUISE),
                                "energy": "wh_per_km_normalised", "runs": rows, "logged": logged}
     summary.update(summarise(rows, logged, DEFAULT_CRUISE))
+    if options.oracle:
+        from jobs.sweep_oracle import add_oracle_frontier
+
+        add_oracle_frontier(summary, log, options)
     return SweepResult(rows=pl.DataFrame(rows, schema=ROW_SCHEMA), summary=summary)
 
 
@@ -215,7 +220,9 @@ def sweep_dir(out_root: str | Path, log: str | Path) -> Path:
 
 def write_sweep(result: SweepResult, target: Path, *, force: bool = False,
                 extra_curves: list[dict[str, Any]] | None = None) -> Path:
-    """pareto.parquet, pareto.png, sweep.md and sweep.json in ``target``, atomically."""
+    """pareto.parquet, pareto.png, sweep.md and sweep.json in ``target``, atomically; the
+    oracle's frontier (when the sweep has one) is drawn on pareto.png with ``extra_curves``."""
+    from jobs.sweep_oracle import frontier_curve
     from metrics.pareto_figure import write_pareto_figure
     from metrics.summary import clean_json
     from metrics.sweep_summary import sweep_markdown
@@ -225,7 +232,7 @@ def write_sweep(result: SweepResult, target: Path, *, force: bool = False,
     summary = clean_json(result.summary)
     with atomic_directory(target, force=force) as tmp:
         result.rows.write_parquet(tmp / "pareto.parquet")
-        write_pareto_figure(summary, tmp / "pareto.png", extra_curves)
+        write_pareto_figure(summary, tmp / "pareto.png", [*frontier_curve(summary), *(extra_curves or [])])
         (tmp / "sweep.md").write_text(sweep_markdown(summary))
         (tmp / "sweep.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
         mask = os.umask(0)

@@ -179,7 +179,31 @@ def sweep_markdown(sweep: dict[str, Any]) -> str:
                                "yes" if r["cruise"] in sweep.get("non_dominated", {}).get(r["planner"], []) else "no"]
                               for r in [*sweep.get("runs", []), *([sweep["logged"]] if sweep.get("logged") else [])]]),
               "", "![Energy against trip time](pareto.png)", ""]
+    lines += oracle_markdown(sweep)
     return "\n".join(lines)
+
+
+def oracle_markdown(sweep: dict[str, Any]) -> list[str]:
+    """sweep.md's oracle section (empty without ``--oracle``): the clairvoyant frontier and each
+    run's optimality gap at its own trip time."""
+    info = sweep.get("oracle")
+    if info is None:
+        return []
+    lines = ["## The oracle's frontier (clairvoyant bound)", "",
+             "The least end-state-normalised energy any driver could have used for the same trip in "
+             "each run's trip time, knowing every signal and lead vehicle in advance (`ehmpp oracle`). "
+             "Gap = (run - oracle) / run.", ""]
+    if info.get("reason") and not sweep.get("oracle_frontier"):
+        return lines + [f"No oracle: {info['reason']}.", ""]
+    lines += [markdown_table(["planner", "cruise", "trip time, s", "Wh/km (normalised)", "oracle Wh/km",
+                              "optimality gap, %"],
+                             [[g["planner"], g["cruise"], _f(g["trip_time_s"], ".0f"), _f(g["wh_per_km_normalised"], ".1f"),
+                               _f(g["oracle_wh_per_km_normalised"], ".1f"),
+                               _f(g["gap_pct"], ".1f") if g["gap_pct"] is not None else f"- ({g['reason']})"]
+                              for g in sweep.get("oracle_gaps", [])]), ""]
+    if info.get("solve_s") is not None:
+        lines += [f"{len(info.get('times_s', []))} oracle solves in {info['solve_s']:.1f} s.", ""]
+    return lines
 
 
 def read_sweep(folder: str | Path) -> dict[str, Any] | None:

@@ -34,6 +34,7 @@ from planner.phases import PhaseDecision, accel_targets, knot_decel_zone, refere
 from planner.types import Phase
 from planner.piecewise_jerk import PiecewiseJerkProblem
 from planner.speed_dp import SpeedDpResult
+from planner.cruise import parse_cruise
 from planner.speed_targets import v_target
 from planner.st_graph import StGraph
 from planner.vehicle import Vehicle
@@ -108,6 +109,13 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
         elif reg.decision == "overtake":
             s_lo = np.where(ex, np.maximum(s_lo, reg.hi + sf.min_gap_m * (0.5 if relax else 1.0)), s_lo)
     lim = graph.speed_limit_at(s_dp) + (1.0 if relax else 0.0)
+    if parse_cruise(cfg.strategy.cruise).kind in ("speed", "fraction"):
+        # A cruise speed the user set (`strategy.cruise = 60`, "0.9 limit") is a hard cap, not
+        # only the reference: levelling off from an acceleration would otherwise overshoot it
+        # (0.3 m/s with the inertial mass), and a sweep's settings must not drift into each
+        # other. "v_opt" stays the paper's soft cruise target, "limit" is the limit already.
+        cap = v_target(graph.speed_limit_at(s_dp), graph.grade_at(s_dp), vehicle, cfg)
+        lim = np.minimum(lim, cap + (1.0 if relax else 0.0))
     v0c = max(float(v0), 0.0)
     jlo0, jhi0 = sf.jerk_min_mps3, sf.jerk_max_mps3
     # Initial-state clipping: at (nearly) standstill a negative a0 would drive v below 0 before

@@ -41,9 +41,37 @@ def flat_log(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def swept(flat_log, tmp_path_factory):
     out = tmp_path_factory.mktemp("out")
-    r = ehmpp("sweep", str(flat_log), "--cruise", "50,70,limit", "--jobs", "2", "--out", str(out))
+    r = ehmpp("sweep", str(flat_log), "--cruise", "50,70,limit", "--jobs", "2", "--out", str(out), "--oracle")
     assert r.returncode == 0, r.stderr
     return out, r
+
+
+def test_oracle_frontier(swept):
+    """--oracle: one clairvoyant solve per completed run's trip time over the same distance; the
+    oracle is a lower bound of every completed run (they satisfy its constraints on this flat,
+    empty road), and each gap is computed from the two energies as the replay's gap is."""
+    out, r = swept
+    d = out / "flat" / "sweep"
+    s = json.loads((d / "sweep.json").read_text())
+    done = [x for x in s["runs"] if x["completed"]]
+    times = sorted({round(x["trip_time_s"], 1) for x in done})
+    assert [p["time_s"] for p in s["oracle_frontier"]] == pytest.approx(times)
+    assert s["oracle"]["clairvoyant"] is True and s["oracle"]["distance_m"] == pytest.approx(s["trip_distance_m"])
+    gaps = {(g["planner"], g["cruise"]): g for g in s["oracle_gaps"]}
+    assert len(gaps) == len(s["runs"])
+    for x in s["runs"]:
+        g = gaps[(x["planner"], x["cruise"])]
+        if not x["completed"]:
+            assert g["gap_pct"] is None and "did not reach" in g["reason"]
+            continue
+        e, eo = x["wh_per_km_normalised"], g["oracle_wh_per_km_normalised"]
+        assert eo <= e * 1.005, (x, g)
+        assert g["gap_pct"] == pytest.approx(100 * (e - eo) / e)
+    # slower trips need less: the frontier falls with trip time
+    ys = [p["normalised_wh_per_km"] for p in s["oracle_frontier"]]
+    assert all(b <= a + 0.5 for a, b in zip(ys, ys[1:]))
+    assert "## The oracle's frontier" in (d / "sweep.md").read_text()
+    assert "optimality gap" in r.stdout
 
 
 def test_outputs(swept):
@@ -151,11 +179,10 @@ def test_replay_cruise_option(flat_log, tmp_path):
     info = json.loads((tmp_path / "flat" / "run.json").read_text())
     assert info["options"]["cruise"] == "50"
     t = pl.read_parquet(tmp_path / "flat" / "results.parquet")
-    # The cruise target is the cap; the executed speed may overshoot it briefly where the speed
-    # QP levels off from EHMPP's acceleration (0.33 m/s with issue 12's inertial mass and motor
-    # map), never approaching the road's 90 km/h limit.
+    # An explicit cruise speed is a hard cap of the speed QP: the executed speed stays within
+    # 0.3 m/s of it (the tracking controller's overshoot), far below the road's 90 km/h limit.
     for d in ("ehmpp", "baseline"):
-        assert t.filter(pl.col("driver") == d)["v"].max() <= 50 / 3.6 + 0.5
+        assert t.filter(pl.col("driver") == d)["v"].max() <= 50 / 3.6 + 0.3
     bad = ehmpp("replay", str(flat_log), "--out", str(tmp_path / "x"), "--cruise", "warp", timeout=900)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "--cruise" in bad.stderr
     assert not (tmp_path / "x").exists()
