@@ -23,6 +23,7 @@ import polars as pl
 from planner.end_state import end_kinetic_kwh, normalised_net_kwh
 from planner.energy import power_split, trace_energy
 from planner.vehicle import Vehicle
+from metrics.gaps import AFTER_GAP, pieces, summed
 
 
 def with_steps(df: pl.DataFrame) -> pl.DataFrame:
@@ -36,6 +37,8 @@ def with_steps(df: pl.DataFrame) -> pl.DataFrame:
     lens = runs.struct.field("len").to_numpy()
     key = pl.Series("_d", np.repeat(np.arange(lens.size, dtype=np.int32), lens))
     same = pl.col("_d").shift(-1) == pl.col("_d")
+    if AFTER_GAP in df.columns:  # a step across a hole in the data carries nothing (metrics.gaps)
+        same = same & ~pl.col(AFTER_GAP).shift(-1, fill_value=False)
     return df.with_columns(key).with_columns(
         w=pl.when(same).then(pl.col("t").shift(-1) - pl.col("t")).otherwise(0.0),
         v_mean=pl.when(same).then(0.5 * (pl.col("v") + pl.col("v").shift(-1))).otherwise(pl.col("v")),
@@ -87,10 +90,9 @@ def driver_slices(df: pl.DataFrame) -> list[tuple[str, slice]]:
 def physical_energy(df: pl.DataFrame, vehicle: Vehicle) -> dict[str, dict[str, float]]:
     """Per driver: `trace_energy` of the executed trace (kWh, Wh/km, distance); ``df`` sorted
     by driver then tick."""
-    t_all, v_all, g_all = (df[c].to_numpy() for c in ("t", "v", "grade"))
     out: dict[str, dict[str, float]] = {}
     for drv, sl in driver_slices(df):
-        e = trace_energy(t_all[sl], v_all[sl], None, g_all[sl], vehicle)
+        e = piecewise_trace(df, sl, lambda t, v, g: trace_energy(t, v, None, g, vehicle))
         out[drv] = {
             "net_kwh": e.net_kwh, "wh_per_km": e.wh_per_km, "traction_kwh": e.traction_kwh,
             "regen_kwh": e.regen_kwh, "friction_kwh": e.friction_kwh, "aux_kwh": e.aux_kwh,
@@ -100,6 +102,15 @@ def physical_energy(df: pl.DataFrame, vehicle: Vehicle) -> dict[str, dict[str, f
             "distance_m": e.distance_m, "duration_s": e.duration_s,
         }
     return out
+
+
+def piecewise_trace(df: pl.DataFrame, sl: slice, energy: Any) -> Any:
+    """``energy(t, v, grade)`` (an `EnergySummary`) of one driver's rows ``sl``, integrated
+    piece by piece between the holes in the data (`metrics.gaps`) and summed."""
+    t, v, g = (df[c].to_numpy()[sl] for c in ("t", "v", "grade"))
+    after = df[AFTER_GAP].to_numpy()[sl] if AFTER_GAP in df.columns else None
+    return summed([energy(t[p], v[p], g[p]) for p in pieces(after, t.size)],
+                  lambda: energy(t[:1], v[:1], g[:1]))
 
 
 def end_state(df: pl.DataFrame, energy: dict[str, dict[str, float]],
@@ -127,10 +138,17 @@ def same_distance(df: pl.DataFrame, vehicle: Vehicle) -> dict[str, Any]:
     kinetic energy at that point would return through regen (`planner.end_state`). Removes the
     bias of drivers that stop at different places or end at different speeds."""
     t_all, v_all, g_all = (df[c].to_numpy() for c in ("t", "v", "grade"))
+    after = df[AFTER_GAP].to_numpy() if AFTER_GAP in df.columns else np.zeros(df.height, bool)
     curves = {}
     for drv, sl in driver_slices(df):
-        d, e = cumulative_energy_arrays(t_all[sl], v_all[sl], g_all[sl], vehicle)
-        curves[drv] = (d, e, t_all[sl])
+        keep = ~after[sl][1:]
+        d, e = cumulative_energy_arrays(t_all[sl], v_all[sl], g_all[sl], vehicle, keep)
+        # time along the trace without the steps across holes
+        tt = t_all[sl]
+        tk = tt - tt[0] if tt.size else tt
+        if keep.size and not keep.all():
+            tk = tk - np.concatenate([[0.0], np.cumsum(np.diff(tt) * ~keep)])
+        curves[drv] = (d, e, tk)
     ends = [c[0][-1] for c in curves.values() if c[0].size and c[0][-1] > 0]
     if not ends:
         return {"distance_m": None, "net_kwh": {}, "time_s": {}, "speed_mps": {}, "net_kwh_normalised": {}}
@@ -148,7 +166,7 @@ def same_distance(df: pl.DataFrame, vehicle: Vehicle) -> dict[str, Any]:
         i = int(np.searchsorted(d, dist, side="left"))
         v = float(v_all[sl][min(i, t.size - 1)])
         out["net_kwh"][drv] = net
-        out["time_s"][drv] = float(t[min(i, t.size - 1)] - t[0])
+        out["time_s"][drv] = float(t[min(i, t.size - 1)])
         out["speed_mps"][drv] = v
         out["net_kwh_normalised"][drv] = normalised_net_kwh(net, v, vehicle)
     return out
@@ -157,18 +175,21 @@ def same_distance(df: pl.DataFrame, vehicle: Vehicle) -> dict[str, Any]:
 def cumulative_energy(part: pl.DataFrame, vehicle: Vehicle) -> tuple[np.ndarray, np.ndarray]:
     """(distance_m, cumulative net battery kWh) along one driver's trace, same rule as
     `physical_energy` (used by the figures)."""
+    keep = ~part[AFTER_GAP].to_numpy()[1:] if AFTER_GAP in part.columns else None
     return cumulative_energy_arrays(part["t"].to_numpy(), part["v"].to_numpy(),
-                                    part["grade"].to_numpy(), vehicle)
+                                    part["grade"].to_numpy(), vehicle, keep)
 
 
 def cumulative_energy_arrays(t: np.ndarray, v: np.ndarray, g: np.ndarray,
-                             vehicle: Vehicle) -> tuple[np.ndarray, np.ndarray]:
-    """`cumulative_energy` on arrays."""
+                             vehicle: Vehicle, keep: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """`cumulative_energy` on arrays; ``keep`` (one per step, default all) leaves the steps
+    across holes in the data out (they add neither energy nor distance)."""
     if t.size < 2:
         return np.zeros(t.size), np.zeros(t.size)
-    dt = np.diff(t)
+    step = np.diff(t)
+    dt = step if keep is None else step * keep
     vm = 0.5 * (v[1:] + v[:-1])
-    split = power_split(vm, np.diff(v) / dt, 0.5 * (g[1:] + g[:-1]), vehicle)
+    split = power_split(vm, np.diff(v) / step, 0.5 * (g[1:] + g[:-1]), vehicle)
     e = np.concatenate([[0.0], np.cumsum(split.battery_w * dt) / 3.6e6])
     d = np.concatenate([[0.0], np.cumsum(np.maximum(vm, 0) * dt)])
     return d, e

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from metrics.optimality import oracle_sentences
+from metrics.gaps import excluded_lines
 
 DRIVERS = ("ehmpp", "baseline", "logged")
 
@@ -344,7 +345,7 @@ def warnings(metrics: dict[str, Any]) -> list[str]:
     from replay.logs.coverage import data_warnings
 
     return ([f"WARNING: {r}." for r in (metrics.get("health") or {}).get("reasons", [])]
-            + data_warnings(metrics.get("data")))
+            + data_warnings(metrics.get("data")) + excluded_lines(metrics.get("data")))
 
 
 def render_markdown(metrics: dict[str, Any], run_info: dict[str, Any], figures: list[str],

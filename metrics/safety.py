@@ -10,7 +10,7 @@
   to collision while closing (null if never closing). ``red_violations``: stop-line crossings on
   red.
 * progress: ``distance_m`` = integral of v dt (the same rule as the energy), ``duration_s`` =
-  last minus first tick time, ``mean_speed_mps``, ``route_progress_m`` = s travelled along the
+  last minus first tick time (minus the steps across holes in the data, `metrics.gaps`), ``mean_speed_mps``, ``route_progress_m`` = s travelled along the
   route, ``completed``/``behind_m``/``end_reason`` from run.json.
 """
 
@@ -21,6 +21,7 @@ from typing import Any
 import polars as pl
 
 from metrics.energy import by_driver
+from metrics.gaps import AFTER_GAP
 
 
 def safety(df: pl.DataFrame) -> dict[str, dict[str, Any]]:
@@ -42,18 +43,24 @@ def safety(df: pl.DataFrame) -> dict[str, dict[str, Any]]:
 
 def progress(steps: pl.DataFrame, run_info: dict[str, Any]) -> dict[str, dict[str, Any]]:
     """Per driver progress numbers (see module docstring)."""
-    rows = by_driver(steps, [(pl.col("v_mean").clip(lower_bound=0.0) * pl.col("w")).sum().alias("dist"),
-                             (pl.col("t").max() - pl.col("t").min()).alias("dur"),
-                             (pl.col("s").last() - pl.col("s").first()).alias("ds")])
+    aggs = [(pl.col("v_mean").clip(lower_bound=0.0) * pl.col("w")).sum().alias("dist"),
+            (pl.col("t").max() - pl.col("t").min()).alias("dur"),
+            (pl.col("s").last() - pl.col("s").first()).alias("ds")]
+    if AFTER_GAP in steps.columns:  # what a step across a hole in the data spans is not counted
+        across = pl.col(AFTER_GAP)
+        aggs += [pl.col("t").diff().filter(across).sum().alias("dur_gap"),
+                 pl.col("s").diff().filter(across).sum().alias("ds_gap")]
+    rows = by_driver(steps, aggs)
     info = run_info.get("drivers", {})
     out: dict[str, dict[str, Any]] = {}
     for r in rows:
         d = info.get(r["driver"], {})
-        dur = float(r["dur"])
+        dur = float(r["dur"]) - float(r.get("dur_gap") or 0.0)
+        ds = float(r["ds"]) - float(r.get("ds_gap") or 0.0)
         out[r["driver"]] = {
             "distance_m": float(r["dist"]), "duration_s": dur,
             "mean_speed_mps": float(r["dist"]) / dur if dur > 0 else None,
-            "route_progress_m": float(r["ds"]),
+            "route_progress_m": ds,
             "completed": bool(d.get("completed", True)), "behind_m": float(d.get("behind_m", 0.0)),
             "end_reason": d.get("end_reason"),
         }

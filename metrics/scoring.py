@@ -13,7 +13,7 @@ from typing import Any
 import polars as pl
 
 from metrics.compare import PAIRS, delta
-from metrics.energy import driver_slices
+from metrics.energy import driver_slices, piecewise_trace
 from planner.end_state import normalised_net_kwh
 from planner.scoring import SCORING_MODELS, trace
 from planner.vehicle import Vehicle
@@ -23,13 +23,13 @@ def scoring_energy(df: pl.DataFrame, vehicle: Vehicle) -> dict[str, dict[str, di
     """Per driver and model: net/traction/regen/friction/battery-loss kWh, Wh/km, the end-state
     normalised net kWh (`planner.end_state`), distance and trip time. ``df`` sorted by driver
     then tick."""
-    t_all, v_all, g_all = (df[c].to_numpy() for c in ("t", "v", "grade"))
+    v_all = df["v"].to_numpy()
     out: dict[str, dict[str, dict[str, float]]] = {}
     for drv, sl in driver_slices(df):
         per: dict[str, dict[str, float]] = {}
         v_end = float(v_all[sl][-1]) if sl.stop > sl.start else 0.0
         for name in SCORING_MODELS:
-            e = trace(name, t_all[sl], v_all[sl], None, g_all[sl], vehicle)
+            e = piecewise_trace(df, sl, lambda t, v, g, name=name: trace(name, t, v, None, g, vehicle))
             per[name] = {"net_kwh": e.net_kwh, "wh_per_km": e.wh_per_km,
                          "normalised_net_kwh": normalised_net_kwh(e.net_kwh, v_end, vehicle),
                          "traction_kwh": e.traction_kwh, "regen_kwh": e.regen_kwh,

@@ -19,10 +19,12 @@ from metrics.comfort import comfort
 from metrics.compare import compare
 from metrics.energy import by_driver, driver_slices, end_state, physical_energy, proxy_energy, same_distance, with_steps
 from metrics.optimality import optimality_gap
+from metrics.gaps import EXCLUDED_RULE, exclude_gaps, gap_intervals
 from metrics.histogram import accel_histogram
 from metrics.regen_band import DECEL_THRESHOLD_MPS2, regen_band
 from metrics.safety import progress, safety
 from metrics.scoring import scoring_comparison, scoring_energy
+from planner.energy import trace_energy
 from planner.vehicle import Vehicle
 
 DRIVER_ORDER = ("ehmpp", "baseline", "logged")
@@ -99,6 +101,11 @@ def compute_metrics(results: pl.DataFrame, run_info: dict[str, Any], vehicle: Ve
                           + pl.col("tick")).alias("k"))["k"]
     # the engines write the table in this order already: sort only when needed
     df = results if key.is_sorted() else results.with_columns(_k=key).sort("_k").drop("_k")
+    hea = health(with_steps(df))  # every planning tick, holes in the data or not
+    gaps = gap_intervals(run_info)
+    excluded = None
+    if gaps.size:  # a salvaged log: nothing straddling a hole is counted (metrics.gaps)
+        df, excluded = exclude_gaps(df, gaps, lambda t, v, g: trace_energy(t, v, None, g, vehicle))
     steps = with_steps(df)
     phys = physical_energy(df, vehicle)
     scoring = scoring_energy(df, vehicle)
@@ -109,7 +116,6 @@ def compute_metrics(results: pl.DataFrame, run_info: dict[str, Any], vehicle: Ve
     saf = safety(steps)
     prog = progress(steps, run_info)
     com = comfort(steps)
-    hea = health(steps)
     ol = open_loop_errors(open_loop) if open_loop is not None and open_loop.height else {}
     drivers: dict[str, Any] = {}
     for d in order:
@@ -135,7 +141,8 @@ def compute_metrics(results: pl.DataFrame, run_info: dict[str, Any], vehicle: Ve
         "drivers": drivers,
         "comparison": compare(drivers),
         "health": overall_health(drivers),
-        "data": run_info.get("data"),
+        "data": run_info.get("data") if excluded is None else {**run_info["data"], "excluded": excluded,
+                                                                "excluded_rule": EXCLUDED_RULE},
     }
     out["comparison"]["same_distance"] = same_distance(df, vehicle)
     out["comparison"]["scoring"] = scoring_comparison(scoring)

@@ -52,8 +52,8 @@ def data_warnings(data: dict[str, Any] | None) -> list[str]:
         ranges = ", ".join(f"{a:.1f}-{b:.1f} s" for a, b in data.get("salvaged_s") or [])
         holes = ", ".join(f"{a:.1f}-{b:.1f} s ({b - a:.1f} s)" for a, b in gaps)
         out.append("DATA MISSING: " + ("recovered log; " if data.get("recovered") else "")
-                   + f"data covers {ranges}" + (f"; no data in {holes} (events across a gap are not counted, "
-                                                "and distances and energy span it)" if holes else ""))
+                   + f"data covers {ranges}" + (f"; no data in {holes} (not counted for any driver: "
+                                                "time, distance, energy, comfort or events)" if holes else ""))
     if data.get("window_shortened"):
         out.append(f"WINDOW SHORTENED: {data['window_shortened']}")
     return out

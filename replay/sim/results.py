@@ -378,10 +378,12 @@ def logged_trace(drive: Drive) -> DriverTrace:
     t = ego["t"].to_numpy().astype(float)
     v = ego["v"].to_numpy().astype(float)
     a_log = ego["a"].fill_null(np.nan).to_numpy().astype(float)
-    if t.size > 1:
-        a_diff = np.gradient(v, t)
-    else:
-        a_diff = np.zeros_like(v)
+    # differentiated within each stretch between holes (--recover): never across one
+    a_diff = np.zeros_like(v)
+    cuts = np.concatenate([[0], np.flatnonzero(np.diff(t) > MAX_EGO_GAP_S) + 1, [t.size]])
+    for lo, hi in zip(cuts[:-1], cuts[1:]):
+        if hi - lo > 1:
+            a_diff[lo:hi] = np.gradient(v[lo:hi], t[lo:hi])
     a = np.where(np.isfinite(a_log), a_log, a_diff)
     x = ego["x"].to_numpy().astype(float)
     y = ego["y"].to_numpy().astype(float)
