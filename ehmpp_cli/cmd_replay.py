@@ -126,7 +126,7 @@ def register(app: typer.Typer) -> None:
                        "(default: the bundled sample_logs/urban_udds.mcap)."),
         out: Path = typer.Option(Path("ehmpp_out"), "--out", "-o", help="Output root; one folder per log."),
         mode: str = typer.Option("closed-loop", "--mode", help="closed-loop (planners drive) or open-loop."),
-        planners: str = typer.Option("ehmpp,baseline", "--planners", help="Comma-separated: ehmpp, baseline."),
+        planners: str = typer.Option("ehmpp,baseline", "--planners", help="Comma-separated: ehmpp, baseline, ehmpp_spat (EHMPP with SPaT and coasting, beyond the paper)."),
         user_planners: Optional[list[str]] = typer.Option(
             None, "--planner", metavar="NAME=module:function",
             help="Also replay your planner as driver NAME: a factory (name, vehicle, config) -> Planner "
@@ -154,7 +154,7 @@ def register(app: typer.Typer) -> None:
         speed_limit: SpeedLimit = None,
         no_infer_stops: NoInferStops = False,
         oracle: bool = typer.Option(False, "--oracle", help="Add the clairvoyant energy-optimal oracle as a fourth driver (optimality gaps)."),
-        oracle_match: str = typer.Option("baseline", "--oracle-match", help="Match the oracle's trip time and distance to: baseline, ehmpp or logged."),
+        oracle_match: str = typer.Option("baseline", "--oracle-match", help="Match the oracle's trip time and distance to: baseline, ehmpp, ehmpp_spat or logged."),
     ) -> None:
         """Replay drive logs and compare energy, time, comfort and safety.
 

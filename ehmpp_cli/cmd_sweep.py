@@ -74,7 +74,7 @@ def register(app: typer.Typer) -> None:
         cruise: str = typer.Option("40,50,60,70,80,90,limit", "--cruise",
                                    help="Comma-separated cruise settings: km/h, 'limit', 'v_opt' or "
                                         "'<fraction> limit'. Each planner also runs its default."),
-        planners: str = typer.Option("ehmpp,baseline", "--planners", help="Comma-separated: ehmpp, baseline."),
+        planners: str = typer.Option("ehmpp,baseline", "--planners", help="Comma-separated: ehmpp, baseline, ehmpp_spat (EHMPP with SPaT and coasting, beyond the paper)."),
         jobs: int = typer.Option(1, "--jobs", "-j", help="Runs in parallel (spawned processes)."),
         vehicle: Optional[str] = typer.Option(None, "--vehicle", help="Vehicle preset or TOML file (default bolt_2020)."),
         config: Optional[Path] = typer.Option(None, "--config", help="Planner config TOML (applies to the planner it names; default EHMPP)."),

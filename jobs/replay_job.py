@@ -50,7 +50,7 @@ from replay.sim.results import DriverTrace, ReplayResult, build_table, logged_tr
 
 PLANNER_NAMES = registry.builtin_names()
 MODES = ("closed-loop", "open-loop")
-ORACLE_MATCHES = ("baseline", "ehmpp", "logged")  # drivers the oracle's T and D can be matched to
+ORACLE_MATCHES = ("baseline", "ehmpp", "ehmpp_spat", "logged")  # drivers the oracle's T and D can be matched to
 DEFAULT_FACTORY = "planner.registry:make"
 
 

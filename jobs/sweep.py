@@ -36,7 +36,7 @@ from planner.vehicle import load_vehicle
 from replay.atomic import atomic_directory
 
 DEFAULT_SETTINGS = "40,50,60,70,80,90,limit"
-DEFAULT_CRUISE = {"ehmpp": "v_opt", "baseline": "limit"}  # each planner's own (PlannerConfig) setting
+DEFAULT_CRUISE = {"ehmpp": "v_opt", "ehmpp_spat": "v_opt", "baseline": "limit"}  # each planner's own (PlannerConfig) setting
 ROW_SCHEMA = {"planner": pl.String, "cruise": pl.String, "default": pl.Boolean, "trip_time_s": pl.Float64,
               "distance_m": pl.Float64, "mean_speed_mps": pl.Float64, "end_speed_mps": pl.Float64,
               "net_kwh": pl.Float64, "net_kwh_normalised": pl.Float64, "wh_per_km": pl.Float64,

@@ -14,12 +14,15 @@ aim at the coasting deceleration instead of the regen band's (`qp_targets`).
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from planner.energy import resist_force
 from planner.vehicle import Vehicle
 
-STEP_M = 1.0  # integration step of the coasting profile along the path
+V_GRID = np.linspace(0.0, 60.0, 1201)  # speed grid of the coasting tables, m/s
+GRADE_STEP = 0.005  # grade quantum of the table cache
 
 
 def coast_accel(v: np.ndarray | float, grade: np.ndarray | float, vehicle: Vehicle) -> np.ndarray:
@@ -28,31 +31,53 @@ def coast_accel(v: np.ndarray | float, grade: np.ndarray | float, vehicle: Vehic
     return -np.asarray(resist_force(v, grade, vehicle), float) / vehicle.inertial_mass_kg
 
 
+@lru_cache(maxsize=64)
+def _tables(vehicle: Vehicle, grade_key: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """Time T(v) and distance X(v) of coasting from ``V_GRID`` speed v down to standstill on the
+    grade ``grade_key * GRADE_STEP`` (cumulative from v = 0; trapezoids in v). None where a
+    coasting car does not slow at every speed (a steep downhill): no coasting there."""
+    a = coast_accel(V_GRID, grade_key * GRADE_STEP, vehicle)
+    if np.any(a >= -1e-6):
+        return None
+    inv = -1.0 / a
+    dv = np.diff(V_GRID)
+    T = np.concatenate([[0.0], np.cumsum(0.5 * (inv[1:] + inv[:-1]) * dv)])
+    X = np.concatenate([[0.0], np.cumsum(0.5 * (V_GRID[1:] * inv[1:] + V_GRID[:-1] * inv[:-1]) * dv)])
+    return T, X
+
+
+def _key(grade: float) -> int:
+    return int(round(float(grade) / GRADE_STEP))
+
+
 def coast_profile(d: np.ndarray, v0: float, grade: float, vehicle: Vehicle, v_floor: float = 0.0) -> np.ndarray:
-    """Speed at path distances ``d`` (>= 0, increasing) of a car coasting from ``v0`` at d = 0 on
-    the grade ``grade``, held at ``v_floor`` once it has slowed to it (v dv/dd = a_coast(v),
-    integrated in `STEP_M` steps on v^2)."""
-    d = np.asarray(d, float)
-    n = int(np.ceil(max(float(d.max(initial=0.0)), 0.0) / STEP_M)) + 2
-    grid = np.arange(n) * STEP_M
-    v2 = np.empty(n)
-    v2[0] = max(v0, 0.0) ** 2
-    for i in range(1, n):
-        a = float(coast_accel(np.sqrt(v2[i - 1]), grade, vehicle))
-        v2[i] = max(v2[i - 1] + 2.0 * a * STEP_M, v_floor * v_floor)
-    return np.interp(d, grid, np.sqrt(v2))
+    """Speed at path distances ``d`` (>= 0) of a car coasting from ``v0`` at d = 0 on the grade
+    ``grade``, held at ``v_floor`` once it has slowed to it (v dv/dd = a_coast(v), from cached
+    tables). Where coasting does not slow the car (steep downhill): ``v0`` throughout."""
+    d = np.maximum(np.asarray(d, float), 0.0)
+    tab = _tables(vehicle, _key(grade))
+    v0 = max(float(v0), 0.0)
+    if tab is None:
+        return np.full(d.shape, v0)
+    _, X = tab
+    v = np.interp(float(np.interp(v0, V_GRID, X)) - d, X, V_GRID)
+    return np.maximum(v, min(v_floor, v0))
 
 
-def coast_state_after(t: float, v0: float, grade: float, vehicle: Vehicle, v_floor: float = 0.0,
-                      dt: float = 0.1) -> tuple[float, float]:
+def coast_state_after(t: float, v0: float, grade: float, vehicle: Vehicle, v_floor: float = 0.0) -> tuple[float, float]:
     """(distance, speed) after coasting ``t`` seconds from ``v0`` (held at ``v_floor`` once
-    slowed to it), integrated in ``dt`` steps."""
-    x, v = 0.0, max(float(v0), 0.0)
-    for _ in range(int(np.ceil(max(t, 0.0) / dt))):
-        v_new = max(v + float(coast_accel(v, grade, vehicle)) * dt, v_floor) if v > v_floor else v
-        x += 0.5 * (v + v_new) * dt
-        v = v_new
-    return x, v
+    slowed to it), from cached tables; at constant speed where coasting does not slow the car."""
+    v0, t = max(float(v0), 0.0), max(float(t), 0.0)
+    tab = _tables(vehicle, _key(grade))
+    if tab is None or v0 <= v_floor:
+        return v0 * t, v0
+    T, X = tab
+    t0, x0 = float(np.interp(v0, V_GRID, T)), float(np.interp(v0, V_GRID, X))
+    t_floor = t0 - float(np.interp(v_floor, V_GRID, T))
+    if t >= t_floor:  # slowed to the floor, then held there
+        return x0 - float(np.interp(v_floor, V_GRID, X)) + v_floor * (t - t_floor), v_floor
+    v = float(np.interp(t0 - t, T, V_GRID))
+    return x0 - float(np.interp(v, V_GRID, X)), v
 
 
 def qp_targets(a_tar: np.ndarray, w_acc: np.ndarray, s_dp: np.ndarray, v_dp: np.ndarray, grade: np.ndarray,
