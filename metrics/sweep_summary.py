@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from metrics.pareto import interpolate, non_dominated, saving_pct
+from metrics.pareto import curve, interpolate, non_dominated, saving_pct
 from metrics.report import markdown_table
 
 ENERGY = "wh_per_km_normalised"
@@ -23,12 +23,38 @@ def _completed(rows: list[dict[str, Any]], planner: str) -> list[dict[str, Any]]
             and r.get("trip_time_s") is not None and r.get(ENERGY) is not None]
 
 
-def _match(rows: list[dict[str, Any]], planner: str, t: float | None) -> tuple[float | None, str | None]:
+# Trip times that differ by less than this are equal trip time: the destination is reached at a
+# tick (0.1 s) and, on a signalised route, a run's arrival moves by up to a second with where it
+# stopped for a red. Without it, a sweep where both planners arrive at "466 s" (465.8 vs 466.3)
+# would have no time-matched saving at all.
+TIME_TOLERANCE_S = 1.0
+TIME_TOLERANCE_FRAC = 0.0025
+
+
+def time_tolerance(t: float) -> float:
+    """Trip times within this of ``t`` (s) count as equal: max(1 s, 0.25 % of ``t``)."""
+    return max(TIME_TOLERANCE_S, TIME_TOLERANCE_FRAC * abs(float(t)))
+
+
+def _match(rows: list[dict[str, Any]], planner: str, t: float | None) -> tuple[float | None, str | None, float | None]:
+    """``planner``'s energy at trip time ``t`` along its curve: (value, reason when none, offset).
+
+    Interpolated inside the curve (offset 0). Just outside it, within `time_tolerance`, the
+    curve's end point is that trip time's value and ``offset`` is how much longer (+) or shorter
+    (-) its trip was; farther out, None with the reason: never extrapolated."""
     if t is None:
-        return None, "the reference has no trip time"
+        return None, "the reference has no trip time", None
     pts = _completed(rows, planner)
-    m = interpolate([r["trip_time_s"] for r in pts], [r[ENERGY] for r in pts], t)
-    return m.value, (f"{planner}: {m.reason}" if m.reason else None)
+    ts, es = [r["trip_time_s"] for r in pts], [r[ENERGY] for r in pts]
+    m = interpolate(ts, es, t)
+    if m.value is not None:
+        return m.value, None, 0.0
+    ct, ce = curve(ts, es)
+    if ct:
+        k = 0 if t < ct[0] else len(ct) - 1
+        if abs(ct[k] - float(t)) <= time_tolerance(t):
+            return ce[k], None, ct[k] - float(t)
+    return None, f"{planner}: {m.reason}", None
 
 
 def _find(rows: list[dict[str, Any]], planner: str, cruise: str) -> dict[str, Any] | None:
@@ -48,7 +74,7 @@ def summarise(rows: list[dict[str, Any]], logged: dict[str, Any] | None,
     ref = _find(rows, "baseline", ref_setting)
     tm: dict[str, Any] = {"reference": f"baseline@{ref_setting}", "trip_time_s": None,
                           "ehmpp_wh_per_km": None, "baseline_wh_per_km": None, "saving_pct": None,
-                          "reason": None}
+                          "reason": None, "time_offset_s": None}
     if ref is None or "ehmpp" not in {r["planner"] for r in rows}:
         tm["reason"] = "the sweep has no baseline default run or no EHMPP run"
     elif not ref["completed"]:
@@ -56,7 +82,7 @@ def summarise(rows: list[dict[str, Any]], logged: dict[str, Any] | None,
     else:
         tm["trip_time_s"] = ref["trip_time_s"]
         tm["baseline_wh_per_km"] = ref[ENERGY]
-        tm["ehmpp_wh_per_km"], tm["reason"] = _match(rows, "ehmpp", ref["trip_time_s"])
+        tm["ehmpp_wh_per_km"], tm["reason"], tm["time_offset_s"] = _match(rows, "ehmpp", ref["trip_time_s"])
         tm["saving_pct"] = saving_pct(tm["ehmpp_wh_per_km"], tm["baseline_wh_per_km"])
     out["time_matched"] = tm
     # The other way round: the baseline's energy at EHMPP's default trip time, read off the
@@ -65,19 +91,21 @@ def summarise(rows: list[dict[str, Any]], logged: dict[str, Any] | None,
     e_set = defaults.get("ehmpp", "v_opt")
     eref = _find(rows, "ehmpp", e_set)
     te: dict[str, Any] = {"reference": f"ehmpp@{e_set}", "trip_time_s": None, "ehmpp_wh_per_km": None,
-                          "baseline_wh_per_km": None, "saving_pct": None, "reason": None}
+                          "baseline_wh_per_km": None, "saving_pct": None, "reason": None,
+                          "time_offset_s": None}
     if eref is None or not eref["completed"]:
         te["reason"] = f"ehmpp@{e_set} did not run or did not reach the destination"
     else:
         te["trip_time_s"], te["ehmpp_wh_per_km"] = eref["trip_time_s"], eref[ENERGY]
-        te["baseline_wh_per_km"], te["reason"] = _match(rows, "baseline", eref["trip_time_s"])
+        te["baseline_wh_per_km"], te["reason"], te["time_offset_s"] = _match(rows, "baseline", eref["trip_time_s"])
         te["saving_pct"] = saving_pct(te["ehmpp_wh_per_km"], te["baseline_wh_per_km"])
     out["time_matched_ehmpp_default"] = te
     if logged is not None and logged.get("completed") and logged.get("trip_time_s") is not None:
         tl: dict[str, Any] = {"reference": "logged", "trip_time_s": logged["trip_time_s"],
                               "logged_wh_per_km": logged.get(ENERGY)}
-        tl["ehmpp_wh_per_km"], tl["reason"] = _match(rows, "ehmpp", logged["trip_time_s"])
-        tl["baseline_wh_per_km"], tl["baseline_reason"] = _match(rows, "baseline", logged["trip_time_s"])
+        tl["ehmpp_wh_per_km"], tl["reason"], tl["time_offset_s"] = _match(rows, "ehmpp", logged["trip_time_s"])
+        tl["baseline_wh_per_km"], tl["baseline_reason"], tl["baseline_time_offset_s"] = _match(
+            rows, "baseline", logged["trip_time_s"])
         tl["saving_pct"] = saving_pct(tl["ehmpp_wh_per_km"], tl["logged_wh_per_km"])
         out["time_matched_logged"] = tl
     else:
@@ -107,14 +135,14 @@ def time_matched_sentence(sweep: dict[str, Any]) -> str | None:
         text = (f"At equal trip time ({tm['trip_time_s']:.0f} s, the baseline at its default cruise "
                 f"setting) EHMPP uses {abs(s):.1f}% {'less' if s < 0 else 'more'} energy: "
                 f"{tm['ehmpp_wh_per_km']:.1f} vs {tm['baseline_wh_per_km']:.1f} Wh/km (end-state "
-                f"normalised, interpolated along EHMPP's curve from a cruise-speed sweep of {n} runs)")
+                f"normalised, {_how(tm, 'EHMPP')} from a cruise-speed sweep of {n} runs)")
     elif te.get("saving_pct") is not None:
         s = te["saving_pct"]
         text = (f"At equal trip time ({te['trip_time_s']:.0f} s, EHMPP at its default cruise setting; "
                 f"no EHMPP setting is as fast as the baseline default) EHMPP uses {abs(s):.1f}% "
                 f"{'less' if s < 0 else 'more'} energy than the baseline would: "
                 f"{te['ehmpp_wh_per_km']:.1f} vs {te['baseline_wh_per_km']:.1f} Wh/km (end-state "
-                f"normalised, interpolated along the baseline's curve from a cruise-speed sweep of {n} runs)")
+                f"normalised, {_how(te, 'the baseline')} from a cruise-speed sweep of {n} runs)")
     elif tm.get("reason") or te.get("reason"):
         return f"No time-matched saving from the cruise-speed sweep: {tm.get('reason') or te.get('reason')}."
     else:
@@ -124,6 +152,16 @@ def time_matched_sentence(sweep: dict[str, Any]) -> str | None:
         text += (f"; at the recorded driver's trip time ({tl['trip_time_s']:.0f} s) "
                  f"{tl['saving_pct']:+.1f}% vs its {tl['logged_wh_per_km']:.1f} Wh/km")
     return text + "."
+
+
+def _how(match: dict[str, Any], curve_of: str) -> str:
+    """How a matched energy was read off ``curve_of``'s curve, for the headline."""
+    off = match.get("time_offset_s") or 0.0
+    if abs(off) < 1e-9:
+        return f"interpolated along {curve_of}'s curve"
+    return (f"{curve_of}'s {'fastest' if off > 0 else 'slowest'} run, {abs(off):.1f} s "
+            f"{'longer' if off > 0 else 'shorter'}: equal within the {time_tolerance(match['trip_time_s']):.0f} s "
+            "trip-time tolerance")
 
 
 def matches_run(sweep: dict[str, Any], run_info: dict[str, Any]) -> bool:

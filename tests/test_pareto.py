@@ -104,3 +104,29 @@ def test_pareto_figure_takes_extra_curves():
     labels = fig.axes[0].get_legend_handles_labels()[1]
     assert "oracle frontier" in labels and "recorded driver" in labels
     assert "ehmpp default (v_opt)" in labels and "baseline default (limit)" in labels
+
+
+def test_time_match_within_the_trip_time_tolerance():
+    """Arrival times that differ by less than max(1 s, 0.25 %) are equal trip time (signals make
+    both planners arrive at "466 s"): the curve's end point is used and its offset reported;
+    beyond the tolerance the match stays null (never extrapolated)."""
+    from metrics.sweep_summary import time_matched_sentence, time_tolerance
+
+    assert time_tolerance(100.0) == 1.0 and time_tolerance(1000.0) == pytest.approx(2.5)
+    rows = [_row("ehmpp", "60", 466.3, 84.1), _row("ehmpp", "50", 589.0, 82.7),
+            _row("ehmpp", "v_opt", 466.4, 93.8), _row("baseline", "limit", 465.8, 112.7),
+            _row("baseline", "60", 466.0, 85.4)]
+    s = summarise(rows, None, {"ehmpp": "v_opt", "baseline": "limit"})
+    tm = s["time_matched"]
+    assert tm["ehmpp_wh_per_km"] == pytest.approx(84.1) and tm["time_offset_s"] == pytest.approx(0.5)
+    assert tm["saving_pct"] == pytest.approx(saving_pct(84.1, 112.7))
+    assert "0.5 s longer" in time_matched_sentence({**s, "runs": rows})
+    # 1.5 s slower than the baseline default at 465.8 s: outside the 1.16 s tolerance
+    rows[0] = _row("ehmpp", "60", 467.3, 84.1)
+    rows[2] = _row("ehmpp", "v_opt", 467.4, 93.8)
+    s = summarise(rows, None, {"ehmpp": "v_opt", "baseline": "limit"})
+    assert s["time_matched"]["ehmpp_wh_per_km"] is None and "outside" in s["time_matched"]["reason"]
+    # an interpolated match has offset 0
+    rows = [_row("ehmpp", "a", 100.0, 90.0), _row("ehmpp", "b", 120.0, 80.0), _row("baseline", "limit", 110.0, 95.0)]
+    tm = summarise(rows, None, {"ehmpp": "v_opt", "baseline": "limit"})["time_matched"]
+    assert tm["ehmpp_wh_per_km"] == pytest.approx(85.0) and tm["time_offset_s"] == 0.0
