@@ -122,6 +122,13 @@ def test_curves_are_non_dominated_and_time_match_is_bracketed(swept):
     else:
         curve_of = "ehmpp"
     assert tm["saving_pct"] is not None
+    assert tm["saving_pct"] < 0  # the energy-aware planner does save at equal trip time
+    if tm["time_offset_s"]:
+        # equal trip time within the tolerance: the curve's end point, no interpolation
+        from metrics.sweep_summary import time_tolerance
+
+        assert abs(tm["time_offset_s"]) <= time_tolerance(tm["trip_time_s"])
+        return
     # the settings whose trip times bracket the matched trip time, on the interpolated curve
     pts = sorted((r for r in runs if r["planner"] == curve_of and r["completed"]
                   and r["cruise"] in s["non_dominated"][curve_of]), key=lambda r: r["trip_time_s"])
