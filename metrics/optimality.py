@@ -122,5 +122,12 @@ def oracle_sentences(metrics: dict[str, Any]) -> list[str]:
     gaps = []
     for d, g in comp["optimality_gap"].items():
         gaps.append(f"{d} {g:.1f}%" if g is not None else f"{d} n/a ({opt['reasons'].get(d)})")
-    return [s + ". Optimality gap (share of the driver's normalised energy the best profile would "
-            "not have spent): " + "; ".join(gaps) + "."]
+    out = [s + ". Optimality gap (share of the driver's normalised energy the best profile would "
+           "not have spent): " + "; ".join(gaps) + "."]
+    closed = comp.get("gap_closed") or {}
+    if closed:
+        why = opt.get("gap_closed", {}).get("reasons", {})
+        parts = [f"{d} {g:.1f}%" if g is not None else f"{d} n/a ({why.get(d)})" for d, g in closed.items()]
+        out.append("Share of the baseline's normalised-energy gap to the oracle closed, "
+                   "(e_baseline - e) / (e_baseline - e_oracle), same time and distance: " + "; ".join(parts) + ".")
+    return out

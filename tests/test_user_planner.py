@@ -108,11 +108,14 @@ def test_example_config_keys_are_checked() -> None:
 
 def test_registry_builds_the_builtins_and_checks_user_names() -> None:
     veh = load_vehicle(None)
-    assert registry.builtin_names() == ("ehmpp", "baseline")
-    for name in ("ehmpp", "baseline"):
+    assert registry.builtin_names() == ("ehmpp", "baseline", "ehmpp_spat")
+    assert registry.DEFAULT_PLANNERS == ("ehmpp", "baseline")  # ehmpp_spat only when asked for
+    for name in registry.builtin_names():
         p = registry.make(name, veh, None)
         assert isinstance(p, PipelinePlanner) and isinstance(p, Planner)
     assert registry.make("baseline", veh).config.name == "baseline"
+    spat = registry.make("ehmpp_spat", veh).config
+    assert spat.strategy.spat and spat.strategy.coast and not registry.make("ehmpp", veh).config.strategy.spat
     with pytest.raises(UserError, match="unknown planner 'nope'"):
         registry.make("nope", veh)
     assert registry.parse_spec("acc=docs.examples.acc:make") == ("acc", "docs.examples.acc:make")
