@@ -68,11 +68,55 @@ def frontier_curve(summary: dict[str, Any]) -> list[dict[str, Any]]:
              "wh_per_km": [p["normalised_wh_per_km"] for p in pts], "color": COLORS.get("oracle")}]
 
 
+def frontier_point(task: dict[str, Any]) -> list[dict[str, Any]]:
+    """One oracle solve of a frontier (a top-level function of plain data, for a process pool):
+    ``task`` = ``{"log", "options" (a `jobs.sweep.SweepOptions` as a dict), "distance_m",
+    "time_s"}``; returns `oracle_frontier`'s one-element list."""
+    from dataclasses import fields
+
+    from jobs.replay_job import read_log
+    from jobs.sweep import SweepOptions
+    from planner.vehicle import load_vehicle
+    from replay.logs.adapters.mapping import AdapterSettings, use_settings
+    from replay.sim.oracle import OracleConfig, oracle_frontier
+
+    o = {k: v for k, v in task["options"].items() if k in {f.name for f in fields(SweepOptions)}}
+    options = SweepOptions(**o)
+    with use_settings(AdapterSettings(**options.adapter)):
+        drive = read_log(task["log"], options.replay_options())
+    return oracle_frontier(drive, load_vehicle(options.vehicle), float(task["distance_m"]),
+                           [float(task["time_s"])], OracleConfig())
+
+
+def _parallel_frontier(log: str | Path, options: Any, distance: float, times: list[float],
+                       jobs: int) -> list[dict[str, Any]]:
+    """`frontier_point` of every time on ``jobs`` local processes, in time order."""
+    from concurrent.futures import as_completed
+    from dataclasses import asdict
+
+    from jobs.backends import make_executor
+    from replay.atomic import signals_deferred
+
+    opts = asdict(options)
+    ex = make_executor("local", jobs)
+    try:
+        with signals_deferred():  # submit spawns the workers: let them get their start-up data
+            futs = {ex.submit(frontier_point, {"log": str(log), "options": opts, "distance_m": distance,
+                                               "time_s": t}): t for t in times}
+        points = [p for f in as_completed(futs) for p in f.result()]
+    except BaseException:
+        ex.terminate()  # type: ignore[attr-defined] - every backend's executor has it
+        raise
+    ex.shutdown(wait=True)
+    return sorted(points, key=lambda p: p["time_s"])
+
+
 def add_oracle_frontier(summary: dict[str, Any], log: str | Path, options: Any) -> dict[str, Any]:
     """Solve the oracle at every completed run's trip time over the sweep's trip distance and
     add ``oracle_frontier`` (points), ``oracle_gaps`` (per run) and ``oracle`` (what was solved,
     how long it took; ``reason`` when it could not be) to ``summary`` (the sweep.json dict).
-    Never raises for the oracle's own failures: the sweep's results stand without it."""
+    With ``options.jobs`` > 1 the solves run on that many local processes. Never raises for the
+    oracle's own failures: the sweep's results stand without it."""
     from planner.errors import UserError
     from planner.vehicle import load_vehicle
     from jobs.replay_job import read_log
@@ -86,12 +130,16 @@ def add_oracle_frontier(summary: dict[str, Any], log: str | Path, options: Any) 
         info["reason"] = "no run reached the destination: no trip time to match the oracle to"
         return summary
     t0 = time.perf_counter()
+    distance = float(summary["trip_distance_m"])
+    jobs = min(int(getattr(options, "jobs", 1) or 1), len(times))
     try:
-        drive = read_log(log, options.replay_options())
         cfg = OracleConfig()
         info["grid"] = config_dict(cfg)
-        summary["oracle_frontier"] = oracle_frontier(drive, load_vehicle(options.vehicle),
-                                                     float(summary["trip_distance_m"]), times, cfg)
+        if jobs > 1:
+            summary["oracle_frontier"] = _parallel_frontier(log, options, distance, times, jobs)
+        else:
+            drive = read_log(log, options.replay_options())
+            summary["oracle_frontier"] = oracle_frontier(drive, load_vehicle(options.vehicle), distance, times, cfg)
     except UserError as err:
         info["reason"] = err.problem
     except Exception as err:  # noqa: BLE001 - the oracle must never spoil the sweep's results
@@ -101,4 +149,4 @@ def add_oracle_frontier(summary: dict[str, Any], log: str | Path, options: Any) 
     return summary
 
 
-__all__ = ["frontier_times", "run_gaps", "frontier_curve", "add_oracle_frontier"]
+__all__ = ["frontier_times", "run_gaps", "frontier_curve", "frontier_point", "add_oracle_frontier"]
