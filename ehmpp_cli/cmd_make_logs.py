@@ -1,6 +1,7 @@
-"""`ehmpp make-logs OUT_DIR`: write drive logs for fleet replays. One generator today: scenario
-variants of a recorded log (``--from LOG --variants N --seed S``); each generator is one option
-group and one library call, so others (e.g. synthetic scenarios) slot in beside it."""
+"""`ehmpp make-logs OUT_DIR`: write drive logs for fleet replays. Two generators, each one option
+group and one library call: scenario variants of a recorded log (``--from LOG --variants N
+--seed S``, `replay.logs.variants`) and synthetic stress scenarios (``--scenario KIND [--seed S]
+[--count N]``, `replay.logs.scenarios`)."""
 
 from __future__ import annotations
 
@@ -30,6 +31,26 @@ def _variants(out_dir: Path, source: Path, n: int | None, seed: int, force: bool
         typer.echo(f"wrote {v.path}: {v.varied}")
 
 
+def _scenarios(out_dir: Path, kind: str, seed: int, count: int, force: bool) -> None:
+    from replay.logs.scenarios import KINDS, make_scenario, scenario_path
+
+    kinds = KINDS if kind == "all" else tuple(k.strip() for k in kind.split(","))
+    for k in kinds:
+        if k not in KINDS:
+            raise UserError("--scenario", f"unknown scenario {k!r}; choose from {', '.join(KINDS)} or 'all'")
+    if count < 1:
+        raise UserError("--count", f"must be >= 1, got {count}")
+    if out_dir.exists() and not out_dir.is_dir():
+        raise UserError(out_dir, "is a file, not a folder")
+    paths = [(k, sd, scenario_path(out_dir, k, sd)) for k in kinds for sd in range(seed, seed + count)]
+    taken = [p for _, _, p in paths if p.exists()]
+    if taken and not force:
+        raise UserError(taken[0], f"already exists ({len(taken)} of the {len(paths)} logs do); use --force to overwrite")
+    for k, sd, p in paths:
+        log = make_scenario(k, p, sd)
+        typer.echo(f"wrote {log.path}: " + ", ".join(f"{n} {v:g}" for n, v in log.params.items()))
+
+
 def register(app: typer.Typer) -> None:
     """Add the `make-logs` command to `app`."""
 
@@ -39,6 +60,10 @@ def register(app: typer.Typer) -> None:
         source: Optional[Path] = typer.Option(None, "--from", help="Recorded log to derive scenario variants from."),
         variants: Optional[int] = typer.Option(None, "--variants", help="Number of variants to write."),
         seed: int = typer.Option(0, "--seed", help="Random seed: the same seed gives byte-identical logs."),
+        scenario: Optional[str] = typer.Option(
+            None, "--scenario", help="Stress scenario(s) to write instead of variants: hard-brake, cut-in, "
+                                     "pedestrian, stalled, parked, cyclist (comma-separated) or all."),
+        count: int = typer.Option(1, "--count", help="With --scenario: logs per kind, seeds S, S+1, ..."),
         force: bool = typer.Option(False, "--force", help="Overwrite logs that exist."),
     ) -> None:
         """Write format-v1 drive logs for a fleet replay.
@@ -48,8 +73,19 @@ def register(app: typer.Typer) -> None:
         driver still never crosses a red light nor touches the new cars. `ehmpp info` on a
         variant says what was varied.
 
+        Stress scenarios (--scenario KIND [--seed S] [--count N]): a straight two-lane road at
+        72 km/h with one stress situation whose parameters are drawn from the seed within the
+        ranges of docs/stress_scenarios.md; written as OUT_DIR/KIND_sSSS.mcap.
+
         Example: ehmpp make-logs fleet/ --from sample_logs/urban_udds.mcap --variants 16 --seed 1
+
+        Example: ehmpp make-logs stress/ --scenario hard-brake --seed 3
         """
+        if scenario is not None:
+            if source is not None or variants is not None:
+                raise UserError("--scenario", "give either --scenario or --from LOG --variants N, not both")
+            _scenarios(out_dir, scenario, seed, count, force)
+            return
         if source is None:
             raise UserError("--from", "give the log to derive variants from (--from LOG --variants N)")
         _variants(out_dir, source, variants, seed, force)
