@@ -45,13 +45,13 @@ def synth_table(rows: int, seed: int = 7) -> pl.DataFrame:
             "jerk": np.concatenate([[0.0], np.diff(a) / 0.1]), "grade": grade,
             "phase": np.where(a > 0.05, "accelerate", np.where(a < -0.05, "decelerate", "cruise")),
             "traction_w": sp.traction_w, "regen_w": sp.regen_w, "friction_w": sp.friction_w,
-            "aux_w": sp.aux_w, "battery_w": sp.battery_w, "gap_m": gap, "ttc_s": ttc,
+            "aux_w": sp.aux_w, "battery_w": sp.battery_w, "gap_m": gap, "ttc_s": ttc, "clearance_m": gap,
             "collision": np.zeros(n, bool), "collision_at_fault": np.zeros(n, bool),
             "red_violation": np.zeros(n, bool),
             "fallback_rung": rng.choice([0, 0, 0, 0, 1, 2], n), "cycle_ms": timing,
             "path_dp_ms": timing * 0.3, "path_qp_ms": timing * 0.2, "speed_dp_ms": timing * 0.3,
             "speed_qp_ms": timing * 0.2,
-        }, schema=SCHEMA).with_columns(pl.col("gap_m", "ttc_s", "cycle_ms", "path_dp_ms", "path_qp_ms",
+        }, schema=SCHEMA).with_columns(pl.col("gap_m", "ttc_s", "clearance_m", "cycle_ms", "path_dp_ms", "path_qp_ms",
                                               "speed_dp_ms", "speed_qp_ms").fill_nan(None)))
     return pl.concat(frames)
 

@@ -56,7 +56,10 @@ ROWS: tuple[tuple[str, str, Callable[[Any], str], bool], ...] = (
     ("Decel time in regen band (%)", "regen_band.inside", _num(".1f", 100), False),
     ("Decel time above regen band (%)", "regen_band.above", _num(".1f", 100), False),
     ("Min gap (m)", "safety.min_gap_m", _num(".1f"), True),
+    ("Min clearance, footprint to footprint (m)", "safety.min_clearance_m", _num(".2f"), True),
     ("Min TTC (s)", "safety.min_ttc_s", _num(".1f"), False),
+    ("Near misses (ticks: TTC < 1 s or clearance < 0.3 m, moving)", "safety.near_misses", _num(".0f"), True),
+    ("Emergency brakes (events)", "safety.emergency_brakes", _num(".0f"), True),
     ("Collisions caused by the ego", "safety.collisions", _num(".0f"), True),
     ("Contacts by recorded traffic (non-reactive replay)", "safety.contacts_by_recorded_traffic", _num(".0f"), True),
     ("Red-signal violations", "safety.red_violations", _num(".0f"), True),
@@ -81,6 +84,21 @@ def _delta_text(a: Any, b: Any, fmt: Callable[[Any], str], path: str) -> str:
         return f"{d * 100:+.1f} pt{rel}"
     rel = f" ({d / abs(b) * 100:+.1f}%)" if b else ""
     return f"{'+' if d >= 0 else '-'}{fmt(abs(d))}{rel}"
+
+
+def safety_margin_sentences(drivers: dict[str, Any]) -> list[str]:
+    """The summary's line on safety margins: per driver min clearance, min TTC, near misses and
+    emergency brakes (nothing for a results table without those numbers)."""
+    parts = []
+    for d, m in drivers.items():
+        s = m["safety"]
+        if s.get("min_clearance_m") is None and not s.get("near_misses") and not s.get("emergency_brakes"):
+            continue
+        clear = f"{s['min_clearance_m']:.2f} m" if s.get("min_clearance_m") is not None else "-"
+        ttc = f"{s['min_ttc_s']:.1f} s" if s.get("min_ttc_s") is not None else "-"
+        parts.append(f"{d} min clearance {clear}, min TTC {ttc}, {s.get('near_misses', 0)} near-miss tick(s), "
+                     f"{s.get('emergency_brakes', 0)} emergency brake(s)")
+    return ["Safety margins (footprint to footprint): " + "; ".join(parts) + "."] if parts else []
 
 
 def comparison_rows(metrics: dict[str, Any], terminal: bool = False) -> tuple[list[str], list[list[str]]]:
@@ -213,6 +231,7 @@ def plain_summary(metrics: dict[str, Any], sweep_sentence: str | None = None) ->
                          if m["safety"]["min_gap_m"] is not None)
         out.append("No collisions and no red-signal violations for any driver"
                    + (f"; minimum gap to the vehicle ahead: {gaps}." if gaps else "."))
+    out.extend(safety_margin_sentences(D))
     hit = [f"{d} {m['safety'].get('contacts_by_recorded_traffic', 0)}" for d, m in D.items()
            if m["safety"].get("contacts_by_recorded_traffic")]
     if hit:

@@ -5,10 +5,15 @@
   had seen for at least 1 s, see `replay.sim.results.interaction`). ``contacts_by_recorded_traffic``:
   the other events (recorded traffic drove into the replayed ego from behind, or a recorded
   cut-in appeared on top of it: the replayed world is not reactive). ``collision_events`` =
-  both; ``collision_ticks`` counts all overlapping ticks. ``min_gap_m``: smallest bumper-to-bumper gap to the
-  obstacle ahead in the ego's corridor (null if there never was one); ``min_ttc_s``: smallest time
-  to collision while closing (null if never closing). ``red_violations``: stop-line crossings on
-  red.
+  both; ``collision_ticks`` counts all overlapping ticks. One footprint geometry for all the
+  numbers below (`planner.footprint`, through `replay.sim.results.interaction`): ``min_gap_m``:
+  smallest footprint distance to the obstacle ahead in the ego's corridor (null if there never
+  was one; negative only during a contact); ``min_clearance_m``: smallest footprint-to-footprint
+  distance to any obstacle in any direction (null if none); ``min_ttc_s``: smallest time to
+  collision while closing (null if never closing); ``near_misses``: ticks moving faster than
+  `MOVING_MPS` with TTC below `NEAR_MISS_TTC_S` or clearance below `NEAR_MISS_CLEARANCE_M`;
+  ``emergency_brakes``: emergency-braking events (runs of ticks on the planner's EMERGENCY rung,
+  `planner.types.FallbackRung`). ``red_violations``: stop-line crossings on red.
 * progress: ``distance_m`` = integral of v dt (the same rule as the energy), ``duration_s`` =
   last minus first tick time, ``mean_speed_mps``, ``route_progress_m`` = s travelled along the
   route, ``completed``/``behind_m``/``end_reason`` from run.json.
@@ -21,6 +26,11 @@ from typing import Any
 import polars as pl
 
 from metrics.energy import by_driver
+from planner.types import FallbackRung
+
+NEAR_MISS_TTC_S = 1.0  # the usual TTC criticality threshold
+NEAR_MISS_CLEARANCE_M = 0.3
+MOVING_MPS = 0.5
 
 
 def safety(df: pl.DataFrame) -> dict[str, dict[str, Any]]:
@@ -29,13 +39,22 @@ def safety(df: pl.DataFrame) -> dict[str, dict[str, Any]]:
     # a run starts where collision turns on, or on a driver's first tick (df sorted by driver, tick)
     start = c & ((pl.col("tick") == 0) | ~c.shift(1, fill_value=False))
     fault_start = start & pl.col("collision_at_fault")
+    if "clearance_m" not in df.columns:  # a results table saved before the column existed
+        df = df.with_columns(pl.lit(None, pl.Float64).alias("clearance_m"))
+    near = ((pl.col("v") > MOVING_MPS) & ((pl.col("ttc_s") < NEAR_MISS_TTC_S)
+                                          | (pl.col("clearance_m") < NEAR_MISS_CLEARANCE_M))).fill_null(False)
+    emerg = pl.col("fallback_rung") == int(FallbackRung.EMERGENCY)
+    emerg_start = emerg & ((pl.col("tick") == 0) | ~emerg.shift(1, fill_value=False))
     rows = by_driver(df, [start.sum().alias("events"), fault_start.sum().alias("fault"),
                           c.sum().alias("ticks"), pl.col("gap_m").min().alias("gap"),
+                          pl.col("clearance_m").min().alias("clear"), near.sum().alias("near"),
+                          emerg_start.sum().alias("emerg"),
                           pl.col("ttc_s").min().alias("ttc"), pl.col("red_violation").sum().alias("red")])
     return {r["driver"]: {"collisions": int(r["fault"]),
                           "contacts_by_recorded_traffic": int(r["events"]) - int(r["fault"]),
                           "collision_events": int(r["events"]), "collision_ticks": int(r["ticks"]),
-                          "min_gap_m": r["gap"], "min_ttc_s": r["ttc"],
+                          "min_gap_m": r["gap"], "min_clearance_m": r["clear"], "min_ttc_s": r["ttc"],
+                          "near_misses": int(r["near"]), "emergency_brakes": int(r["emerg"]),
                           "red_violations": int(r["red"])}
             for r in rows}
 

@@ -32,10 +32,12 @@ DEGRADED_SHARE = 0.05
 
 
 def health(df: pl.DataFrame) -> dict[str, dict[str, Any]]:
-    """Planner health per driver: fallbacks by rung and cycle time median/p99/max (ms)."""
+    """Planner health per driver: ticks by fallback rung (nominal, relaxed, fallback_stop,
+    emergency; ``total`` = relaxed + stop) and cycle time median/p99/max (ms)."""
     rows = by_driver(df, [(pl.col("fallback_rung") == 0).sum().alias("nominal"),
                           (pl.col("fallback_rung") == 1).sum().alias("relaxed"),
                           (pl.col("fallback_rung") == 2).sum().alias("stop"),
+                          (pl.col("fallback_rung") == 3).sum().alias("emergency"),
                           pl.col("cycle_ms").median().alias("med"),
                           pl.col("cycle_ms").quantile(0.99, "linear").alias("p99"),
                           pl.col("cycle_ms").max().alias("mx"),
@@ -45,6 +47,9 @@ def health(df: pl.DataFrame) -> dict[str, dict[str, Any]]:
         out[r["driver"]] = {
             "fallbacks": {"nominal": int(r["nominal"]), "relaxed": int(r["relaxed"]),
                           "fallback_stop": int(r["stop"]),
+                          # emergency braking is the planner answering a hazard, not degrading:
+                          # reported, but not in total / fallback_share
+                          "emergency": int(r["emergency"]),
                           "total": int(r["relaxed"]) + int(r["stop"])},
             "cycles": int(r["n"]),
             "cycle_ms_median": r["med"], "cycle_ms_p99": r["p99"], "cycle_ms_max": r["mx"],

@@ -40,7 +40,9 @@ from dataclasses import dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any, Iterator
 
+from planner.clearance import ClearanceConfig
 from planner.cruise import parse_cruise
+from planner.emergency import EmergencyConfig
 from planner.errors import UserError
 from planner.toml_file import read_toml
 from planner.path_config import PathConfig, baseline_path_config, ehmpp_path_config
@@ -187,6 +189,8 @@ class PlannerConfig:
     strategy: StrategyConfig = field(default_factory=StrategyConfig)
     skip: SkipConfig = field(default_factory=SkipConfig)
     path: PathConfig = field(default_factory=ehmpp_path_config)
+    clearance: ClearanceConfig = field(default_factory=ClearanceConfig)  # same for both planners
+    emergency: EmergencyConfig = field(default_factory=EmergencyConfig)
 
     @property
     def n_knots(self) -> int:

@@ -22,9 +22,12 @@ from typing import Any
 
 import numpy as np
 
+from planner.clearance import pass_speed_caps
 from planner.config import PlannerConfig, baseline_config, ehmpp_config
 from planner.cruise import check_top_speed, parse_cruise
+from planner.emergency import assess, emergency_problem
 from planner.errors import UserError
+from planner.obstacle_tracks import ObstacleTracker
 from planner.fallback import SpeedOutcome, closed_form_stop, solve_with_fallback
 from planner.phases import PhaseDecision, select_phase
 from planner.path_dp import plan_path_dp
@@ -62,6 +65,7 @@ class Planner:
         self._last_path: _WorldPath | None = None
         self._prev_phase: PhaseDecision | None = None
         self._path_state: dict[str, Any] = {}
+        self._tracks = ObstacleTracker()
 
     # ------------------------------------------------------------------------------------
     def plan(self, request: PlanningRequest) -> Trajectory:
@@ -98,8 +102,12 @@ class Planner:
         geom = PathGeom.from_arrays(path.s, path.l, path.x, path.y, path.yaw, path.kappa, (ego.x, ego.y))
         # ---- ST graph ---------------------------------------------------------------------
         tic = time.perf_counter()
-        graph = build_st_graph(geom, req.route, ego, s_ego, req.obstacles, req.signals, veh, cfg)
+        accel = self._tracks.update(req.t, req.obstacles)
+        caps = pass_speed_caps(geom.d, geom.x, geom.y, geom.yaw, _standing(req.obstacles, cfg), veh.length_m,
+                               veh.width_m, cfg.clearance, v0)
+        graph = build_st_graph(geom, req.route, ego, s_ego, req.obstacles, req.signals, veh, cfg, accel, caps)
         phase = select_phase(v0, graph, veh, cfg, self._prev_phase)
+        emerg = assess(graph, v0, cfg.safety.min_gap_m, veh.comfort_decel_mps2, veh.max_decel_mps2, cfg.emergency)
         ms["st_graph"] = (time.perf_counter() - tic) * 1e3
         # ---- 5. speed DP --------------------------------------------------------------------
         tic = time.perf_counter()
@@ -111,9 +119,19 @@ class Planner:
         ms["speed_dp"] = (time.perf_counter() - tic) * 1e3
         # ---- 6-7. speed QP with the failure ladder ---------------------------------------------
         tic = time.perf_counter()
-        out, setup = solve_with_fallback(
-            lambda relax: build_speed_qp(graph, dp, phase, v0, float(ego.a), veh, cfg, relax=relax),
-            v0, float(ego.a), veh, cfg.qp_solver, cfg.safety.terminal_brake_mps2)
+        def build(relax: int):
+            if not emerg.emergency:
+                return build_speed_qp(graph, dp, phase, v0, float(ego.a), veh, cfg, relax=relax)
+            setup = build_speed_qp(graph, dp, phase, v0, float(ego.a), veh, cfg, relax=relax,
+                                   emergency_decel=emerg.b_use)
+            setup.problem = emergency_problem(setup.problem, veh.max_decel_mps2)
+            return setup
+
+        out, setup = solve_with_fallback(build, v0, float(ego.a), veh, cfg.qp_solver, cfg.safety.terminal_brake_mps2)
+        if emerg.emergency:  # the emergency rung: the QP solved with emergency braking allowed
+            if out.rung != FallbackRung.FALLBACK_STOP:
+                out.rung = FallbackRung.EMERGENCY
+            out.reason = "; ".join(x for x in (emerg.reason, out.reason) if x)
         ms["speed_qp"] = (time.perf_counter() - tic) * 1e3
         if not dp.feasible:
             out.reason = "; ".join(x for x in ("speed DP found no violation-free profile", out.reason) if x)
@@ -208,7 +226,8 @@ def _reference_path(ref: ReferenceLine, s_ego: float, length: float, step: float
 def _static_near_path(ref: ReferenceLine, req: PlanningRequest, s_ego: float, cfg: PlannerConfig) -> list:
     """Static obstacles ahead within the skip lookahead and near the reference line."""
     sk = cfg.skip
-    stat = [o for o in req.obstacles if o.kind == "static" or abs(o.v) < cfg.safety.static_speed_mps]
+    # a standing pedestrian is stopped for (speed stage), never steered around: it may walk on
+    stat = [o for o in _standing(req.obstacles, cfg) if o.kind != "pedestrian"]
     if not stat:
         return []
     ox = np.array([o.x for o in stat])
@@ -217,6 +236,11 @@ def _static_near_path(ref: ReferenceLine, req: PlanningRequest, s_ego: float, cf
     half = np.array([0.5 * np.hypot(o.length, o.width) for o in stat])
     near = (s + half > s_ego - 5.0) & (s - half < s_ego + sk.lookahead_m) & (np.abs(l) - half < sk.lateral_m)
     return [o for o, k in zip(stat, near) if k]
+
+
+def _standing(obstacles, cfg: PlannerConfig) -> list:
+    """Obstacles that do not move (kind static, or slower than ``safety.static_speed_mps``)."""
+    return [o for o in obstacles if o.kind == "static" or abs(o.v) < cfg.safety.static_speed_mps]
 
 
 def _plan_path(ref: ReferenceLine, req: PlanningRequest, s_ego: float, l_ego: float, length: float,
@@ -234,6 +258,11 @@ def _plan_path(ref: ReferenceLine, req: PlanningRequest, s_ego: float, l_ego: fl
         return _reference_path(ref, s_ego, length)
     ego = req.ego
     pc = cfg.path
+    # Clearance at the current speed (planner.clearance): the DP's cost-free lateral distance and
+    # the QP corridor's margin grow to it where the road allows (the QP retries with the path
+    # config's own margin where it does not; the speed caps then slow the pass).
+    clr = float(cfg.clearance.clearance_m(max(float(ego.v), 0.0), static=True))
+    pc_wide = pc.with_(qp_obstacle_margin_m=max(pc.qp_obstacle_margin_m, clr), lat_d1_m=max(pc.lat_d1_m, clr + 0.2))
     tic = time.perf_counter()
     boxes = sl_boxes(ref, near, s_hint=s_ego)
     start = ref.frenet_state(ego.x, ego.y, ego.yaw, ego.kappa, s_hint=s_ego)
@@ -243,15 +272,17 @@ def _plan_path(ref: ReferenceLine, req: PlanningRequest, s_ego: float, l_ego: fl
     tic = time.perf_counter()
     hw, ln = 0.5 * vehicle.width_m, vehicle.length_m
     dp = plan_path_dp(start, v0, req.route, boxes, d1=float(d1), d2=float(d2), half_width=hw, length=ln,
-                      config=pc, max_curvature=vehicle.max_curvature, wheelbase=vehicle.wheelbase_m)
+                      config=pc_wide, max_curvature=vehicle.max_curvature, wheelbase=vehicle.wheelbase_m)
     ms["path_dp"] = (time.perf_counter() - tic) * 1e3
     diag.lattice_s, diag.lattice_l = dp.lattice_s, dp.lattice_l
     diag.dp_path_s, diag.dp_path_l = dp.s, dp.l
     tic = time.perf_counter()
     qp = None
-    for relax in (0.0, 1.0):
+    for conf, relax in ((pc_wide, 0.0), (pc, 0.0), (pc, 1.0)):
+        if conf is pc and relax == 0.0 and pc_wide == pc:
+            continue
         qp = plan_path_qp(dp, start, v0, req.route, ref, boxes, half_width=hw, length=ln,
-                          max_curvature=vehicle.max_curvature, wheelbase=vehicle.wheelbase_m, config=pc,
+                          max_curvature=vehicle.max_curvature, wheelbase=vehicle.wheelbase_m, config=conf,
                           relax=relax, solver=cfg.qp_solver)
         if qp.ok:
             break

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from planner.config import PlannerConfig
+from planner.emergency import braking_floor
 from planner.energy import resist_force
 from planner.phases import PhaseDecision, accel_targets, knot_decel_zone, reference_cap
 from planner.types import Phase
@@ -76,9 +77,14 @@ def finalize_decisions(graph: StGraph, s_dp: np.ndarray) -> None:
 
 
 def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: float, a0: float,
-                   vehicle: Vehicle, cfg: PlannerConfig, *, relax: int = 0) -> SpeedQpSetup:
+                   vehicle: Vehicle, cfg: PlannerConfig, *, relax: int = 0,
+                   emergency_decel: float | None = None) -> SpeedQpSetup:
     """Assemble the QP. ``relax=1`` is the fallback's relaxed retry: s bounds widened by half the
-    hard gaps, conflicting knots opened, jerk bounds doubled, speed cap +1 m/s."""
+    hard gaps, conflicting knots opened, jerk bounds doubled, speed cap +1 m/s.
+    ``emergency_decel``: the emergency rung's braking (`planner.emergency`): the floor under the
+    follow/yield bounds is braking at that deceleration at once. Clearance speed caps
+    (`StGraph.cap_v`) are never lifted by the over-speed rule nor raised by the relaxed retry
+    below what full braking can reach."""
     n = cfg.n_knots
     t = graph.t
     s_dp, v_dp = dp_profile_at(dp, t)
@@ -91,10 +97,11 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
     # never put behind this (down to a 1 m bumper gap) -- a car cutting in closer than the
     # time gap makes the time gap unreachable, not the plan infeasible (the DP cost still
     # pushes the ego back to the full gap).
-    v0p = max(float(v0), 0.0)
-    a_b = np.maximum(min(float(a0), 0.0) + sf.jerk_min_mps3 * t, -vehicle.max_decel_mps2)
-    v_b = np.maximum(v0p + np.concatenate([[0.0], np.cumsum(0.5 * (a_b[1:] + a_b[:-1]) * cfg.dt_s)]), 0.0)
-    s_brake = np.concatenate([[0.0], np.cumsum(0.5 * (v_b[1:] + v_b[:-1]) * cfg.dt_s)]) + 0.3
+    # In an emergency (`planner.emergency`) the braking is applied at once at emergency_decel.
+    if emergency_decel is None:
+        s_brake = braking_floor(v0, a0, t, cfg.dt_s, vehicle.max_decel_mps2, sf.jerk_min_mps3) + 0.3
+    else:
+        s_brake = braking_floor(v0, a0, t, cfg.dt_s, emergency_decel, None) + 0.3
     for reg in graph.regions:
         ex = reg.exists()
         if reg.slows_ego:
@@ -123,6 +130,10 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
         notes.append(f"v0 {v0c:.2f} / a0 {a0:.2f} cannot stay under the limit {lim[0]:.2f}: cap lifted onto the "
                      f"jerk-limited slowdown")
         lim = np.maximum(lim, v_path + 0.02)
+    if graph.cap_v is not None:  # clearance caps: only what full braking cannot reach is lifted
+        cap = graph.cap_at(s_dp)
+        v_full = np.maximum(v0c - vehicle.max_decel_mps2 * np.maximum(t - cfg.dt_s, 0.0), 0.0)
+        lim = np.minimum(lim, np.maximum(cap, v_full + 0.02))
     v_hi = lim.copy()
     v_hi[0] = max(v_hi[0], v0c)
     vv = np.maximum(v_dp, 1.0)
@@ -135,7 +146,7 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
     a_hi = np.maximum(a_hi, 0.1)
     # Braking beyond the regen band (friction) only where a hard s bound (stop, lead, yield) may
     # need it; shedding an over-speed or tracking a target never does. Relaxed: full braking.
-    needs_brakes = relax > 0 or any(r.slows_ego for r in graph.regions)
+    needs_brakes = relax > 0 or any(r.slows_ego for r in graph.regions) or graph.cap_v is not None
     a_lo = np.full(n, -(vehicle.max_decel_mps2 if needs_brakes else vehicle.regen_max_decel_mps2))
     a0c = float(np.clip(a0, a_lo[0], a_hi[0]))
     if a0c != a0:

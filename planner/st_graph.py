@@ -21,12 +21,13 @@ decision says so (braking would only leave the car standing in the junction).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 
 from planner.config import PlannerConfig
 from planner.kernels import polyline_projection
+from planner.obstacle_tracks import travel
 from planner.speed_targets import target_profile
 from planner.types import EgoState, Obstacle, Signal
 from planner.vehicle import Vehicle
@@ -161,6 +162,15 @@ class StGraph:
     path_end_d: float
     notes: list[str] = field(default_factory=list)
     target_v: np.ndarray | None = None  # `planner.speed_targets.target_profile` on limit_d
+    cap_v: np.ndarray | None = None  # clearance speed caps on limit_d (`planner.clearance`), inf = none
+
+    def cap_at(self, d: np.ndarray) -> np.ndarray:
+        """Clearance speed cap at path positions ``d`` (the lowest of the two samples around each
+        position, so a cap is never interpolated away at the edge of its stretch)."""
+        if self.cap_v is None:
+            return np.full(np.shape(d), np.inf)
+        i = np.clip(np.searchsorted(self.limit_d, d), 1, len(self.limit_d) - 1)
+        return np.minimum(self.cap_v[i - 1], self.cap_v[i])
 
     def target_at(self, d: np.ndarray) -> np.ndarray:
         """Reference speed (v_target made reachable ahead of drops) at path positions ``d``."""
@@ -198,14 +208,18 @@ def _limits(geom: PathGeom, route, cfg: PlannerConfig) -> tuple[np.ndarray, np.n
 
 
 def _obstacle_region(o: Obstacle, geom: PathGeom, t: np.ndarray, vehicle: Vehicle,
-                     cfg: PlannerConfig) -> StRegion | None:
-    """Project one obstacle (constant-velocity prediction) into the ST graph; None if it never
-    comes near the path within the horizon."""
+                     cfg: PlannerConfig, accel: float = 0.0, margin: float | None = None) -> StRegion | None:
+    """Project one obstacle into the ST graph; None if it never comes near the path within the
+    horizon. Prediction along its heading: constant velocity, or braking on to a stop when its
+    estimated acceleration ``accel`` says it brakes hard (`planner.obstacle_tracks.travel`).
+    ``margin``: lateral margin for a moving obstacle (default ``safety.lateral_margin_m``)."""
     moving = abs(o.v) >= cfg.safety.static_speed_mps and o.kind != "static"
+    margin = cfg.safety.lateral_margin_m if margin is None else margin
     tt = t if moving else t[:1]
-    cx = o.x + (o.v * np.cos(o.yaw)) * tt
-    cy = o.y + (o.v * np.sin(o.yaw)) * tt
-    reach = 0.5 * np.hypot(o.length, o.width) + 0.5 * vehicle.width_m + cfg.safety.lateral_margin_m
+    along = travel(o.v, accel, tt, cfg.emergency.brake_threshold_mps2)
+    cx = o.x + np.cos(o.yaw) * along
+    cy = o.y + np.sin(o.yaw) * along
+    reach = 0.5 * np.hypot(o.length, o.width) + 0.5 * vehicle.width_m + margin
     # Cheap reject: the motion segment's endpoints and midpoint far from every path point.
     probe_x = np.array([cx[0], cx[len(cx) // 2], cx[-1]])
     probe_y = np.array([cy[0], cy[len(cy) // 2], cy[-1]])
@@ -219,7 +233,7 @@ def _obstacle_region(o: Obstacle, geom: PathGeom, t: np.ndarray, vehicle: Vehicl
     c, s = np.abs(np.cos(rel)), np.abs(np.sin(rel))
     lon_half = 0.5 * o.length * c + 0.5 * o.width * s
     lat_half = 0.5 * o.length * s + 0.5 * o.width * c
-    half_w = 0.5 * vehicle.width_m + (cfg.safety.lateral_margin_m if moving else cfg.safety.static_lateral_margin_m)
+    half_w = 0.5 * vehicle.width_m + (margin if moving else cfg.safety.static_lateral_margin_m)
     overlap = (l_c - lat_half <= half_w) & (l_c + lat_half >= -half_w)
     overlap &= (d_c >= geom.d[0] - lon_half) & (d_c <= geom.d[-1] + lon_half)
     if not np.any(overlap):
@@ -244,7 +258,7 @@ def _obstacle_region(o: Obstacle, geom: PathGeom, t: np.ndarray, vehicle: Vehicl
 
 
 def _maybe_near(obstacles: Sequence[Obstacle], geom: PathGeom, t: np.ndarray, vehicle: Vehicle,
-                cfg: PlannerConfig) -> np.ndarray:
+                cfg: PlannerConfig, margin: float) -> np.ndarray:
     """The cheap reject of `_obstacle_region` for all obstacles at once (one distance matrix
     instead of one per obstacle): False where the obstacle is certainly rejected there. Kept
     conservative by 1e-6 m, so the per-obstacle test decides every borderline case exactly as
@@ -258,7 +272,7 @@ def _maybe_near(obstacles: Sequence[Obstacle], geom: PathGeom, t: np.ndarray, ve
     yaw = np.array([o.yaw for o in obstacles], float)
     moving = (np.abs(v) >= cfg.safety.static_speed_mps) & np.array([o.kind != "static" for o in obstacles])
     reach = (0.5 * np.hypot([o.length for o in obstacles], [o.width for o in obstacles])
-             + 0.5 * vehicle.width_m + cfg.safety.lateral_margin_m)
+             + 0.5 * vehicle.width_m + margin)
     vx = np.where(moving, v * np.cos(yaw), 0.0)
     vy = np.where(moving, v * np.sin(yaw), 0.0)
     tp = np.array([t[0], t[len(t) // 2], t[-1]])
@@ -334,16 +348,23 @@ def _clearly_ahead(reg: StRegion, t: np.ndarray, v0: float, cfg: PlannerConfig) 
 
 
 def build_st_graph(geom: PathGeom, route, ego: EgoState, s_ego: float, obstacles: Sequence[Obstacle],
-                   signals: Sequence[Signal], vehicle: Vehicle, cfg: PlannerConfig) -> StGraph:
+                   signals: Sequence[Signal], vehicle: Vehicle, cfg: PlannerConfig,
+                   accel: Mapping[str, float] | None = None, caps: np.ndarray | None = None) -> StGraph:
     """Regions of every obstacle and red/yellow stop line that touches the path within the
-    horizon, with their pre-DP decisions, and the speed limit along the path."""
+    horizon, with their pre-DP decisions, and the speed limit along the path. ``accel``: the
+    obstacles' estimated accelerations by id (`planner.obstacle_tracks`); ``caps``: clearance
+    speed caps at the path points (`planner.clearance.pass_speed_caps`), folded into the limit.
+    Moving obstacles count as in the way within ``clearance.clearance_m(v_ego)`` of the ego's
+    footprint (never less than ``safety.lateral_margin_m``)."""
     t = np.arange(cfg.n_knots) * cfg.dt_s
     regions: list[StRegion] = []
-    maybe = _maybe_near(obstacles, geom, t, vehicle, cfg)
+    accel = accel or {}
+    margin = max(cfg.safety.lateral_margin_m, float(cfg.clearance.clearance_m(max(float(ego.v), 0.0), static=False)))
+    maybe = _maybe_near(obstacles, geom, t, vehicle, cfg, margin)
     for o, keep in zip(obstacles, maybe):
         if not keep:
             continue
-        reg = _obstacle_region(o, geom, t, vehicle, cfg)
+        reg = _obstacle_region(o, geom, t, vehicle, cfg, accel.get(o.id, 0.0), margin)
         if reg is not None:
             classify(reg)
             # Time headway at the slower of the two: a faster car that merges in ahead pulls
@@ -358,5 +379,9 @@ def build_st_graph(geom: PathGeom, route, ego: EgoState, s_ego: float, obstacles
         if reg is not None:
             regions.append(reg)
     ld, lv, lg = _limits(geom, route, cfg)
+    cap_v = None
+    if caps is not None and np.any(np.isfinite(caps)):
+        cap_v = np.asarray(caps, float)
+        lv = np.minimum(lv, cap_v)
     vt = target_profile(ld, lv, lg, vehicle, cfg)
-    return StGraph(t, regions, ld, lv, lg, geom.length_ahead, target_v=vt)
+    return StGraph(t, regions, ld, lv, lg, geom.length_ahead, target_v=vt, cap_v=cap_v)

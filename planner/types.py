@@ -25,6 +25,7 @@ class FallbackRung(int, Enum):
     NOMINAL = 0  # DP + QP solved as posed
     RELAXED = 1  # QP retried once with relaxed bounds
     FALLBACK_STOP = 2  # last good path + closed-form stop at bounded deceleration
+    EMERGENCY = 3  # keeping the gap needs more than the comfort deceleration: up to max_decel at once
 
 
 @dataclass(frozen=True)

@@ -310,7 +310,7 @@ def _events(part: pl.DataFrame, reasons: Mapping[int, str]) -> tuple[list[int], 
             prev = p
     if "fallback_rung" in part.columns:
         rung = part["fallback_rung"].fill_null(0).to_numpy()
-        names = {1: "relaxed QP bounds", 2: "fallback stop"}
+        names = {1: "relaxed QP bounds", 2: "fallback stop", 3: "emergency braking"}
         for i in np.nonzero(rung > 0)[0]:
             why = reasons.get(int(i))
             ev.append((int(i), 1, f"fallback rung {int(rung[i])} ({names.get(int(rung[i]), '?')})"

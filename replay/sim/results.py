@@ -30,6 +30,7 @@ from planner.vehicle import Vehicle
 from replay.logs.format import MAX_EGO_GAP_S
 from replay.logs.drive import Drive
 from replay.logs.route_geometry import project_path, project_windowed, route_heading  # noqa: F401 - re-exported
+from planner.footprint import box_distance, boxes_overlap  # noqa: F401 - boxes_overlap re-exported
 
 DRIVERS = ("ehmpp", "baseline", "logged")
 TIMING_COLUMNS = ("cycle_ms", "path_dp_ms", "path_qp_ms", "speed_dp_ms", "speed_qp_ms")
@@ -43,7 +44,7 @@ SCHEMA: dict[str, pl.DataType] = {
     "v": pl.Float64, "a": pl.Float64, "jerk": pl.Float64, "grade": pl.Float64, "phase": pl.Utf8,
     "traction_w": pl.Float64, "regen_w": pl.Float64, "friction_w": pl.Float64,
     "aux_w": pl.Float64, "battery_w": pl.Float64,
-    "gap_m": pl.Float64, "ttc_s": pl.Float64, "collision": pl.Boolean,
+    "gap_m": pl.Float64, "ttc_s": pl.Float64, "clearance_m": pl.Float64, "collision": pl.Boolean,
     "collision_at_fault": pl.Boolean, "red_violation": pl.Boolean,
     "fallback_rung": pl.Int64,
     "cycle_ms": pl.Float64, "path_dp_ms": pl.Float64, "path_qp_ms": pl.Float64,
@@ -219,35 +220,19 @@ def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
-def boxes_overlap(ax: np.ndarray, ay: np.ndarray, ayaw: np.ndarray, al: np.ndarray,
-                  aw: np.ndarray, bx: np.ndarray, by: np.ndarray, byaw: np.ndarray,
-                  bl: np.ndarray, bw: np.ndarray) -> np.ndarray:
-    """Oriented-box overlap by the separating-axis theorem, vectorised over pairs.
-
-    Boxes are given by centre, yaw, length (along yaw) and width. Touching counts as overlap.
-    """
-    dx = bx - ax
-    dy = by - ay
-    ca, sa = np.cos(ayaw), np.sin(ayaw)
-    cb, sb = np.cos(byaw), np.sin(byaw)
-    ha_l, ha_w, hb_l, hb_w = al / 2, aw / 2, bl / 2, bw / 2
-    overlap = np.ones(np.broadcast(dx, dy).shape, dtype=bool)
-    # candidate axes: both boxes' longitudinal and lateral unit vectors
-    for nx, ny in ((ca, sa), (-sa, ca), (cb, sb), (-sb, cb)):
-        dist = np.abs(dx * nx + dy * ny)
-        ra = ha_l * np.abs(ca * nx + sa * ny) + ha_w * np.abs(-sa * nx + ca * ny)
-        rb = hb_l * np.abs(cb * nx + sb * ny) + hb_w * np.abs(-sb * nx + cb * ny)
-        overlap &= dist <= ra + rb
-    return overlap
-
-
 def interaction(track: ObstacleTrack, obstacle_times: np.ndarray, route: Route, t: np.ndarray,
                 s: np.ndarray, l: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray,
                 v: np.ndarray, vehicle: Vehicle
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per tick: gap to the nearest obstacle ahead in the ego's corridor (NaN if none), time to
-    collision with it (NaN if not closing), whether the ego footprint overlaps any obstacle, and
-    whether one of the overlaps is the ego's fault.
+    collision with it (NaN if not closing), whether the ego footprint overlaps any obstacle,
+    whether one of the overlaps is the ego's fault, and the clearance: the least footprint-to-
+    footprint distance to any obstacle within `GAP_RANGE_M`, in any direction (NaN if none).
+
+    One geometry for all of them (`planner.footprint`): a contact is `boxes_overlap`, the
+    clearance is `box_distance` (0 exactly on the ticks with a contact), and the gap is the
+    footprint distance to the nearest obstacle ahead in the corridor, so it is never negative
+    without a contact (during one it is the longitudinal overlap along the route, <= 0).
 
     At fault = the ego ran into the object: NOT (the object's centre is behind the ego's centre
     along the ego's heading, i.e. recorded traffic drove into the ego from behind) and NOT (the
@@ -258,17 +243,17 @@ def interaction(track: ObstacleTrack, obstacle_times: np.ndarray, route: Route, 
     not reactive). Obstacles within `GAP_RANGE_M` are projected onto the route in a window
     around the ego's own station (so a self-approaching route cannot confuse branches). An
     obstacle is in the corridor when its lateral extent along the route (from its yaw relative
-    to the route) overlaps the ego's. The gap is bumper to bumper along the route (negative when
-    the footprints overlap longitudinally); TTC = gap / closing speed, with the obstacle's speed
-    projected on the route direction.
+    to the route) overlaps the ego's. TTC = gap / closing speed, with the obstacle's speed projected on the
+    route direction.
     """
     n = t.size
     gap = np.full(n, np.nan)
     ttc = np.full(n, np.nan)
     coll = np.zeros(n, dtype=bool)
     fault = np.zeros(n, dtype=bool)
+    clear = np.full(n, np.nan)
     if n == 0 or track.x.size == 0:
-        return gap, ttc, coll, fault
+        return gap, ttc, coll, fault, clear
     snap = np.searchsorted(obstacle_times, t, side="right") - 1
     has = snap >= 0
     snap_c = np.clip(snap, 0, len(obstacle_times) - 1)
@@ -276,18 +261,22 @@ def interaction(track: ObstacleTrack, obstacle_times: np.ndarray, route: Route, 
     cnt = np.where(has, track.starts[snap_c + 1], 0) - lo
     total = int(cnt.sum())
     if total == 0:
-        return gap, ttc, coll, fault
+        return gap, ttc, coll, fault, clear
     tick = np.repeat(np.arange(n), cnt)
     row = np.repeat(lo, cnt) + (np.arange(total) - np.repeat(np.cumsum(cnt) - cnt, cnt))
     dist = np.hypot(track.x[row] - x[tick], track.y[row] - y[tick])
     near = dist < GAP_RANGE_M
     tick, row = tick[near], row[near]
     if tick.size == 0:
-        return gap, ttc, coll, fault
+        return gap, ttc, coll, fault, clear
     L, W = vehicle.length_m, vehicle.width_m
-    coll_pairs = boxes_overlap(x[tick], y[tick], yaw[tick], L, W, track.x[row], track.y[row],
-                               track.yaw[row], track.length[row], track.width[row])
+    dist_pairs = box_distance(x[tick], y[tick], yaw[tick], L, W, track.x[row], track.y[row],
+                              track.yaw[row], track.length[row], track.width[row])
+    coll_pairs = dist_pairs <= 0.0
     np.logical_or.at(coll, tick, coll_pairs)
+    clear_t = np.full(n, np.inf)
+    np.minimum.at(clear_t, tick, dist_pairs)
+    clear = np.where(np.isfinite(clear_t), clear_t, np.nan)
     ahead = ((track.x[row] - x[tick]) * np.cos(yaw[tick]) + (track.y[row] - y[tick]) * np.sin(yaw[tick])) >= 0
     seen = (t[tick] - track.first_t[row]) >= APPEARED_WITHIN_S
     np.logical_or.at(fault, tick, coll_pairs & ahead & seen)
@@ -304,7 +293,7 @@ def interaction(track: ObstacleTrack, obstacle_times: np.ndarray, route: Route, 
     half_long = 0.5 * (track.length[row] * c + track.width[row] * sn)
     half_lat = 0.5 * (track.length[row] * sn + track.width[row] * c)
     in_corr = (np.abs(dl) < W / 2 + half_lat) & (ds > 0)
-    g = np.where(in_corr, ds - L / 2 - half_long, np.inf)
+    g = np.where(in_corr, np.where(coll_pairs, np.minimum(ds - L / 2 - half_long, 0.0), dist_pairs), np.inf)
     # nearest per tick: sort by (tick, gap) and take the first of each tick
     order = np.lexsort((g, tick))
     first = np.ones(order.size, dtype=bool)
@@ -316,7 +305,7 @@ def interaction(track: ObstacleTrack, obstacle_times: np.ndarray, route: Route, 
     closing = v[tk] - track.v[row[sel]] * np.cos(rel[sel])
     with np.errstate(divide="ignore", invalid="ignore"):
         ttc[tk] = np.where(closing > 1e-6, np.maximum(g[sel], 0.0) / closing, np.nan)
-    return gap, ttc, coll, fault
+    return gap, ttc, coll, fault, clear
 
 
 def red_violations(drive: Drive, t: np.ndarray, s: np.ndarray, vehicle: Vehicle) -> np.ndarray:
@@ -352,7 +341,7 @@ def driver_table(trace: DriverTrace, drive: Drive, vehicle: Vehicle,
         jerk[1:] = np.diff(a) / np.diff(t)
     split = power_split(v, a, grade, vehicle)
     track = obstacle_track(drive) if track is None else track
-    gap, ttc, coll, fault = interaction(track, np.asarray(drive.obstacle_times, float), drive.route, t, s, trace.l,
+    gap, ttc, coll, fault, clear = interaction(track, np.asarray(drive.obstacle_times, float), drive.route, t, s, trace.l,
                                  trace.x, trace.y, trace.yaw, v, vehicle)
     red = red_violations(drive, t, s, vehicle)
     cols: dict[str, Any] = {
@@ -361,14 +350,14 @@ def driver_table(trace: DriverTrace, drive: Drive, vehicle: Vehicle,
         "jerk": jerk, "grade": np.asarray(grade, float), "phase": list(trace.phase),
         "traction_w": split.traction_w, "regen_w": split.regen_w,
         "friction_w": split.friction_w, "aux_w": np.broadcast_to(split.aux_w, (n,)).copy(),
-        "battery_w": split.battery_w, "gap_m": gap, "ttc_s": ttc, "collision": coll,
+        "battery_w": split.battery_w, "gap_m": gap, "ttc_s": ttc, "clearance_m": clear, "collision": coll,
         "collision_at_fault": fault, "red_violation": red, "fallback_rung": np.asarray(trace.fallback_rung, np.int64),
     }
     for name in TIMING_COLUMNS:
         cols[name] = np.asarray(trace.timings.get(name, np.full(n, np.nan)), float)
     df = pl.DataFrame(cols, schema=SCHEMA)
     # NaN means "none" in the arrays above; the table uses null for it.
-    return df.with_columns([pl.col(c).fill_nan(None) for c in ("gap_m", "ttc_s", *TIMING_COLUMNS)])
+    return df.with_columns([pl.col(c).fill_nan(None) for c in ("gap_m", "ttc_s", "clearance_m", *TIMING_COLUMNS)])
 
 
 def logged_trace(drive: Drive) -> DriverTrace:

@@ -1,0 +1,84 @@
+"""Speed-dependent lateral clearance: ``clearance_m(v) = c0 + c1 * v`` between footprints.
+
+Passing an obstacle at speed v keeps at least that much between the ego's footprint and the
+obstacle's (defaults 0.4 m + 0.04 s * v: 0.4 m at walking pace, 1.2 m at 72 km/h; Apollo nudges
+static obstacles with at least 0.3 m, moving ones 0.4 m, and slows down while nudging). Static
+and moving obstacles have their own (c0, c1). The same rule for both planners: it is
+`PlannerConfig.clearance` (TOML table ``[clearance]``), identical in both default configs.
+
+How the pipeline applies it:
+
+* moving obstacles (speed stage): an obstacle whose footprint comes within ``clearance_m(v_ego)``
+  of the ego's path footprint is in the ego's way (an ST region), so the ego follows or yields
+  instead of squeezing past (`planner.st_graph`);
+* static obstacles (path stage): the path QP's corridor keeps ``clearance_m(v_ego)`` from them
+  where the road is wide enough (the corridor narrows back to the path config's margin where it
+  is not), and `pass_speed_caps` then caps the speed along the chosen path wherever the
+  clearance it actually leaves is narrower: ``v <= (c - c0) / c1`` alongside (never below
+  ``creep_mps`` while any clearance is left: the ego slows to pass, it does not refuse to).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from planner.footprint import box_distance
+from planner.types import Obstacle
+
+
+@dataclass(frozen=True)
+class ClearanceConfig:
+    """Footprint-to-footprint clearance kept when passing: c0 (m) + c1 (s) * ego speed."""
+
+    static_m: float = 0.4  # c0 for static (or stopped) obstacles
+    static_s: float = 0.04  # c1 for static obstacles
+    dynamic_m: float = 0.4  # c0 for moving obstacles
+    dynamic_s: float = 0.04  # c1 for moving obstacles
+    creep_mps: float = 2.0  # pass speed where less than c0 is left (but no contact)
+    zone_before_m: float = 5.0  # the speed cap starts this far before the narrow stretch ...
+    zone_time_s: float = 0.5  # ... plus this many seconds at the current speed
+
+    def clearance_m(self, v: float | np.ndarray, static: bool) -> float | np.ndarray:
+        """Clearance to keep at speed ``v`` (m/s)."""
+        v = np.maximum(v, 0.0)
+        return (self.static_m + self.static_s * v) if static else (self.dynamic_m + self.dynamic_s * v)
+
+    def pass_speed(self, c: np.ndarray, static: bool) -> np.ndarray:
+        """Highest speed at which clearance ``c`` (m) is enough (>= creep_mps while c > 0)."""
+        c0, c1 = (self.static_m, self.static_s) if static else (self.dynamic_m, self.dynamic_s)
+        c = np.asarray(c, float)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            v = (c - c0) / c1 if c1 > 0 else np.where(c >= c0, np.inf, 0.0)
+        return np.where(c > 0.0, np.maximum(v, self.creep_mps), 0.0)
+
+
+def pass_speed_caps(d: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray,
+                    obstacles: Sequence[Obstacle], ego_length: float, ego_width: float,
+                    cfg: ClearanceConfig, v_ego: float, reach_m: float = 4.0) -> np.ndarray | None:
+    """Speed cap (m/s) at each path point ``d`` (inf where none) from the clearance the path
+    leaves to each static obstacle: the ego footprint placed at every path point (path heading),
+    `planner.footprint.box_distance` to each obstacle, `ClearanceConfig.pass_speed` of it. The
+    cap of a narrow stretch reaches back ``zone_before_m + zone_time_s * v_ego`` along the path
+    (so the planned slowdown is done before the ego's front is alongside). None if no cap."""
+    if not obstacles or len(d) < 2:
+        return None
+    cap = np.full(len(d), np.inf)
+    for o in obstacles:
+        near = np.hypot(x - o.x, y - o.y) < 0.5 * (ego_length + np.hypot(o.length, o.width)) + reach_m
+        if not np.any(near):
+            continue
+        idx = np.flatnonzero(near)
+        c = box_distance(x[idx], y[idx], yaw[idx], ego_length, ego_width, o.x, o.y, o.yaw, o.length, o.width)
+        v = cfg.pass_speed(c, static=True)
+        np.minimum.at(cap, idx, v)
+    if not np.all(np.isfinite(cap)) and np.any(np.isfinite(cap)):
+        back = cfg.zone_before_m + cfg.zone_time_s * max(v_ego, 0.0)
+        out = cap.copy()
+        for i in np.flatnonzero(np.isfinite(cap)):
+            zone = (d >= d[i] - back) & (d <= d[i])
+            out[zone] = np.minimum(out[zone], cap[i])
+        return out
+    return cap if np.any(np.isfinite(cap)) else None

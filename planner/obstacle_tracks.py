@@ -1,0 +1,77 @@
+"""Obstacle track history kept by a planner across cycles, for prediction beyond constant velocity.
+
+A `PlanningRequest` carries only snapshots (position, heading, speed). `ObstacleTracker` keeps
+each id's recent speeds and estimates its acceleration along its heading by a least-squares
+slope over the last `window_s` seconds (at least `min_span_s` of history, else no estimate).
+
+Prediction (`travel`): an obstacle braking harder than ``brake_threshold_mps2`` is predicted to
+keep braking at that rate until it stops; otherwise constant velocity. Accelerations are never
+extrapolated: for a lead vehicle, assuming it speeds up would let the ego close in on the
+strength of a guess, and a crossing object that slows is predicted to stop where it is, in the
+way (the conservative side in both cases).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Sequence
+
+import numpy as np
+
+from planner.types import Obstacle
+
+
+class ObstacleTracker:
+    """Recent (t, v) samples per obstacle id; `update` returns the acceleration estimates."""
+
+    def __init__(self, window_s: float = 0.5, min_span_s: float = 0.15, forget_s: float = 1.0,
+                 max_decel_mps2: float = 12.0) -> None:
+        self.window_s = window_s
+        self.min_span_s = min_span_s
+        self.forget_s = forget_s
+        self.max_decel_mps2 = max_decel_mps2
+        self._hist: dict[str, deque[tuple[float, float]]] = {}
+
+    def update(self, t: float, obstacles: Sequence[Obstacle]) -> dict[str, float]:
+        """Record the snapshot at time ``t`` and return {id: acceleration along heading, m/s^2}
+        for the obstacles with enough history (a time going backwards restarts every track)."""
+        t = float(t)
+        for h in self._hist.values():
+            if h and t < h[-1][0]:
+                self._hist.clear()
+                break
+        out: dict[str, float] = {}
+        for o in obstacles:
+            h = self._hist.setdefault(o.id, deque())
+            if h and abs(h[-1][0] - t) < 1e-9:
+                h.pop()
+            h.append((t, float(o.v)))
+            while h and h[0][0] < t - self.window_s - 1e-9:
+                h.popleft()
+            if len(h) >= 2 and h[-1][0] - h[0][0] >= self.min_span_s - 1e-9:
+                ts = np.array([p[0] for p in h])
+                vs = np.array([p[1] for p in h])
+                tc = ts - ts.mean()
+                a = float((tc * (vs - vs.mean())).sum() / max((tc * tc).sum(), 1e-12))
+                out[o.id] = max(a, -self.max_decel_mps2)
+        for k in [k for k, h in self._hist.items() if h[-1][0] < t - self.forget_s]:
+            del self._hist[k]
+        return out
+
+
+def travel(v: float, a: float, t: np.ndarray, brake_threshold_mps2: float) -> np.ndarray:
+    """Distance along its heading an obstacle at speed ``v`` covers by times ``t``: braking at
+    ``a`` to a stop when ``a <= -brake_threshold_mps2``, else constant speed."""
+    t = np.asarray(t, float)
+    if a > -brake_threshold_mps2 or v <= 0.0:
+        return v * t
+    tau = np.minimum(t, v / -a)
+    return v * tau + 0.5 * a * tau * tau
+
+
+def speed_at(v: float, a: float, t: np.ndarray, brake_threshold_mps2: float) -> np.ndarray:
+    """The speed that goes with `travel` at times ``t``."""
+    t = np.asarray(t, float)
+    if a > -brake_threshold_mps2 or v <= 0.0:
+        return np.full(t.shape, v)
+    return np.maximum(v + a * t, 0.0)
