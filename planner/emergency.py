@@ -87,9 +87,16 @@ def assess(graph, v0: float, min_gap_m: float, comfort: float, max_decel: float,
     return Assessment(True, b_req, b_use, why)
 
 
-def emergency_problem(p: PiecewiseJerkProblem, max_decel: float) -> PiecewiseJerkProblem:
-    """The speed QP with its jerk bound relaxed (full braking within one knot) and braking
-    allowed up to ``max_decel`` on every knot."""
+def emergency_problem(p: PiecewiseJerkProblem, max_decel: float, b_use: float, v0: float,
+                      hold_s: float = 0.5) -> PiecewiseJerkProblem:
+    """The speed QP with its jerk bound relaxed (full braking within one knot), braking allowed
+    up to ``max_decel`` on every knot, and at least ``b_use`` of braking on the knots of the
+    first ``hold_s`` after the initial one (braking at once, not ramped in; only while the
+    speed it leaves stays positive)."""
     j_lo = -max_decel / p.step
-    return replace(p, ddx_bounds=(np.full(p.n, -float(max_decel)), p.ddx_bounds[1]),
+    a_hi = np.array(np.broadcast_to(p.ddx_bounds[1], (p.n,)), float)
+    k_e = min(int(round(hold_s / p.step)), int(np.floor(max(v0, 0.0) / max(b_use, 1e-9) / p.step)) - 1)
+    if k_e >= 1:
+        a_hi[1:1 + k_e] = np.minimum(a_hi[1:1 + k_e], -float(b_use))
+    return replace(p, ddx_bounds=(np.full(p.n, -float(max_decel)), a_hi),
                    dddx_bounds=(min(float(np.min(p.dddx_bounds[0])), j_lo), p.dddx_bounds[1]))

@@ -24,7 +24,7 @@ from planner.types import Obstacle
 class ObstacleTracker:
     """Recent (t, v) samples per obstacle id; `update` returns the acceleration estimates."""
 
-    def __init__(self, window_s: float = 0.5, min_span_s: float = 0.15, forget_s: float = 1.0,
+    def __init__(self, window_s: float = 0.2, min_span_s: float = 0.1, forget_s: float = 1.0,
                  max_decel_mps2: float = 12.0) -> None:
         self.window_s = window_s
         self.min_span_s = min_span_s

@@ -124,7 +124,7 @@ class Planner:
                 return build_speed_qp(graph, dp, phase, v0, float(ego.a), veh, cfg, relax=relax)
             setup = build_speed_qp(graph, dp, phase, v0, float(ego.a), veh, cfg, relax=relax,
                                    emergency_decel=emerg.b_use)
-            setup.problem = emergency_problem(setup.problem, veh.max_decel_mps2)
+            setup.problem = emergency_problem(setup.problem, veh.max_decel_mps2, emerg.b_use, v0)
             return setup
 
         out, setup = solve_with_fallback(build, v0, float(ego.a), veh, cfg.qp_solver, cfg.safety.terminal_brake_mps2)
