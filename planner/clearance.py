@@ -38,6 +38,7 @@ class ClearanceConfig:
     dynamic_m: float = 0.4  # c0 for moving obstacles
     dynamic_s: float = 0.04  # c1 for moving obstacles
     creep_mps: float = 2.0  # pass speed where less than c0 is left (but no contact)
+    buffer_m: float = 0.1  # planned on top of the rule (tracking and snapshot timing eat into it)
     zone_before_m: float = 5.0  # the speed cap starts this far before the narrow stretch ...
     zone_time_s: float = 0.5  # ... plus this many seconds at the current speed
 
@@ -46,9 +47,15 @@ class ClearanceConfig:
         v = np.maximum(v, 0.0)
         return (self.static_m + self.static_s * v) if static else (self.dynamic_m + self.dynamic_s * v)
 
+    def keep_m(self, v: float | np.ndarray, static: bool) -> float | np.ndarray:
+        """What the planner aims to keep at speed ``v``: the rule plus ``buffer_m``."""
+        return self.clearance_m(v, static) + self.buffer_m
+
     def pass_speed(self, c: np.ndarray, static: bool) -> np.ndarray:
-        """Highest speed at which clearance ``c`` (m) is enough (>= creep_mps while c > 0)."""
+        """Highest speed at which clearance ``c`` (m) is enough with ``buffer_m`` to spare
+        (>= creep_mps while c > 0)."""
         c0, c1 = (self.static_m, self.static_s) if static else (self.dynamic_m, self.dynamic_s)
+        c0 = c0 + self.buffer_m
         c = np.asarray(c, float)
         with np.errstate(divide="ignore", invalid="ignore"):
             v = (c - c0) / c1 if c1 > 0 else np.where(c >= c0, np.inf, 0.0)

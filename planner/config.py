@@ -15,7 +15,9 @@ Both planners run the same code; they differ only by the values here:
 
 TOML layout mirrors the dataclasses: top-level scalars of `PlannerConfig`, then tables
 ``[st_grid]``, ``[phase]``, ``[safety]``, ``[strategy]``, ``[skip]``, ``[path]``,
-``[dp_weights.accelerate]`` / ``.cruise`` / ``.decelerate``, ``[qp_weights.<phase>]``.
+``[dp_weights.accelerate]`` / ``.cruise`` / ``.decelerate``, ``[qp_weights.<phase>]``,
+``[clearance]`` (`planner.clearance.ClearanceConfig`: speed-dependent passing clearance, the same
+in both default configs) and ``[emergency]`` (`planner.emergency.EmergencyConfig`).
 Any unknown key raises `UserError` naming it.
 
 Cruise-speed policy, ``strategy.cruise`` (`planner.cruise`): the speed a planner cruises at,

@@ -90,13 +90,17 @@ def assess(graph, v0: float, min_gap_m: float, comfort: float, max_decel: float,
 def emergency_problem(p: PiecewiseJerkProblem, max_decel: float, b_use: float, v0: float,
                       hold_s: float = 0.5) -> PiecewiseJerkProblem:
     """The speed QP with its jerk bound relaxed (full braking within one knot), braking allowed
-    up to ``max_decel`` on every knot, and at least ``b_use`` of braking on the knots of the
-    first ``hold_s`` after the initial one (braking at once, not ramped in; only while the
-    speed it leaves stays positive)."""
+    up to ``max_decel`` on every knot, and at least ``b_use`` of braking from the first knot
+    (its pinned acceleration included) through ``hold_s``: braking at once, not ramped in (only
+    while the speed it leaves stays positive). The brakes, not the planner's comfort jerk, set
+    how fast the deceleration builds up; the engines' longitudinal model caps it at the
+    vehicle's ``max_decel_mps2``."""
     j_lo = -max_decel / p.step
     a_hi = np.array(np.broadcast_to(p.ddx_bounds[1], (p.n,)), float)
     k_e = min(int(round(hold_s / p.step)), int(np.floor(max(v0, 0.0) / max(b_use, 1e-9) / p.step)) - 1)
     if k_e >= 1:
         a_hi[1:1 + k_e] = np.minimum(a_hi[1:1 + k_e], -float(b_use))
-    return replace(p, ddx_bounds=(np.full(p.n, -float(max_decel)), a_hi),
+    x0, v0_, a0 = p.x_init
+    a_start = max(min(float(a0), -float(b_use)), -float(max_decel)) if k_e >= 1 else float(a0)
+    return replace(p, x_init=(x0, v0_, a_start), ddx_bounds=(np.full(p.n, -float(max_decel)), a_hi),
                    dddx_bounds=(min(float(np.min(p.dddx_bounds[0])), j_lo), p.dddx_bounds[1]))

@@ -94,10 +94,12 @@ def stop_decel(v0: float, room: float, vehicle: Vehicle) -> float:
 
 
 def solve_with_fallback(build: Callable[[int], SpeedQpSetup], v0: float, a0: float, vehicle: Vehicle,
-                        solver: str = "piqp", terminal_brake: float = 3.0) -> tuple[SpeedOutcome, SpeedQpSetup]:
+                        solver: str = "piqp", terminal_brake: float = 3.0,
+                        min_stop_decel: float = 0.0) -> tuple[SpeedOutcome, SpeedQpSetup]:
     """Run the ladder. ``build(relax)`` assembles the QP (relax 0 or 1). A solved profile whose
     end state cannot stop before a stop-type bound at ``terminal_brake`` is re-solved once with
-    the end speed capped (`planner.speed_qp.terminal_speed_cap`)."""
+    the end speed capped (`planner.speed_qp.terminal_speed_cap`). ``min_stop_decel``: the
+    closed-form stop brakes at least this hard (an emergency's braking, `planner.emergency`)."""
     info: dict[str, dict] = {}
     reasons: list[str] = []
     setup = build(0)
@@ -146,7 +148,7 @@ def solve_with_fallback(build: Callable[[int], SpeedQpSetup], v0: float, a0: flo
     p = setup.problem
     hi = np.asarray(p.x_bounds[1], float)
     room = float(np.min(hi)) if np.all(np.isfinite(hi)) else 1e9
-    b = stop_decel(v0, room, vehicle)
+    b = max(stop_decel(v0, room, vehicle), min(float(min_stop_decel), vehicle.max_decel_mps2))
     s, v, a, j = closed_form_stop(v0, a0, p.n, p.step, b, jerk=max(abs(p.dddx_bounds[0]), 1.0) * 2)
     reasons.append(f"closed-form stop at {b:.2f} m/s^2 (room {room:.1f} m)")
     return SpeedOutcome(s, v, a, j, FallbackRung.FALLBACK_STOP, "; ".join(reasons + setup.notes), info), setup

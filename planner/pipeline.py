@@ -127,7 +127,8 @@ class Planner:
             setup.problem = emergency_problem(setup.problem, veh.max_decel_mps2, emerg.b_use, v0)
             return setup
 
-        out, setup = solve_with_fallback(build, v0, float(ego.a), veh, cfg.qp_solver, cfg.safety.terminal_brake_mps2)
+        out, setup = solve_with_fallback(build, v0, float(ego.a), veh, cfg.qp_solver, cfg.safety.terminal_brake_mps2,
+                                         min_stop_decel=emerg.b_use if emerg.emergency else 0.0)
         if emerg.emergency:  # the emergency rung: the QP solved with emergency braking allowed
             if out.rung != FallbackRung.FALLBACK_STOP:
                 out.rung = FallbackRung.EMERGENCY
@@ -261,7 +262,7 @@ def _plan_path(ref: ReferenceLine, req: PlanningRequest, s_ego: float, l_ego: fl
     # Clearance at the current speed (planner.clearance): the DP's cost-free lateral distance and
     # the QP corridor's margin grow to it where the road allows (the QP retries with the path
     # config's own margin where it does not; the speed caps then slow the pass).
-    clr = float(cfg.clearance.clearance_m(max(float(ego.v), 0.0), static=True))
+    clr = float(cfg.clearance.keep_m(max(float(ego.v), 0.0), static=True))
     pc_wide = pc.with_(qp_obstacle_margin_m=max(pc.qp_obstacle_margin_m, clr), lat_d1_m=max(pc.lat_d1_m, clr + 0.2))
     tic = time.perf_counter()
     boxes = sl_boxes(ref, near, s_hint=s_ego)

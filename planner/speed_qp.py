@@ -63,7 +63,9 @@ def dp_profile_at(dp: SpeedDpResult, t: np.ndarray) -> tuple[np.ndarray, np.ndar
 
 
 def finalize_decisions(graph: StGraph, s_dp: np.ndarray) -> None:
-    """Yield vs overtake as the DP profile actually passes the region (in place)."""
+    """Yield vs overtake as the DP profile actually passes the region (in place). A yield to a
+    pedestrian or cyclist stays a yield (passing ahead of one only when `st_graph` found it
+    clearly ahead at constant speed)."""
     for reg in graph.regions:
         if reg.decision not in ("yield", "overtake"):
             continue
@@ -71,7 +73,7 @@ def finalize_decisions(graph: StGraph, s_dp: np.ndarray) -> None:
         if not np.any(ex):
             continue
         ahead = np.mean(s_dp[ex] >= reg.hi[ex]) > 0.5
-        if reg.decision == "yield" and ahead:
+        if reg.decision == "yield" and ahead and not reg.vulnerable:  # never race a pedestrian/cyclist
             reg.decision, reg.reason = "overtake", reg.reason + "; DP passes ahead"
         elif reg.decision == "overtake" and not ahead:
             reg.decision, reg.reason = "yield", reg.reason + "; DP stays behind"

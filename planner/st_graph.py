@@ -126,6 +126,7 @@ class StRegion:
     reason: str = ""
     gap_speed: float | None = None  # speed the time gap is taken at (min of lead and ego speeds)
     d_now: float = float("nan")  # obstacle centre's projection on the path now (t = 0)
+    vulnerable: bool = False  # a pedestrian or cyclist: passed ahead of only when clearly ahead (no DP flip)
 
     def exists(self) -> np.ndarray:
         """Mask of the time knots where the region is present."""
@@ -254,7 +255,21 @@ def _obstacle_region(o: Obstacle, geom: PathGeom, t: np.ndarray, vehicle: Vehicl
         motion = "oncoming"
     else:
         motion = "crossing"
-    return StRegion(o.id, "obstacle", motion, lo, hi, v_along, d_now=float(d_c[0]))
+    return StRegion(o.id, "obstacle", motion, lo, hi, v_along, d_now=float(d_c[0]),
+                    vulnerable=o.kind in ("pedestrian", "cyclist"))
+
+
+def _passed_before_it_enters(reg: StRegion, o: Obstacle, v_ego: float, t: np.ndarray, vehicle: Vehicle,
+                             margin: float) -> bool:
+    """Whether a slower obstacle moving along the path, not on it now, is passed (the ego's rear
+    ``margin`` ahead of its front) before its predicted footprint first reaches the path."""
+    ex = reg.exists()
+    dv = v_ego - max(reg.v_along, 0.0)
+    if ex[0] or dv < 0.5 or not np.any(ex):
+        return False
+    t_enter = float(t[int(np.argmax(ex))])
+    t_pass = (reg.d_now + 0.5 * (vehicle.length_m + o.length) + margin) / dv
+    return t_pass < t_enter
 
 
 def _maybe_near(obstacles: Sequence[Obstacle], geom: PathGeom, t: np.ndarray, vehicle: Vehicle,
@@ -354,12 +369,12 @@ def build_st_graph(geom: PathGeom, route, ego: EgoState, s_ego: float, obstacles
     horizon, with their pre-DP decisions, and the speed limit along the path. ``accel``: the
     obstacles' estimated accelerations by id (`planner.obstacle_tracks`); ``caps``: clearance
     speed caps at the path points (`planner.clearance.pass_speed_caps`), folded into the limit.
-    Moving obstacles count as in the way within ``clearance.clearance_m(v_ego)`` of the ego's
+    Moving obstacles count as in the way within ``clearance.keep_m(v_ego)`` of the ego's
     footprint (never less than ``safety.lateral_margin_m``)."""
     t = np.arange(cfg.n_knots) * cfg.dt_s
     regions: list[StRegion] = []
     accel = accel or {}
-    margin = max(cfg.safety.lateral_margin_m, float(cfg.clearance.clearance_m(max(float(ego.v), 0.0), static=False)))
+    margin = max(cfg.safety.lateral_margin_m, float(cfg.clearance.keep_m(max(float(ego.v), 0.0), static=False)))
     maybe = _maybe_near(obstacles, geom, t, vehicle, cfg, margin)
     for o, keep in zip(obstacles, maybe):
         if not keep:
@@ -370,6 +385,11 @@ def build_st_graph(geom: PathGeom, route, ego: EgoState, s_ego: float, obstacles
             # Time headway at the slower of the two: a faster car that merges in ahead pulls
             # away, the gap it needs is the ego's headway, not the one at its own speed.
             reg.gap_speed = min(max(reg.v_along, 0.0), max(ego.v, 0.0))
+            if reg.decision == "follow" and _passed_before_it_enters(reg, o, float(ego.v), t, vehicle, margin):
+                # A slower car beside us or just ahead in the next lane that starts to come over:
+                # the ego is past it before it reaches our path, and braking for it would only
+                # keep it beside us while it moves over.
+                reg.decision, reg.reason = "ignore", "the ego passes it before it comes over"
             regions.append(reg)
     for reg in regions:
         if reg.decision == "yield" and _clearly_ahead(reg, t, max(float(ego.v), 0.0), cfg):

@@ -143,7 +143,7 @@ def test_emergency_can_be_switched_off_and_is_configurable(tmp_path) -> None:
 def test_clearance_rule_defaults_and_pass_speed() -> None:
     c = ClearanceConfig()
     assert c.clearance_m(15.0, static=True) == pytest.approx(1.0)  # "about 1 m at 15 m/s"
-    assert c.pass_speed(np.array([1.2]), static=True)[0] == pytest.approx(20.0)
+    assert c.pass_speed(np.array([1.2 + c.buffer_m]), static=True)[0] == pytest.approx(20.0)
     assert c.pass_speed(np.array([0.3]), static=True)[0] == pytest.approx(c.creep_mps)
     assert c.pass_speed(np.array([0.0]), static=True)[0] == 0.0
     assert baseline_config().clearance == ehmpp_config().clearance  # same rule for both planners
@@ -156,7 +156,7 @@ def test_pass_speed_caps_along_a_path_beside_a_parked_car() -> None:
                            ClearanceConfig(), v_ego=10.0)
     c = 1.7 - 0.5 * VEH.width_m  # lateral gap from the ego's right side at y = 0 (about 0.8 m)
     alongside = np.abs(d - 50.0) < 0.5 * (VEH.length_m + 4.6)
-    assert caps[alongside].max() == pytest.approx((abs(c) - 0.4) / 0.04, rel=1e-6)
+    assert caps[alongside].max() == pytest.approx((abs(c) - 0.4 - 0.1) / 0.04, rel=1e-6)
     assert np.isinf(caps[d < 50.0 - 0.5 * (VEH.length_m + 4.6) - 5.0 - 5.0 - 4.0]).all()  # far before: none
     assert np.isinf(caps[d > 60.0]).all()  # after it: none
 

@@ -4,12 +4,13 @@
 centred on the route, and one free lane to its left), a posted limit of 72 km/h, 10 Hz ego and
 obstacle snapshots, and one stress situation whose parameters are drawn from ``seed`` within
 the ranges of `SCENARIOS` (docs/stress_scenarios.md lists them). The logged ego is a simple
-careful driver (IDM car following in its lane, anticipating objects predicted to enter it);
+careful driver (IDM car following in its lane toward the limit, anticipating objects predicted
+to enter it);
 it is there to give the replay its start state and a reference, not to be scored.
 
 Kinds:
 
-* ``hard-brake``: a lead in the ego lane at the ego's speed brakes hard to a stop and stays there.
+* ``hard-brake``: a lead in the ego lane, driving like the ego, brakes hard to a stop and stays there.
 * ``cut-in``: a slower car in the left lane changes into the ego lane close ahead, then may brake.
 * ``pedestrian``: a pedestrian steps out from the right kerb ahead and crosses, or stops in the
   ego lane for a while before going on.
@@ -43,19 +44,19 @@ START_NS = 1_704_067_200_000_000_000  # 2024-01-01T00:00:00Z
 
 # Parameter ranges per kind: name -> (low, high), drawn uniformly (integers where noted in the docs).
 RANGES: dict[str, dict[str, tuple[float, float]]] = {
-    "hard-brake": {"v0_mps": (15.0, 20.0), "gap_m": (20.0, 40.0), "brake_at_s": (3.0, 8.0),
+    "hard-brake": {"v0_mps": (18.0, 20.0), "gap_m": (20.0, 40.0), "brake_at_s": (3.0, 8.0),
                    "decel_mps2": (6.0, 9.0), "duration_s": (30.0, 30.0)},
-    "cut-in": {"v0_mps": (15.0, 20.0), "dv_mps": (1.0, 6.0), "cut_gap_m": (6.0, 20.0),
+    "cut-in": {"v0_mps": (18.0, 20.0), "dv_mps": (1.0, 6.0), "cut_gap_m": (6.0, 20.0),
                "cut_at_s": (3.0, 7.0), "change_s": (1.5, 3.0), "brake_mps2": (0.0, 4.0),
                "brake_for_s": (0.0, 2.0), "duration_s": (30.0, 30.0)},
-    "pedestrian": {"v0_mps": (15.0, 20.0), "appear_m": (35.0, 60.0), "appear_at_s": (3.0, 8.0),
+    "pedestrian": {"v0_mps": (18.0, 20.0), "appear_m": (35.0, 60.0), "appear_at_s": (3.0, 8.0),
                    "walk_mps": (1.0, 1.8), "stop_prob": (0.5, 0.5), "dwell_s": (1.0, 4.0),
                    "duration_s": (35.0, 35.0)},
-    "stalled": {"v0_mps": (15.0, 20.0), "at_m": (250.0, 450.0), "offset_m": (-0.5, 0.5),
+    "stalled": {"v0_mps": (18.0, 20.0), "at_m": (250.0, 450.0), "offset_m": (-0.5, 0.5),
                 "seen_m": (40.0, 80.0), "duration_s": (40.0, 40.0)},
-    "parked": {"v0_mps": (15.0, 20.0), "first_m": (200.0, 350.0), "count": (1.0, 3.0),
+    "parked": {"v0_mps": (18.0, 20.0), "first_m": (200.0, 350.0), "count": (1.0, 3.0),
                "spacing_m": (15.0, 60.0), "intrusion_m": (0.2, 0.9), "duration_s": (40.0, 40.0)},
-    "cyclist": {"v0_mps": (15.0, 20.0), "ahead_m": (60.0, 140.0), "bike_mps": (3.0, 6.0),
+    "cyclist": {"v0_mps": (18.0, 20.0), "ahead_m": (60.0, 140.0), "bike_mps": (3.0, 6.0),
                 "offset_m": (-1.3, -0.7), "duration_s": (35.0, 35.0)},
 }
 KINDS = tuple(RANGES)
@@ -110,18 +111,23 @@ def _braking(v0: float, t: np.ndarray, t_b: float, b: float) -> tuple[np.ndarray
     return x, v
 
 
-def _hard_brake(p: dict[str, float], t: np.ndarray) -> list[Actor]:
-    x, v = _braking(p["v0_mps"], t, p["brake_at_s"], p["decel_mps2"])
+def _hard_brake(p: dict[str, float], t: np.ndarray, x_free: np.ndarray, v_free: np.ndarray) -> list[Actor]:
+    """The lead drives like a free ego, gap_m ahead of it, until brake_at_s; then brakes."""
+    t_b = p["brake_at_s"]
+    x_b, v_b = float(np.interp(t_b, t, x_free)), float(np.interp(t_b, t, v_free))
+    xb, vb = _braking(v_b, t - t_b, 0.0, p["decel_mps2"])
+    x = np.where(t < t_b, x_free, x_b + xb)
+    v = np.where(t < t_b, v_free, vb)
     lead = Actor("lead", "vehicle", CAR_L, CAR_W)
     lead.states = _const(x + p["gap_m"] + 0.5 * (EGO_L + CAR_L), 0.0, 0.0, v)
     return [lead]
 
 
-def _cut_in(p: dict[str, float], t: np.ndarray) -> list[Actor]:
-    v0, vc = p["v0_mps"], p["v0_mps"] - p["dv_mps"]
+def _cut_in(p: dict[str, float], t: np.ndarray, x_free: np.ndarray) -> list[Actor]:
+    vc = p["v0_mps"] - p["dv_mps"]
     t_c, t_lc = p["cut_at_s"], p["change_s"]
-    # placed so that the bumper gap to an ego holding v0 is cut_gap_m when the change starts
-    x_c0 = v0 * t_c + p["cut_gap_m"] + 0.5 * (EGO_L + CAR_L) - vc * t_c
+    # placed so that the bumper gap to a freely driving ego is cut_gap_m when the change starts
+    x_c0 = float(np.interp(t_c, t, x_free)) + p["cut_gap_m"] + 0.5 * (EGO_L + CAR_L) - vc * t_c
     t_end = t_c + t_lc
     tb0, tb1 = t_end, t_end + p["brake_for_s"]
     b = p["brake_mps2"]
@@ -137,10 +143,10 @@ def _cut_in(p: dict[str, float], t: np.ndarray) -> list[Actor]:
     return [car]
 
 
-def _pedestrian(p: dict[str, float], t: np.ndarray, stops: bool) -> list[Actor]:
-    v0, w = p["v0_mps"], p["walk_mps"]
+def _pedestrian(p: dict[str, float], t: np.ndarray, stops: bool, x_free: np.ndarray) -> list[Actor]:
+    w = p["walk_mps"]
     t_a = p["appear_at_s"]
-    x_p = v0 * t_a + 0.5 * EGO_L + p["appear_m"]  # ahead of an ego holding v0 when it appears
+    x_p = float(np.interp(t_a, t, x_free)) + 0.5 * EGO_L + p["appear_m"]  # ahead of a freely driving ego
     y0, y_stop, y_gone = -LANE_W / 2 - 0.8, -0.2, LANE_W * 1.5 + 1.0
     ped = Actor("pedestrian", "pedestrian", 0.5, 0.5)
     dwell = p["dwell_s"] if stops else 0.0
@@ -195,8 +201,10 @@ def _in_lane_soon(state: tuple[float, float, float, float], w: float, horizon: f
 
 
 def _logged_ego(actors: list[Actor], t: np.ndarray, v0: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A careful recorded driver: IDM (T = 1.5 s, s0 = 4 m, a = 1.5, b = 3 m/s^2) on the nearest
-    object ahead that is in its lane or predicted to enter it within 3 s, braking up to 8 m/s^2."""
+    """A careful recorded driver starting at ``v0``: IDM toward the limit (T = 1.5 s, s0 = 4 m,
+    a = 1.5, b = 3 m/s^2) on the nearest object ahead that is in its lane or predicted to enter
+    it within 3 s, braking up to 8 m/s^2. With no actors: the free drive other actors are
+    placed against (both planners also drive toward the limit)."""
     n = len(t)
     x, v, a = np.zeros(n), np.zeros(n), np.zeros(n)
     v[0] = v0
@@ -210,7 +218,7 @@ def _logged_ego(actors: list[Actor], t: np.ndarray, v0: float) -> tuple[np.ndarr
             if g < gap:
                 gap, v_lead = g, st[3] * math.cos(st[2])
         s_star = 4.0 + v[k] * 1.5 + v[k] * (v[k] - v_lead) / (2 * math.sqrt(1.5 * 3.0))
-        acc = 1.5 * (1 - (v[k] / max(v0, 1.0)) ** 4 - (max(s_star, 0.0) / max(gap, 0.1)) ** 2)
+        acc = 1.5 * (1 - (v[k] / LIMIT_MPS) ** 4 - (max(s_star, 0.0) / max(gap, 0.1)) ** 2)
         a[k] = min(max(acc, -8.0), 1.5)
         if k + 1 < n:
             v[k + 1] = max(v[k] + a[k] * DT, 0.0)
@@ -222,18 +230,18 @@ def make_scenario(kind: str, out: str | Path, seed: int) -> ScenarioLog:
     """Write scenario ``kind`` drawn with ``seed`` to the MCAP file ``out`` (atomically)."""
     p = draw(kind, seed)
     t = _times(p["duration_s"])
+    x_free, v_free, _ = _logged_ego([], t, p["v0_mps"])
     if kind == "stalled":
         # the stalled car is perceived once the (careful) logged ego is within seen_m: two passes
         # (the IDM driver reacts only once it is seen, and then the car is seen from then on)
-        x_free = p["v0_mps"] * t
         actors = _stalled(p, t, lambda k: float(x_free[k]))
         x, v, a = _logged_ego(actors, t, p["v0_mps"])
         actors = _stalled(p, t, lambda k: float(x[k]))
     else:
         rng = np.random.default_rng([int(seed), KINDS.index(kind), 1])
-        actors = {"hard-brake": lambda: _hard_brake(p, t),
-                  "cut-in": lambda: _cut_in(p, t),
-                  "pedestrian": lambda: _pedestrian(p, t, bool(rng.uniform() < p["stop_prob"])),
+        actors = {"hard-brake": lambda: _hard_brake(p, t, x_free, v_free),
+                  "cut-in": lambda: _cut_in(p, t, x_free),
+                  "pedestrian": lambda: _pedestrian(p, t, bool(rng.uniform() < p["stop_prob"]), x_free),
                   "parked": lambda: _parked(p, t),
                   "cyclist": lambda: _cyclist(p, t)}[kind]()
     x, v, a = _logged_ego(actors, t, p["v0_mps"])
