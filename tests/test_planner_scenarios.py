@@ -8,6 +8,7 @@ from typing import Callable
 import numpy as np
 import pytest
 
+from planner.clearance import ClearanceConfig
 from planner.pipeline import make_planner
 from planner.route import Route
 from planner.types import EgoState, FallbackRung, Obstacle, PlanningRequest, Signal
@@ -142,15 +143,18 @@ def test_ehmpp_decelerates_for_stop_inside_regen_band_baseline_differs() -> None
 @pytest.mark.parametrize("name", PLANNERS)
 def test_passes_parked_car_nudging_within_lane(name: str) -> None:
     """Single lane; a car parked half on the right shoulder (l = -1.6: its box reaches l = -0.7)
-    leaves room to pass by nudging left inside the lane (the lane edge is at +1.75)."""
+    leaves room to pass by nudging left inside the lane (the lane edge is at +1.75). The room left
+    (about 0.45 m between footprints) is below the clearance rule's 0.4 m + 0.04 s * v plus its
+    0.1 m buffer at any speed (planner.clearance), so the ego creeps past at `creep_mps`."""
     parked = lambda t: [Obstacle("p", "static", 60.0, -1.6, 0.0, 0.0, 4.5, 1.8)]
-    log = simulate(name, straight(limit=12.0), 10.0, 11.0, obstacles=parked)
+    log = simulate(name, straight(limit=12.0), 10.0, 40.0, obstacles=parked)
     near = np.abs(log["x"] - 60.0) < 0.5 * (VEH.length_m + 4.5)
     overlap = near & (log["y"] - 0.5 * VEH.width_m < -1.6 + 0.9)
     assert not overlap.any()
     assert log["y"].max() + 0.5 * VEH.width_m <= 1.75 + 1e-6  # stayed inside the lane
     assert log["y"][near].min() > 0.0  # nudged left while alongside
-    assert log["x"][-1] > 70.0 and log["v"][-1] > 6.0  # passed without stopping
+    assert log["v"][near].max() <= ClearanceConfig().creep_mps + 0.1  # slowed to pass
+    assert log["x"][-1] > 70.0 and log["v"][-1] > 6.0  # passed without stopping, then sped up
 
 
 @pytest.mark.parametrize("name", PLANNERS)
