@@ -99,7 +99,8 @@ def _holey_table():
             "driver": [driver] * n, "tick": np.arange(n), "t": t, "s": s, "l": z, "x": s, "y": z, "yaw": z,
             "v": np.full(n, 10.0), "a": a, "jerk": jerk, "grade": z, "phase": ["cruise"] * n,
             "traction_w": z, "regen_w": z, "friction_w": z, "aux_w": z, "battery_w": z,
-            "gap_m": np.where(col, -1.0, 30.0), "ttc_s": np.full(n, np.nan), "collision": col,
+            "gap_m": np.where(col, -1.0, 30.0), "ttc_s": np.full(n, np.nan), "clearance_m": np.where(col, 0.0, 30.0),
+            "collision": col,
             "collision_at_fault": col, "red_violation": red, "fallback_rung": np.zeros(n, np.int64),
             "cycle_ms": np.ones(n), "path_dp_ms": z, "path_qp_ms": z, "speed_dp_ms": z, "speed_qp_ms": z,
         }, schema=SCHEMA).with_columns(pl.col("ttc_s").fill_nan(None))
