@@ -15,7 +15,9 @@ Both planners run the same code; they differ only by the values here:
 
 TOML layout mirrors the dataclasses: top-level scalars of `PlannerConfig`, then tables
 ``[st_grid]``, ``[phase]``, ``[safety]``, ``[strategy]``, ``[skip]``, ``[path]``,
-``[dp_weights.accelerate]`` / ``.cruise`` / ``.decelerate``, ``[qp_weights.<phase>]``.
+``[dp_weights.accelerate]`` / ``.cruise`` / ``.decelerate``, ``[qp_weights.<phase>]``,
+``[clearance]`` (`planner.clearance.ClearanceConfig`: speed-dependent passing clearance, the same
+in both default configs) and ``[emergency]`` (`planner.emergency.EmergencyConfig`).
 Any unknown key raises `UserError` naming it.
 
 Cruise-speed policy, ``strategy.cruise`` (`planner.cruise`): the speed a planner cruises at,
@@ -40,7 +42,9 @@ from dataclasses import dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any, Iterator
 
+from planner.clearance import ClearanceConfig
 from planner.cruise import parse_cruise
+from planner.emergency import EmergencyConfig
 from planner.errors import UserError
 from planner.toml_file import read_toml
 from planner.path_config import PathConfig, baseline_path_config, ehmpp_path_config
@@ -187,6 +191,8 @@ class PlannerConfig:
     strategy: StrategyConfig = field(default_factory=StrategyConfig)
     skip: SkipConfig = field(default_factory=SkipConfig)
     path: PathConfig = field(default_factory=ehmpp_path_config)
+    clearance: ClearanceConfig = field(default_factory=ClearanceConfig)  # same for both planners
+    emergency: EmergencyConfig = field(default_factory=EmergencyConfig)
 
     @property
     def n_knots(self) -> int:
