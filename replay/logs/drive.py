@@ -18,10 +18,11 @@ EGO_SCHEMA = {"t": pl.Float64, "x": pl.Float64, "y": pl.Float64, "yaw": pl.Float
 OBSTACLE_SCHEMA = {"t": pl.Float64, "id": pl.Utf8, "kind": pl.Utf8, "x": pl.Float64,
                    "y": pl.Float64, "yaw": pl.Float64, "v": pl.Float64,
                    "length": pl.Float64, "width": pl.Float64}
-# min_end_s / likely_end_s: optional SPaT timing (null when the log has none), seconds from the
-# snapshot's time ``t`` to the earliest / likely end of the state.
-SIGNAL_SCHEMA = {"t": pl.Float64, "id": pl.Utf8, "s_m": pl.Float64, "state": pl.Utf8,
-                 "min_end_s": pl.Float64, "likely_end_s": pl.Float64}
+SIGNAL_SCHEMA = {"t": pl.Float64, "id": pl.Utf8, "s_m": pl.Float64, "state": pl.Utf8}
+# What the reader adds: the optional SPaT timing (null where the log has none), seconds from the
+# snapshot's time ``t`` to the earliest / likely end of the state. A signals frame without these
+# columns (built by hand, or by an adapter) means "no timing".
+SIGNAL_SPAT_SCHEMA = {**SIGNAL_SCHEMA, "min_end_s": pl.Float64, "likely_end_s": pl.Float64}
 
 
 @dataclass(frozen=True, eq=False)

@@ -40,7 +40,7 @@ from planner.errors import UserError
 from planner.route import Route
 from replay.logs import format as lf
 from replay.logs.decoders import ROLES, DriveParts, ReadOptions, RecordError, adapter_for, decoder_factories
-from replay.logs.drive import EGO_SCHEMA, OBSTACLE_SCHEMA, SIGNAL_SCHEMA, Drive
+from replay.logs.drive import EGO_SCHEMA, OBSTACLE_SCHEMA, SIGNAL_SPAT_SCHEMA, Drive
 
 MAGIC = b"\x89MCAP0\r\n"
 _FOOTER_TAIL = 8 + 1 + 8 + 8 + 8 + 4  # magic + footer record (opcode, length, 2 offsets, crc)
@@ -660,7 +660,7 @@ def _decode(path: Path, raw: _Raw, selection: dict[str, str], sink: ProblemSink,
         obstacles = obstacles.filter(pl.Series(keep))
     obs_times = obs_times_all[keep_snap]
 
-    sig_cols: dict[str, list] = {k: [] for k in SIGNAL_SCHEMA}
+    sig_cols: dict[str, list] = {k: [] for k in SIGNAL_SPAT_SCHEMA}
     sig_times: list[float] = []
     sig_topic = selection.get("signals")
     for i, t, signals in records("signals"):
@@ -691,7 +691,7 @@ def _decode(path: Path, raw: _Raw, selection: dict[str, str], sink: ProblemSink,
     # stable sort only matters for topics written by several channels.
     ego = ego.sort("t", maintain_order=True)
     obstacles = obstacles.sort("t", maintain_order=True)
-    signals = pl.DataFrame(sig_cols, schema=SIGNAL_SCHEMA).sort("t", maintain_order=True)
+    signals = pl.DataFrame(sig_cols, schema=SIGNAL_SPAT_SCHEMA).sort("t", maintain_order=True)
     parts = DriveParts(path=path, route=route, ego=ego, obstacles=obstacles,
                        obstacle_times=np.sort(obs_times),
                        signals=signals, signal_times=np.sort(np.asarray(sig_times, dtype=float)),
