@@ -27,6 +27,7 @@ import multiprocessing as mp
 import os
 import signal
 import shutil
+import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -46,6 +47,7 @@ from replay.sim.closed_loop import run_closed_loop, tick_times
 from replay.logs.coverage import coverage
 from replay.logs.drive import Drive
 from replay.sim.open_loop import OPEN_LOOP_SCHEMA, run_open_loop
+from replay.sim.plan_spool import PlanSpool
 from replay.sim.results import DriverTrace, ReplayResult, build_table, logged_trace
 
 PLANNER_NAMES = registry.builtin_names()
@@ -266,14 +268,17 @@ def run_planner(drive: Drive, vehicle: Vehicle, name: str, options: ReplayOption
 
 
 def _worker(signals: Any, conn: Any, counter: Any, drive: Drive, vehicle: Vehicle, name: str,
-            options: ReplayOptions, logged: DriverTrace) -> None:
-    """Process entry: replay one planner, send the result (or the error) back."""
+            options: ReplayOptions, logged: DriverTrace, plans: Any = None) -> None:
+    """Process entry: replay one planner, send the result (or the error) back. ``plans``: the
+    parent's `PlanSpool` (its file; sent back as a reference) or None for a list."""
     try:
         ticks, route = counter
 
         def prog(done: int, total: int, route_frac: float) -> None:
             ticks.value, route.value = done, route_frac
-        out = run_planner(drive, vehicle, name, options, logged, prog)
+        out = run_planner(drive, vehicle, name, options, logged, prog, plans=plans)
+        if isinstance(out[1], PlanSpool):
+            out[1].close()
         conn.send(("ok", out))
     except BaseException as err:  # noqa: BLE001 - reported to the parent, which re-raises
         for payload in (err, RuntimeError(repr(err))):  # an unpicklable error as its repr
@@ -303,14 +308,15 @@ def _worker_signals() -> None:
 
 
 def _parallel(drive: Drive, vehicle: Vehicle, options: ReplayOptions, logged: DriverTrace,
-              progress: Progress, total: int) -> dict[str, tuple]:
+              progress: Progress, total: int, spools: dict[str, PlanSpool]) -> dict[str, tuple]:
     ctx = mp.get_context("spawn")
     procs, conns, counters = {}, {}, {}
     try:
         for name in options.drivers:
             parent, child = ctx.Pipe(duplex=False)
             counter = (ctx.Value("i", 0, lock=False), ctx.Value("d", 0.0, lock=False))
-            p = ctx.Process(target=_worker, args=(_WorkerSignals(), child, counter, drive, vehicle, name, options, logged),
+            p = ctx.Process(target=_worker, args=(_WorkerSignals(), child, counter, drive, vehicle, name, options,
+                                                  logged, spools.get(name)),
                             daemon=True, name=f"ehmpp-{name}")
             procs[name], conns[name], counters[name] = p, parent, counter
             with signals_deferred():
@@ -348,9 +354,22 @@ def default_workers(n_planners: int) -> int:
     return n_planners if n_planners > 1 and (os.cpu_count() or 1) >= n_planners else 1
 
 
+def plan_spools(names: tuple[str, ...], options: ReplayOptions) -> dict[str, PlanSpool]:
+    """One `PlanSpool` per planner in a new temporary folder (none with ``keep_plans="none"``):
+    the plans of a replay stream to disk, so its memory does not grow with the log's length.
+    The folder is removed when the last spool of it is garbage-collected (each spool keeps the
+    `tempfile.TemporaryDirectory` alive as its ``owner``)."""
+    if options.keep_plans == "none" or not names:
+        return {}
+    scratch = tempfile.TemporaryDirectory(prefix="ehmpp-plans-")
+    return {n: PlanSpool(Path(scratch.name) / f"plans-{i}.pkl", owner=scratch) for i, n in enumerate(names)}
+
+
 def replay_drive(drive: Drive, vehicle: Vehicle, options: ReplayOptions,
                  progress: Progress | Callable[[str, int, int], None] | None = None) -> ReplayResult:
-    """Replay the planners of ``options`` and the logged ego through ``drive``."""
+    """Replay the planners of ``options`` and the logged ego through ``drive``. The plans
+    (``result.plans``) are `PlanSpool` sequences on disk, read back one plan at a time (for the
+    recording), so memory stays bounded however long the log (`plan_spools`)."""
     progress = as_progress(progress)
     timing: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -358,13 +377,18 @@ def replay_drive(drive: Drive, vehicle: Vehicle, options: ReplayOptions,
     total = int(tick_times(drive, options.hz).size)
     names = options.drivers
     workers = options.workers if options.workers is not None else default_workers(len(names))
+    spools = plan_spools(names, options)
     if workers > 1 and len(names) > 1:
-        outs = _parallel(drive, vehicle, options, logged, progress, total)
+        outs = _parallel(drive, vehicle, options, logged, progress, total, spools)
     else:
         outs = {}
         for name in names:
             cb = (lambda d, n, f, _name=name: progress.update(_name, d, n, f))
-            outs[name] = run_planner(drive, vehicle, name, options, logged, cb)
+            outs[name] = run_planner(drive, vehicle, name, options, logged, cb, plans=spools.get(name))
+    for name, spool in spools.items():
+        spool.close()
+        if isinstance(outs[name][1], PlanSpool):  # a worker's copy: keep the folder while it lives
+            outs[name][1].owner = spool.owner
     timing["planners_s"] = time.perf_counter() - t0
     return assemble_result(drive, vehicle, options, logged, outs, timing)
 

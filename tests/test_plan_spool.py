@@ -64,3 +64,36 @@ def test_recording_from_a_spool_in_small_windows_equals_the_list(tmp_path, monke
         # for the duration columns (not a dependency)
         assert ta[ent].equals(tb[ent].select(ta[ent].column_names)), ent
     assert read_static(a) == read_static(b)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_library_replay_streams_plans_to_a_temporary_spool(tmp_path, workers):
+    """`replay_drive` (the library path of `run_replay`) keeps plans on disk, not in lists: the
+    plans equal the engine's in-memory list, and the temporary folder goes with the result."""
+    import gc
+
+    from jobs.replay_job import run_planner
+    from replay.sim.results import logged_trace
+
+    drive = read_drive(write_log(tmp_path / "d.mcap", duration=8.0, red=(60.0, 4.0)))
+    opts = ReplayOptions(planner_factory="test_closed_loop:make_double", workers=workers)
+    res = replay_drive(drive, VEH, opts)
+    folders = set()
+    for name in ("ehmpp", "baseline"):
+        spool = res.plans[name]
+        assert isinstance(spool, PlanSpool) and spool.path.is_file()
+        assert len(pickle.dumps(spool)) < 4000  # a reference to the file, not the plans
+        folders.add(spool.path.parent)
+        listed = run_planner(drive, VEH, name, opts, logged_trace(drive))[1]
+        assert isinstance(listed, list) and len(listed) == len(spool) == 81  # 8 s at 10 Hz, both ends
+        for a, b in zip(listed, spool):
+            np.testing.assert_array_equal(a.x, b.x)
+            np.testing.assert_array_equal(a.v, b.v)
+            assert a.t0 == b.t0 and a.phase == b.phase
+    (folder,) = folders
+    del res, spool
+    gc.collect()
+    assert not folder.exists()
+    none = replay_drive(drive, VEH, ReplayOptions(planner_factory="test_closed_loop:make_double",
+                                                  workers=1, keep_plans="none"))
+    assert none.plans == {"ehmpp": [], "baseline": []}

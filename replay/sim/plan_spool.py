@@ -4,6 +4,10 @@ The engines append one plan per tick to ``plans``; a `PlanSpool` takes the place
 ``append`` pickles the plan to the end of a file, ``len``, indexing and iteration read plans
 back one at a time. A spool pickles as its path and offsets (the writer is closed first), so a
 batch worker can hand the plans of its planner to the worker that writes the recording.
+
+``owner``: any object the spool keeps alive while it lives (not pickled), e.g. the
+`tempfile.TemporaryDirectory` its file is in, so the file goes when the last spool reading it
+is garbage-collected (`jobs.replay_job.replay_drive` does this for a library replay).
 """
 
 from __future__ import annotations
@@ -17,8 +21,9 @@ from typing import Any, BinaryIO, Iterator, Sequence
 class PlanSpool(Sequence):
     """An append-only sequence of plans in the file ``path`` (created on the first append)."""
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, owner: Any = None) -> None:
         self.path = Path(path)
+        self.owner = owner
         self._offsets = array("q")
         self._writer: BinaryIO | None = None
         self._reader: BinaryIO | None = None
@@ -77,5 +82,6 @@ class PlanSpool(Sequence):
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.path = state["path"]
         self._offsets = state["offsets"]
+        self.owner = None
         self._writer = self._reader = None
 
