@@ -65,7 +65,9 @@ def register(app: typer.Typer) -> None:
                                    help="Comma-separated cruise settings: km/h, 'limit', 'v_opt' or "
                                         "'<fraction> limit'. Each planner also runs its default."),
         planners: str = typer.Option("ehmpp,baseline", "--planners", help="Comma-separated: ehmpp, baseline."),
-        jobs: int = typer.Option(1, "--jobs", "-j", help="Runs in parallel (spawned processes)."),
+        jobs: int = typer.Option(1, "--jobs", "-j", help="Runs in parallel (spawned processes, or the CPUs of a Ray started here)."),
+        backend: str = typer.Option("local", "--backend", help="Where runs go: local (processes here) or ray (one Ray task per planner and setting)."),
+        ray_address: Optional[str] = typer.Option(None, "--ray-address", help="Ray cluster to join with --backend ray (e.g. auto, ray://head:10001)."),
         vehicle: Optional[str] = typer.Option(None, "--vehicle", help="Vehicle preset or TOML file (default bolt_2020)."),
         config: Optional[Path] = typer.Option(None, "--config", help="Planner config TOML (applies to the planner it names; default EHMPP)."),
         start: Optional[float] = typer.Option(None, "--start", help="Window start, s from the log start."),
@@ -84,6 +86,8 @@ def register(app: typer.Typer) -> None:
         """Sweep cruise settings for both planners: energy against trip time, saving at equal trip time.
 
         Example: ehmpp sweep sample_logs/urban_udds.mcap --end 600 --cruise 40,60,80,limit --jobs 2
+
+        On a Ray cluster: --backend ray --ray-address auto (every node sees the log and --out).
         """
         from dataclasses import asdict
 
@@ -97,7 +101,8 @@ def register(app: typer.Typer) -> None:
                             planners=tuple(p.strip() for p in planners.split(",") if p.strip()),
                             vehicle=vehicle, config=str(config) if config is not None else None,
                             start_s=start, end_s=end, hz=hz, jobs=jobs, mapping=setup.mapping,
-                            recover=recover, adapter=asdict(setup.settings))
+                            recover=recover, adapter=asdict(setup.settings), backend=backend,
+                            ray_address=ray_address)
         opts.validate()
         paths = log_paths(logs)
         bar = _RunBar() if sys.stderr.isatty() else None

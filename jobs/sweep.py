@@ -13,22 +13,23 @@ but not on the curve.
 
 Entry points: `parse_settings`, `SweepOptions`, `sweep_tasks` (plain dicts), `run_setting` (one
 run; a top-level function of plain data, so any process pool or cluster can run it),
-`run_sweep` (all runs of one log, ``jobs`` spawned processes: polars is not fork-safe),
-`write_sweep` (DIR/<log>/sweep/ atomically) and `sweep_logs`.
+`run_sweep` (all runs of one log through an execution backend, `jobs.backends`: ``local``
+spawned processes, polars is not fork-safe, or ``ray`` tasks on a Ray cluster; each (planner,
+setting) one task), `write_sweep` (DIR/<log>/sweep/ atomically) and `sweep_logs`.
 """
 
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
 import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
 import polars as pl
 
+from jobs.backends import get_backend, make_executor
 from replay.atomic import signals_deferred
 from planner.cruise import check_top_speed, parse_cruise
 from planner.errors import UserError
@@ -66,7 +67,8 @@ class SweepOptions:
     """Options of a sweep. ``settings``: canonical cruise labels (`parse_settings`); every
     planner also runs its default (EHMPP ``v_opt``, baseline ``limit``) so the replay's own
     numbers sit on the plot. ``adapter``: `replay.logs.adapters.mapping.AdapterSettings` as a dict
-    (third-party log options)."""
+    (third-party log options). ``backend``: where the runs go (`jobs.backends`: ``local`` or
+    ``ray``), ``ray_address`` the Ray cluster to join (None: start a local Ray of ``jobs`` CPUs)."""
 
     settings: tuple[str, ...]
     planners: tuple[str, ...] = ("ehmpp", "baseline")
@@ -79,6 +81,8 @@ class SweepOptions:
     mapping: dict[str, str] | None = None
     recover: bool = False
     adapter: dict[str, Any] = field(default_factory=dict)
+    backend: str = "local"
+    ray_address: str | None = None
 
     def replay_options(self, planner: str | None = None, cruise: str | None = None) -> Any:
         """The `ReplayOptions` of one run (closed loop, one planner, no plans kept)."""
@@ -93,6 +97,9 @@ class SweepOptions:
         """`UserError` on options that cannot work, before any log is read or file written."""
         if isinstance(self.jobs, bool) or not isinstance(self.jobs, int) or self.jobs < 1:
             raise UserError("--jobs", f"must be a whole number >= 1, got {self.jobs!r}")
+        get_backend(self.backend)  # an unknown backend fails before any work
+        if self.ray_address is not None and self.backend != "ray":
+            raise UserError("--ray-address", "only applies with --backend ray")
         if not self.settings:
             raise UserError("--cruise", "give at least one cruise setting (e.g. 40,50,60,limit)")
         self.replay_options().validate()
@@ -110,7 +117,8 @@ def run_cruise(planner: str, settings: tuple[str, ...]) -> list[str]:
 def sweep_tasks(log: str | Path, options: SweepOptions) -> list[dict[str, Any]]:
     """One plain-data task per (planner, cruise setting) of ``log``."""
     base = asdict(options)
-    base.pop("jobs")
+    for key in ("jobs", "backend", "ray_address"):  # where the runs go, not what they compute
+        base.pop(key)
     return [{"log": str(log), "planner": p, "cruise": c, "default": c == DEFAULT_CRUISE.get(p),
              "options": base} for p in options.planners for c in run_cruise(p, options.settings)]
 
@@ -159,26 +167,29 @@ def run_setting(task: dict[str, Any]) -> dict[str, Any]:
                      "destination_s_m": s_dest}}
 
 
-def _pool_run(tasks: list[dict[str, Any]], jobs: int, progress: Progress | None) -> list[dict[str, Any]]:
+def _pool_run(tasks: list[dict[str, Any]], jobs: int, progress: Progress | None, *,
+              backend: str = "local", address: str | None = None) -> list[dict[str, Any]]:
+    """`run_setting` of every task, in task order: in this process for one local job, else
+    one backend task per run (`jobs.backends`)."""
     results: list[dict[str, Any] | None] = [None] * len(tasks)
-    if jobs == 1 or len(tasks) == 1:
+    if backend == "local" and (jobs == 1 or len(tasks) == 1):
         for i, t in enumerate(tasks):
             results[i] = run_setting(t)
             if progress is not None:
                 progress(i + 1, len(tasks), results[i]["row"])
         return results  # type: ignore[return-value]
-    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=mp.get_context("spawn")) as ex:
+    ex = make_executor(backend, min(jobs, len(tasks)) if backend == "local" else jobs, address=address)
+    try:
         with signals_deferred():  # submit spawns the workers: let them get their start-up data
             futs = {ex.submit(run_setting, t): i for i, t in enumerate(tasks)}
-        try:
-            for done, f in enumerate(as_completed(futs), 1):
-                results[futs[f]] = f.result()
-                if progress is not None:
-                    progress(done, len(tasks), results[futs[f]]["row"])
-        except BaseException:
-            for f in futs:
-                f.cancel()
-            raise
+        for done, f in enumerate(as_completed(futs), 1):
+            results[futs[f]] = f.result()
+            if progress is not None:
+                progress(done, len(tasks), results[futs[f]]["row"])
+    except BaseException:
+        ex.terminate()  # type: ignore[attr-defined] - every backend's executor has it
+        raise
+    ex.shutdown(wait=True)
     return results  # type: ignore[return-value]
 
 
@@ -197,7 +208,7 @@ def run_sweep(log: str | Path, options: SweepOptions, progress: Progress | None 
 
     options.validate()
     tasks = sweep_tasks(log, options)
-    outs = _pool_run(tasks, options.jobs, progress)
+    outs = _pool_run(tasks, options.jobs, progress, backend=options.backend, address=options.ray_address)
     rows = [o["row"] for o in outs]
     logged = outs[0]["logged"]
     summary: dict[str, Any] = {**outs[0]["info"], "mode": "closed-loop", "hz": options.hz,

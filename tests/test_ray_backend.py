@@ -54,3 +54,25 @@ def test_ray_outputs_equal_local(local_ray, tmp_path):
         for row in s["logs"]:
             row.pop("log_path")
     assert sa == sb
+
+
+def test_ray_sweep_equals_local(local_ray, tmp_path):
+    """A short sweep (20 s of urban_udds, 195-215 s, 2 settings plus each planner's default: 5 runs) as Ray
+    tasks gives the local backend's rows and sweep.json."""
+    from jobs.sweep import SweepOptions, run_sweep, write_sweep
+
+    log = ROOT / "sample_logs" / "urban_udds.mcap"
+    base = dict(settings=("40", "limit"), start_s=195.0, end_s=215.0, jobs=2)
+    on_ray = run_sweep(log, SweepOptions(**base, backend="ray"))
+    local = run_sweep(log, SweepOptions(**base, backend="local"))
+    assert ray.is_initialized()  # the sweep used the Ray this test started and left it running
+    assert on_ray.rows.height == 5
+    assert set(zip(on_ray.rows["planner"], on_ray.rows["cruise"])) == {
+        ("ehmpp", "40"), ("ehmpp", "limit"), ("ehmpp", "v_opt"), ("baseline", "40"), ("baseline", "limit")}
+    assert (on_ray.rows["distance_m"] > 20.0).all()
+    assert on_ray.rows.equals(local.rows)
+    assert on_ray.summary == local.summary
+    a = write_sweep(on_ray, tmp_path / "ray" / "sweep")
+    b = write_sweep(local, tmp_path / "local" / "sweep")
+    assert json.loads((a / "sweep.json").read_text()) == json.loads((b / "sweep.json").read_text())
+    assert pl.read_parquet(a / "pareto.parquet").equals(pl.read_parquet(b / "pareto.parquet"))

@@ -128,6 +128,8 @@ def test_replay_keeps_the_sweep_and_leads_with_it(swept, flat_log):
     (["--jobs", "0"], "--jobs: must be a whole number >= 1"),
     (["--cruise", "1.2 limit"], "never above the limit"),
     (["--planners", "oracle"], "unknown planner"),
+    (["--backend", "dask"], "--backend: unknown backend 'dask'; choose one of local, ray"),
+    (["--ray-address", "auto"], "--ray-address: only applies with --backend ray"),
 ])
 def test_bad_input(flat_log, tmp_path, args, needle):
     out = tmp_path / "o"
