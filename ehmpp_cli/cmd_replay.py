@@ -167,7 +167,7 @@ def register(app: typer.Typer) -> None:
         Example: ehmpp replay sample_logs/ --jobs 2 --out ehmpp_out
         """
         from jobs.fleet import expand_logs, run_batch
-        from metrics.fleet import fleet_text
+        from metrics.fleet_report import fleet_text
         from metrics.report import terminal_report
         from jobs.replay_job import ReplayOptions
 

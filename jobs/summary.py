@@ -1,6 +1,8 @@
 """The fleet summary files of a batch: ``summary.json``, ``summary.md``, ``summary.parquet``
 (one row per log, failed logs included with their error) and ``fig_fleet_savings.png``, each
-written atomically into the output root."""
+written atomically into the output root. A log whose folder holds a cruise-speed sweep of the
+same log, window, vehicle and config (``OUT/<log>/sweep/sweep.json``) brings its time-matched
+saving into the summary."""
 
 from __future__ import annotations
 
@@ -12,8 +14,10 @@ from typing import Any, Sequence
 import polars as pl
 
 from jobs.tasks import LogOutcome
-from metrics.fleet import fleet_markdown, fleet_summary, log_row
+from metrics.fleet import fleet_summary, log_row
 from metrics.fleet_figure import FIGURE, shown, write_fleet_figure
+from metrics.fleet_report import fleet_markdown
+from metrics.sweep_summary import matches_run, read_sweep
 from replay.atomic import atomic_path, shared_mode, write_text_atomic
 
 
@@ -29,11 +33,25 @@ def summary_table(summary: dict[str, Any], outcomes: Sequence[LogOutcome]) -> pl
     return pl.DataFrame(out, infer_schema_length=None)
 
 
+def matching_sweep(folder: str | Path | None) -> dict[str, Any] | None:
+    """sweep.json of ``folder/sweep/`` when it was run on the same log, window, vehicle and
+    config as the replay in ``folder`` (its run.json), else None."""
+    if folder is None:
+        return None
+    folder = Path(folder)
+    sweep = read_sweep(folder)
+    try:
+        run_info = json.loads((folder / "run.json").read_text())
+    except (OSError, ValueError):
+        return None
+    return sweep if sweep is not None and matches_run(sweep, run_info) else None
+
+
 def write_fleet_summary(out_root: str | Path, outcomes: Sequence[LogOutcome], *,
                         wall_s: float | None = None) -> tuple[Path, dict[str, Any]]:
     """Write the summary files into ``out_root``; returns (path of summary.md, summary.json)."""
     out_root = Path(out_root)
-    rows = [log_row(o.name, o.metrics) for o in outcomes if o.metrics is not None]
+    rows = [log_row(o.name, o.metrics, matching_sweep(o.out_dir)) for o in outcomes if o.metrics is not None]
     failed = [{"log": o.name, "path": o.log, "error": o.error or "failed"}
               for o in outcomes if o.status == "failed"]
     summ = fleet_summary(rows, failed)

@@ -1,6 +1,7 @@
 """Statistics over a fleet of replayed logs: one row per log, and across logs the mean, median
-and bootstrap 95 % confidence interval of the EHMPP-vs-baseline savings, the trip-time
-difference and the safety counts, with fleet Wh/km as total energy over total distance.
+and bootstrap 95 % confidence interval of the EHMPP-vs-baseline savings, each beside the
+trip-time difference it was bought with, the oracle's optimality gaps and the safety counts,
+with fleet Wh/km as total energy over total distance.
 
 Savings are positive when EHMPP used less than the baseline, in percent of the baseline:
 
@@ -8,13 +9,23 @@ Savings are positive when EHMPP used less than the baseline, in percent of the b
 * ``wh_per_km_saving_pct``: net energy per distance driven (drivers may cover different
   distances when one is left behind);
 * ``same_distance_saving_pct``: net energy over the distance both covered (metrics'
-  ``comparison.same_distance``, the fairest of the three when distances differ);
-* ``normalised_saving_pct``: end-state normalised net energy (`planner.end_state`), when the
-  metrics carry it.
+  ``comparison.same_distance``, the fairest of the whole-replay numbers when distances differ);
+* ``normalised_saving_pct``: end-state normalised net energy (`planner.end_state`);
+* ``<model>_energy_saving_pct``, ``<model>_wh_per_km_saving_pct``,
+  ``<model>_normalised_saving_pct``: the same under each scoring model (``paper``, ``physical``:
+  `planner.scoring`; metrics' ``energy.scoring``), the unprefixed ones being the vehicle as
+  given (the paper's accounting);
+* ``time_matched_saving_pct``: at equal trip time, from a cruise-speed sweep of the same log,
+  window, vehicle and config (``OUT/<log>/sweep/sweep.json``'s ``time_matched``; its other
+  direction, ``time_matched_ehmpp_default``, when the first has no value), end-state normalised.
 
-Each saving is beside ``trip_time_delta_s`` (EHMPP minus baseline): a saving bought by driving
-slower shows there. Logs whose metrics lack a quantity (e.g. a single-planner replay) count as
-missing for it, never as zero.
+Every saving has a trip-time difference beside it (`SAVINGS`: EHMPP minus baseline, s): the
+whole replay's for whole-replay savings, the time to the common distance for the same-distance
+one, zero by construction for the time-matched one. A saving bought by driving slower shows
+there. ``<driver>_optimality_gap_pct``: how much more end-state normalised energy per km the
+driver used than the clairvoyant oracle (`metrics.optimality`, replays with ``--oracle``), beside
+``<driver>_oracle_trip_delta_s`` (driver minus oracle trip time). Logs whose metrics lack a
+quantity (a single-planner replay, no oracle, no sweep) count as missing for it, never as zero.
 
 The bootstrap resamples logs with replacement (`BOOT_SAMPLES` times, seeded with `BOOT_SEED`,
 so the same fleet gives the same interval) and takes the 2.5 and 97.5 percentiles of the
@@ -24,14 +35,19 @@ resampled means.
 from __future__ import annotations
 
 import math
-from typing import Any, Callable
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+
+from planner.scoring import SCORING_MODELS
 
 BOOT_SAMPLES = 10_000
 BOOT_SEED = 20240101
 CI_LEVEL = 0.95
 DRIVER_ORDER = ("ehmpp", "baseline", "logged")
+ORACLE_DRIVERS = ("ehmpp", "baseline", "logged")  # drivers whose optimality gap is summarised
+SCORING = tuple(SCORING_MODELS)
 
 
 def _path(m: Any, *keys: str) -> Any:
@@ -42,10 +58,23 @@ def _path(m: Any, *keys: str) -> Any:
     return m
 
 
-def _saving(e: Any, b: Any) -> float | None:
-    if e is None or b is None or isinstance(e, bool) or isinstance(b, bool) or float(b) == 0:
+def _num(x: Any) -> float | None:
+    if x is None or isinstance(x, bool):
         return None
-    return 100.0 * (float(b) - float(e)) / abs(float(b))
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _saving(e: Any, b: Any) -> float | None:
+    e, b = _num(e), _num(b)
+    if e is None or b is None or b == 0:
+        return None
+    return 100.0 * (b - e) / abs(b)
+
+
+def _delta(e: Any, b: Any) -> float | None:
+    e, b = _num(e), _num(b)
+    return None if e is None or b is None else e - b
 
 
 def _pair(metrics: dict[str, Any], *keys: str) -> tuple[Any, Any]:
@@ -53,48 +82,99 @@ def _pair(metrics: dict[str, Any], *keys: str) -> tuple[Any, Any]:
     return _path(d.get("ehmpp"), *keys), _path(d.get("baseline"), *keys)
 
 
-def _same_distance(metrics: dict[str, Any]) -> float | None:
-    sd = _path(metrics, "comparison", "same_distance", "net_kwh") or {}
-    return _saving(sd.get("ehmpp"), sd.get("baseline"))
+@dataclass(frozen=True)
+class Saving:
+    """One summarised quantity: its row key, label, unit, and the row key of the trip-time
+    difference shown beside it (None for a quantity that is itself a time)."""
+
+    key: str
+    label: str
+    unit: str
+    trip_key: str | None
 
 
-def _trip_delta(metrics: dict[str, Any]) -> float | None:
-    e, b = _pair(metrics, "progress", "duration_s")
-    return None if e is None or b is None else float(e) - float(b)
-
-
-# per-log quantities summarised across the fleet: (key, label, unit, extractor)
-QUANTITIES: tuple[tuple[str, str, str, Callable[[dict[str, Any]], float | None]], ...] = (
-    ("energy_saving_pct", "Net energy saving, EHMPP vs baseline", "%",
-     lambda m: _saving(*_pair(m, "energy", "net_kwh"))),
-    ("wh_per_km_saving_pct", "Wh/km saving, EHMPP vs baseline", "%",
-     lambda m: _saving(*_pair(m, "energy", "wh_per_km"))),
-    ("same_distance_saving_pct", "Energy saving over the same distance", "%", _same_distance),
-    ("normalised_saving_pct", "End-state normalised energy saving", "%",
-     lambda m: _saving(*_pair(m, "energy", "net_kwh_normalised"))),
-    ("trip_time_delta_s", "Trip time, EHMPP minus baseline", "s", _trip_delta),
+SAVINGS: tuple[Saving, ...] = (
+    Saving("energy_saving_pct", "Net energy saving, EHMPP vs baseline", "%", "trip_time_delta_s"),
+    Saving("wh_per_km_saving_pct", "Wh/km saving, EHMPP vs baseline", "%", "trip_time_delta_s"),
+    Saving("same_distance_saving_pct", "Energy saving over the same distance", "%", "same_distance_trip_delta_s"),
+    Saving("normalised_saving_pct", "End-state normalised energy saving", "%", "trip_time_delta_s"),
+    *(q for m in SCORING for q in (
+        Saving(f"{m}_energy_saving_pct", f"Net energy saving, {m} scoring", "%", "trip_time_delta_s"),
+        Saving(f"{m}_wh_per_km_saving_pct", f"Wh/km saving, {m} scoring", "%", "trip_time_delta_s"),
+        Saving(f"{m}_normalised_saving_pct", f"End-state normalised saving, {m} scoring", "%",
+               "trip_time_delta_s"))),
+    Saving("time_matched_saving_pct", "Saving at equal trip time (cruise sweep, normalised)", "%",
+           "time_matched_trip_delta_s"),
+    *(Saving(f"{d}_optimality_gap_pct", f"{d} optimality gap to the oracle (normalised Wh/km)", "%",
+             f"{d}_oracle_trip_delta_s") for d in ORACLE_DRIVERS),
+    Saving("trip_time_delta_s", "Trip time, EHMPP minus baseline", "s", None),
 )
+QUANTITIES = tuple((q.key, q.label, q.unit) for q in SAVINGS)  # (key, label, unit), in table order
 SAVING_FOR_FIGURE = "same_distance_saving_pct"
 
 # per driver and log, summed over the fleet
-DRIVER_TOTALS = (("net_kwh", ("energy", "net_kwh")), ("distance_m", ("progress", "distance_m")),
+DRIVER_TOTALS = (("net_kwh", ("energy", "net_kwh")),
+                 ("net_kwh_normalised", ("energy", "net_kwh_normalised")),
+                 ("distance_m", ("progress", "distance_m")),
                  ("duration_s", ("progress", "duration_s")),
                  ("collisions", ("safety", "collisions")),
                  ("contacts_by_recorded_traffic", ("safety", "contacts_by_recorded_traffic")),
                  ("red_violations", ("safety", "red_violations")))
+FLOAT_TOTALS = ("net_kwh", "net_kwh_normalised", "distance_m", "duration_s")
 
 
-def log_row(name: str, metrics: dict[str, Any]) -> dict[str, Any]:
-    """The flat summary row of one log: per driver energy, distance, time, safety and
-    completion (``<driver>_<key>``), then the `QUANTITIES`."""
+def sweep_fields(sweep: dict[str, Any] | None) -> dict[str, Any]:
+    """The row fields of a log's sweep.json (all None without one): the saving at equal trip
+    time (positive = EHMPP used less; sweep.json's sign is the other way), the trip time it was
+    matched at, the reference run, and the trip-time difference (zero: matched)."""
+    out: dict[str, Any] = {"time_matched_saving_pct": None, "time_matched_trip_time_s": None,
+                           "time_matched_reference": None, "time_matched_trip_delta_s": None}
+    if not sweep:
+        return out
+    for key in ("time_matched", "time_matched_ehmpp_default"):
+        tm = sweep.get(key) or {}
+        pct = _num(tm.get("saving_pct"))
+        if pct is not None:
+            out.update(time_matched_saving_pct=-pct, time_matched_trip_time_s=_num(tm.get("trip_time_s")),
+                       time_matched_reference=tm.get("reference"), time_matched_trip_delta_s=0.0)
+            break
+    return out
+
+
+def log_row(name: str, metrics: dict[str, Any], sweep: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The flat summary row of one log: per driver energy (raw and end-state normalised),
+    distance, time, safety and completion (``<driver>_<key>``), then every `SAVINGS` quantity
+    and the trip-time differences beside them. ``sweep``: the log's sweep.json when it was run
+    on the same log, window, vehicle and config (the caller checks that)."""
     row: dict[str, Any] = {"log": name, "log_path": metrics.get("log")}
+    drivers = metrics.get("drivers", {})
     for d in DRIVER_ORDER:
-        M = metrics.get("drivers", {}).get(d)
+        M = drivers.get(d)
         for key, path in DRIVER_TOTALS + (("wh_per_km", ("energy", "wh_per_km")),
+                                          ("wh_per_km_normalised", ("energy", "wh_per_km_normalised")),
                                           ("completed", ("progress", "completed"))):
             row[f"{d}_{key}"] = _path(M, *path) if M is not None else None
-    for key, _, _, fn in QUANTITIES:
-        row[key] = fn(metrics)
+    row["energy_saving_pct"] = _saving(*_pair(metrics, "energy", "net_kwh"))
+    row["wh_per_km_saving_pct"] = _saving(*_pair(metrics, "energy", "wh_per_km"))
+    sd = _path(metrics, "comparison", "same_distance") or {}
+    row["same_distance_saving_pct"] = _saving((sd.get("net_kwh") or {}).get("ehmpp"),
+                                              (sd.get("net_kwh") or {}).get("baseline"))
+    row["same_distance_trip_delta_s"] = _delta((sd.get("time_s") or {}).get("ehmpp"),
+                                               (sd.get("time_s") or {}).get("baseline"))
+    row["normalised_saving_pct"] = _saving(*_pair(metrics, "energy", "net_kwh_normalised"))
+    for m in SCORING:
+        row[f"{m}_energy_saving_pct"] = _saving(*_pair(metrics, "energy", "scoring", m, "net_kwh"))
+        row[f"{m}_wh_per_km_saving_pct"] = _saving(*_pair(metrics, "energy", "scoring", m, "wh_per_km"))
+        row[f"{m}_normalised_saving_pct"] = _saving(*_pair(metrics, "energy", "scoring", m, "normalised_net_kwh"))
+    row.update(sweep_fields(sweep))
+    gaps = _path(metrics, "comparison", "optimality_gap") or {}
+    t_oracle = _path(drivers.get("oracle"), "progress", "duration_s")
+    for d in ORACLE_DRIVERS:
+        gap = _num(gaps.get(d))
+        row[f"{d}_optimality_gap_pct"] = gap
+        row[f"{d}_oracle_trip_delta_s"] = (_delta(_path(drivers.get(d), "progress", "duration_s"), t_oracle)
+                                           if gap is not None else None)
+    row["trip_time_delta_s"] = _delta(*_pair(metrics, "progress", "duration_s"))
     return row
 
 
@@ -119,11 +199,21 @@ def describe(values: list[float | None], *, seed: int = BOOT_SEED) -> dict[str, 
             "ci95": list(ci) if ci is not None else None}
 
 
+def describe_saving(rows: list[dict[str, Any]], q: Saving) -> dict[str, Any]:
+    """`describe` of quantity ``q`` over ``rows``, with its label and unit, and ``trip_time``:
+    `describe` of the trip-time difference beside it over the same logs (those with the saving)."""
+    out = dict(describe([r.get(q.key) for r in rows]), label=q.label, unit=q.unit)
+    if q.trip_key is not None:
+        have = [r for r in rows if _num(r.get(q.key)) is not None]
+        out["trip_time"] = dict(describe([r.get(q.trip_key) for r in have]), key=q.trip_key, unit="s")
+    return out
+
+
 def fleet_summary(rows: list[dict[str, Any]], failed: list[dict[str, str]]) -> dict[str, Any]:
-    """summary.json: ``logs`` (the rows), ``fleet`` (per quantity `describe`), ``drivers``
-    (fleet totals and fleet Wh/km = total energy / total distance), ``failed``."""
-    fleet = {key: dict(describe([r[key] for r in rows]), label=label, unit=unit)
-             for key, label, unit, _ in QUANTITIES}
+    """summary.json: ``logs`` (the rows), ``fleet`` (per `SAVINGS` quantity `describe_saving`),
+    ``drivers`` (fleet totals; fleet Wh/km, raw and normalised = total energy / total distance),
+    ``failed``."""
+    fleet = {q.key: describe_saving(rows, q) for q in SAVINGS}
     drivers: dict[str, Any] = {}
     for d in DRIVER_ORDER:
         have = [r for r in rows if r.get(f"{d}_net_kwh") is not None]
@@ -132,8 +222,13 @@ def fleet_summary(rows: list[dict[str, Any]], failed: list[dict[str, str]]) -> d
         t: dict[str, Any] = {"logs": len(have)}
         for key, _ in DRIVER_TOTALS:
             vals = [r[f"{d}_{key}"] for r in have if r.get(f"{d}_{key}") is not None]
-            t[key] = float(sum(vals)) if key in ("net_kwh", "distance_m", "duration_s") else int(sum(vals))
+            t[key] = float(sum(vals)) if key in FLOAT_TOTALS else int(sum(vals))
         t["wh_per_km"] = t["net_kwh"] * 1e6 / t["distance_m"] if t["distance_m"] > 0 else None
+        # normalised over the logs that carry it, with their own distance
+        norm = [r for r in have if r.get(f"{d}_net_kwh_normalised") is not None]
+        dist = sum(float(r[f"{d}_distance_m"] or 0.0) for r in norm)
+        t["wh_per_km_normalised"] = (sum(float(r[f"{d}_net_kwh_normalised"]) for r in norm) * 1e6 / dist
+                                     if norm and dist > 0 else None)
         t["completed_logs"] = sum(1 for r in have if r.get(f"{d}_completed"))
         drivers[d] = t
     out: dict[str, Any] = {"logs": rows, "fleet": fleet, "drivers": drivers, "failed": failed,
@@ -142,85 +237,8 @@ def fleet_summary(rows: list[dict[str, Any]], failed: list[dict[str, str]]) -> d
                            "bootstrap": {"samples": BOOT_SAMPLES, "seed": BOOT_SEED, "level": CI_LEVEL,
                                          "method": "percentile, logs resampled with replacement"}}
     if "ehmpp" in drivers and "baseline" in drivers:
-        e, b = drivers["ehmpp"]["wh_per_km"], drivers["baseline"]["wh_per_km"]
-        out["fleet_wh_per_km_saving_pct"] = _saving(e, b)
+        e, b = drivers["ehmpp"], drivers["baseline"]
+        out["fleet_wh_per_km_saving_pct"] = _saving(e["wh_per_km"], b["wh_per_km"])
+        out["fleet_wh_per_km_normalised_saving_pct"] = _saving(e["wh_per_km_normalised"], b["wh_per_km_normalised"])
+        out["fleet_trip_time_delta_s"] = _delta(e["duration_s"], b["duration_s"])
     return out
-
-
-def _f(x: Any, fmt: str) -> str:
-    return "-" if x is None else format(float(x), fmt)
-
-
-def _yes(x: Any) -> str:
-    return "-" if x is None else ("yes" if x else "no")
-
-
-def fleet_markdown(summary: dict[str, Any], figure: str | None = None) -> str:
-    """summary.md: the fleet statistics, the per-log table and the failed logs."""
-    from metrics.report import markdown_table
-
-    c = summary["counts"]
-    lines = ["# EHMPP fleet summary", "",
-             f"{c['replayed']} of {c['logs']} logs replayed" + (f", {c['failed']} failed" if c["failed"] else "") + ".",
-             "", "## Across logs", ""]
-    rows = []
-    for key, label, unit, _ in QUANTITIES:
-        q = summary["fleet"][key]
-        ci = q["ci95"]
-        rows.append([label, unit, str(q["n"]), _f(q["mean"], ".2f"), _f(q["median"], ".2f"),
-                     f"{ci[0]:.2f} .. {ci[1]:.2f}" if ci else "-"])
-    lines += [markdown_table(["quantity", "unit", "logs", "mean", "median", "95% CI (bootstrap)"], rows), ""]
-    b = summary["bootstrap"]
-    lines += [f"Positive savings: EHMPP used less energy than the baseline. Confidence intervals: "
-              f"{b['method']}, {b['samples']} resamples, seed {b['seed']}.", ""]
-    drows = []
-    for d, t in summary["drivers"].items():
-        drows.append([d, str(t["logs"]), _f(t["wh_per_km"], ".1f"), _f(t["net_kwh"], ".3f"),
-                      _f(t["distance_m"] / 1e3, ".2f"), _f(t["duration_s"], ".0f"),
-                      str(t["collisions"]), str(t["contacts_by_recorded_traffic"]),
-                      str(t["red_violations"]), f"{t['completed_logs']}/{t['logs']}"])
-    lines += ["## Fleet totals", "", "Fleet Wh/km is the total net energy over the total distance "
-              "(not a mean of per-log Wh/km).", "",
-              markdown_table(["driver", "logs", "fleet Wh/km", "net kWh", "distance (km)",
-                              "trip time (s)", "collisions", "contacts by recorded traffic",
-                              "red violations", "completed"], drows), ""]
-    if summary.get("fleet_wh_per_km_saving_pct") is not None:
-        lines += [f"Fleet Wh/km saving, EHMPP vs baseline: {summary['fleet_wh_per_km_saving_pct']:.2f} %.", ""]
-    if figure:
-        lines += [f"![Per-log savings]({figure})", ""]
-    lrows = [[r["log"], _f(r["ehmpp_wh_per_km"], ".1f"), _f(r["ehmpp_duration_s"], ".0f"),
-              _f(r["baseline_wh_per_km"], ".1f"), _f(r["baseline_duration_s"], ".0f"),
-              _f(r["energy_saving_pct"], ".1f"), _f(r["same_distance_saving_pct"], ".1f"),
-              _f(r["trip_time_delta_s"], ".1f"),
-              f"{r['ehmpp_collisions'] if r['ehmpp_collisions'] is not None else '-'}/"
-              f"{r['baseline_collisions'] if r['baseline_collisions'] is not None else '-'}",
-              f"{r['ehmpp_red_violations'] if r['ehmpp_red_violations'] is not None else '-'}/"
-              f"{r['baseline_red_violations'] if r['baseline_red_violations'] is not None else '-'}",
-              f"{_yes(r['ehmpp_completed'])}/{_yes(r['baseline_completed'])}"] for r in summary["logs"]]
-    lines += ["## Per log", "", markdown_table(
-        ["log", "EHMPP Wh/km", "EHMPP trip time (s)", "baseline Wh/km", "baseline trip time (s)",
-         "net energy saving (%)", "same-distance saving (%)",
-         "trip time delta (s)", "collisions (E/B)", "red violations (E/B)", "completed (E/B)"], lrows), ""]
-    if summary["failed"]:
-        lines += ["## Failed logs", ""] + [f"- `{f['log']}`: {f['error']}" for f in summary["failed"]] + [""]
-    return "\n".join(lines)
-
-
-def fleet_text(summary: dict[str, Any]) -> str:
-    """The fleet statistics as a plain table for the terminal."""
-    from metrics.report import text_table
-
-    c = summary["counts"]
-    rows = []
-    for key, label, unit, _ in QUANTITIES:
-        q = summary["fleet"][key]
-        ci = q["ci95"]
-        rows.append([f"{label} ({unit})", str(q["n"]), _f(q["mean"], ".2f"), _f(q["median"], ".2f"),
-                     f"{ci[0]:.2f} .. {ci[1]:.2f}" if ci else "-"])
-    drows = [[d, _f(t["wh_per_km"], ".1f"), _f(t["duration_s"], ".0f"), _f(t["distance_m"] / 1e3, ".2f"),
-              str(t["collisions"]), str(t["red_violations"]), f"{t['completed_logs']}/{t['logs']}"]
-             for d, t in summary["drivers"].items()]
-    head = f"fleet of {c['logs']} logs: {c['replayed']} replayed" + (f", {c['failed']} failed" if c["failed"] else "")
-    return "\n".join([head, text_table(["across logs", "logs", "mean", "median", "95% CI"], rows), "",
-                      text_table(["driver", "fleet Wh/km", "trip time (s)", "distance (km)", "collisions",
-                                  "red violations", "completed"], drows)])

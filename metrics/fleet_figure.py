@@ -25,7 +25,7 @@ def shown(summary: dict[str, Any]) -> list[str]:
 def write_fleet_figure(summary: dict[str, Any], path: str | Path) -> Path:
     """Per-log savings (dots, one per log) with the fleet mean and its bootstrap 95 % interval,
     next to the trip-time difference (the panels of `shown`, which must not be empty)."""
-    labels = {k: (label, unit) for k, label, unit, _ in QUANTITIES}
+    labels = {k: (label, unit) for k, label, unit in QUANTITIES}
     keys = shown(summary)
     if not keys:
         raise ValueError("no log has a saving to draw")

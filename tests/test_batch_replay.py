@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import polars as pl
 import pytest
 
@@ -234,3 +235,41 @@ def test_progress_plain_lines_heartbeat_and_terminal_bar():
     p.tick(1, 4, 0.25)
     p.close()
     assert "\rlogs 1/4" in term.getvalue().replace("\033[K", "") and "ETA" in term.getvalue()
+
+
+def test_summary_takes_the_time_matched_saving_of_a_sweep_in_the_log_folder(tmp_path):
+    """`ehmpp sweep` of one log into OUT, then a batch replay into OUT: that log's row carries
+    the sweep's saving at equal trip time (sign: positive = EHMPP used less), the other none.
+    The logs: 60 s on a straight 90 km/h road (launch to 60 km/h in 15 s, cruise), so every
+    cruise setting reaches the destination and EHMPP's curve spans the baseline's trip time."""
+    d = tmp_path / "fleet"
+    d.mkdir()
+    t = np.arange(0.0, 60.01, 1.0)
+    np.savetxt(d / "trace.csv", np.column_stack([t, np.minimum(t / 15.0, 1.0) * 60 / 3.6]), delimiter=",",
+               header="time_s,speed_mps", comments="", fmt="%.4f")
+    r = ehmpp("convert", str(d / "trace.csv"), str(d / "flat.mcap"), "--speed-limit", "90", "--no-infer-stops")
+    assert r.returncode == 0, r.stderr
+    (d / "trace.csv").unlink()
+    shutil.copy(d / "flat.mcap", d / "other.mcap")
+    out = tmp_path / "out"
+    r = ehmpp("sweep", str(d / "flat.mcap"), "--out", str(out), "--cruise", "65,limit", "--jobs", "2")
+    assert r.returncode == 0, r.stderr
+    sweep = json.loads((out / "flat" / "sweep" / "sweep.json").read_text())
+    # EHMPP's gentler launch makes it slower than the baseline at every setting here, so the
+    # match is the other way round: the baseline's curve at EHMPP's default trip time
+    tm = next((x for x in (sweep["time_matched"], sweep["time_matched_ehmpp_default"])
+               if x["saving_pct"] is not None), None)
+    assert tm is not None, (sweep["time_matched"]["reason"], sweep["time_matched_ehmpp_default"]["reason"])
+    r = ehmpp("replay", str(d), "--out", str(out), "--jobs", "2", "--no-rrd")
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    rows = {row["log"]: row for row in s["logs"]}
+    assert rows["flat"]["time_matched_saving_pct"] == pytest.approx(-tm["saving_pct"])
+    assert rows["flat"]["time_matched_trip_time_s"] == pytest.approx(tm["trip_time_s"])
+    assert rows["flat"]["time_matched_trip_delta_s"] == 0.0
+    assert rows["flat"]["time_matched_reference"] == tm["reference"]
+    assert rows["other"]["time_matched_saving_pct"] is None  # no sweep in its folder
+    assert s["fleet"]["time_matched_saving_pct"]["n"] == 1
+    assert "Saving at equal trip time" in (out / "summary.md").read_text()
+    t = pl.read_parquet(out / "summary.parquet")
+    assert t.filter(pl.col("log") == "flat")["time_matched_saving_pct"][0] == pytest.approx(-tm["saving_pct"])

@@ -60,3 +60,112 @@ def test_bootstrap_ci_brackets_mean_deterministic_and_degenerate_cases() -> None
     assert bootstrap_ci([1.0]) is None
     d = describe([1.0, None, 3.0, float("nan")])
     assert d["n"] == 2 and d["mean"] == 2.0 and d["median"] == 2.0 and d["ci95"][0] >= 1.0
+
+
+def rich_metrics(e: dict, b: dict, *, oracle_s: float | None = None, gaps: dict | None = None,
+                 sd_time: tuple[float, float] | None = None) -> dict:
+    """metrics.json with per-model scoring, normalised energy and (optionally) an oracle: ``e``
+    and ``b``: {kwh, norm, km, s, phys_kwh, phys_norm} of EHMPP and the baseline."""
+    def drv(x: dict) -> dict:
+        wh = lambda kwh: kwh * 1e6 / (x["km"] * 1e3)  # noqa: E731
+        return {"energy": {"net_kwh": x["kwh"], "wh_per_km": wh(x["kwh"]), "net_kwh_normalised": x["norm"],
+                           "wh_per_km_normalised": wh(x["norm"]),
+                           "scoring": {"paper": {"net_kwh": x["kwh"], "wh_per_km": wh(x["kwh"]),
+                                                 "normalised_net_kwh": x["norm"]},
+                                       "physical": {"net_kwh": x["phys_kwh"], "wh_per_km": wh(x["phys_kwh"]),
+                                                    "normalised_net_kwh": x["phys_norm"]}}},
+                "progress": {"distance_m": x["km"] * 1e3, "duration_s": x["s"], "completed": True},
+                "safety": {"collisions": 0, "contacts_by_recorded_traffic": 0, "red_violations": 0}}
+    m = {"log": "x.mcap", "drivers": {"ehmpp": drv(e), "baseline": drv(b)}, "comparison": {}}
+    if sd_time is not None:
+        m["comparison"]["same_distance"] = {"net_kwh": {"ehmpp": e["kwh"], "baseline": b["kwh"]},
+                                            "time_s": {"ehmpp": sd_time[0], "baseline": sd_time[1]}}
+    if oracle_s is not None:
+        m["drivers"]["oracle"] = {"progress": {"duration_s": oracle_s, "distance_m": e["km"] * 1e3},
+                                  "energy": {"net_kwh": 0.5}}
+        m["comparison"]["optimality_gap"] = gaps
+    return m
+
+
+E = dict(kwh=0.8, norm=0.75, km=10.0, s=610.0, phys_kwh=0.7, phys_norm=0.66)
+B = dict(kwh=1.0, norm=1.0, km=10.0, s=600.0, phys_kwh=0.8, phys_norm=0.8)
+
+
+def test_log_row_per_scoring_model_normalised_and_trip_time_by_hand() -> None:
+    r = log_row("a", rich_metrics(E, B, sd_time=(590.0, 596.0)))
+    assert r["paper_energy_saving_pct"] == pytest.approx(20.0)  # (1.0 - 0.8) / 1.0
+    assert r["paper_normalised_saving_pct"] == pytest.approx(25.0)  # (1.0 - 0.75) / 1.0
+    assert r["normalised_saving_pct"] == pytest.approx(25.0)
+    assert r["physical_energy_saving_pct"] == pytest.approx(12.5)  # (0.8 - 0.7) / 0.8
+    assert r["physical_wh_per_km_saving_pct"] == pytest.approx(12.5)  # same distance: same ratio
+    assert r["physical_normalised_saving_pct"] == pytest.approx(17.5)  # (0.8 - 0.66) / 0.8
+    assert r["trip_time_delta_s"] == pytest.approx(10.0)  # 610 - 600: the saving cost 10 s
+    assert r["same_distance_trip_delta_s"] == pytest.approx(-6.0)  # 590 - 596
+    assert r["ehmpp_wh_per_km_normalised"] == pytest.approx(75.0)  # 0.75 kWh over 10 km
+    # nothing to say without a sweep or an oracle: missing, not zero
+    assert r["time_matched_saving_pct"] is None and r["ehmpp_optimality_gap_pct"] is None
+    assert r["ehmpp_oracle_trip_delta_s"] is None
+
+
+def test_time_matched_saving_from_the_sweep_flips_its_sign() -> None:
+    sweep = {"time_matched": {"reference": "baseline@limit", "trip_time_s": 600.0, "saving_pct": -7.5},
+             "time_matched_ehmpp_default": {"reference": "ehmpp@v_opt", "trip_time_s": 640.0, "saving_pct": -9.0}}
+    r = log_row("a", rich_metrics(E, B), sweep)
+    assert r["time_matched_saving_pct"] == pytest.approx(7.5)  # sweep.json: negative = EHMPP used less
+    assert r["time_matched_trip_time_s"] == 600.0 and r["time_matched_reference"] == "baseline@limit"
+    assert r["time_matched_trip_delta_s"] == 0.0  # matched: the same trip time by construction
+    sweep["time_matched"]["saving_pct"] = None  # EHMPP's curve does not reach the baseline's time
+    r = log_row("a", rich_metrics(E, B), sweep)
+    assert r["time_matched_saving_pct"] == pytest.approx(9.0) and r["time_matched_trip_time_s"] == 640.0
+    assert r["time_matched_reference"] == "ehmpp@v_opt"
+
+
+def test_optimality_gap_per_driver_beside_the_oracle_trip_time() -> None:
+    m = rich_metrics(E, B, oracle_s=600.0, gaps={"ehmpp": 12.0, "baseline": 30.0, "logged": None})
+    r = log_row("a", m)
+    assert r["ehmpp_optimality_gap_pct"] == 12.0 and r["baseline_optimality_gap_pct"] == 30.0
+    assert r["ehmpp_oracle_trip_delta_s"] == pytest.approx(10.0)  # 610 s vs the oracle's 600 s
+    assert r["baseline_oracle_trip_delta_s"] == pytest.approx(0.0)
+    assert r["logged_optimality_gap_pct"] is None and r["logged_oracle_trip_delta_s"] is None
+
+
+def test_fleet_statistics_per_model_with_the_trip_time_of_the_same_logs() -> None:
+    b = dict(B)
+    rows = [log_row("a", rich_metrics(E, b, oracle_s=600.0, gaps={"ehmpp": 10.0, "baseline": 20.0})),
+            log_row("b", rich_metrics(dict(E, s=630.0, phys_kwh=0.6), b, oracle_s=600.0,
+                                      gaps={"ehmpp": 14.0, "baseline": 22.0})),
+            log_row("c", rich_metrics(dict(E, s=700.0), b), {"time_matched": {"saving_pct": -4.0, "trip_time_s": 600.0}})]
+    s = fleet_summary(rows, [])
+    f = s["fleet"]
+    # physical net saving: 12.5 %, 25 % (0.6 vs 0.8), 12.5 %
+    assert f["physical_energy_saving_pct"]["mean"] == pytest.approx((12.5 + 25.0 + 12.5) / 3)
+    assert f["physical_energy_saving_pct"]["median"] == pytest.approx(12.5)
+    # beside it, the trip-time differences of the same logs: +10, +30, +100 s
+    assert f["physical_energy_saving_pct"]["trip_time"]["mean"] == pytest.approx(140.0 / 3)
+    # the oracle gap only in a and b, and its trip time only over a and b: +10 and +30 s
+    assert f["ehmpp_optimality_gap_pct"]["n"] == 2 and f["ehmpp_optimality_gap_pct"]["mean"] == pytest.approx(12.0)
+    assert f["ehmpp_optimality_gap_pct"]["trip_time"]["mean"] == pytest.approx(20.0)
+    assert f["baseline_optimality_gap_pct"]["trip_time"]["mean"] == pytest.approx(0.0)
+    assert f["time_matched_saving_pct"]["n"] == 1 and f["time_matched_saving_pct"]["mean"] == pytest.approx(4.0)
+    assert f["time_matched_saving_pct"]["ci95"] is None  # one log: no interval
+    assert f["time_matched_saving_pct"]["trip_time"]["mean"] == 0.0
+    assert "trip_time" not in f["trip_time_delta_s"]
+    # fleet normalised Wh/km: total normalised energy over total distance
+    assert s["drivers"]["ehmpp"]["wh_per_km_normalised"] == pytest.approx(3 * 0.75e6 / 30e3)
+    assert s["fleet_wh_per_km_normalised_saving_pct"] == pytest.approx(25.0)
+    assert s["fleet_trip_time_delta_s"] == pytest.approx(610 + 630 + 700 - 1800)
+
+
+def test_summary_markdown_puts_trip_time_beside_savings_and_names_what_is_missing() -> None:
+    from metrics.fleet_report import fleet_markdown, fleet_text
+
+    rows = [log_row("a", rich_metrics(E, B)), log_row("b", rich_metrics(dict(E, s=630.0), B))]
+    s = fleet_summary(rows, [])
+    md = fleet_markdown(s)
+    line = next(ln for ln in md.splitlines() if ln.startswith("| End-state normalised saving, physical scoring"))
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    assert cells[2:5] == ["2", "17.50", "17.50"] and cells[6] == "+20.0"  # +10 s and +30 s
+    assert "Not in any log:" in md and "replay with --oracle" in md and "ehmpp sweep" in md
+    assert "Saving at equal trip time" not in md.split("Not in any log:")[0]  # no empty rows
+    assert "fleet Wh/km, normalised" in md
+    assert "End-state normalised saving, physical scoring (%)" in fleet_text(s)

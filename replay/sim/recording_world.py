@@ -24,7 +24,7 @@ first planner present) at or after its time, the tick whose planning request fir
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Mapping
+from typing import Callable, Mapping
 
 import numpy as np
 import polars as pl
@@ -253,6 +253,25 @@ def ahead_horizon_m(v: np.ndarray) -> np.ndarray:
     return np.maximum(LABEL_MIN_AHEAD_M, np.nan_to_num(np.asarray(v, float)) * LABEL_HORIZON_S)
 
 
+# Ticks paired with snapshot rows at a time: every tick of a long drive with every signal of
+# its route would be millions of pairs at once, most of them out of reach and dropped.
+PAIR_WINDOW = 4096
+
+
+def kept_pairs(snaps: Snapshots, t: np.ndarray, keep: Callable[[np.ndarray, np.ndarray], np.ndarray]
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """`Snapshots.pairs_at` of ``t`` filtered by ``keep(q, r)`` (a mask), `PAIR_WINDOW` ticks at a
+    time, so memory holds the kept pairs, not all of them; same pairs in the same order."""
+    qs, rs = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+    for i0 in range(0, len(t), PAIR_WINDOW):
+        q, r = snaps.pairs_at(t[i0:i0 + PAIR_WINDOW])
+        q = q + i0
+        k = keep(q, r)
+        qs.append(q[k])
+        rs.append(r[k])
+    return np.concatenate(qs), np.concatenate(rs)
+
+
 def log_ahead_labels(rec: rr.RecordingStream, d: str, part: pl.DataFrame, drive: Drive,
                      world: WorldIndex) -> None:
     """``/D/ahead``: at every tick of ``D``, a label on each obstacle and signal between the ego
@@ -265,13 +284,14 @@ def log_ahead_labels(rec: rr.RecordingStream, d: str, part: pl.DataFrame, drive:
     route = drive.route
     pos, labels, colors, row_of = [], [], [], []
 
-    q, r = world.obstacles.pairs_at(t)
+    def obstacle_near(q: np.ndarray, r: np.ndarray) -> np.ndarray:
+        ds, lat = world.obstacle_s[r] - s_ego[q], world.obstacle_l[r]
+        return (ds >= 0.0) & (ds <= reach[q]) & (lat <= route.left_bound_m + LABEL_LATERAL_MARGIN_M) \
+            & (lat >= route.right_bound_m - LABEL_LATERAL_MARGIN_M)
+
+    q, r = kept_pairs(world.obstacles, t, obstacle_near)
     if q.size:
         ds = world.obstacle_s[r] - s_ego[q]
-        lat = world.obstacle_l[r]
-        keep = (ds >= 0.0) & (ds <= reach[q]) & (lat <= route.left_bound_m + LABEL_LATERAL_MARGIN_M) \
-            & (lat >= route.right_bound_m - LABEL_LATERAL_MARGIN_M)
-        q, r, ds = q[keep], r[keep], ds[keep]
         rows = world.obstacles.rows
         ids, kinds = rows["id"].to_numpy()[r], rows["kind"].to_numpy()[r]
         speed = rows["v"].cast(pl.Float64).fill_null(0.0).to_numpy()[r]
@@ -281,11 +301,15 @@ def log_ahead_labels(rec: rr.RecordingStream, d: str, part: pl.DataFrame, drive:
         colors += [KIND_COLORS.get(k, OTHER_COLOR) for k in kinds]
         row_of.append(q)
 
-    q, r = world.signals.pairs_at(t)
+    s_signal = world.signals.rows["s_m"].to_numpy().astype(float)
+
+    def signal_near(q: np.ndarray, r: np.ndarray) -> np.ndarray:
+        ds = s_signal[r] - s_ego[q]
+        return (ds >= 0.0) & (ds <= reach[q])
+
+    q, r = kept_pairs(world.signals, t, signal_near)
     if q.size:
-        ds = world.signals.rows["s_m"].to_numpy().astype(float)[r] - s_ego[q]
-        keep = (ds >= 0.0) & (ds <= reach[q])
-        q, r, ds = q[keep], r[keep], ds[keep]
+        ds = s_signal[r] - s_ego[q]
         rows = world.signals.rows
         ids, states = rows["id"].to_numpy()[r], rows["state"].to_numpy()[r]
         pos.append(world.signal_xy[r] + (route.left_bound_m + SIGNAL_LABEL_OFFSET_M) * world.signal_nrm[r])

@@ -1,0 +1,127 @@
+"""The fleet summary as text: ``summary.md`` (`fleet_markdown`) and the terminal table
+(`fleet_text`), from `metrics.fleet.fleet_summary`'s dict. Every saving is printed beside the
+trip-time difference it came with."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from metrics.fleet import SAVINGS
+from metrics.report import markdown_table, text_table
+
+# what a user runs to get the quantities a fleet may lack
+HOW_TO_GET = {"time_matched_saving_pct": "run `ehmpp sweep` of the logs into the same --out",
+              "optimality_gap_pct": "replay with --oracle"}
+
+
+def _f(x: Any, fmt: str) -> str:
+    return "-" if x is None else format(float(x), fmt)
+
+
+def _yes(x: Any) -> str:
+    return "-" if x is None else ("yes" if x else "no")
+
+
+def _ci(q: dict[str, Any]) -> str:
+    ci = q.get("ci95")
+    return f"{ci[0]:.2f} .. {ci[1]:.2f}" if ci else "-"
+
+
+def _trip(q: dict[str, Any]) -> tuple[str, str]:
+    t = q.get("trip_time")
+    if not t:
+        return "", ""
+    return _f(t["mean"], "+.1f"), _ci(t)
+
+
+def missing_note(summary: dict[str, Any]) -> str | None:
+    """One sentence naming the quantities no log has, and how to get them (None if all are there)."""
+    fleet = summary["fleet"]
+    gone = [q for q in SAVINGS if fleet[q.key]["n"] == 0]
+    if not gone:
+        return None
+    hints = sorted({hint for q in gone for key, hint in HOW_TO_GET.items() if q.key.endswith(key)})
+    labels = ", ".join(q.label for q in gone)
+    return f"Not in any log: {labels}" + (f" ({'; '.join(hints)})." if hints else ".")
+
+
+def across_rows(summary: dict[str, Any]) -> list[list[str]]:
+    """The across-logs table rows of the quantities some log has."""
+    rows = []
+    for q in SAVINGS:
+        s = summary["fleet"][q.key]
+        if not s["n"]:
+            continue
+        rows.append([s["label"], s["unit"], str(s["n"]), _f(s["mean"], ".2f"), _f(s["median"], ".2f"),
+                     _ci(s), *_trip(s)])
+    return rows
+
+
+def fleet_markdown(summary: dict[str, Any], figure: str | None = None) -> str:
+    """summary.md: the fleet statistics, the per-log table and the failed logs."""
+    c = summary["counts"]
+    lines = ["# EHMPP fleet summary", "",
+             f"{c['replayed']} of {c['logs']} logs replayed" + (f", {c['failed']} failed" if c["failed"] else "") + ".",
+             "", "## Across logs", ""]
+    lines += [markdown_table(["quantity", "unit", "logs", "mean", "median", "95% CI (bootstrap)",
+                              "trip time, EHMPP minus baseline (s): mean", "its 95% CI"],
+                             across_rows(summary)), ""]
+    b = summary["bootstrap"]
+    lines += [f"Positive savings: EHMPP used less energy than the baseline. Beside each saving, the "
+              f"trip-time difference over the same logs (for an optimality gap: the driver minus the "
+              f"oracle; at equal trip time it is zero by construction). Confidence intervals: "
+              f"{b['method']}, {b['samples']} resamples, seed {b['seed']}.", ""]
+    note = missing_note(summary)
+    if note:
+        lines += [note, ""]
+    drows = []
+    for d, t in summary["drivers"].items():
+        drows.append([d, str(t["logs"]), _f(t["wh_per_km"], ".1f"), _f(t.get("wh_per_km_normalised"), ".1f"),
+                      _f(t["net_kwh"], ".3f"), _f(t["distance_m"] / 1e3, ".2f"), _f(t["duration_s"], ".0f"),
+                      str(t["collisions"]), str(t["contacts_by_recorded_traffic"]),
+                      str(t["red_violations"]), f"{t['completed_logs']}/{t['logs']}"])
+    lines += ["## Fleet totals", "", "Fleet Wh/km is the total net energy over the total distance "
+              "(not a mean of per-log Wh/km); normalised: end-state normalised net energy.", "",
+              markdown_table(["driver", "logs", "fleet Wh/km", "fleet Wh/km, normalised", "net kWh",
+                              "distance (km)", "trip time (s)", "collisions", "contacts by recorded traffic",
+                              "red violations", "completed"], drows), ""]
+    if summary.get("fleet_wh_per_km_saving_pct") is not None:
+        norm = summary.get("fleet_wh_per_km_normalised_saving_pct")
+        lines += [f"Fleet Wh/km saving, EHMPP vs baseline: {summary['fleet_wh_per_km_saving_pct']:.2f} %"
+                  + (f" ({norm:.2f} % normalised)" if norm is not None else "")
+                  + f", at {_f(summary.get('fleet_trip_time_delta_s'), '+.0f')} s of total trip time.", ""]
+    if figure:
+        lines += [f"![Per-log savings]({figure})", ""]
+    lrows = [[r["log"], _f(r["ehmpp_wh_per_km"], ".1f"), _f(r["ehmpp_duration_s"], ".0f"),
+              _f(r["baseline_wh_per_km"], ".1f"), _f(r["baseline_duration_s"], ".0f"),
+              _f(r["normalised_saving_pct"], ".1f"),
+              _f(r.get("physical_normalised_saving_pct"), ".1f"), _f(r["trip_time_delta_s"], "+.1f"),
+              _f(r["same_distance_saving_pct"], ".1f"), _f(r.get("same_distance_trip_delta_s"), "+.1f"),
+              _f(r.get("time_matched_saving_pct"), ".1f"), _f(r.get("ehmpp_optimality_gap_pct"), ".1f"),
+              f"{r['ehmpp_collisions'] if r['ehmpp_collisions'] is not None else '-'}/"
+              f"{r['baseline_collisions'] if r['baseline_collisions'] is not None else '-'}",
+              f"{r['ehmpp_red_violations'] if r['ehmpp_red_violations'] is not None else '-'}/"
+              f"{r['baseline_red_violations'] if r['baseline_red_violations'] is not None else '-'}",
+              f"{_yes(r['ehmpp_completed'])}/{_yes(r['baseline_completed'])}"] for r in summary["logs"]]
+    lines += ["## Per log", "", markdown_table(
+        ["log", "EHMPP Wh/km", "EHMPP trip time (s)", "baseline Wh/km", "baseline trip time (s)",
+         "normalised saving (%)", "normalised saving, physical (%)", "trip time delta (s)",
+         "same-distance saving (%)", "its trip time delta (s)", "saving at equal trip time (%)",
+         "EHMPP optimality gap (%)", "collisions (E/B)", "red violations (E/B)", "completed (E/B)"], lrows), ""]
+    if summary["failed"]:
+        lines += ["## Failed logs", ""] + [f"- `{f['log']}`: {f['error']}" for f in summary["failed"]] + [""]
+    return "\n".join(lines)
+
+
+def fleet_text(summary: dict[str, Any]) -> str:
+    """The fleet statistics as a plain table for the terminal."""
+    c = summary["counts"]
+    rows = [[f"{r[0]} ({r[1]})", *r[2:]] for r in across_rows(summary)]
+    drows = [[d, _f(t["wh_per_km"], ".1f"), _f(t.get("wh_per_km_normalised"), ".1f"), _f(t["duration_s"], ".0f"),
+              _f(t["distance_m"] / 1e3, ".2f"), str(t["collisions"]), str(t["red_violations"]),
+              f"{t['completed_logs']}/{t['logs']}"] for d, t in summary["drivers"].items()]
+    head = f"fleet of {c['logs']} logs: {c['replayed']} replayed" + (f", {c['failed']} failed" if c["failed"] else "")
+    return "\n".join([head, text_table(["across logs", "logs", "mean", "median", "95% CI",
+                                        "trip time delta (s)", "its 95% CI"], rows), "",
+                      text_table(["driver", "fleet Wh/km", "normalised", "trip time (s)", "distance (km)",
+                                  "collisions", "red violations", "completed"], drows)])
