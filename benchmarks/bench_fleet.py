@@ -1,12 +1,12 @@
 """Benchmark: a fleet of variant logs through `ehmpp replay`, wall time with --jobs 1 and
 --jobs 2 (the scaling ratio), and the Ray backend's overhead against the local one.
 
-    python benchmarks/bench_fleet.py [--source LOG] [--logs 16] [--end S] [--ray] [--keep DIR]
+    python benchmarks/bench_fleet.py [--source LOG] [--logs 16] [--end 600] [--ray] [--keep DIR]
 
-The fleet: ``--logs`` scenario variants (`ehmpp make-logs --variants`) of a 10-minute sample log
-(default sample_logs/aggressive_us06.mcap, 600 s). Every run is the real CLI as a subprocess
-into a fresh output folder, with --no-rrd (the recording is benchmarked apart); ``--end S``
-replays only the first S seconds of each log (for a loaded machine). Prints the wall
+The fleet: ``--logs`` scenario variants (`ehmpp make-logs --variants`) of a sample log (default
+sample_logs/urban_udds.mcap), each replayed for its first ``--end`` seconds (default 600: ten
+minutes of log a variant). Every run is the real CLI as a subprocess into a fresh output folder,
+with --no-rrd (the recording is benchmarked apart). Prints the wall
 of each run, the per-log walls the batch measured (median and p99), the scaling ratio
 wall(jobs 1) / wall(jobs 2), the Ray overhead wall(ray, 2 CPUs) / wall(local, jobs 2), and the
 load average before and after (the machine is shared: compare ratios from one run).
@@ -52,10 +52,10 @@ def per_log(out: Path) -> list[float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--source", type=Path, default=ROOT / "sample_logs" / "aggressive_us06.mcap")
+    ap.add_argument("--source", type=Path, default=ROOT / "sample_logs" / "urban_udds.mcap")
     ap.add_argument("--logs", type=int, default=16)
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--end", type=float, default=None, help="replay only the first END seconds of each log")
+    ap.add_argument("--end", type=float, default=600.0, help="replay the first END seconds of each log")
     ap.add_argument("--ray", action="store_true", help="also run the Ray backend (needs ehmpp[ray])")
     ap.add_argument("--keep", type=Path, default=None, help="work in this folder and keep it")
     args = ap.parse_args()

@@ -102,9 +102,18 @@ def main() -> None:
     info = json.loads((out / log.stem / "run.json").read_text())
     ticks = {d: v["ticks"] for d, v in info["drivers"].items()}
     mid = [s for t, s in samples if t > wall * 0.25]
+    # the finishing step (read, table, metrics, report, figures, recording) is the run's last part
+    tm = info.get("timing_s", {})
+    finish = sum(float(tm.get(k, 0.0)) for k in ("read_s", "table_s", "oracle_s", "metrics_s", "write_s"))
+    fin = [s for t, s in samples if t >= wall - finish - 2.0]
+    plan = [s for t, s in samples if t < wall - finish - 2.0]
     print(f"replay ({' '.join(cmd[3:])}): wall {wall:.0f} s, ticks {ticks}")
+    print(f"stages (s): " + ", ".join(f"{k} {float(v):.1f}" for k, v in tm.items()))
     print(f"peak RSS of the process tree: {peak_sum / 2**20:.0f} MiB (largest process {peak_one / 2**20:.0f} MiB); "
           f"median after the first quarter {np.median(mid) / 2**20 if mid else float('nan'):.0f} MiB")
+    print(f"  while planning: peak {max(plan) / 2**20 if plan else float('nan'):.0f} MiB; finishing step "
+          f"(last {finish:.0f} s): peak {max(fin) / 2**20 if fin else float('nan'):.0f} MiB; goal <= 600 MB "
+          f"({600e6 / 2**20:.0f} MiB)")
     print(f"load average after: {os.getloadavg()}")
 
 

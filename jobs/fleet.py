@@ -24,6 +24,7 @@ import json
 import os
 import shutil
 import time
+from collections import deque
 from concurrent.futures import FIRST_COMPLETED, Future, wait
 from dataclasses import dataclass
 from pathlib import Path
@@ -159,10 +160,19 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
     executor = make_executor(backend, n_jobs, address=address)
     pending: dict[Future, tuple[str, LogJob, str | None]] = {}
     outputs: dict[str, dict[str, PlannerOutput]] = {j.name: {} for j in jobs}
+    # Planner tasks go in only as workers free up, and a log's finishing task goes in as soon as
+    # its planners are done: logs complete one after another (an interrupted batch keeps them),
+    # and only the logs in flight have planner results held here, however large the fleet.
+    queue = deque((job, name) for job in jobs for name in planners)
+    capacity = max(1, int(getattr(executor, "capacity", n_jobs)))
+
+    def fill() -> None:
+        while queue and sum(1 for k, _, _ in pending.values() if k == "plan") < capacity:
+            job, name = queue.popleft()
+            pending[executor.submit(plan_log, job, name)] = ("plan", job, name)
+
     try:
-        for job in jobs:
-            for name in planners:
-                pending[executor.submit(plan_log, job, name)] = ("plan", job, name)
+        fill()
         while pending:
             done, _ = wait(list(pending), timeout=POLL_S, return_when=FIRST_COMPLETED)
             for fut in done:
@@ -190,6 +200,7 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
                 outputs.pop(job.name, None)
                 if reporter is not None:
                     reporter.log_done(outcomes[job.name], done0 + len(outcomes), total)
+            fill()
             if reporter is not None:
                 reporter.tick(done0 + len(outcomes), total, credit / units)
     except BaseException:

@@ -6,7 +6,8 @@ concurrent.futures.Executor``: ``submit(fn, *args)`` returns a standard
 the same `concurrent.futures.wait` loop. ``fn`` and its arguments must be picklable and
 importable by module path in the worker (top-level functions of an installed package).
 
-Executors also have ``terminate()``: stop now, running tasks included (an interrupted batch).
+Executors also have ``terminate()``: stop now, running tasks included (an interrupted batch),
+and ``capacity``: how many tasks run at once (a batch keeps that many in flight).
 
 * ``local``: a spawn `ProcessPoolExecutor` of ``jobs`` processes on this machine.
 * ``ray``: Ray tasks on a local or existing Ray cluster (optional extra ``pip install

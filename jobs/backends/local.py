@@ -22,6 +22,7 @@ class LocalExecutor(ProcessPoolExecutor):
 
     def __init__(self, jobs: int) -> None:
         super().__init__(max_workers=jobs, mp_context=mp.get_context("spawn"), initializer=_ignore_sigint)
+        self.capacity = jobs
 
     def terminate(self) -> None:
         """Kill the workers (running tasks are lost) and shut the pool down."""

@@ -42,6 +42,10 @@ class RayExecutor(Executor):
                                 f"cannot start or reach Ray: {str(err).splitlines()[0] if str(err) else err!r}") from None
         self._remote: dict[Callable[..., Any], Any] = {}
         self._refs: list[Any] = []
+        # a Ray started here has ``jobs`` CPUs; a cluster joined (or a Ray the caller started)
+        # runs as many one-CPU tasks at once as it has CPUs
+        self.capacity = jobs if self._owns and address is None else max(
+            jobs, int(ray.cluster_resources().get("CPU", jobs)))
 
     def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future:
         """Run ``fn(*args, **kwargs)`` as a one-CPU Ray task; a `Future` of its result."""
