@@ -21,7 +21,8 @@ Savings are positive when EHMPP used less than the baseline, in percent of the b
 
 Every saving has a trip-time difference beside it (`SAVINGS`: EHMPP minus baseline, s): the
 whole replay's for whole-replay savings, the time to the common distance for the same-distance
-one, zero by construction for the time-matched one. A saving bought by driving slower shows
+one, zero for the time-matched one (or the sweep's ``time_offset_s`` when its curve's end
+point was taken as equal trip time). A saving bought by driving slower shows
 there. ``<driver>_optimality_gap_pct``: how much more end-state normalised energy per km the
 driver used than the clairvoyant oracle (`metrics.optimality`, replays with ``--oracle``), beside
 ``<driver>_oracle_trip_delta_s`` (driver minus oracle trip time). Logs whose metrics lack a
@@ -126,17 +127,22 @@ FLOAT_TOTALS = ("net_kwh", "net_kwh_normalised", "distance_m", "duration_s")
 def sweep_fields(sweep: dict[str, Any] | None) -> dict[str, Any]:
     """The row fields of a log's sweep.json (all None without one): the saving at equal trip
     time (positive = EHMPP used less; sweep.json's sign is the other way), the trip time it was
-    matched at, the reference run, and the trip-time difference (zero: matched)."""
+    matched at, the reference run, and the trip-time difference, EHMPP minus baseline: zero when
+    interpolated, else the matched curve end's ``time_offset_s`` (within the sweep's tolerance
+    of equal trip time). ``time_matched`` reads EHMPP's curve at the baseline default's time
+    (offset = EHMPP minus baseline); ``time_matched_ehmpp_default`` the baseline's curve at
+    EHMPP's default time (offset = baseline minus EHMPP, so its sign flips)."""
     out: dict[str, Any] = {"time_matched_saving_pct": None, "time_matched_trip_time_s": None,
                            "time_matched_reference": None, "time_matched_trip_delta_s": None}
     if not sweep:
         return out
-    for key in ("time_matched", "time_matched_ehmpp_default"):
+    for key, sign in (("time_matched", 1.0), ("time_matched_ehmpp_default", -1.0)):
         tm = sweep.get(key) or {}
         pct = _num(tm.get("saving_pct"))
         if pct is not None:
+            offset = _num(tm.get("time_offset_s")) or 0.0
             out.update(time_matched_saving_pct=-pct, time_matched_trip_time_s=_num(tm.get("trip_time_s")),
-                       time_matched_reference=tm.get("reference"), time_matched_trip_delta_s=0.0)
+                       time_matched_reference=tm.get("reference"), time_matched_trip_delta_s=sign * offset + 0.0)
             break
     return out
 

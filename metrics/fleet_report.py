@@ -69,7 +69,8 @@ def fleet_markdown(summary: dict[str, Any], figure: str | None = None) -> str:
     b = summary["bootstrap"]
     lines += [f"Positive savings: EHMPP used less energy than the baseline. Beside each saving, the "
               f"trip-time difference over the same logs (for an optimality gap: the driver minus the "
-              f"oracle; at equal trip time it is zero by construction). Confidence intervals: "
+              f"oracle; at equal trip time zero, or the sweep's offset when a curve's end was taken "
+              f"as equal). Confidence intervals: "
               f"{b['method']}, {b['samples']} resamples, seed {b['seed']}.", ""]
     note = missing_note(summary)
     if note:

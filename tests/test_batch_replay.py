@@ -266,7 +266,8 @@ def test_summary_takes_the_time_matched_saving_of_a_sweep_in_the_log_folder(tmp_
     rows = {row["log"]: row for row in s["logs"]}
     assert rows["flat"]["time_matched_saving_pct"] == pytest.approx(-tm["saving_pct"])
     assert rows["flat"]["time_matched_trip_time_s"] == pytest.approx(tm["trip_time_s"])
-    assert rows["flat"]["time_matched_trip_delta_s"] == 0.0
+    sign = 1.0 if tm["reference"].startswith("baseline") else -1.0  # offsets: curve minus reference
+    assert rows["flat"]["time_matched_trip_delta_s"] == pytest.approx(sign * (tm.get("time_offset_s") or 0.0))
     assert rows["flat"]["time_matched_reference"] == tm["reference"]
     assert rows["other"]["time_matched_saving_pct"] is None  # no sweep in its folder
     assert s["fleet"]["time_matched_saving_pct"]["n"] == 1

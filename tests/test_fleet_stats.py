@@ -114,10 +114,15 @@ def test_time_matched_saving_from_the_sweep_flips_its_sign() -> None:
     assert r["time_matched_saving_pct"] == pytest.approx(7.5)  # sweep.json: negative = EHMPP used less
     assert r["time_matched_trip_time_s"] == 600.0 and r["time_matched_reference"] == "baseline@limit"
     assert r["time_matched_trip_delta_s"] == 0.0  # matched: the same trip time by construction
+    sweep["time_matched"]["time_offset_s"] = 0.8  # EHMPP's curve end, 0.8 s slower, taken as equal
+    assert log_row("a", rich_metrics(E, B), sweep)["time_matched_trip_delta_s"] == pytest.approx(0.8)
     sweep["time_matched"]["saving_pct"] = None  # EHMPP's curve does not reach the baseline's time
     r = log_row("a", rich_metrics(E, B), sweep)
     assert r["time_matched_saving_pct"] == pytest.approx(9.0) and r["time_matched_trip_time_s"] == 640.0
-    assert r["time_matched_reference"] == "ehmpp@v_opt"
+    assert r["time_matched_reference"] == "ehmpp@v_opt" and r["time_matched_trip_delta_s"] == 0.0
+    # the baseline's curve end 1.5 s longer than EHMPP's default trip: EHMPP minus baseline -1.5 s
+    sweep["time_matched_ehmpp_default"]["time_offset_s"] = 1.5
+    assert log_row("a", rich_metrics(E, B), sweep)["time_matched_trip_delta_s"] == pytest.approx(-1.5)
 
 
 def test_optimality_gap_per_driver_beside_the_oracle_trip_time() -> None:
