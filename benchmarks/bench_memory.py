@@ -103,7 +103,8 @@ def main() -> None:
     ticks = {d: v["ticks"] for d, v in info["drivers"].items()}
     mid = [s for t, s in samples if t > wall * 0.25]
     # the finishing step (read, table, metrics, report, figures, recording) is the run's last part
-    tm = info.get("timing_s", {})
+    # run.json is written before the report and recording: metrics.json has every stage's wall
+    tm = json.loads((out / log.stem / "metrics.json").read_text()).get("health", {}).get("wall_s") or info.get("timing_s", {})
     finish = sum(float(tm.get(k, 0.0)) for k in ("read_s", "table_s", "oracle_s", "metrics_s", "write_s"))
     fin = [s for t, s in samples if t >= wall - finish - 2.0]
     plan = [s for t, s in samples if t < wall - finish - 2.0]
