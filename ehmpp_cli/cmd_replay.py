@@ -36,25 +36,40 @@ def log_paths(logs: list[Path] | None) -> list[Path]:
 
 
 class BatchProgress:
-    """Progress of a batch on stderr: on a terminal one redrawn line (logs done / total, ETA);
-    otherwise one plain line per finished log and a heartbeat every `HEARTBEAT_S` seconds."""
+    """Progress of a batch. On a terminal (stderr) one redrawn line: logs done / total and ETA,
+    and the running planners' bars (share of the drive) and the writing stage. Otherwise (a log
+    file: on stdout, or on stderr when stdout carries ``--json``) plain lines: one per finished
+    log, a heartbeat every `HEARTBEAT_S` seconds, the planners' ticks done / total at least
+    every 15 s (`jobs.task_progress.heartbeat_s`) and one line per output stage
+    (`jobs.progress.TaskDisplay`)."""
 
     HEARTBEAT_S = 30.0
 
-    def __init__(self, stream=None, tty: bool | None = None) -> None:
-        self.stream = stream if stream is not None else sys.stderr
+    def __init__(self, stream=None, tty: bool | None = None, stdout_is_data: bool = False) -> None:
+        from jobs.progress import TaskDisplay
+
+        if stream is None:
+            plain = not sys.stdout.isatty()
+            stream = sys.stdout if plain and not stdout_is_data else sys.stderr
+            tty = (not plain) and sys.stderr.isatty() if tty is None else tty
+        self.stream = stream
         self.tty = self.stream.isatty() if tty is None else tty
         self.t0 = self.last = time.monotonic()
         self.drawn = False
         self.quiet = False
+        self.display = TaskDisplay(self.stream, self.tty)
 
     def _line(self, text: str) -> None:
-        if self.drawn:
+        if self.drawn or self.display.drawn:
             self.stream.write("\r\033[K")
-            self.drawn = False
+            self.drawn = self.display.drawn = False
         self.stream.write(text + "\n")
         self.stream.flush()
         self.last = time.monotonic()
+
+    def tasks(self, states: dict) -> None:
+        """The running tasks' own progress (`jobs.fleet` polls it from their files)."""
+        self.display.show(states)
 
     def start(self, total: int, to_run: int, skipped: list[str]) -> None:
         self.quiet = total == 1  # one log: the bar or heartbeat only; its result is printed at the end
@@ -82,12 +97,15 @@ class BatchProgress:
         elapsed = now - self.t0
         eta = f"ETA {_clock(elapsed * (1 - fraction) / fraction)}" if fraction > 0.01 else "ETA -"
         if self.tty:
+            if self.quiet:  # one log: the planners' bars say it all (`tasks`)
+                return
+            bar = "#" * int(fraction * 20)
+            self.display.prefix = (f"logs {done}/{total} [{bar:<20}] {fraction * 100:5.1f}%  "
+                                   f"{_clock(elapsed)} elapsed  {eta}")
             if now - self.last < 0.2:
                 return
             self.last = now
-            bar = "#" * int(fraction * 20)
-            self.stream.write(f"\r\033[Klogs {done}/{total} [{bar:<20}] {fraction * 100:5.1f}%  "
-                              f"{_clock(elapsed)} elapsed  {eta}")
+            self.stream.write(f"\r\033[K{self.display.prefix}")
             self.stream.flush()
             self.drawn = True
         elif now - self.last >= self.HEARTBEAT_S:
@@ -95,10 +113,10 @@ class BatchProgress:
                        f"{_clock(elapsed)} elapsed, {eta}")
 
     def close(self) -> None:
-        if self.drawn:
+        if self.drawn or self.display.drawn:
             self.stream.write("\n")
             self.stream.flush()
-            self.drawn = False
+            self.drawn = self.display.drawn = False
 
 
 def _clock(seconds: float) -> str:
@@ -205,7 +223,7 @@ def register(app: typer.Typer) -> None:
         fleet = len(paths) > 1 or any(Path(p).is_dir() or not Path(p).exists() for p in logs or [])
         batch = run_batch(paths, out, opts, settings=setup.settings, force=force, rrd=not no_rrd,
                           rrd_path=rrd, backend=backend, jobs=jobs, address=ray_address,
-                          summary=fleet, reporter=BatchProgress())
+                          summary=fleet, reporter=BatchProgress(stdout_is_data=as_json))
         done = [o for o in batch.outcomes if o.metrics is not None]
         if as_json:
             payload = done[0].metrics if not fleet and done else {

@@ -33,7 +33,8 @@ from jobs.backends import get_backend, make_executor
 from jobs.output_check import check_rrd_path, check_target, prepare_output_root, remove_if_empty
 from jobs.output_lock import output_lock
 from jobs.resume import Hashes, file_sha256, folder_state, options_sha256
-from jobs.tasks import LogJob, LogOutcome, PlannerOutput, error_line, finish_log, plan_log
+from jobs.task_progress import read_task, task_file
+from jobs.tasks import FINISH_TASK, LogJob, LogOutcome, PlannerOutput, error_line, finish_log, plan_log
 from planner.errors import UserError
 from planner.vehicle import load_vehicle
 from jobs.replay_job import ReplayOptions
@@ -49,6 +50,7 @@ class Reporter(Protocol):
     def start(self, total: int, to_run: int, skipped: list[str]) -> None: ...
     def log_done(self, outcome: LogOutcome, done: int, total: int) -> None: ...
     def tick(self, done: int, total: int, fraction: float) -> None: ...
+    def tasks(self, states: dict[str, dict[str, Any]]) -> None: ...  # optional: tasks' own progress
     def close(self) -> None: ...
 
 
@@ -164,7 +166,10 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
             for name in planners:
                 pending[executor.submit(plan_log, job, name)] = ("plan", job, name)
         while pending:
+            polled = list(pending.values())
             done, _ = wait(list(pending), timeout=POLL_S, return_when=FIRST_COMPLETED)
+            if reporter is not None and hasattr(reporter, "tasks"):  # before the logs they finish
+                reporter.tasks(_task_states(polled, planners))
             for fut in done:
                 kind, job, name = pending.pop(fut)
                 err = fut.exception()
@@ -197,6 +202,16 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
         raise
     executor.shutdown(wait=True)
     return outcomes
+
+
+def _task_states(running: Any, planners: tuple[str, ...]) -> dict[str, dict[str, Any]]:
+    """What the tasks still pending wrote (`jobs.task_progress`): ``{log: {task: state}}``,
+    the planners' ticks and the finishing task's stage."""
+    out: dict[str, dict[str, Any]] = {}
+    for kind, job, _ in running:
+        names = (FINISH_TASK,) if kind == "finish" else planners
+        out.setdefault(job.name, {}).update({n: read_task(task_file(job.work_dir, n)) for n in names})
+    return out
 
 
 def _lock_outputs(out_root: Path, logs: list[Path]) -> contextlib.ExitStack:

@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 from typing import Callable, Protocol, TextIO
 
-PLAIN_EVERY_S = 15.0  # plain lines at least this often (the promise is 30 s; half leaves margin)
+from jobs.task_progress import DEFAULT_HEARTBEAT_S as PLAIN_EVERY_S  # lines at least this often (the promise is 30 s)
 
 
 class Progress(Protocol):
@@ -43,8 +43,14 @@ class Progress(Protocol):
         """The run is over (finish the line of a bar)."""
 
 
-def _state_text(state: dict[str, tuple[int, int, float]]) -> str:
+def drive_text(state: dict[str, tuple[int, int, float]]) -> str:
+    """``ehmpp 1200/13700 ticks (12% of the drive), baseline ...`` of (done, total, fraction)."""
     return ", ".join(f"{d} {k}/{n} ticks ({f * 100:.0f}% of the drive)" for d, (k, n, f) in state.items())
+
+
+def bars_text(state: dict[str, tuple[int, int, float]]) -> str:
+    """``ehmpp [#####...] 45.0%  baseline [...]`` of (done, total, fraction)."""
+    return "  ".join(f"{d} [{'#' * int(f * 20):<20}] {f * 100:5.1f}%" for d, (_, _, f) in state.items())
 
 
 class PlainProgress:
@@ -78,7 +84,7 @@ class PlainProgress:
         self.state[driver] = (done, total, route_frac)
         finished = done >= total and not was_done
         if first or finished or self.clock() - self.last >= self.every_s:
-            self._line(f"progress: {_state_text(self.state)}, {self._elapsed()}")
+            self._line(f"progress: {drive_text(self.state)}, {self._elapsed()}")
 
     def stage(self, text: str) -> None:
         self._line(f"  {text} ({self._elapsed()})")
@@ -103,7 +109,7 @@ class BarProgress:
         return self.stream if self.stream is not None else sys.stderr
 
     def _draw(self) -> None:
-        parts = [f"{d} [{'#' * int(f * 20):<20}] {f * 100:5.1f}%" for d, (_, _, f) in self.state.items()]
+        parts = [bars_text(self.state)] if self.state else []
         if self.stage_text:
             parts.append(self.stage_text)
         line = "  ".join(parts) + f"  {self.clock() - self.t0:5.0f} s"
@@ -178,3 +184,90 @@ def as_progress(progress: "Progress | Callable[[str, int, int], None] | None") -
     if hasattr(progress, "update") and hasattr(progress, "stage"):
         return progress  # type: ignore[return-value]
     return _CallableProgress(progress)  # type: ignore[arg-type]
+
+
+class TaskDisplay:
+    """What tasks in other processes report (`jobs.task_progress`), shown as the module
+    docstring says: ``show(states)`` with ``{label: {task: state}}`` (a log's name and its
+    planners' and finishing task's states; a sweep's runs) is called by the pool's poll loop.
+
+    Plain (``tty`` False): a ``progress:`` line when a task starts or finishes and at least every
+    ``every_s`` while tasks run, and one line per new stage (``LABEL: writing replay.rrd (12 s)``).
+    Terminal: the redrawn bars of the running tasks (share of the drive) and the stage."""
+
+    def __init__(self, stream: TextIO, tty: bool, every_s: float | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        from jobs.task_progress import heartbeat_s
+
+        self.stream, self.tty, self.clock = stream, tty, clock
+        self.every_s = heartbeat_s() if every_s is None else every_s
+        self.t0 = clock()
+        self.last = self.t0
+        self.seen: dict[tuple[str, str], tuple[int, int]] = {}
+        self.stages: dict[str, str] = {}  # the latest stage of each label
+        self.printed: dict[tuple[str, str], int] = {}  # stages already shown per task
+        self.drawn = False
+        self.prefix = ""  # drawn before the bars on a terminal (a batch's logs done / total)
+
+    def _elapsed(self) -> str:
+        return f"{self.clock() - self.t0:.0f} s"
+
+    def line(self, text: str) -> None:
+        """A whole line (a redrawn bar is cleared first)."""
+        if self.drawn:
+            self.stream.write("\r\033[K")
+            self.drawn = False
+        self.stream.write(text + "\n")
+        self.stream.flush()
+        self.last = self.clock()
+
+    def show(self, states: dict[str, dict[str, dict]]) -> None:
+        """The latest states (see the class docstring)."""
+        ticks: dict[str, dict[str, tuple[int, int, float]]] = {}
+        news = False
+        for label, tasks in states.items():
+            for task, st in tasks.items():
+                if not st:
+                    continue
+                history = st.get("stages") or ([st["stage"]] if st.get("stage") else [])
+                for text in history[self.printed.get((label, task), 0):]:
+                    self.stages[label] = text
+                    if not self.tty:
+                        self.line(f"{label}: {text} ({self._elapsed()})")
+                self.printed[(label, task)] = len(history)
+                if st.get("total"):
+                    done, total = int(st["done"]), int(st["total"])
+                    ticks.setdefault(label, {})[task] = (done, total, float(st.get("fraction") or 0.0))
+                    prev = self.seen.get((label, task))
+                    if prev is None or (done >= total and prev[0] < total):
+                        news = True
+                    self.seen[(label, task)] = (done, total)
+        if self.tty:
+            self._draw(ticks, states)
+        elif ticks and (news or self.clock() - self.last >= self.every_s):
+            running = "; ".join(f"{label}: {drive_text(t)}" if len(states) > 1 else drive_text(t)
+                                for label, t in ticks.items())
+            self.line(f"progress: {running}, {self._elapsed()}")
+
+    def _draw(self, ticks: dict[str, dict[str, tuple[int, int, float]]], states: dict[str, dict]) -> None:
+        parts = []
+        for label in states:
+            head = f"{label}: " if len(states) > 1 else ""
+            body = bars_text(ticks.get(label, {}))
+            if self.stages.get(label) and all(d >= n for d, n, _ in ticks.get(label, {}).values()):
+                body = (body + "  " if body else "") + self.stages[label]
+            if body:
+                parts.append(head + body)
+        if not parts:
+            return
+        self.stream.write("\r\033[K" + (self.prefix + "  |  " if self.prefix else "")
+                          + "  |  ".join(parts) + f"  {self._elapsed()}")
+        self.stream.flush()
+        self.drawn = True
+
+    def close(self) -> None:
+        """Finish a redrawn line."""
+        if self.drawn:
+            self.stream.write("\n")
+            self.stream.flush()
+            self.drawn = False

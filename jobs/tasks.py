@@ -17,11 +17,15 @@ from pathlib import Path
 from typing import Any, Iterator
 
 from jobs.resume import Hashes
+from jobs.task_progress import TaskProgress, task_file
 from planner.errors import UserError
 from planner.vehicle import load_vehicle
 from jobs.replay_job import ReplayOptions, assemble_result, finish_run, read_log, run_planner, write_outputs
 from replay.sim.results import logged_trace
 from replay.sim.plan_spool import PlanSpool
+
+
+FINISH_TASK = "finish"  # the progress file name of a log's finishing task
 
 
 @dataclass(frozen=True)
@@ -103,8 +107,9 @@ def plan_log(job: LogJob, planner: str) -> PlannerOutput:
             drive = read_log(job.log, job.options)
         vehicle = load_vehicle(job.options.vehicle)
         spool = _spool(job, planner)
+        ticks = TaskProgress(task_file(job.work_dir, planner))  # read by the parent (jobs.fleet)
         out = run_planner(drive, vehicle, planner, job.options, logged_trace(drive),
-                          plans=spool if spool is not None else [])
+                          progress=ticks.callback(), plans=spool if spool is not None else [])
         if spool is not None:
             spool.close()
         elif job.options.keep_plans != "none":
@@ -119,17 +124,20 @@ def finish_log(job: LogJob, outputs: dict[str, tuple]) -> LogOutcome:
     """Assemble the planners' ``outputs`` with the logged driver, compute the metrics and write
     the log's folder atomically (run.json carries ``job.hashes``)."""
     t0 = time.perf_counter()
+    stages = TaskProgress(task_file(job.work_dir, FINISH_TASK))  # read by the parent (jobs.fleet)
     try:
         timing: dict[str, float] = {}
+        stages.stage("assembling the results table")
         with _read_settings(job):
             drive = read_log(job.log, job.options)
         timing["read_s"] = time.perf_counter() - t0
         vehicle = load_vehicle(job.options.vehicle)
         result = assemble_result(drive, vehicle, job.options, logged_trace(drive), outputs, timing)
+        stages.stage("computing metrics")
         run = finish_run(drive, vehicle, job.options, result, timing)
         run.run_info["hashes"] = job.hashes.to_dict()
         write_outputs(run, Path(job.out_dir), force=job.replace, rrd=job.rrd,
-                      rrd_path=Path(job.rrd_path) if job.rrd_path else None)
+                      rrd_path=Path(job.rrd_path) if job.rrd_path else None, progress=stages)
         return LogOutcome(job.log, job.name, "done", metrics=run.metrics, out_dir=job.out_dir,
                           wall_s=time.perf_counter() - t0, timing_s=dict(run.timing_s))
     except Exception as err:  # noqa: BLE001 - reported as the log's one-line error
