@@ -30,6 +30,39 @@ def oracle_text(summary: dict, log: str) -> str:
     ])
 
 
+class OracleProgress:
+    """Progress of the oracle's DP: off a terminal plain lines (on stdout, on stderr with
+    ``--json``): one per stage and per pass, the pass's time stages done / total at least every
+    15 s; on a terminal a redrawn bar on stderr (`jobs.progress.TaskDisplay`)."""
+
+    def __init__(self, stdout_is_data: bool = False) -> None:
+        import time
+
+        from jobs.progress import TaskDisplay
+
+        plain = not sys.stdout.isatty()
+        stream = sys.stdout if plain and not stdout_is_data else sys.stderr
+        self.silent = not plain and not sys.stderr.isatty()
+        self.display = TaskDisplay(stream, tty=not plain)
+        self.clock = time.monotonic
+        self.last = -1.0
+
+    def stage(self, text: str) -> None:
+        if not self.silent:
+            self.display.line(f"oracle: {text}")
+
+    def update(self, name: str, k: int, n: int) -> None:
+        """Time stage ``k`` of ``n`` of pass ``name`` (called every stage: shown at most 5 times a second)."""
+        now = self.clock()
+        if self.silent or (now - self.last < 0.2 and k < n - 2):
+            return
+        self.last = now
+        self.display.show({"oracle": {name: {"done": k + 1, "total": n, "fraction": (k + 1) / n}}})
+
+    def close(self) -> None:
+        self.display.close()
+
+
 def register(app: typer.Typer) -> None:
     """Add the `oracle` command to `app`."""
 
@@ -82,6 +115,8 @@ def register(app: typer.Typer) -> None:
                 raise UserError(name, f"must be > 0, got {val!r}")
         setup = log_setup(mapping, ego_topic, obstacles_topic, route_topic, signals_topic,
                           speed_limit, no_infer_stops)
+        shown = OracleProgress(stdout_is_data=as_json)
+        shown.stage(f"reading {Path(log).name}")
         with use_settings(setup.settings):
             drive = read_drive(log, start_s=start, end_s=end, mapping=setup.mapping, recover=recover)
         if drive.ego.height < 2:
@@ -93,7 +128,12 @@ def register(app: typer.Typer) -> None:
             distance_m = e.distance_m if distance_m is None else distance_m
         cfg = OracleConfig(dt_max_s=dt, dv_mps=dv, bucket_m=bucket, corridor_m=corridor,
                            coarse_dv_mps=4 * dv, jerk=not no_jerk)
-        summary = clean_json(solve_oracle(drive, veh, float(time_s), float(distance_m), cfg).summary())
+        shown.stage(f"solving: {time_s:.0f} s over {distance_m:.0f} m")
+        try:
+            summary = clean_json(solve_oracle(drive, veh, float(time_s), float(distance_m), cfg,
+                                              progress=shown.update).summary())
+        finally:
+            shown.close()
         if as_json:
             sys.stdout.write(json.dumps(summary, indent=2, allow_nan=False) + "\n")
         else:

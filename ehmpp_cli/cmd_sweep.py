@@ -4,7 +4,6 @@ the energy/trip-time curves and the saving at equal trip time."""
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 from typing import Any, Optional
 
@@ -14,26 +13,51 @@ from ehmpp_cli.log_options import (EgoTopic, MappingFile, NoInferStops, Obstacle
                                    SignalsTopic, SpeedLimit, log_setup)
 
 
-class _RunBar:
-    """A one-line progress bar over the runs, on stderr (only when it is a terminal)."""
+class SweepProgress:
+    """Progress of a sweep. Off a terminal (a log file), plain lines on stdout: one per finished
+    run, the running runs' ticks done / total at least every 15 s and a line when the outputs
+    are written; on a terminal (stderr) one redrawn line: runs done / total and the running
+    runs' bars (share of the drive)."""
 
     def __init__(self) -> None:
-        self.t0 = time.monotonic()
-        self.shown = False
+        from jobs.progress import TaskDisplay
+
+        plain = not sys.stdout.isatty()
+        self.stream = sys.stdout if plain else sys.stderr
+        self.display = TaskDisplay(self.stream, tty=not plain and sys.stderr.isatty(), show_stages=False)
+        self.log_name = ""
+        self.silent = not plain and not sys.stderr.isatty()
+
+    def on_log(self, p: Path) -> None:
+        """Sweeping log ``p`` begins."""
+        self.log_name = p.stem
+        if not self.silent:
+            self.display.line(f"sweeping {p.name}")
 
     def __call__(self, done: int, total: int, row: dict[str, Any] | None) -> None:
+        if self.silent:
+            return
         frac = done / total if total else 1.0
-        last = f"  last: {row['planner']}@{row['cruise']}" if row else ""
-        sys.stderr.write(f"\rruns [{'#' * int(frac * 30):<30}] {done}/{total}  "
-                         f"{time.monotonic() - self.t0:5.0f} s{last:<30}")
-        sys.stderr.flush()
-        self.shown = True
+        if self.display.tty:
+            self.display.prefix = f"runs [{'#' * int(frac * 20):<20}] {done}/{total}"
+            self.display.show({})
+        elif row is not None:
+            wh, t = row.get("wh_per_km_normalised"), row.get("trip_time_s")
+            res = f"{wh:.1f} Wh/km (end-state normalised) in {t:.0f} s" if wh is not None and t is not None else "done"
+            self.display.line(f"[{done}/{total}] {row['planner']}@{row['cruise']}: {res}")
+        if done == total:
+            self.display.line(f"{self.log_name}: writing sweep/ (pareto.parquet, pareto.png, sweep.md, sweep.json)")
+
+    def tasks(self, states: dict[str, dict[str, Any]]) -> None:
+        """The running runs' own progress (`jobs.task_progress.watch`)."""
+        if self.silent:
+            return
+        running = {k: st for k, st in states.items() if st.get("total") and st["done"] < st["total"]}
+        if running or self.display.tty:
+            self.display.show({self.log_name: running} if running else {})
 
     def close(self) -> None:
-        if self.shown:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
-        self.shown = False
+        self.display.close()
 
 
 def console_summary(summary: dict[str, Any]) -> str:
@@ -111,18 +135,17 @@ def register(app: typer.Typer) -> None:
                             recover=recover, adapter=asdict(setup.settings), oracle=oracle)
         opts.validate()
         paths = log_paths(logs)
-        bar = _RunBar() if sys.stderr.isatty() else None
+        import tempfile
 
-        def on_log(p: Path) -> None:
-            if bar is not None:
-                bar.close()
-                sys.stderr.write(f"sweeping {p.name}\n")
+        from jobs.task_progress import watch
 
-        try:
-            with use_settings(setup.settings):
-                results = sweep_logs(paths, out, opts, force=force, progress=bar, on_log=on_log)
-        finally:
-            if bar is not None:
+        bar = SweepProgress()
+        with tempfile.TemporaryDirectory(prefix="ehmpp-sweep-progress-") as folder:
+            try:
+                with use_settings(setup.settings), watch(folder, bar.tasks):
+                    results = sweep_logs(paths, out, opts, force=force, progress=bar, on_log=bar.on_log,
+                                         progress_dir=Path(folder))
+            finally:
                 bar.close()
         for r in results:
             typer.echo(console_summary(r.summary))

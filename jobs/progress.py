@@ -19,6 +19,7 @@ Engines call ``update(driver, ticks_done, ticks_total, drive_fraction)``; orches
 from __future__ import annotations
 
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Callable, Protocol, TextIO
@@ -196,10 +197,10 @@ class TaskDisplay:
     Terminal: the redrawn bars of the running tasks (share of the drive) and the stage."""
 
     def __init__(self, stream: TextIO, tty: bool, every_s: float | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, show_stages: bool = True) -> None:
         from jobs.task_progress import heartbeat_s
 
-        self.stream, self.tty, self.clock = stream, tty, clock
+        self.stream, self.tty, self.clock, self.show_stages = stream, tty, clock, show_stages
         self.every_s = heartbeat_s() if every_s is None else every_s
         self.t0 = clock()
         self.last = self.t0
@@ -208,12 +209,17 @@ class TaskDisplay:
         self.printed: dict[tuple[str, str], int] = {}  # stages already shown per task
         self.drawn = False
         self.prefix = ""  # drawn before the bars on a terminal (a batch's logs done / total)
+        self.lock = threading.RLock()  # a watcher thread and the main thread both report
 
     def _elapsed(self) -> str:
         return f"{self.clock() - self.t0:.0f} s"
 
     def line(self, text: str) -> None:
         """A whole line (a redrawn bar is cleared first)."""
+        with self.lock:
+            self._line(text)
+
+    def _line(self, text: str) -> None:
         if self.drawn:
             self.stream.write("\r\033[K")
             self.drawn = False
@@ -223,6 +229,10 @@ class TaskDisplay:
 
     def show(self, states: dict[str, dict[str, dict]]) -> None:
         """The latest states (see the class docstring)."""
+        with self.lock:
+            self._show(states)
+
+    def _show(self, states: dict[str, dict[str, dict]]) -> None:
         ticks: dict[str, dict[str, tuple[int, int, float]]] = {}
         news = False
         for label, tasks in states.items():
@@ -232,7 +242,7 @@ class TaskDisplay:
                 history = st.get("stages") or ([st["stage"]] if st.get("stage") else [])
                 for text in history[self.printed.get((label, task), 0):]:
                     self.stages[label] = text
-                    if not self.tty:
+                    if not self.tty and self.show_stages:
                         self.line(f"{label}: {text} ({self._elapsed()})")
                 self.printed[(label, task)] = len(history)
                 if st.get("total"):

@@ -142,8 +142,13 @@ def run_setting(task: dict[str, Any]) -> dict[str, Any]:
     o = dict(task["options"])
     adapter = AdapterSettings(**o.pop("adapter", {}))
     opts = SweepOptions(**o)
+    ticks = None
+    if task.get("progress_file"):  # read by the parent (jobs.task_progress.watch)
+        from jobs.task_progress import TaskProgress
+
+        ticks = TaskProgress(task["progress_file"], label=f"{task['planner']}@{task['cruise']}")
     with use_settings(adapter):
-        run = run_replay(task["log"], opts.replay_options(task["planner"], task["cruise"]))
+        run = run_replay(task["log"], opts.replay_options(task["planner"], task["cruise"]), ticks)
     table = run.result.table
     s_dest = destination_station(table)
     trip, reached = crop_to_station(table, s_dest)
@@ -192,12 +197,18 @@ class SweepResult:
     out_dir: Path | None = None
 
 
-def run_sweep(log: str | Path, options: SweepOptions, progress: Progress | None = None) -> SweepResult:
-    """Run every (planner, setting) of ``log`` (nothing written)."""
+def run_sweep(log: str | Path, options: SweepOptions, progress: Progress | None = None, *,
+              progress_dir: Path | None = None) -> SweepResult:
+    """Run every (planner, setting) of ``log`` (nothing written). ``progress_dir``: each run
+    reports its ticks there (`jobs.task_progress`)."""
     from metrics.sweep_summary import summarise
+    from jobs.task_progress import task_file
 
     options.validate()
     tasks = sweep_tasks(log, options)
+    for i, t in enumerate(tasks):
+        if progress_dir is not None:
+            t["progress_file"] = str(task_file(progress_dir, f"{Path(log).stem}-{i:03d}"))
     outs = _pool_run(tasks, options.jobs, progress)
     rows = [o["row"] for o in outs]
     logged = outs[0]["logged"]
@@ -246,7 +257,8 @@ def write_sweep(result: SweepResult, target: Path, *, force: bool = False,
 
 def sweep_logs(logs: list[Path], out_root: Path, options: SweepOptions, *, force: bool = False,
                progress: Progress | None = None,
-               on_log: Callable[[Path], None] | None = None) -> list[SweepResult]:
+               on_log: Callable[[Path], None] | None = None,
+               progress_dir: Path | None = None) -> list[SweepResult]:
     """Sweep several logs, DIR/<log>/sweep/ each; refuses before any work if a sweep folder
     exists and ``force`` is not set. When DIR/<log>/ holds a replay with the same log, window,
     vehicle and config, its report is rebuilt so that it leads with the time-matched saving."""
@@ -265,7 +277,7 @@ def sweep_logs(logs: list[Path], out_root: Path, options: SweepOptions, *, force
     for p in logs:
         if on_log is not None:
             on_log(Path(p))
-        res = run_sweep(p, options, progress)
+        res = run_sweep(p, options, progress, progress_dir=progress_dir)
         write_sweep(res, sweep_dir(out_root, p), force=force)
         replay_dir = sweep_dir(out_root, p).parent
         if (replay_dir / "results.parquet").is_file() and (replay_dir / "run.json").is_file():

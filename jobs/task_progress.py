@@ -15,12 +15,14 @@ The heartbeat of plain progress lines (`heartbeat_s`) is `DEFAULT_HEARTBEAT_S`, 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
+import threading
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 WRITE_EVERY_S = 0.5
 DEFAULT_HEARTBEAT_S = 15.0  # plain lines at least this often: the promise is 30 s
@@ -48,11 +50,13 @@ class TaskProgress:
     code that reports to one; and ``callback(driver)`` gives the engines' ``(done, total,
     fraction)`` function."""
 
-    def __init__(self, path: str | Path, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(self, path: str | Path, clock: Callable[[], float] = time.monotonic,
+                 label: str | None = None) -> None:
         self.path = Path(path)
         self.clock = clock
         self.last = -math.inf
-        self.state: dict[str, Any] = {"done": 0, "total": 0, "fraction": 0.0, "stage": None, "stages": []}
+        self.state: dict[str, Any] = {"done": 0, "total": 0, "fraction": 0.0, "stage": None, "stages": [],
+                                      "label": label}
 
     def _write(self) -> None:
         self.last = self.clock()
@@ -97,3 +101,34 @@ def read_task(path: str | Path) -> dict[str, Any] | None:
         return json.loads(Path(path).read_text())
     except (OSError, ValueError):
         return None
+
+
+def read_folder(folder: str | Path) -> dict[str, dict[str, Any]]:
+    """Every task's last state in ``folder``, by its label (or file name), in name order."""
+    out: dict[str, dict[str, Any]] = {}
+    for p in sorted(Path(folder).glob("progress-*.json")):
+        st = read_task(p)
+        if st is not None:
+            out[st.get("label") or p.stem.removeprefix("progress-")] = st
+    return out
+
+
+@contextlib.contextmanager
+def watch(folder: str | Path, show: Callable[[dict[str, dict[str, Any]]], None],
+          every_s: float = 1.0) -> Iterator[None]:
+    """While the block runs (a pool's blocking wait in this thread), a daemon thread hands
+    `read_folder` to ``show`` every ``every_s``, and once more at the end."""
+    stop = threading.Event()
+
+    def loop() -> None:
+        while not stop.wait(every_s):
+            show(read_folder(folder))
+
+    thread = threading.Thread(target=loop, name="ehmpp-progress", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
+        show(read_folder(folder))

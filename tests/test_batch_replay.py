@@ -66,8 +66,8 @@ def test_bad_log_fails_alone_exit_1_listed_with_its_error(batch):
     assert t["status"].to_list() == ["failed", "done", "done"]
     assert (out / "fig_fleet_savings.png").stat().st_size > 1000
     assert not (out / ".ehmpp-work").exists()
-    # non-terminal progress: one plain line per finished log
-    assert sum(1 for ln in r.stderr.splitlines() if ln.startswith("[")) == 3
+    # non-terminal progress (a log file: on stdout): one plain line per finished log
+    assert sum(1 for ln in r.stdout.splitlines() if ln.startswith("[")) == 3
 
 
 def test_summary_numbers_come_from_the_per_log_metrics(batch):

@@ -35,7 +35,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import asdict, dataclass, field, replace
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -263,9 +263,11 @@ def _final_step(w: _World, j: np.ndarray, p: np.ndarray, cost: np.ndarray, acc: 
 
 
 def solve_oracle(drive: Drive, vehicle: Vehicle, time_s: float, distance_m: float,
-                 config: OracleConfig | None = None) -> OracleResult:
+                 config: OracleConfig | None = None,
+                 progress: Callable[[str, int, int], None] | None = None) -> OracleResult:
     """The energy-optimal profile over ``drive`` covering ``distance_m`` in ``time_s`` (module
-    doc). `UserError` for impossible T/D (naming the minimum feasible time when T is too short)."""
+    doc). `UserError` for impossible T/D (naming the minimum feasible time when T is too short).
+    ``progress(pass, stage, stages)`` hears each time stage of the DP (``coarse``, ``fine``)."""
     cfg = config or OracleConfig()
     for name, val in (("--time", time_s), ("--distance", distance_m)):
         if not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
@@ -288,13 +290,14 @@ def solve_oracle(drive: Drive, vehicle: Vehicle, time_s: float, distance_m: floa
     if cfg.corridor_m > 0:
         cc = replace(cfg, dv_mps=max(cfg.coarse_dv_mps, cfg.dv_mps), bucket_m=cfg.coarse_bucket_m)
         wc = _world(drive, vehicle, start, s_end, dt, cc, float(time_s))
-        first = _forward(wc, K, float(time_s), keep=True)
+        first = _forward(wc, K, float(time_s), keep=True, progress=_pass(progress, "coarse"))
         if first is None:
             _too_short(drive, vehicle, start, distance_m, time_s, cfg)
         corridor = (first[1] - cfg.corridor_m, first[1] + cfg.corridor_m)
         coarse = {"coarse_" + k: v for k, v in first[2].items()}
         coarse["coarse_s"] = round(time.perf_counter() - c0, 3)
-    out = _forward(w, K, float(time_s), keep=True, corridor=corridor)
+    out = _forward(w, K, float(time_s), keep=True, corridor=corridor,
+                   progress=_pass(progress, "fine" if corridor is not None else "solve"))
     if out is None and corridor is not None:
         out = first  # a merge in the fine corridor dead-ended: keep the coarse optimum
         coarse["refined"] = False
@@ -334,8 +337,13 @@ def min_feasible_time(drive: Drive, vehicle: Vehicle, distance_m: float,
     return _forward(w, int(math.ceil(horizon / dt)), float("inf"), keep=False)
 
 
+def _pass(progress: Callable[[str, int, int], None] | None, name: str) -> Callable[[int, int], None] | None:
+    return None if progress is None else (lambda k, n: progress(name, k, n))
+
+
 def _forward(w: _World, K: int, t_total: float, keep: bool,
-             corridor: tuple[np.ndarray, np.ndarray] | None = None):
+             corridor: tuple[np.ndarray, np.ndarray] | None = None,
+             progress: Callable[[int, int], None] | None = None):
     """Run the DP. ``keep``: the cost DP over K steps, returning (speeds, stations, stats) or
     None if infeasible; ``corridor``: (lowest, highest) station at each grid time 0..K.
     Otherwise a reachability sweep (labels keep the furthest position): the first time the end
@@ -377,6 +385,8 @@ def _forward(w: _World, K: int, t_total: float, keep: bool,
     # take the exact last step to the end at K dt = T
     for k in range(1, K - 1 if keep else K):
         t_a = st.t0 + k * lat.dt
+        if progress is not None:
+            progress(k, K)
         if not keep:
             jj, bb = np.nonzero(np.isfinite(cost))
             ok, _, _ = _final_step(w, jj, pos[jj, bb], np.zeros(jj.size), acc[jj, bb], t_a)
