@@ -19,6 +19,8 @@ def _variants(out_dir: Path, source: Path, n: int | None, seed: int, force: bool
         raise UserError("--variants", "give how many variants to write (--variants N)")
     if n < 1:
         raise UserError("--variants", f"must be >= 1, got {n}")
+    if seed < 0:
+        raise UserError("--seed", f"must be a whole number >= 0, got {seed}")
     if not source.is_file():
         raise UserError(source, "log not found")
     if out_dir.exists() and not out_dir.is_dir():

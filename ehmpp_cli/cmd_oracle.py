@@ -102,14 +102,17 @@ def register(app: typer.Typer) -> None:
         from replay.sim.oracle import OracleConfig, solve_oracle
         from metrics.summary import clean_json
 
+        from jobs.replay_job import check_window
+
+        check_window(start, end)
         veh = load_vehicle(vehicle)
         if not (0 < dt <= 1.0):
             raise UserError("--dt", f"must be in (0, 1] s, got {dt!r}")
         if not (0 < dv <= 0.25):
             raise UserError("--dv", f"must be in (0, 0.25] m/s, got {dv!r}")
         for name, val in (("--bucket", bucket), ("--corridor", corridor)):
-            if val < 0:
-                raise UserError(name, f"must be >= 0, got {val!r}")
+            if not (0 <= val < float("inf")):
+                raise UserError(name, f"must be a finite number >= 0, got {val!r}")
         for name, val in (("--time", time_s), ("--distance", distance_m)):
             if val is not None and not val > 0:
                 raise UserError(name, f"must be > 0, got {val!r}")
@@ -124,6 +127,9 @@ def register(app: typer.Typer) -> None:
         if time_s is None or distance_m is None:
             tr = logged_trace(drive)
             e = trace_energy(tr.t, tr.v, None, drive.route.grade_at(tr.s), veh)
+            if distance_m is None and not e.distance_m > 0:
+                raise UserError(log, f"the logged driver does not move in the window ({e.duration_s:.1f} s): "
+                                     "give --distance (and --time) or a longer --end")
             time_s = e.duration_s if time_s is None else time_s
             distance_m = e.distance_m if distance_m is None else distance_m
         cfg = OracleConfig(dt_max_s=dt, dv_mps=dv, bucket_m=bucket, corridor_m=corridor,

@@ -104,6 +104,20 @@ def start_viewer(exe: str, path: Path, grace_s: float = VIEWER_GRACE_S) -> subpr
                           f"{display!r} may be gone. Without a display: rerun --web-viewer {path}")
 
 
+def check_recording(path: Path) -> Path:
+    """``path`` when it is a readable Rerun recording (an .rrd file starts with ``RRF``), else
+    `UserError` naming it."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4)
+    except OSError as err:
+        raise UserError(path, f"cannot read the recording: {err.strerror or err}") from None
+    if not head.startswith(b"RRF"):
+        raise UserError(path, "not a Rerun recording (.rrd): " + ("the file is empty" if not head else
+                                                                  "it does not start like one"))
+    return path
+
+
 def register(app: typer.Typer) -> None:
     """Add the `view` command to `app`."""
 
@@ -118,7 +132,7 @@ def register(app: typer.Typer) -> None:
 
         Example: ehmpp view ehmpp_out/urban_udds
         """
-        path = find_recording(target, rrd)
+        path = check_recording(find_recording(target, rrd))
         exe = rerun_executable()
         if not has_display() or exe is None:
             msg = how_to_open(path)

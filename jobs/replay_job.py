@@ -55,6 +55,17 @@ DEFAULT_FACTORY = "planner.registry:make"
 
 
 
+def check_window(start_s: float | None, end_s: float | None) -> None:
+    """`UserError` naming ``--start``/``--end`` for a window that cannot select anything."""
+    for name, val in (("--start", start_s), ("--end", end_s)):
+        if val is not None and not (val >= 0 and val < float("inf")):
+            raise UserError(name, f"must be a finite number of seconds >= 0, got {val!r}")
+    if end_s is not None and end_s <= 0:
+        raise UserError("--end", f"must be > 0 s (the window's end, s after the log start), got {end_s!r}")
+    if start_s is not None and end_s is not None and start_s >= end_s:
+        raise UserError("--start", f"start ({start_s:g} s) must be before end ({end_s:g} s)")
+
+
 @dataclass
 class ReplayOptions:
     """Options of one replay. ``config``: a planner TOML file; it applies to the planner it names
@@ -106,11 +117,7 @@ class ReplayOptions:
             raise UserError("--planners", "a planner is listed twice")
         if not (self.hz > 0 and self.hz <= 100):
             raise UserError("--hz", f"replay rate must be in (0, 100] Hz, got {self.hz!r}")
-        for name, val in (("--start", self.start_s), ("--end", self.end_s)):
-            if val is not None and not (val >= 0 and val < float("inf")):
-                raise UserError(name, f"must be a finite number of seconds >= 0, got {val!r}")
-        if self.start_s is not None and self.end_s is not None and self.start_s >= self.end_s:
-            raise UserError("--start", f"start ({self.start_s:g} s) must be before end ({self.end_s:g} s)")
+        check_window(self.start_s, self.end_s)
         if self.config is not None:
             users = tuple(name for name, _ in self.user_planners)
             for name in self.planners:  # the whole config, in this process, before any work
@@ -557,9 +564,12 @@ def load_saved(folder: str | Path) -> tuple[pl.DataFrame, dict[str, Any], pl.Dat
             raise UserError(folder, f"missing {p.name}: not the output folder of 'ehmpp replay'")
     try:
         table = pl.read_parquet(res)
-        run_info = json.loads(info.read_text())
     except Exception as err:  # corrupt file: one line, no traceback
-        raise UserError(folder, f"cannot read saved results: {err}") from None
+        raise UserError(res, f"cannot read saved results: {str(err).splitlines()[0] if str(err) else type(err).__name__}") from None
+    try:
+        run_info = json.loads(info.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as err:
+        raise UserError(info, f"cannot read the run's description: {err}") from None
     ol = folder / "open_loop.parquet"
     return table, run_info, pl.read_parquet(ol) if ol.is_file() else None
 

@@ -113,7 +113,7 @@ def test_resume_skips_up_to_date_redoes_missing_and_force(tmp_path):
     shutil.rmtree(out / "hilly_wltc")
     r = ehmpp("replay", str(d), "--out", str(out), "--jobs", "2", "--no-rrd", *WINDOW)
     assert r.returncode == 0, r.stderr
-    assert "urban_udds: up to date" in r.stderr
+    assert "urban_udds: up to date" in r.stdout  # progress and status: stdout off a terminal
     assert (out / "urban_udds" / "metrics.json").stat().st_mtime_ns == mt["urban_udds"]
     assert (out / "hilly_wltc" / "metrics.json").is_file()
     s = json.loads((out / "summary.json").read_text())
@@ -160,7 +160,7 @@ def test_two_batches_into_one_folder_one_refuses_and_the_other_completes(tmp_pat
                              stderr=subprocess.PIPE, text=True, env=env)
     try:
         # the first batch prints this once it holds the folder's lock and starts replaying
-        assert first.stderr.readline().startswith("replaying 2 of 2 logs")
+        assert first.stdout.readline().startswith("replaying 2 of 2 logs")
         r = ehmpp("replay", str(d), "--out", str(out), "--jobs", "1", "--no-rrd", *WINDOW)
         assert r.returncode == 2 and "another replay is writing" in r.stderr and r.stderr.count("\n") == 1
         _, err = first.communicate(timeout=900)
@@ -193,7 +193,7 @@ def test_interrupted_batch_leaves_only_complete_folders_and_resumes(tmp_path):
     r = ehmpp("replay", str(d), "--out", str(out), "--jobs", "1", "--no-rrd", *WINDOW)
     assert r.returncode == 0, r.stderr
     for name in done:
-        assert f"{name}: up to date" in r.stderr
+        assert f"{name}: up to date" in r.stdout
     assert not [x for x in out.iterdir() if x.name.endswith(".tmp")]
 
 

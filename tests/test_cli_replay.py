@@ -160,7 +160,7 @@ def test_rerun_identical_json_only_up_to_date_and_refuses_overwrite(two_logs, tm
     # the same log and options again: up to date, skipped, nothing touched
     before = (tmp_path / "urban_udds" / "metrics.json").stat().st_mtime_ns
     r = ehmpp("replay", str(URBAN), "--start", START_S, "--end", END_S, "--out", str(tmp_path), "--no-rrd")
-    assert r.returncode == 0 and "up to date" in r.stderr
+    assert r.returncode == 0 and "up to date" in r.stdout  # status: stdout off a terminal
     assert (tmp_path / "urban_udds" / "metrics.json").stat().st_mtime_ns == before
     # other options into the same folder: refused, one line, exit 2, nothing touched
     r = ehmpp("replay", str(URBAN), "--start", START_S, "--end", "221", "--out", str(tmp_path), "--no-rrd")

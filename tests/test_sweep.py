@@ -98,7 +98,7 @@ def test_outputs(swept):
     assert s["logged"]["trip_time_s"] == pytest.approx(90.0, abs=0.15)
     assert s["time_matched"]["reference"] == "baseline@limit"
     # the console leads with the time-matched sentence
-    assert r.stdout.splitlines()[1].startswith("At equal trip time")
+    assert summary_lines(r.stdout)[1].startswith("At equal trip time")
 
 
 def test_curves_are_non_dominated_and_time_match_is_bracketed(swept):
@@ -138,7 +138,7 @@ def test_replay_keeps_the_sweep_and_leads_with_it(swept, flat_log):
     r = ehmpp("replay", str(flat_log), "--out", str(out), "--no-rrd")
     assert r.returncode == 0, r.stderr
     assert (out / "flat" / "sweep" / "sweep.json").is_file()  # the replay kept it
-    assert r.stdout.splitlines()[1].startswith("At equal trip time")
+    assert summary_lines(r.stdout)[1].startswith("At equal trip time")
     report = (out / "flat" / "report.md").read_text()
     first = report.split("## Summary\n\n")[1].splitlines()[0]
     assert first.startswith("- At equal trip time")
@@ -186,3 +186,9 @@ def test_replay_cruise_option(flat_log, tmp_path):
     bad = ehmpp("replay", str(flat_log), "--out", str(tmp_path / "x"), "--cruise", "warp", timeout=900)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "--cruise" in bad.stderr
     assert not (tmp_path / "x").exists()
+
+
+def summary_lines(stdout: str) -> list[str]:
+    """stdout from the result's first line (the log path) on: progress lines come before it."""
+    lines = stdout.splitlines()
+    return lines[next(i for i, ln in enumerate(lines) if ln.endswith(".mcap") and " " not in ln):]
