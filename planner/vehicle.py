@@ -370,8 +370,12 @@ def _load_toml(path: Path) -> Vehicle:
 
     unknown = sorted(set(data) - set(_FIELD_NAMES) - {"base"})
     if unknown:
-        raise UserError(path, f"unknown vehicle key(s) {', '.join(repr(k) for k in unknown)}; "
-                              f"known keys: base, {', '.join(_FIELD_NAMES)}")
+        import difflib
+
+        near = sorted({m for k in unknown for m in difflib.get_close_matches(k, ("base", *_FIELD_NAMES), n=2)})
+        raise UserError(path, f"unknown vehicle key(s) {', '.join(repr(k) for k in unknown)}"
+                              + (f"; did you mean {', '.join(near)}?" if near else "")
+                              + " (every key: `ehmpp vehicle bolt_2020 --json`)")
     base_name = data.pop("base", None)
     data.setdefault("name", path.stem)
     for key, val in data.items():  # TOML integers (mass_kg = 1800) become floats like the presets

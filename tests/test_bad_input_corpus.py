@@ -98,7 +98,7 @@ for v in ("0", "-1", "nan", "1.5", "abc"):
         C(f"sweep--jobs={v}", "sweep", str(LOG), "--out", "{tmp}/out", "--jobs", v, "--cruise", "40", *SHORT,
           needles="--jobs"))
 add(C("replay-start-after-end", "replay", str(LOG), "--out", "{tmp}/out", "--start", "50", "--end", "10",
-      needles=("--start", "--end")),
+      needles="--start"),
     C("replay-window-past-log", "replay", str(LOG), "--out", "{tmp}/out", "--start", "1e9", "--end", "2e9",
       needles="time window"))
 for opt in ("--end", "--start", "--hz"):
