@@ -30,6 +30,39 @@ def oracle_text(summary: dict, log: str) -> str:
     ])
 
 
+class OracleProgress:
+    """Progress of the oracle's DP: off a terminal plain lines (on stdout, on stderr with
+    ``--json``): one per stage and per pass, the pass's time stages done / total at least every
+    15 s; on a terminal a redrawn bar on stderr (`jobs.progress.TaskDisplay`)."""
+
+    def __init__(self, stdout_is_data: bool = False) -> None:
+        import time
+
+        from jobs.progress import TaskDisplay
+
+        plain = not sys.stdout.isatty()
+        stream = sys.stdout if plain and not stdout_is_data else sys.stderr
+        self.silent = not plain and not sys.stderr.isatty()
+        self.display = TaskDisplay(stream, tty=not plain)
+        self.clock = time.monotonic
+        self.last = -1.0
+
+    def stage(self, text: str) -> None:
+        if not self.silent:
+            self.display.line(f"oracle: {text}")
+
+    def update(self, name: str, k: int, n: int) -> None:
+        """Time stage ``k`` of ``n`` of pass ``name`` (called every stage: shown at most 5 times a second)."""
+        now = self.clock()
+        if self.silent or (now - self.last < 0.2 and k < n - 2):
+            return
+        self.last = now
+        self.display.show({"oracle": {name: {"done": k + 1, "total": n, "fraction": (k + 1) / n}}})
+
+    def close(self) -> None:
+        self.display.close()
+
+
 def register(app: typer.Typer) -> None:
     """Add the `oracle` command to `app`."""
 
@@ -69,19 +102,24 @@ def register(app: typer.Typer) -> None:
         from replay.sim.oracle import OracleConfig, solve_oracle
         from metrics.summary import clean_json
 
+        from jobs.replay_job import check_window
+
+        check_window(start, end)
         veh = load_vehicle(vehicle)
         if not (0 < dt <= 1.0):
             raise UserError("--dt", f"must be in (0, 1] s, got {dt!r}")
         if not (0 < dv <= 0.25):
             raise UserError("--dv", f"must be in (0, 0.25] m/s, got {dv!r}")
         for name, val in (("--bucket", bucket), ("--corridor", corridor)):
-            if val < 0:
-                raise UserError(name, f"must be >= 0, got {val!r}")
+            if not (0 <= val < float("inf")):
+                raise UserError(name, f"must be a finite number >= 0, got {val!r}")
         for name, val in (("--time", time_s), ("--distance", distance_m)):
             if val is not None and not val > 0:
                 raise UserError(name, f"must be > 0, got {val!r}")
         setup = log_setup(mapping, ego_topic, obstacles_topic, route_topic, signals_topic,
                           speed_limit, no_infer_stops)
+        shown = OracleProgress(stdout_is_data=as_json)
+        shown.stage(f"reading {Path(log).name}")
         with use_settings(setup.settings):
             drive = read_drive(log, start_s=start, end_s=end, mapping=setup.mapping, recover=recover)
         if drive.ego.height < 2:
@@ -89,11 +127,19 @@ def register(app: typer.Typer) -> None:
         if time_s is None or distance_m is None:
             tr = logged_trace(drive)
             e = trace_energy(tr.t, tr.v, None, drive.route.grade_at(tr.s), veh)
+            if distance_m is None and not e.distance_m > 0:
+                raise UserError(log, f"the logged driver does not move in the window ({e.duration_s:.1f} s): "
+                                     "give --distance (and --time) or a longer --end")
             time_s = e.duration_s if time_s is None else time_s
             distance_m = e.distance_m if distance_m is None else distance_m
         cfg = OracleConfig(dt_max_s=dt, dv_mps=dv, bucket_m=bucket, corridor_m=corridor,
                            coarse_dv_mps=4 * dv, jerk=not no_jerk)
-        summary = clean_json(solve_oracle(drive, veh, float(time_s), float(distance_m), cfg).summary())
+        shown.stage(f"solving: {time_s:.0f} s over {distance_m:.0f} m")
+        try:
+            summary = clean_json(solve_oracle(drive, veh, float(time_s), float(distance_m), cfg,
+                                              progress=shown.update).summary())
+        finally:
+            shown.close()
         if as_json:
             sys.stdout.write(json.dumps(summary, indent=2, allow_nan=False) + "\n")
         else:
