@@ -19,6 +19,8 @@ same way.
 
 from __future__ import annotations
 
+import numpy as np
+
 from planner.energy import regen_efficiency_at
 from planner.vehicle import Vehicle
 
@@ -35,6 +37,13 @@ def end_kinetic_kwh(v_end_mps: float, vehicle: Vehicle) -> float:
 def recoverable_end_kwh(v_end_mps: float, vehicle: Vehicle) -> float:
     """Battery energy a regenerative stop from ``v_end_mps`` would return, kWh."""
     return regen_efficiency_at(vehicle.p_m_w, vehicle) * end_kinetic_kwh(v_end_mps, vehicle)
+
+
+def recoverable_end_kwh_many(v_end_mps: np.ndarray, vehicle: Vehicle) -> np.ndarray:
+    """`recoverable_end_kwh` of every speed in ``v_end_mps`` at once (the oracle's final step
+    scores thousands of end speeds per stage)."""
+    v = np.maximum(np.asarray(v_end_mps, dtype=float), 0.0)
+    return regen_efficiency_at(vehicle.p_m_w, vehicle) * 0.5 * vehicle.inertial_mass_kg * v * v / _J_PER_KWH
 
 
 def normalised_net_kwh(net_kwh: float, v_end_mps: float, vehicle: Vehicle) -> float:

@@ -40,7 +40,7 @@ from typing import Any, Callable
 import numpy as np
 
 from planner.config import SafetyConfig
-from planner.end_state import normalised_net_kwh, recoverable_end_kwh
+from planner.end_state import normalised_net_kwh, recoverable_end_kwh_many
 from planner.energy import EnergySummary, trace_energy
 from planner.errors import UserError
 from planner.route import Route
@@ -258,7 +258,7 @@ def _final_step(w: _World, j: np.ndarray, p: np.ndarray, cost: np.ndarray, acc: 
     ub = w.leads.at(t_a + (np.arange(cfg.n_sub) + 1) * lat.dt / cfg.n_sub)
     ok &= np.all(_sub_positions(s, v, a, lat.dt, cfg.n_sub) <= ub[None, :] + 1e-9, axis=1)
     e = step_energy(v, a, g, lat.dt, cfg.n_sub, veh)
-    credit = np.array([recoverable_end_kwh(x, veh) for x in v_end]) * _J_PER_KWH
+    credit = recoverable_end_kwh_many(v_end, veh) * _J_PER_KWH
     return ok, v_end, cost + e - credit
 
 
