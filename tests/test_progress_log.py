@@ -107,8 +107,10 @@ def test_replay_json_keeps_stdout_for_data(tmp_path: Path) -> None:
 
 
 def test_sweep_piped_prints_runs_and_ticks(tmp_path: Path) -> None:
-    r = ehmpp("sweep", str(LOG), "--out", str(tmp_path / "out"), "--end", "10", "--cruise", "40",
-              "--planners", "ehmpp", "--jobs", "2", every=0.3)
+    # 600 ticks a run (>= 0.6 s even on a fast machine) against a 0.05 s heartbeat: each run is
+    # seen ticking; with 100 ticks and 0.3 s a quiet CI machine finished both runs unseen.
+    r = ehmpp("sweep", str(LOG), "--out", str(tmp_path / "out"), "--end", "60", "--cruise", "40",
+              "--planners", "ehmpp", "--jobs", "2", every=0.05)
     assert r.returncode == 0, r.stderr
     lines = r.stdout.splitlines()
     assert lines[0] == "sweeping urban_udds.mcap"
