@@ -6,7 +6,9 @@ Builds the log with `ehmpp convert` from the bundled drive cycles laid end to en
 US06, WLTC, repeated until ``--hours``), then runs `ehmpp replay` on it as a subprocess and
 samples the resident memory of its whole process tree (the CLI and its workers) every 0.2 s.
 Prints the peak of the tree's summed RSS and the largest single process, the wall time, the
-ticks replayed and the load average.
+ticks replayed and the load average, and the peak per stage: planning (until the first
+finishing stage), then each stage the CLI announces on stdout (assembling the table, metrics,
+results.parquet, figures and report, the recording), timed by when its line arrived.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -88,33 +91,43 @@ def main() -> None:
            "--jobs", str(args.jobs)] + (["--no-rrd"] if args.no_rrd else [])
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    stage = ["planning"]  # the stage the samples are in: the last one the CLI announced
+    errs: list[str] = []
+    threading.Thread(target=lambda: errs.extend(proc.stderr), daemon=True).start()
+
+    def follow() -> None:
+        for line in proc.stdout:
+            if line.startswith(f"{log.stem}: "):  # "NAME: <stage> (N s)", one per finishing stage
+                stage[0] = line.split(": ", 1)[1].rsplit(" (", 1)[0].strip()
+    reader = threading.Thread(target=follow, daemon=True)
+    reader.start()
     peak_sum = peak_one = 0
     samples = []
+    by_stage: dict[str, tuple[int, int]] = {}
     while proc.poll() is None:
         s, one = tree_rss(proc.pid)
         peak_sum, peak_one = max(peak_sum, s), max(peak_one, one)
         samples.append((time.perf_counter() - t0, s))
+        old = by_stage.get(stage[0], (0, 0))
+        by_stage[stage[0]] = (max(old[0], s), max(old[1], one))
         time.sleep(0.2)
-    _, err = proc.communicate()
+    proc.wait()
+    reader.join(timeout=5)
+    err = "".join(errs)
     wall = time.perf_counter() - t0
     if proc.returncode:
         raise SystemExit(err[-3000:])
     info = json.loads((out / log.stem / "run.json").read_text())
     ticks = {d: v["ticks"] for d, v in info["drivers"].items()}
     mid = [s for t, s in samples if t > wall * 0.25]
-    # the finishing step (read, table, metrics, report, figures, recording) is the run's last part
-    # run.json is written before the report and recording: metrics.json has every stage's wall
     tm = json.loads((out / log.stem / "metrics.json").read_text()).get("health", {}).get("wall_s") or info.get("timing_s", {})
-    finish = sum(float(tm.get(k, 0.0)) for k in ("read_s", "table_s", "oracle_s", "metrics_s", "write_s"))
-    fin = [s for t, s in samples if t >= wall - finish - 2.0]
-    plan = [s for t, s in samples if t < wall - finish - 2.0]
     print(f"replay ({' '.join(cmd[3:])}): wall {wall:.0f} s, ticks {ticks}")
     print(f"stages (s): " + ", ".join(f"{k} {float(v):.1f}" for k, v in tm.items()))
     print(f"peak RSS of the process tree: {peak_sum / 2**20:.0f} MiB (largest process {peak_one / 2**20:.0f} MiB); "
-          f"median after the first quarter {np.median(mid) / 2**20 if mid else float('nan'):.0f} MiB")
-    print(f"  while planning: peak {max(plan) / 2**20 if plan else float('nan'):.0f} MiB; finishing step "
-          f"(last {finish:.0f} s): peak {max(fin) / 2**20 if fin else float('nan'):.0f} MiB; goal <= 600 MB "
-          f"({600e6 / 2**20:.0f} MiB)")
+          f"median after the first quarter {np.median(mid) / 2**20 if mid else float('nan'):.0f} MiB; "
+          f"goal <= 600 MB ({600e6 / 2**20:.0f} MiB)")
+    print("peak per stage (tree / largest process, MiB): " + "; ".join(
+        f"{k} {a / 2**20:.0f} / {b / 2**20:.0f}" for k, (a, b) in by_stage.items()))
     print(f"load average after: {os.getloadavg()}")
 
 

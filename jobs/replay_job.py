@@ -37,6 +37,7 @@ import numpy as np
 import polars as pl
 
 from planner import registry
+from jobs.memory import release_memory
 from jobs.progress import Progress, as_progress
 from planner.errors import UserError
 from planner.interface import Planner
@@ -553,6 +554,7 @@ def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: boo
                                               sweep_sentence=run.sweep_sentence))
         run.timing_s["report_figures_s"] = time.perf_counter() - t1
         if rrd and rrd_path is None:
+            release_memory()  # the figures' garbage, before the recording's peak
             t1 = time.perf_counter()
             progress.stage("writing replay.rrd")
             _write_rrd(tmp / "replay.rrd", run)

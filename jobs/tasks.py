@@ -4,18 +4,23 @@ the log's output folder (`finish_log`).
 
 Tasks never raise for a bad log: they return the error as one line (`error_line`), so one bad
 log cannot take a batch down and every backend reports failures the same way. Plans go to a
-`PlanSpool` file in the batch's work folder, not through the pool, so neither the worker nor
-the parent holds a log's plans in memory.
+`PlanSpool` file in the batch's work folder, and each planner's trace to a file beside it
+(`SavedOutput`), not through the pool: neither the parent nor the pool's pipes hold a log's
+plans or traces (a 3-hour log's two traces are ~35 MB, pickled twice on the way through the
+parent), and the finishing task frees each stage's memory before the next (`release_memory`).
 """
 
 from __future__ import annotations
 
 import contextlib
+import os
+import pickle
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator
 
+from jobs.memory import release_memory
 from jobs.resume import Hashes
 from jobs.task_progress import TaskProgress, task_file
 from planner.errors import UserError
@@ -44,12 +49,44 @@ class LogJob:
     replace: bool = False  # an output folder exists and --force replaces it
 
 
+@dataclass(frozen=True)
+class SavedOutput:
+    """`run_planner`'s tuple for one planner, kept in the file ``path``; its plans stay in their
+    `PlanSpool` file ``spool`` (only the spool's path and offsets are in ``path``)."""
+
+    path: str
+    spool: str | None = None
+
+    @staticmethod
+    def save(path: str | Path, output: tuple) -> "SavedOutput":
+        """Write ``output`` to ``path`` atomically (temp then rename)."""
+        path = Path(path)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        with open(tmp, "wb") as f:
+            pickle.dump(output, f, protocol=pickle.HIGHEST_PROTOCOL)
+        os.replace(tmp, path)
+        spool = output[1] if isinstance(output[1], PlanSpool) else None
+        return SavedOutput(str(path), str(spool.path) if spool is not None else None)
+
+    def load(self) -> tuple:
+        """The tuple as `run_planner` returned it."""
+        with open(self.path, "rb") as f:
+            return pickle.load(f)
+
+    def remove(self) -> None:
+        """Delete the file and the plan spool."""
+        for p in (self.path, self.spool):
+            if p is not None:
+                Path(p).unlink(missing_ok=True)
+
+
 @dataclass
 class PlannerOutput:
-    """One planner's replay of a log: ``result`` is `run_planner`'s tuple, or ``error``."""
+    """One planner's replay of a log: ``result`` is its `SavedOutput` (or `run_planner`'s
+    tuple itself), or ``error``."""
 
     planner: str
-    result: tuple | None = None
+    result: SavedOutput | tuple | None = None
     error: str | None = None
     user_error: bool = False  # the error is the input's fault (a `UserError`), not a bug
     wall_s: float = 0.0
@@ -114,15 +151,17 @@ def plan_log(job: LogJob, planner: str) -> PlannerOutput:
             spool.close()
         elif job.options.keep_plans != "none":
             out = (out[0], [], out[2], out[3])  # no recording asked for: nothing to carry back
-        return PlannerOutput(planner, result=out, wall_s=time.perf_counter() - t0)
+        saved = SavedOutput.save(Path(job.work_dir) / f"output-{planner}.pkl", out)
+        return PlannerOutput(planner, result=saved, wall_s=time.perf_counter() - t0)
     except Exception as err:  # noqa: BLE001 - reported as the log's one-line error
         return PlannerOutput(planner, error=error_line(err), user_error=isinstance(err, UserError),
                              wall_s=time.perf_counter() - t0)
 
 
-def finish_log(job: LogJob, outputs: dict[str, tuple]) -> LogOutcome:
-    """Assemble the planners' ``outputs`` with the logged driver, compute the metrics and write
-    the log's folder atomically (run.json carries ``job.hashes``)."""
+def finish_log(job: LogJob, outputs: dict[str, SavedOutput | tuple]) -> LogOutcome:
+    """Assemble the planners' ``outputs`` (`SavedOutput` files or `run_planner` tuples) with the
+    logged driver, compute the metrics and write the log's folder atomically (run.json carries
+    ``job.hashes``)."""
     t0 = time.perf_counter()
     stages = TaskProgress(task_file(job.work_dir, FINISH_TASK))  # read by the parent (jobs.fleet)
     try:
@@ -132,9 +171,14 @@ def finish_log(job: LogJob, outputs: dict[str, tuple]) -> LogOutcome:
             drive = read_log(job.log, job.options)
         timing["read_s"] = time.perf_counter() - t0
         vehicle = load_vehicle(job.options.vehicle)
-        result = assemble_result(drive, vehicle, job.options, logged_trace(drive), outputs, timing)
+        loaded = {p: o.load() if isinstance(o, SavedOutput) else o for p, o in outputs.items()}
+        release_memory()  # the reader's garbage
+        result = assemble_result(drive, vehicle, job.options, logged_trace(drive), loaded, timing)
+        del loaded  # the traces are in the table now
+        release_memory()
         stages.stage("computing metrics")
         run = finish_run(drive, vehicle, job.options, result, timing)
+        release_memory()
         run.run_info["hashes"] = job.hashes.to_dict()
         write_outputs(run, Path(job.out_dir), force=job.replace, rrd=job.rrd,
                       rrd_path=Path(job.rrd_path) if job.rrd_path else None, progress=stages)
@@ -145,5 +189,7 @@ def finish_log(job: LogJob, outputs: dict[str, tuple]) -> LogOutcome:
                           user_error=isinstance(err, UserError), wall_s=time.perf_counter() - t0)
     finally:
         for out in outputs.values():
-            if isinstance(out[1], PlanSpool):
+            if isinstance(out, SavedOutput):
+                out.remove()
+            elif isinstance(out[1], PlanSpool):
                 out[1].remove()

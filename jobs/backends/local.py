@@ -4,6 +4,12 @@ Spawn, not fork: polars and the planners' solver state are not fork-safe, and a 
 starts from the same imports the CLI would. Workers ignore SIGINT: Ctrl-C reaches the whole
 process group, and the parent alone decides (it stops the workers, see `terminate`), so an
 interrupted batch prints one line, not a traceback per worker.
+
+Each task gets a fresh worker (``max_tasks_per_child=1``): a planner task leaves its solver
+caches, compiled kernels and a fragmented heap behind, and a log's finishing task (table,
+metrics, figures, recording) run on top of that peaked ~170 MiB higher on a 3-hour log than in a
+fresh process. A new worker costs its imports (about 1.5 s of CPU) per task, against tasks of
+tens of seconds to minutes.
 """
 
 from __future__ import annotations
@@ -11,6 +17,8 @@ from __future__ import annotations
 import multiprocessing as mp
 import signal
 from concurrent.futures import Executor, ProcessPoolExecutor
+
+from jobs.memory import prompt_allocator_env
 
 
 def _ignore_sigint() -> None:
@@ -21,7 +29,9 @@ class LocalExecutor(ProcessPoolExecutor):
     """A spawn `ProcessPoolExecutor` that can be stopped at once (`terminate`)."""
 
     def __init__(self, jobs: int) -> None:
-        super().__init__(max_workers=jobs, mp_context=mp.get_context("spawn"), initializer=_ignore_sigint)
+        prompt_allocator_env()  # the workers hand freed memory back at once (jobs.memory)
+        super().__init__(max_workers=jobs, mp_context=mp.get_context("spawn"), initializer=_ignore_sigint,
+                         max_tasks_per_child=1)
         self.capacity = jobs
 
     def terminate(self) -> None:
