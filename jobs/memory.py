@@ -34,17 +34,24 @@ def release_memory() -> None:
         lib.malloc_trim(0)
 
 
-# polars allocates through its own jemalloc, which keeps freed pages for 10 s before handing
-# them back: a 3-hour log's metrics left ~140 MiB resident that way, under the next stage's
-# peak. These settings make it hand them back at once (read when the process loads polars).
+# polars allocates through its own jemalloc, which keeps freed pages (polars' defaults: 0.5 s
+# dirty, 1 s muzzy, purged only when the allocator is busy again) before handing them back: a
+# 3-hour log's metrics left ~140 MiB resident that way, under the next stage's peak. These
+# settings make it hand them back at once. polars puts its defaults first and appends what the
+# environment holds when it loads, so the last value of each key wins.
 ALLOCATOR_ENV = {"_RJEM_MALLOC_CONF": "dirty_decay_ms:0,muzzy_decay_ms:0"}
 
 
 def prompt_allocator_env(environ: Any = None) -> None:
-    """Set `ALLOCATOR_ENV` in ``environ`` (default ``os.environ``) where not set already; it
-    takes effect in processes started afterwards, and in this one if polars is not loaded yet."""
+    """Make `ALLOCATOR_ENV` the last word in ``environ`` (default ``os.environ``): set, or
+    appended to what is there (polars' own defaults once it is loaded). It takes effect in
+    processes started afterwards, and in this one if polars is not loaded yet."""
     import os
 
     env = os.environ if environ is None else environ
     for key, value in ALLOCATOR_ENV.items():
-        env.setdefault(key, value)
+        cur = env.get(key)
+        if not cur:
+            env[key] = value
+        elif not cur.endswith(value):
+            env[key] = f"{cur},{value}"

@@ -15,7 +15,6 @@ import polars as pl
 
 from jobs.tasks import LogOutcome
 from metrics.fleet import fleet_summary, log_row
-from metrics.fleet_figure import FIGURE, shown, write_fleet_figure
 from metrics.fleet_report import fleet_markdown
 from metrics.sweep_summary import matches_run, read_sweep
 from replay.atomic import atomic_path, shared_mode, write_text_atomic
@@ -50,6 +49,8 @@ def matching_sweep(folder: str | Path | None) -> dict[str, Any] | None:
 def write_fleet_summary(out_root: str | Path, outcomes: Sequence[LogOutcome], *,
                         wall_s: float | None = None) -> tuple[Path, dict[str, Any]]:
     """Write the summary files into ``out_root``; returns (path of summary.md, summary.json)."""
+    from metrics.fleet_figure import FIGURE, shown, write_fleet_figure  # matplotlib: only now
+
     out_root = Path(out_root)
     rows = [log_row(o.name, o.metrics, matching_sweep(o.out_dir)) for o in outcomes if o.metrics is not None]
     failed = [{"log": o.name, "path": o.log, "error": o.error or "failed"}

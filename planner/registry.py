@@ -18,8 +18,16 @@ from typing import Any
 
 from planner.errors import UserError
 from planner.interface import Planner, PlannerFactory
-from planner.pipeline import make_planner as _pipeline_factory
 from planner.vehicle import Vehicle
+
+
+def _pipeline_factory(name: str, vehicle: Vehicle, config: Any | None = None) -> Planner:
+    """`planner.pipeline.make_planner`, imported on first use: a process that only coordinates
+    (a batch's parent) then never loads the solvers and scipy (~30 MiB resident)."""
+    from planner.pipeline import make_planner
+
+    return make_planner(name, vehicle, config)
+
 
 BUILTIN: dict[str, PlannerFactory] = {
     "ehmpp": _pipeline_factory,  # PlannerConfig from planner.config.ehmpp_config()
