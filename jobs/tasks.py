@@ -128,6 +128,26 @@ def _read_settings(job: LogJob) -> Iterator[None]:
         yield
 
 
+def read_job_log(job: LogJob) -> Any:
+    """The `Drive` of ``job``: read once per batch and kept in the work folder as a pickle (named
+    by the log's and the options' hashes), so the log's other tasks load ~10 MB instead of
+    reading the log again (a 3-hour log: 5 s, and ~70 MiB the reader's garbage leaves
+    resident in each task)."""
+    path = Path(job.work_dir) / f"drive-{job.hashes.log_sha256[:16]}-{job.hashes.options_sha256[:16]}.pkl"
+    with contextlib.suppress(OSError, EOFError, pickle.UnpicklingError):
+        with open(path, "rb") as f:
+            return pickle.load(f)
+    with _read_settings(job):
+        drive = read_log(job.log, job.options)
+    with contextlib.suppress(OSError):  # a cache: without it the next task reads the log
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        with open(tmp, "wb") as f:
+            pickle.dump(drive, f, protocol=pickle.HIGHEST_PROTOCOL)
+        os.replace(tmp, path)
+    return drive
+
+
 def _spool(job: LogJob, planner: str) -> PlanSpool | None:
     if job.options.keep_plans == "none" or not (job.rrd or job.rrd_path):
         return None
@@ -140,8 +160,7 @@ def plan_log(job: LogJob, planner: str) -> PlannerOutput:
     """Replay ``planner`` through the log of ``job`` (read in this worker)."""
     t0 = time.perf_counter()
     try:
-        with _read_settings(job):
-            drive = read_log(job.log, job.options)
+        drive = read_job_log(job)
         vehicle = load_vehicle(job.options.vehicle)
         spool = _spool(job, planner)
         ticks = TaskProgress(task_file(job.work_dir, planner))  # read by the parent (jobs.fleet)
@@ -167,8 +186,7 @@ def finish_log(job: LogJob, outputs: dict[str, SavedOutput | tuple]) -> LogOutco
     try:
         timing: dict[str, float] = {}
         stages.stage("assembling the results table")
-        with _read_settings(job):
-            drive = read_log(job.log, job.options)
+        drive = read_job_log(job)
         timing["read_s"] = time.perf_counter() - t0
         vehicle = load_vehicle(job.options.vehicle)
         loaded = {p: o.load() if isinstance(o, SavedOutput) else o for p, o in outputs.items()}

@@ -75,6 +75,7 @@ def test_batch_tasks_pass_files_and_the_folder_is_complete(tmp_path):
     job = LogJob(log=str(log), name="drive", out_dir=str(tmp_path / "out" / "drive"), work_dir=str(work),
                  options=ReplayOptions(), hashes=Hashes("a" * 64, "b" * 64), rrd=True)
     outs = {p: plan_log(job, p) for p in ("ehmpp", "baseline")}
+    assert len(list(work.glob("drive-*.pkl"))) == 1  # read once, loaded by the log's other tasks
     for p, o in outs.items():
         assert o.error is None, o.error
         assert isinstance(o.result, SavedOutput)

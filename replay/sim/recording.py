@@ -232,10 +232,19 @@ def write_replay_recording(path: str | Path, drive: Drive, result: Any,
 # Column helpers
 
 def _split_drivers(table: pl.DataFrame) -> dict[str, pl.DataFrame]:
-    """The table's rows per driver (sorted by tick), in DRIVER_ORDER then by name."""
+    """The table's rows per driver (sorted by tick), in DRIVER_ORDER then by name. A driver whose
+    rows are one block already sorted by tick (as `build_table` writes them) is a zero-copy
+    slice of the table, so the recording does not hold a second copy of a long replay's table."""
     present = table["driver"].unique().to_list() if table.height else []
     order = [d for d in DRIVER_ORDER if d in present] + sorted(d for d in present if d not in DRIVER_ORDER)
-    return {d: table.filter(pl.col("driver") == d).sort("tick") for d in order}
+    drv = table["driver"]
+    parts = {}
+    for d in order:
+        rows = np.flatnonzero((drv == d).to_numpy())
+        part = table.slice(int(rows[0]), rows.size) if rows[-1] - rows[0] + 1 == rows.size else None
+        parts[d] = part if part is not None and part["tick"].is_sorted() else \
+            table.filter(pl.col("driver") == d).sort("tick")
+    return parts
 
 
 # ---------------------------------------------------------------------------------------------
