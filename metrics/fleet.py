@@ -25,8 +25,18 @@ one, zero for the time-matched one (or the sweep's ``time_offset_s`` when its cu
 point was taken as equal trip time). A saving bought by driving slower shows
 there. ``<driver>_optimality_gap_pct``: how much more end-state normalised energy per km the
 driver used than the clairvoyant oracle (`metrics.optimality`, replays with ``--oracle``), beside
-``<driver>_oracle_trip_delta_s`` (driver minus oracle trip time). Logs whose metrics lack a
-quantity (a single-planner replay, no oracle, no sweep) count as missing for it, never as zero.
+``<driver>_oracle_trip_delta_s`` (driver minus oracle trip time).
+
+With ``--planners ...,ehmpp_spat`` (EHMPP with SPaT and coasting, `planner.spat`):
+``<d>_gap_closed_pct`` (d = ehmpp, ehmpp_spat): the share of the baseline's normalised-energy
+gap to the oracle the planner closes, ``100 (e_baseline - e) / (e_baseline - e_oracle)``
+(`metrics.optimality.gap_closed`; time-matched: given only when the planner and the baseline both
+drove the oracle's distance in its time), beside ``<d>_gap_closed_trip_delta_s`` (planner minus
+baseline trip time) and, where missing, ``<d>_gap_closed_reason`` (e.g. the oracle could not be
+matched to the baseline's trip); ``spat_normalised_saving_pct`` (EHMPP + SPaT vs EHMPP,
+normalised Wh/km) beside ``spat_trip_delta_s``, and ``spat_trip_time_pct``: the trip time to the
+common distance, EHMPP + SPaT vs EHMPP. Logs whose metrics lack a quantity (a single-planner
+replay, no oracle, no sweep) count as missing for it, never as zero.
 
 The bootstrap resamples logs with replacement (`BOOT_SAMPLES` times, seeded with `BOOT_SEED`,
 so the same fleet gives the same interval) and takes the 2.5 and 97.5 percentiles of the
@@ -46,8 +56,10 @@ from planner.scoring import SCORING_MODELS
 BOOT_SAMPLES = 10_000
 BOOT_SEED = 20240101
 CI_LEVEL = 0.95
-DRIVER_ORDER = ("ehmpp", "baseline", "logged")
-ORACLE_DRIVERS = ("ehmpp", "baseline", "logged")  # drivers whose optimality gap is summarised
+DRIVER_ORDER = ("ehmpp", "ehmpp_spat", "baseline", "logged")
+ORACLE_DRIVERS = ("ehmpp", "ehmpp_spat", "baseline", "logged")  # drivers whose optimality gap is summarised
+GAP_CLOSED_DRIVERS = ("ehmpp", "ehmpp_spat")  # planners whose share of the baseline's oracle gap is summarised
+SPAT = "ehmpp_spat"  # EHMPP with SPaT and coasting, compared with EHMPP (`planner.spat`)
 SCORING = tuple(SCORING_MODELS)
 
 
@@ -92,6 +104,7 @@ class Saving:
     label: str
     unit: str
     trip_key: str | None
+    needs: str | None = None  # a planner that is not replayed by default: no log has it unless asked for
 
 
 SAVINGS: tuple[Saving, ...] = (
@@ -107,7 +120,13 @@ SAVINGS: tuple[Saving, ...] = (
     Saving("time_matched_saving_pct", "Saving at equal trip time (cruise sweep, normalised)", "%",
            "time_matched_trip_delta_s"),
     *(Saving(f"{d}_optimality_gap_pct", f"{d} optimality gap to the oracle (normalised Wh/km)", "%",
-             f"{d}_oracle_trip_delta_s") for d in ORACLE_DRIVERS),
+             f"{d}_oracle_trip_delta_s", SPAT if d == SPAT else None) for d in ORACLE_DRIVERS),
+    *(Saving(f"{d}_gap_closed_pct", f"Baseline-to-oracle gap closed by {d} (normalised, time-matched)", "%",
+             f"{d}_gap_closed_trip_delta_s", SPAT if d == SPAT else None) for d in GAP_CLOSED_DRIVERS),
+    Saving("spat_normalised_saving_pct", "End-state normalised Wh/km saving, EHMPP + SPaT vs EHMPP", "%",
+           "spat_trip_delta_s", SPAT),
+    Saving("spat_trip_time_pct", "Trip time to the common distance, EHMPP + SPaT vs EHMPP", "%", None, SPAT),
+    Saving("spat_trip_delta_s", "Trip time to the common distance, EHMPP + SPaT minus EHMPP", "s", None, SPAT),
     Saving("trip_time_delta_s", "Trip time, EHMPP minus baseline", "s", None),
 )
 QUANTITIES = tuple((q.key, q.label, q.unit) for q in SAVINGS)  # (key, label, unit), in table order
@@ -180,8 +199,40 @@ def log_row(name: str, metrics: dict[str, Any], sweep: dict[str, Any] | None = N
         row[f"{d}_optimality_gap_pct"] = gap
         row[f"{d}_oracle_trip_delta_s"] = (_delta(_path(drivers.get(d), "progress", "duration_s"), t_oracle)
                                            if gap is not None else None)
+    row.update(spat_fields(metrics))
     row["trip_time_delta_s"] = _delta(*_pair(metrics, "progress", "duration_s"))
     return row
+
+
+def spat_fields(metrics: dict[str, Any]) -> dict[str, Any]:
+    """The row fields of the baseline-to-oracle gap closed (`metrics.optimality.gap_closed`, with
+    ``--oracle``) per `GAP_CLOSED_DRIVERS` planner, beside its trip time minus the baseline's and,
+    where it is missing, the reason (``<d>_gap_closed_reason``: e.g. the oracle could not be
+    matched); the oracle's normalised Wh/km; and EHMPP + SPaT against EHMPP: the normalised
+    Wh/km saving (positive = SPaT used less per km) and the trip time to the distance every driver covered
+    (``comparison.same_distance.time_s``: in a fixed window every driver's duration is the
+    window's), SPaT minus EHMPP in s and in % of EHMPP's."""
+    drivers = metrics.get("drivers", {})
+    closed = _path(metrics, "comparison", "gap_closed") or {}
+    reasons = _path(metrics, "comparison", "optimality", "gap_closed", "reasons") or {}
+    asked = "optimality_gap" in metrics.get("comparison", {})
+    t_base = _path(drivers.get("baseline"), "progress", "duration_s")
+    out: dict[str, Any] = {"oracle_wh_per_km_normalised": _num(_path(metrics, "comparison", "optimality",
+                                                                     "oracle_normalised_wh_per_km"))}
+    for d in GAP_CLOSED_DRIVERS:
+        pct = _num(closed.get(d)) if d in drivers else None
+        out[f"{d}_gap_closed_pct"] = pct
+        out[f"{d}_gap_closed_trip_delta_s"] = (_delta(_path(drivers.get(d), "progress", "duration_s"), t_base)
+                                               if pct is not None else None)
+        out[f"{d}_gap_closed_reason"] = (None if pct is not None or not asked or d not in drivers
+                                         else reasons.get(d) or "no gap closed in metrics.json")
+    t = _path(metrics, "comparison", "same_distance", "time_s") or {}
+    s_t, e_t = _num(t.get(SPAT)), _num(t.get("ehmpp"))
+    out["spat_normalised_saving_pct"] = _saving(_path(drivers.get(SPAT), "energy", "wh_per_km_normalised"),
+                                                _path(drivers.get("ehmpp"), "energy", "wh_per_km_normalised"))
+    out["spat_trip_delta_s"] = _delta(s_t, e_t)
+    out["spat_trip_time_pct"] = 100.0 * (s_t / e_t - 1.0) if s_t is not None and e_t else None
+    return out
 
 
 def bootstrap_ci(values: Any, *, seed: int = BOOT_SEED, samples: int = BOOT_SAMPLES,

@@ -6,12 +6,12 @@ from __future__ import annotations
 
 from typing import Any
 
-from metrics.fleet import SAVINGS
+from metrics.fleet import GAP_CLOSED_DRIVERS, SAVINGS, SPAT
 from metrics.report import markdown_table, text_table
 
 # what a user runs to get the quantities a fleet may lack
 HOW_TO_GET = {"time_matched_saving_pct": "run `ehmpp sweep` of the logs into the same --out",
-              "optimality_gap_pct": "replay with --oracle"}
+              "optimality_gap_pct": "replay with --oracle", "gap_closed_pct": "replay with --oracle"}
 
 
 def _f(x: Any, fmt: str) -> str:
@@ -37,7 +37,8 @@ def _trip(q: dict[str, Any]) -> tuple[str, str]:
 def missing_note(summary: dict[str, Any]) -> str | None:
     """One sentence naming the quantities no log has, and how to get them (None if all are there)."""
     fleet = summary["fleet"]
-    gone = [q for q in SAVINGS if fleet[q.key]["n"] == 0]
+    replayed = set(summary["drivers"])  # a planner not asked for (ehmpp_spat) lacks nothing
+    gone = [q for q in SAVINGS if fleet[q.key]["n"] == 0 and (q.needs is None or q.needs in replayed)]
     if not gone:
         return None
     hints = sorted({hint for q in gone for key, hint in HOW_TO_GET.items() if q.key.endswith(key)})
@@ -69,9 +70,10 @@ def fleet_markdown(summary: dict[str, Any], figure: str | None = None) -> str:
     b = summary["bootstrap"]
     lines += [f"Positive savings: EHMPP used less energy than the baseline. Beside each saving, the "
               f"trip-time difference over the same logs (for an optimality gap: the driver minus the "
-              f"oracle; at equal trip time zero, or the sweep's offset when a curve's end was taken "
-              f"as equal). Confidence intervals: "
-              f"{b['method']}, {b['samples']} resamples, seed {b['seed']}.", ""]
+              "oracle; for a gap closed: the planner minus the baseline; "
+              + ("for EHMPP + SPaT vs EHMPP: SPaT minus EHMPP to the common distance; " if SPAT in summary["drivers"] else "")
+              + "at equal trip time zero, or the sweep's offset when a curve's end was taken as equal). "
+              f"Confidence intervals: {b['method']}, {b['samples']} resamples, seed {b['seed']}.", ""]
     note = missing_note(summary)
     if note:
         lines += [note, ""]
@@ -109,9 +111,44 @@ def fleet_markdown(summary: dict[str, Any], figure: str | None = None) -> str:
          "normalised saving (%)", "normalised saving, physical (%)", "trip time delta (s)",
          "same-distance saving (%)", "its trip time delta (s)", "saving at equal trip time (%)",
          "EHMPP optimality gap (%)", "collisions (E/B)", "red violations (E/B)", "completed (E/B)"], lrows), ""]
+    lines += spat_lines(summary)
     if summary["failed"]:
         lines += ["## Failed logs", ""] + [f"- `{f['log']}`: {f['error']}" for f in summary["failed"]] + [""]
     return "\n".join(lines)
+
+
+def _count(r: dict[str, Any], key: str) -> str:
+    return "-" if r.get(key) is None else str(r[key])
+
+
+def spat_lines(summary: dict[str, Any]) -> list[str]:
+    """summary.md's per-log table of EHMPP + SPaT (none when no log replayed it): its normalised
+    Wh/km beside EHMPP's, the baseline's and the oracle's, the trip time to the common distance
+    against EHMPP's, the gap closed by each EHMPP (or why it is missing) and its safety counts."""
+    logs = [r for r in summary["logs"] if r.get(f"{SPAT}_net_kwh") is not None]
+    if not logs:
+        return []
+
+    def closed(r: dict[str, Any], d: str) -> str:
+        pct = r.get(f"{d}_gap_closed_pct")
+        return _f(pct, ".1f") if pct is not None else (f"- ({r[f'{d}_gap_closed_reason']})"
+                                                        if r.get(f"{d}_gap_closed_reason") else "-")
+    rows = [[r["log"], _f(r.get(f"{SPAT}_wh_per_km_normalised"), ".1f"), _f(r.get("ehmpp_wh_per_km_normalised"), ".1f"),
+             _f(r.get("baseline_wh_per_km_normalised"), ".1f"), _f(r.get("oracle_wh_per_km_normalised"), ".1f"),
+             _f(r.get("spat_trip_delta_s"), "+.1f"), _f(r.get("spat_trip_time_pct"), "+.2f"),
+             *(closed(r, d) for d in GAP_CLOSED_DRIVERS),
+             _count(r, f"{SPAT}_collisions"), _count(r, f"{SPAT}_red_violations"), _yes(r.get(f"{SPAT}_completed"))]
+            for r in logs]
+    return ["## EHMPP + SPaT per log", "",
+            "Gap closed: the share of the baseline's end-state normalised Wh/km gap to the oracle "
+            "(matched to the baseline's trip time and distance) a planner closes, "
+            "100 (e_baseline - e) / (e_baseline - e_oracle); only where the planner and the baseline "
+            "both drove the oracle's distance in its time (time-matched), else missing with the reason. "
+            "Trip time: to the distance every driver covered.", "",
+            markdown_table(["log", "EHMPP + SPaT Wh/km, normalised", "EHMPP", "baseline", "oracle",
+                            "trip time, SPaT minus EHMPP (s)", "(%)",
+                            *(f"gap closed, {d} (%)" for d in GAP_CLOSED_DRIVERS),
+                            "collisions", "red violations", "completed"], rows), ""]
 
 
 def fleet_text(summary: dict[str, Any]) -> str:

@@ -174,3 +174,86 @@ def test_summary_markdown_puts_trip_time_beside_savings_and_names_what_is_missin
     assert "Saving at equal trip time" not in md.split("Not in any log:")[0]  # no empty rows
     assert "fleet Wh/km, normalised" in md
     assert "End-state normalised saving, physical scoring (%)" in fleet_text(s)
+
+
+S = dict(kwh=0.65, norm=0.6, km=10.2, s=610.0, phys_kwh=0.6, phys_norm=0.55)
+NO_ORACLE = "baseline: no oracle: --time: no profile covers 4534.0 m in exactly 299.9 s on this grid"
+
+
+def spat_metrics(closed: dict, *, oracle_wh: float | None = 50.0, reasons: dict | None = None,
+                 sd_time: tuple[float, float, float] = (590.0, 600.0, 596.0), spat_red: int = 0) -> dict:
+    """rich_metrics plus an ehmpp_spat driver, the gap closed and the same-distance times
+    (ehmpp, ehmpp_spat, baseline)."""
+    m = rich_metrics(E, B, oracle_s=610.0, gaps={"ehmpp": 1.0, "ehmpp_spat": 1.0, "baseline": 1.0})
+    m["drivers"]["ehmpp_spat"] = rich_metrics(S, B)["drivers"]["ehmpp"]
+    m["drivers"]["ehmpp_spat"]["safety"]["red_violations"] = spat_red
+    m["comparison"]["gap_closed"] = closed
+    m["comparison"]["optimality"] = {"oracle_normalised_wh_per_km": oracle_wh,
+                                     "gap_closed": {"reasons": reasons or {}, "reference": "baseline"}}
+    m["comparison"]["same_distance"] = {"net_kwh": {}, "time_s": dict(zip(("ehmpp", "ehmpp_spat", "baseline"), sd_time))}
+    return m
+
+
+def test_gap_closed_and_spat_against_ehmpp_per_log_by_hand() -> None:
+    r = log_row("a", spat_metrics({"ehmpp": 20.0, "ehmpp_spat": 45.0}))
+    assert r["ehmpp_spat_gap_closed_pct"] == 45.0 and r["ehmpp_gap_closed_pct"] == 20.0
+    assert r["ehmpp_spat_gap_closed_trip_delta_s"] == pytest.approx(10.0)  # 610 s vs the baseline's 600 s
+    assert r["ehmpp_spat_gap_closed_reason"] is None and r["oracle_wh_per_km_normalised"] == 50.0
+    # normalised Wh/km: SPaT 0.6 kWh / 10.2 km = 58.82, EHMPP 75.0: 21.57 % less
+    assert r["spat_normalised_saving_pct"] == pytest.approx(100 * (75.0 - 0.6e6 / 10.2e3) / 75.0)
+    assert r["spat_trip_delta_s"] == pytest.approx(10.0)  # 600 - 590 s to the common distance
+    assert r["spat_trip_time_pct"] == pytest.approx(100 * 10.0 / 590.0)
+    assert r["ehmpp_spat_wh_per_km_normalised"] == pytest.approx(0.6e6 / 10.2e3)
+    assert r["ehmpp_spat_red_violations"] == 0 and r["ehmpp_spat_collisions"] == 0
+    # an oracle that could not be matched: missing with its reason, never zero
+    r = log_row("b", spat_metrics({"ehmpp": None, "ehmpp_spat": None}, oracle_wh=None,
+                                  reasons={"ehmpp": NO_ORACLE, "ehmpp_spat": NO_ORACLE}))
+    assert r["ehmpp_spat_gap_closed_pct"] is None and r["ehmpp_spat_gap_closed_trip_delta_s"] is None
+    assert r["ehmpp_spat_gap_closed_reason"] == NO_ORACLE and r["oracle_wh_per_km_normalised"] is None
+    # no ehmpp_spat, no oracle asked for: nothing to explain
+    plain = log_row("c", rich_metrics(E, B))
+    assert plain["ehmpp_spat_gap_closed_pct"] is None and plain["ehmpp_spat_gap_closed_reason"] is None
+    assert plain["spat_trip_time_pct"] is None and plain["ehmpp_spat_net_kwh"] is None
+
+
+def test_fleet_gap_closed_with_its_interval_spat_totals_and_tables(tmp_path) -> None:
+    import polars as pl
+
+    from jobs.summary import summary_table
+    from jobs.tasks import LogOutcome
+    from metrics.fleet_report import fleet_markdown, fleet_text
+
+    ms = [spat_metrics({"ehmpp": 20.0, "ehmpp_spat": 40.0}),
+          spat_metrics({"ehmpp": 22.0, "ehmpp_spat": 50.0}, sd_time=(590.0, 580.0, 596.0), spat_red=1),
+          spat_metrics({"ehmpp": None, "ehmpp_spat": None}, oracle_wh=None,
+                       reasons={"ehmpp": NO_ORACLE, "ehmpp_spat": NO_ORACLE})]
+    rows = [log_row(n, m) for n, m in zip("abc", ms)]
+    s = fleet_summary(rows, [])
+    g = s["fleet"]["ehmpp_spat_gap_closed_pct"]
+    assert g["n"] == 2 and g["mean"] == pytest.approx(45.0)  # the unmatched log is left out, not 0
+    assert 40.0 <= g["ci95"][0] <= 45.0 <= g["ci95"][1] <= 50.0
+    assert g["trip_time"]["mean"] == pytest.approx(10.0)  # beside it: SPaT minus baseline, +10 s twice
+    assert s["fleet"]["ehmpp_gap_closed_pct"]["mean"] == pytest.approx(21.0)
+    t = s["fleet"]["spat_trip_delta_s"]
+    assert t["n"] == 3 and t["mean"] == pytest.approx((10.0 - 10.0 + 10.0) / 3)
+    assert s["fleet"]["spat_normalised_saving_pct"]["trip_time"]["mean"] == pytest.approx(10.0 / 3)
+    sp = s["drivers"]["ehmpp_spat"]
+    assert sp["logs"] == 3 and sp["red_violations"] == 1 and sp["collisions"] == 0
+    assert sp["wh_per_km_normalised"] == pytest.approx(0.6e6 / 10.2e3)
+    md = fleet_markdown(s)
+    assert "## EHMPP + SPaT per log" in md and NO_ORACLE in md
+    line = next(ln for ln in md.splitlines() if ln.startswith("| Baseline-to-oracle gap closed by ehmpp_spat"))
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    assert cells[2:5] == ["2", "45.00", "45.00"] and cells[6] == "+10.0"
+    assert "ehmpp_spat" in fleet_text(s)
+    # read back with polars: the reason is a string column, the missing value a null
+    outcomes = [LogOutcome(log=f"{n}.mcap", name=n, status="done", metrics=m) for n, m in zip("abc", ms)]
+    summary_table(s, outcomes).write_parquet(tmp_path / "summary.parquet")
+    tab = pl.read_parquet(tmp_path / "summary.parquet")
+    assert tab["ehmpp_spat_gap_closed_pct"].to_list() == [40.0, 50.0, None]
+    assert tab["ehmpp_spat_gap_closed_reason"].to_list() == [None, None, NO_ORACLE]
+    # a fleet replayed without ehmpp_spat does not list its quantities as missing
+    plain = fleet_summary([log_row("a", rich_metrics(E, B))], [])
+    md = fleet_markdown(plain)
+    assert "EHMPP + SPaT" not in md and "ehmpp_spat" not in md
+    assert "Baseline-to-oracle gap closed by ehmpp" in md.split("Not in any log:")[1]
