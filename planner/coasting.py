@@ -6,7 +6,11 @@ anyway (efficiency 1), where braking by regen returns at best ~0.8 of it to the 
 drive train loses part of that again when it is spent; under the paper's scoring a deceleration
 gentler than the regen band (0.5 m/s^2) is friction loss, so coasting is the only free slowdown.
 It is slow (about 0.1-0.2 m/s^2 for a car at city speeds), so it pays when it starts early: a
-signal known to be red on arrival (`planner.spat`).
+signal known to be red on arrival (`planner.spat`), or a lower speed limit or curve ahead
+(`coast_into_limits`). Example, the Bolt from 70 to 50 km/h on the flat: holding 70 km/h and
+braking in the regen band at the sign costs about 20 Wh more than lifting off ~600 m before it
+(the road load of those metres paid from the battery at ~0.9 efficiency, while regen returns
+only ~0.8 of the kinetic energy shed), for ~5 s of trip time.
 
 Used by the speed stage with ``strategy.coast = true``: the knots before ``StGraph.coast_until_d``
 aim at the coasting deceleration instead of the regen band's (`qp_targets`).
@@ -18,11 +22,16 @@ from functools import lru_cache
 
 import numpy as np
 
+from planner.config import PlannerConfig
 from planner.energy import resist_force
+from planner.route import Route
+from planner.speed_targets import v_target
+from planner.st_graph import PathGeom, StGraph
 from planner.vehicle import Vehicle
 
 V_GRID = np.linspace(0.0, 60.0, 1201)  # speed grid of the coasting tables, m/s
 GRADE_STEP = 0.005  # grade quantum of the table cache
+LIMIT_STEP_M = 5.0  # sampling of the route's limits beyond the path (`coast_into_limits`)
 
 
 def coast_accel(v: np.ndarray | float, grade: np.ndarray | float, vehicle: Vehicle) -> np.ndarray:
@@ -90,3 +99,65 @@ def qp_targets(a_tar: np.ndarray, w_acc: np.ndarray, s_dp: np.ndarray, v_dp: np.
         return a_tar, w_acc
     a_c = np.minimum(coast_accel(v_dp, grade, vehicle), 0.0)
     return np.where(coast, a_c, a_tar), np.where(coast, w_coast, w_acc)
+
+
+def coast_envelope(d: np.ndarray, v_t: np.ndarray, grade: float, vehicle: Vehicle) -> np.ndarray | None:
+    """The highest speed at each position ``d`` (increasing) from which coasting reaches every
+    later position no faster than its target ``v_t``: env(d) = X^-1(min over d' >= d of
+    (X(v_t(d')) + d') - d), X the coasting distance from standstill (`_tables`). None where a
+    coasting car does not slow (steep downhill)."""
+    tab = _tables(vehicle, _key(grade))
+    if tab is None:
+        return None
+    _, X = tab
+    d = np.asarray(d, float)
+    reach = np.minimum.accumulate((np.interp(np.asarray(v_t, float), V_GRID, X) + d)[::-1])[::-1] - d
+    return np.interp(reach, X, V_GRID)
+
+
+def coast_into_limits(graph: StGraph, route: Route, geom: PathGeom, v0: float, vehicle: Vehicle,
+                      cfg: PlannerConfig) -> tuple[float, float] | None:
+    """Lift off early for a lower target ahead (a lower speed limit, a curve, a lower V_OPT),
+    up to ``spat.limit_lookahead_m`` ahead (beyond the path: the route's limits): cap the graph's
+    reference speed by the coasting envelope (`coast_envelope`) of the targets ahead, so that the
+    ego rolls down to each lower target by its start instead of holding its speed and braking
+    in the regen band just before it, and, once the ego is on the envelope, mark the knots up to
+    the drop for coasting (``coast_until_d``, `qp_targets`) and cap the phase rule's target at
+    the ego (``spat_cap_mps``). In place on ``graph``; returns (distance to the drop, the target
+    there) when the ego coasts now, else None. The regen
+    envelope of `planner.speed_targets.target_profile` stays underneath (the cap is a minimum),
+    so a drop the coast cannot meet in time is still braked for."""
+    look = cfg.spat.limit_lookahead_m
+    if look <= 0.0 or graph.target_v is None:
+        return None
+    grade0 = float(graph.grade_at(np.array([0.0]))[0])
+    ahead = graph.limit_d >= 0.0
+    d_in = graph.limit_d[ahead]
+    vt_in = v_target(graph.limit_v[ahead], graph.grade_d[ahead], vehicle, cfg)
+    d_far = np.arange(float(geom.d[-1]) + LIMIT_STEP_M, look + LIMIT_STEP_M, LIMIT_STEP_M)
+    s_far = float(geom.s[-1]) + (d_far - float(geom.d[-1]))
+    s_far = s_far[s_far <= route.length_m]
+    d_far = d_far[: s_far.size]
+    vt_far = v_target(route.speed_limit_at(s_far), route.grade_at(s_far), vehicle, cfg)
+    d_all, vt_all = np.concatenate([d_in, d_far]), np.concatenate([vt_in, vt_far])
+    if d_all.size < 2:
+        return None
+    env = coast_envelope(d_all, vt_all, grade0, vehicle)
+    if env is None:
+        return None
+    binds = env < vt_all - 0.05
+    if not binds.any() or max(float(v0), float(env[0])) < cfg.spat.min_speed_mps:
+        return None
+    # the first lower target the envelope leads into: where its binding stretch ends
+    first = int(np.argmax(binds))
+    after = np.nonzero(~binds[first:])[0]
+    j = first + int(after[0]) if after.size else d_all.size - 1
+    graph.target_v = np.minimum(graph.target_v, np.interp(graph.limit_d, d_all, env))
+    if not binds[0]:
+        return None  # cruise on until the envelope is reached (a later cycle coasts)
+    # coasting from here to the drop; only once the ego is on the envelope, so that a stop before
+    # the envelope's start is braked for as without coasting
+    graph.coast_until_d = max(graph.coast_until_d, float(d_all[j]))
+    c0 = float(env[0])
+    graph.spat_cap_mps = c0 if graph.spat_cap_mps is None else min(graph.spat_cap_mps, c0)
+    return float(d_all[j]), float(vt_all[j])

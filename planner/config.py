@@ -165,7 +165,7 @@ class StrategyConfig:
     # `ehmpp_spat` turns both on): ``spat`` uses the signals' SPaT timing (`planner.spat`: a red
     # with a known end is a time window, the approach is shaped to cross after green); ``coast``
     # lets the speed stage coast (no traction, no regen: `planner.coasting`) where SPaT says the
-    # line ahead will not be green on arrival.
+    # line ahead will not be green on arrival, and into a lower speed limit or curve ahead.
     spat: bool = False
     coast: bool = False
 
@@ -181,7 +181,9 @@ class SpatConfig:
     speed and coast later); ``w_coast``: speed-QP weight of the coasting acceleration target;
     ``safe_decel_mps2``: until a red's earliest end the plan stays able to stop before the line at
     this deceleration after ``brake_delay_s`` (the approach speed and the speed DP's hard rule),
-    so a red that outlasts its promise is met with a stop about this hard."""
+    so a red that outlasts its promise is met with a stop about this hard.
+    ``limit_lookahead_m`` (with ``strategy.coast``): lower speed limits and curves up to this far
+    ahead are met by coasting into them (`planner.coasting.coast_into_limits`); 0 = off."""
 
     window_margin_s: float = 1.0
     lookahead_m: float = 400.0
@@ -190,6 +192,7 @@ class SpatConfig:
     w_coast: float = 20.0
     safe_decel_mps2: float = 3.0  # until a red's earliest end the ego can stop at this deceleration
     brake_delay_s: float = 0.6  # ... after this long at its speed (the jerk-limited ramp into braking)
+    limit_lookahead_m: float = 800.0
 
 
 @dataclass(frozen=True)

@@ -79,7 +79,7 @@ def select_phase(v0: float, graph: StGraph, vehicle: Vehicle, cfg: PlannerConfig
     grade0 = float(graph.grade_at(np.array([0.0]))[0])
     lim0 = float(graph.speed_limit_at(np.array([0.0]))[0])
     vt = float(v_target(np.array([lim0]), np.array([grade0]), vehicle, cfg)[0])
-    if graph.spat_cap_mps is not None:  # SPaT shapes the approach to a signal (`planner.spat`)
+    if graph.spat_cap_mps is not None:  # SPaT's approach to a signal, coasting into a lower limit
         vt = min(vt, graph.spat_cap_mps)
     d1_stop, d2_stop = (float(x) for x in stop_distances_fast(max(v0, 0.0), 0.0, grade0, vehicle))
     best: PhaseDecision | None = None

@@ -37,6 +37,7 @@ from planner.sl_obstacles import sl_boxes
 from planner.speed_dp import build_dp_problem, solve_speed_dp
 from planner.speed_qp import build_speed_qp, finalize_decisions
 from planner.speed_targets import stop_distances_fast, v_opt_fast, v_target
+from planner.coasting import coast_into_limits
 from planner.spat import apply_spat
 from planner.st_graph import PathGeom, build_st_graph
 from planner.types import Diagnostics, FallbackRung, Phase, PlanningRequest, Trajectory
@@ -108,6 +109,7 @@ class Planner:
                                veh.width_m, cfg.clearance, v0)
         graph = build_st_graph(geom, req.route, ego, s_ego, req.obstacles, req.signals, veh, cfg, accel, caps)
         spat = apply_spat(graph, req.signals, geom, s_ego, v0, veh, cfg) if cfg.strategy.spat else []
+        coast = coast_into_limits(graph, req.route, geom, v0, veh, cfg) if cfg.strategy.coast else None
         phase = select_phase(v0, graph, veh, cfg, self._prev_phase)
         emerg = assess(graph, v0, cfg.safety.min_gap_m, veh.comfort_decel_mps2, veh.max_decel_mps2, cfg.emergency)
         ms["st_graph"] = (time.perf_counter() - tic) * 1e3
@@ -149,6 +151,8 @@ class Planner:
                 f"{d.signal_id}: {d.mode} at {d.distance_m:.0f} m"
                 + (f", opens in {d.t_open_s:.1f} s" if d.t_open_s is not None else "")
                 + (f", cap {d.cap_mps:.1f} m/s" if d.cap_mps is not None else "") for d in spat)}
+        if coast is not None:
+            diag.solver["coast"] = {"status": f"coasting into {coast[1] * 3.6:.0f} km/h at {coast[0]:.0f} m"}
         diag.st_obstacles = [{"id": r.id, "decision": r.decision, "t": tt, "s_lo": r.lo, "s_hi": r.hi,
                               "motion": r.motion, "reason": r.reason} for r in graph.regions]
         diag.st_decisions = {r.id: r.decision for r in graph.regions}

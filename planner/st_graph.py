@@ -172,7 +172,7 @@ class StGraph:
     notes: list[str] = field(default_factory=list)
     target_v: np.ndarray | None = None  # `planner.speed_targets.target_profile` on limit_d
     coast_until_d: float = float("-inf")  # coast (`planner.coasting`) before this path position
-    spat_cap_mps: float | None = None  # SPaT's cap on the reference speed at the ego (`planner.spat`)
+    spat_cap_mps: float | None = None  # cap on the reference speed at the ego (`planner.spat`, `planner.coasting`)
     cap_v: np.ndarray | None = None  # clearance speed caps on limit_d (`planner.clearance`), inf = none
 
     def cap_at(self, d: np.ndarray) -> np.ndarray:

@@ -3,6 +3,8 @@ known right answers, a property test over generated signal timings, and the coas
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -10,7 +12,10 @@ from hypothesis import strategies as st
 
 from planner.coasting import coast_accel, coast_profile, coast_state_after
 from planner.config import ehmpp_config, ehmpp_spat_config, load_config
+from planner import scoring
+from planner.end_state import normalised_net_kwh
 from planner.energy import power_split
+from planner.route import Route
 from planner.spat import glide_speed, stop_need
 from planner.types import Signal
 from tests.test_planner_scenarios import VEH, simulate, straight
@@ -130,3 +135,49 @@ def test_never_crosses_a_red_whatever_the_timing(case):
     if not cannot_stop and red.any():
         assert front(log)[red].max() <= line + 1e-6
     assert np.isfinite(log["v"]).all() and log["v"].min() >= -1e-6
+
+
+DROP = 1200.0  # a 70 -> 50 km/h limit from here on (the sign's position, route arc length)
+
+
+def limit_drop() -> Route:
+    return Route(centerline=np.column_stack([np.linspace(0, 2500, 251), np.zeros(251)]),
+                 speed_limit_s=np.array([0.0, DROP]), speed_limit_mps=np.array([70 / 3.6, 50 / 3.6]))
+
+
+@pytest.fixture(scope="module")
+def drop_runs():
+    """ehmpp_spat toward a lower limit with coasting into it, and without (limit_lookahead_m 0)."""
+    base = ehmpp_spat_config()
+    off = replace(base, spat=replace(base.spat, limit_lookahead_m=0.0))
+    return {name: simulate("ehmpp_spat", limit_drop(), 70 / 3.6, 90.0, config=cfg)
+            for name, cfg in (("coast", base), ("brake", off))}
+
+
+def test_coasts_into_a_lower_limit_instead_of_braking_late(drop_runs):
+    log = drop_runs["coast"]
+    at = front(log) >= DROP
+    assert log["v"][at].max() * 3.6 <= 50.0 + 0.5  # never above the new limit past its start
+    lift = int(np.argmax(log["v"] < 70 / 3.6 - 0.3))
+    assert DROP - front(log)[lift] > 400.0  # lifted off well before the sign ...
+    brake_late = drop_runs["brake"]
+    assert DROP - front(brake_late)[int(np.argmax(brake_late["v"] < 70 / 3.6 - 0.3))] < 150.0  # ... not at it
+    # between lift-off and the sign it rolls: the coasting deceleration, no traction, no regen
+    roll = (np.arange(log["t"].size) > lift + 20) & (front(log) < DROP - 20.0)
+    assert np.abs(log["a"][roll] - coast_accel(log["v"][roll], 0.0, VEH)).max() < 0.05
+    sp = power_split(log["v"][roll], log["a"][roll], np.zeros(int(roll.sum())), VEH)
+    assert sp.traction_w.max() < 2000.0 and sp.regen_w.max() < 2000.0
+    assert brake_late["a"].min() < -0.5 and log["a"].min() > -0.3  # braking vs rolling
+
+
+@pytest.mark.parametrize("model", ["paper", "physical"])
+def test_coasting_into_a_lower_limit_saves_energy(drop_runs, model):
+    # the same 1500 m, from the same start; coasting is slower by a few seconds
+    out = {}
+    for name, log in drop_runs.items():
+        j = int(np.argmax(log["s"] >= 1500.0))
+        e = scoring.trace(model, log["t"][:j + 1], log["v"][:j + 1], None, np.zeros(j + 1), VEH)
+        out[name] = (normalised_net_kwh(e.net_kwh, float(log["v"][j]), VEH), float(log["t"][j]))
+    (e_c, t_c), (e_b, t_b) = out["coast"], out["brake"]
+    assert e_c < 0.93 * e_b  # > 7 % less over these 1.5 km (about 12 Wh of 93)
+    assert 0.0 < t_c - t_b < 8.0  # for a few seconds
