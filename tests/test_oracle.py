@@ -204,3 +204,33 @@ def test_frontier_energy_against_trip_time() -> None:
     assert pts[1]["normalised_net_kwh"] > pts[2]["normalised_net_kwh"] > 0
     assert pts[2]["normalised_net_kwh"] == pytest.approx(
         solve_oracle(drive, BOLT, 60.0, 400.0).normalised_net_kwh)
+
+
+def with_car(drive: Drive, x0: float, t0: float, v: float, t1: float = 60.0) -> Drive:
+    """``drive`` plus a car in the ego's lane that enters at x0 at t0 and drives on at v (1 Hz)."""
+    t = np.arange(t0, t1 + 1e-9, 1.0)
+    n = t.size
+    obs = pl.DataFrame({"t": t, "id": ["car"] * n, "kind": ["vehicle"] * n, "x": x0 + v * (t - t0),
+                        "y": np.zeros(n), "yaw": np.zeros(n), "v": np.full(n, v), "length": np.full(n, 4.5),
+                        "width": np.full(n, 1.8)}, schema=OBSTACLE_SCHEMA)
+    return replace(drive, obstacles=obs, obstacle_times=np.arange(0.0, t1 + 1e-9, 1.0))
+
+
+def test_a_car_entering_the_lane_behind_the_ego_is_no_lead() -> None:
+    """600 m in 60 s from 10 m/s with a 10.5 m/s limit: at t = 20 s the ego is at least ~180 m on
+    (600 m - 40 s at the limit). A car that enters the lane at 50 m then (the recorded world
+    around a slower recorded driver) is behind every feasible profile: the solve is the one
+    without it. (Bounding the ego by it made the oracle of urban_udds 0-300 s matched to the
+    baseline infeasible, after 10 min, with a wrong "cannot be covered" error.)"""
+    road = toy_drive(10.0, limit=10.5)
+    free = solve_oracle(road, BOLT, 60.0, 600.0)
+    behind = solve_oracle(with_car(road, 50.0, 20.0, 12.0), BOLT, 60.0, 600.0)
+    assert behind.normalised_net_kwh == pytest.approx(free.normalised_net_kwh, rel=1e-9)
+    # a car that enters ahead of the ego is still a lead: 8 m/s from 100 m, the ego may reach at
+    # most 100 + 8 * 60 - gap - half lengths < 600 m by T: infeasible, named as such
+    with pytest.raises(UserError):
+        solve_oracle(with_car(road, 100.0, 0.0, 8.0), BOLT, 60.0, 600.0)
+    ahead = with_car(road, 300.0, 0.0, 10.0)
+    r = solve_oracle(ahead, BOLT, 60.0, 500.0)
+    ub = lead_bound(ahead, BOLT, OracleConfig().min_gap_m).at(r.t)
+    assert np.isfinite(ub).all() and np.all(r.s <= ub + 1e-6)  # a bound, and kept

@@ -189,9 +189,25 @@ def _world(drive: Drive, vehicle: Vehicle, start: _Start, s_end: float, dt: floa
               reds.t_to[reds.s_m == s_m] - start.t0) for s_m in np.unique(reds.s_m)]
     t_latest = latest_times(cap[:max(lat.p_end, 0) + 1], lat.q, t_total, walls)
     w = _World(lat=lat, start=start, cap=cap, vstep=vstep.astype(np.int32), grade=grade,
-               t_latest=t_latest, reds=reds, leads=lead_bound(drive, vehicle, cfg.min_gap_m),
+               t_latest=t_latest, reds=reds,
+               leads=lead_bound(drive, vehicle, cfg.min_gap_m, _earliest_station(lat, start, t_latest)),
                vehicle=vehicle, cfg=cfg, route=drive.route, t_total=t_total)
     return w
+
+
+def _earliest_station(lat: Lattice, start: _Start, t_latest: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    """The lowest station a feasible profile can be at, at absolute times ``t``: the first
+    lattice point whose latest passing time (`latest_times`, never later than any real
+    profile's) is not yet over (the start station before t0; -inf without a time limit)."""
+    t_ok = np.maximum.accumulate(t_latest) if t_latest.size else t_latest
+
+    def floor(t: np.ndarray) -> np.ndarray:
+        tau = np.asarray(t, float) - start.t0
+        if not t_ok.size or not np.isfinite(t_ok[-1]):
+            return np.full(tau.shape, -np.inf)
+        p = np.searchsorted(t_ok, tau - 1e-9, side="left")
+        return np.where(tau <= 0.0, start.s0, lat.station(np.minimum(p, t_ok.size - 1)))
+    return floor
 
 
 def _jerk_bounds(cfg: OracleConfig, dt: float) -> tuple[float, float]:

@@ -10,12 +10,18 @@ signal schedule and the lead vehicles' motion (the oracle is clairvoyant).
   CENTRE may have so that its front stays ``min_gap_m`` behind the rear of every vehicle
   driving along the ego's lane (inf where there is none). Crossing and oncoming traffic and
   static objects are not bounds: the planners yield to or steer around those; a longitudinal
-  oracle on the lane centre cannot.
+  oracle on the lane centre cannot. Nor is a vehicle that enters the lane BEHIND the ego
+  (``floor``): the recorded world is placed around the recorded driver, and a replayed driver
+  that has pulled ahead of it meets recorded cars appearing behind it; such a car is no lead
+  (in the non-reactive replay it would drive through the ego, as the planners'
+  ``contacts_by_recorded_traffic`` count), and bounding the oracle by it made every profile
+  matched to such a driver infeasible.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 import polars as pl
@@ -78,8 +84,12 @@ class LeadBound:
         return np.where(i >= 0, self.s_max[np.clip(i, 0, self.t.size - 1)], np.inf)
 
 
-def lead_bound(drive: Drive, vehicle: Vehicle, min_gap_m: float) -> LeadBound:
-    """`LeadBound` from every moving obstacle that drives along the ego's lane (module doc)."""
+def lead_bound(drive: Drive, vehicle: Vehicle, min_gap_m: float,
+               floor: Callable[[np.ndarray], np.ndarray] | None = None) -> LeadBound:
+    """`LeadBound` from every moving obstacle that drives along the ego's lane (module doc).
+    ``floor(t)``: the lowest station the ego centre can have at times ``t`` on any feasible
+    profile (`replay.sim.oracle`: from the latest times to still arrive); a vehicle whose bound
+    at its first in-lane snapshot is below it entered the lane behind the ego and is no lead."""
     times = np.asarray(drive.obstacle_times, float)
     bound = np.full(times.size, np.inf)
     obs = drive.obstacles
@@ -99,7 +109,12 @@ def lead_bound(drive: Drive, vehicle: Vehicle, min_gap_m: float) -> LeadBound:
         if not in_lane.any():
             continue
         cap = s - half_long - 0.5 * vehicle.length_m - min_gap_m
-        k = np.searchsorted(times, track["t"].to_numpy(), side="left")
+        t_track = track["t"].to_numpy()
+        if floor is not None:
+            first = int(np.argmax(in_lane))
+            if cap[first] < float(floor(t_track[first:first + 1])[0]):
+                continue  # entered the lane behind the ego: not a lead
+        k = np.searchsorted(times, t_track, side="left")
         k = np.clip(k, 0, times.size - 1)
         np.minimum.at(bound, k[in_lane], cap[in_lane])
     return LeadBound(times, bound)
