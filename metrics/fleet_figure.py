@@ -14,7 +14,8 @@ import numpy as np  # noqa: E402
 from metrics.fleet import QUANTITIES  # noqa: E402
 
 FIGURE = "fig_fleet_savings.png"
-SHOWN = ("energy_saving_pct", "same_distance_saving_pct", "trip_time_delta_s")
+SHOWN = ("energy_saving_pct", "same_distance_saving_pct", "trip_time_delta_s",
+         "ehmpp_gap_closed_pct", "ehmpp_spat_gap_closed_pct", "spat_trip_time_pct")  # those some log has
 
 
 def shown(summary: dict[str, Any]) -> list[str]:
@@ -24,14 +25,20 @@ def shown(summary: dict[str, Any]) -> list[str]:
 
 def write_fleet_figure(summary: dict[str, Any], path: str | Path) -> Path:
     """Per-log savings (dots, one per log) with the fleet mean and its bootstrap 95 % interval,
-    next to the trip-time difference (the panels of `shown`, which must not be empty)."""
+    next to the trip-time difference, and with ``--oracle`` and ``ehmpp_spat`` the gap to the
+    oracle each EHMPP closes and SPaT's trip time against EHMPP (the panels of `shown`, which
+    must not be empty; three to a row)."""
     labels = {k: (label, unit) for k, label, unit in QUANTITIES}
     keys = shown(summary)
     if not keys:
         raise ValueError("no log has a saving to draw")
-    fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.6), squeeze=False)
+    ncol = min(3, len(keys))
+    nrow = -(-len(keys) // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.6 * nrow), squeeze=False)
+    for ax in axes.flat[len(keys):]:
+        ax.set_visible(False)
     rng = np.random.default_rng(0)  # jitter only (fixed: same fleet, same picture)
-    for ax, key in zip(axes[0], keys):
+    for ax, key in zip(axes.flat, keys):
         vals = np.array([r[key] for r in summary["logs"] if r.get(key) is not None], float)
         q = summary["fleet"][key]
         x = rng.uniform(-0.12, 0.12, vals.size)
