@@ -22,15 +22,13 @@ from __future__ import annotations
 
 import json
 import os
-from concurrent.futures import as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
 import polars as pl
 
-from jobs.backends import get_backend, make_executor
-from replay.atomic import signals_deferred
+from jobs.backends import get_backend, run_tasks
 from planner.cruise import check_top_speed, parse_cruise
 from planner.errors import UserError
 from planner.vehicle import load_vehicle
@@ -175,28 +173,9 @@ def run_setting(task: dict[str, Any]) -> dict[str, Any]:
 
 def _pool_run(tasks: list[dict[str, Any]], jobs: int, progress: Progress | None, *,
               backend: str = "local", address: str | None = None) -> list[dict[str, Any]]:
-    """`run_setting` of every task, in task order: in this process for one local job, else
-    one backend task per run (`jobs.backends`)."""
-    results: list[dict[str, Any] | None] = [None] * len(tasks)
-    if backend == "local" and (jobs == 1 or len(tasks) == 1):
-        for i, t in enumerate(tasks):
-            results[i] = run_setting(t)
-            if progress is not None:
-                progress(i + 1, len(tasks), results[i]["row"])
-        return results  # type: ignore[return-value]
-    ex = make_executor(backend, min(jobs, len(tasks)) if backend == "local" else jobs, address=address)
-    try:
-        with signals_deferred():  # submit spawns the workers: let them get their start-up data
-            futs = {ex.submit(run_setting, t): i for i, t in enumerate(tasks)}
-        for done, f in enumerate(as_completed(futs), 1):
-            results[futs[f]] = f.result()
-            if progress is not None:
-                progress(done, len(tasks), results[futs[f]]["row"])
-    except BaseException:
-        ex.terminate()  # type: ignore[attr-defined] - every backend's executor has it
-        raise
-    ex.shutdown(wait=True)
-    return results  # type: ignore[return-value]
+    """`run_setting` of every task, in task order (`jobs.backends.run_tasks`)."""
+    hear = None if progress is None else (lambda done, total, _i, res: progress(done, total, res["row"]))
+    return run_tasks(run_setting, tasks, jobs, backend=backend, address=address, on_result=hear)
 
 
 @dataclass

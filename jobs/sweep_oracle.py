@@ -91,23 +91,13 @@ def frontier_point(task: dict[str, Any]) -> list[dict[str, Any]]:
 def _parallel_frontier(log: str | Path, options: Any, distance: float, times: list[float],
                        jobs: int) -> list[dict[str, Any]]:
     """`frontier_point` of every time on ``jobs`` local processes, in time order."""
-    from concurrent.futures import as_completed
     from dataclasses import asdict
 
-    from jobs.backends import make_executor
-    from replay.atomic import signals_deferred
+    from jobs.backends import run_tasks
 
     opts = asdict(options)
-    ex = make_executor("local", jobs)
-    try:
-        with signals_deferred():  # submit spawns the workers: let them get their start-up data
-            futs = {ex.submit(frontier_point, {"log": str(log), "options": opts, "distance_m": distance,
-                                               "time_s": t}): t for t in times}
-        points = [p for f in as_completed(futs) for p in f.result()]
-    except BaseException:
-        ex.terminate()  # type: ignore[attr-defined] - every backend's executor has it
-        raise
-    ex.shutdown(wait=True)
+    tasks = [{"log": str(log), "options": opts, "distance_m": distance, "time_s": t} for t in times]
+    points = [p for res in run_tasks(frontier_point, tasks, jobs) for p in res]
     return sorted(points, key=lambda p: p["time_s"])
 
 

@@ -126,6 +126,22 @@ def test_oracle_holds_reds_limits_and_lead_gaps_on_the_table() -> None:
     assert r.v[r.t < 3.0].max() < 3.0
 
 
+def test_a_driver_at_the_edge_of_the_limits_is_matched() -> None:
+    """Urban 0-300 s: the logged driver runs at and above the limits (up to 2.5 m/s over), so
+    only a profile hugging the caps covers its 3808 m in its 299.9 s. The coarse pass's 1 m/s
+    grid finds none; the solve must fall back to a finer grid rather than call it infeasible
+    (it did before), and the profile found must keep to the caps."""
+    drive = read_drive(URBAN, end_s=300.0)
+    tr = logged_trace(drive)
+    e = trace_energy(tr.t, tr.v, None, drive.route.grade_at(tr.s), BOLT)
+    r = solve_oracle(drive, BOLT, e.duration_s, e.distance_m)
+    assert r.stats["coarse_retries"] >= 1  # the default coarse grid found nothing
+    assert r.s[-1] - r.s[0] == pytest.approx(e.distance_m, abs=0.5)
+    assert r.t[-1] - r.t[0] == pytest.approx(e.duration_s, abs=1e-6)
+    cap = speed_cap(drive.route, r.s, BOLT, OracleConfig().a_lat_max_mps2)
+    assert np.all(r.v <= cap + 0.5 / 3.6)
+
+
 def test_grid_convergence() -> None:
     """Halving the time step and the speed quantum changes the optimum by less than 1 %."""
     drive = read_drive(URBAN, start_s=200.0, end_s=245.0)

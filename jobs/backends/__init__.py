@@ -17,10 +17,13 @@ and ``capacity``: how many tasks run at once (a batch keeps that many in flight)
 from __future__ import annotations
 
 import importlib
-from concurrent.futures import Executor
-from typing import Callable
+from concurrent.futures import Executor, as_completed
+from typing import Any, Callable, Sequence, TypeVar
 
 from planner.errors import UserError
+from replay.atomic import signals_deferred
+
+T = TypeVar("T")
 
 # name -> module (imported on first use: the ray module must not import ray until asked)
 BACKENDS: dict[str, str] = {"local": "jobs.backends.local", "ray": "jobs.backends.ray"}
@@ -45,3 +48,32 @@ def make_executor(name: str, jobs: int, *, address: str | None = None) -> Execut
     if address is not None and name != "ray":
         raise UserError("--ray-address", "only applies with --backend ray")
     return get_backend(name)(jobs, address=address)
+
+
+def run_tasks(fn: Callable[[Any], T], tasks: Sequence[Any], jobs: int, *, backend: str = "local",
+              address: str | None = None,
+              on_result: Callable[[int, int, int, T], None] | None = None) -> list[T]:
+    """``fn(task)`` for every task, results in task order: in this process for one local job (or
+    one task), else one backend task each on ``jobs`` workers. ``on_result(done, total, index,
+    result)`` hears each result as it arrives. An exception (a task's, or an interrupt) stops
+    every worker at once and propagates."""
+    results: list[Any] = [None] * len(tasks)
+    if backend == "local" and (jobs == 1 or len(tasks) <= 1):
+        for i, task in enumerate(tasks):
+            results[i] = fn(task)
+            if on_result is not None:
+                on_result(i + 1, len(tasks), i, results[i])
+        return results
+    ex = make_executor(backend, min(jobs, len(tasks)) if backend == "local" else jobs, address=address)
+    try:
+        with signals_deferred():  # submit spawns the workers: let them get their start-up data
+            futs = {ex.submit(fn, task): i for i, task in enumerate(tasks)}
+        for done, f in enumerate(as_completed(futs), 1):
+            results[futs[f]] = f.result()
+            if on_result is not None:
+                on_result(done, len(tasks), futs[f], results[futs[f]])
+    except BaseException:
+        ex.terminate()  # type: ignore[attr-defined] - every backend's executor has it
+        raise
+    ex.shutdown(wait=True)
+    return results

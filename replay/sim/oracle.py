@@ -285,16 +285,9 @@ def solve_oracle(drive: Drive, vehicle: Vehicle, time_s: float, distance_m: floa
     w = _world(drive, vehicle, start, s_end, dt, cfg, float(time_s))
     if float(w.t_latest[0]) < -dt and K > 1:
         _too_short(drive, vehicle, start, distance_m, time_s, cfg)
-    corridor = None
-    coarse: dict[str, Any] = {}
+    first, corridor, coarse = None, None, {}
     if cfg.corridor_m > 0:
-        cc = replace(cfg, dv_mps=max(cfg.coarse_dv_mps, cfg.dv_mps), bucket_m=cfg.coarse_bucket_m)
-        wc = _world(drive, vehicle, start, s_end, dt, cc, float(time_s))
-        first = _forward(wc, K, float(time_s), keep=True, progress=_pass(progress, "coarse"))
-        if first is None:
-            _too_short(drive, vehicle, start, distance_m, time_s, cfg)
-        corridor = (first[1] - cfg.corridor_m, first[1] + cfg.corridor_m)
-        coarse = {"coarse_" + k: v for k, v in first[2].items()}
+        first, corridor, coarse = _coarse_pass(drive, vehicle, start, s_end, dt, K, cfg, float(time_s), progress)
         coarse["coarse_s"] = round(time.perf_counter() - c0, 3)
     out = _forward(w, K, float(time_s), keep=True, corridor=corridor,
                    progress=_pass(progress, "fine" if corridor is not None else "solve"))
@@ -309,6 +302,30 @@ def solve_oracle(drive: Drive, vehicle: Vehicle, time_s: float, distance_m: floa
     return _result(w, v_grid, s_grid, float(time_s), float(distance_m), stats)
 
 
+def _coarse_pass(drive: Drive, vehicle: Vehicle, start: _Start, s_end: float, dt: float, K: int,
+                 cfg: OracleConfig, time_s: float, progress: Callable[[str, int, int], None] | None
+                 ) -> tuple[Any, tuple[np.ndarray, np.ndarray] | None, dict[str, Any]]:
+    """The coarse DP that gives the fine pass its corridor: (its result or None, the corridor
+    or None, its stats). Grids are tried coarsest first. Near the fastest feasible time (a
+    matched driver who kept to the caps, or drove above them) a 1 m/s, 5 m grid finds no profile
+    where the fine grid does, or a corridor far from the optimum (aggressive_us06 at 560 s: 143
+    vs 124 Wh/km), because its speeds sit up to 1 m/s under a cap; a 0.5 m/s, 2 m grid finds
+    the optimum's corridor there (within 0.2 %) at about 3x the coarse cost. If no grid finds a
+    profile, there is no corridor and the fine pass searches everything."""
+    grids = [(max(cfg.coarse_dv_mps, cfg.dv_mps), cfg.coarse_bucket_m)]
+    finer = (max(min(cfg.coarse_dv_mps, 0.5), cfg.dv_mps), min(cfg.coarse_bucket_m, 2.0))
+    if finer != grids[0]:
+        grids.append(finer)
+    for tried, (dv, bucket) in enumerate(grids):
+        wc = _world(drive, vehicle, start, s_end, dt, replace(cfg, dv_mps=dv, bucket_m=bucket), time_s)
+        first = _forward(wc, K, time_s, keep=True, progress=_pass(progress, "coarse"))
+        if first is not None:
+            stats = {"coarse_" + k: v for k, v in first[2].items()}
+            stats.update(coarse_dv_mps=dv, coarse_bucket_m=bucket, coarse_retries=tried)
+            return first, (first[1] - cfg.corridor_m, first[1] + cfg.corridor_m), stats
+    return None, None, {"coarse_failed": True, "coarse_retries": len(grids)}
+
+
 def _too_short(drive: Drive, vehicle: Vehicle, start: _Start, distance_m: float, time_s: float,
                cfg: OracleConfig) -> None:
     t_min = min_feasible_time(drive, vehicle, distance_m, cfg, start=start)
@@ -319,7 +336,8 @@ def _too_short(drive: Drive, vehicle: Vehicle, start: _Start, distance_m: float,
         raise UserError("--time", f"{time_s:.1f} s is too short to cover {distance_m:.1f} m: the "
                                   f"minimum feasible time is about {t_min:.0f} s")
     raise UserError("--time", f"no profile covers {distance_m:.1f} m in exactly {time_s:.1f} s on "
-                              "this grid within the limits, signals and leads (try a slightly longer time)")
+                              "this grid within the limits, signals and leads, though the minimum "
+                              f"feasible time is about {t_min:.0f} s (try a slightly longer time)")
 
 
 def min_feasible_time(drive: Drive, vehicle: Vehicle, distance_m: float,
