@@ -61,6 +61,27 @@ def _find(rows: list[dict[str, Any]], planner: str, cruise: str) -> dict[str, An
     return next((r for r in rows if r["planner"] == planner and r["cruise"] == cruise), None)
 
 
+def _matched_runs(rows: list[dict[str, Any]], planner: str, t: float | None,
+                  value: float | None) -> list[str]:
+    """The cruise settings of ``planner``'s runs a `_match` value was read from: the one run at
+    that trip time (or the curve end taken as equal), else the two runs it was interpolated
+    between (empty when there is no value)."""
+    if t is None or value is None:
+        return []
+    pts = _completed(rows, planner)
+    ct, _ = curve([r["trip_time_s"] for r in pts], [r[ENERGY] for r in pts])
+    on_curve = [next(r for r in pts if float(r["trip_time_s"]) == tc) for tc in ct]
+    t = float(t)
+    exact = [r for r in on_curve if abs(float(r["trip_time_s"]) - t) < 1e-9]
+    if exact:
+        return [exact[0]["cruise"]]
+    for a, b in zip(on_curve, on_curve[1:]):
+        if float(a["trip_time_s"]) < t < float(b["trip_time_s"]):
+            return [a["cruise"], b["cruise"]]
+    end = on_curve[0] if t < float(on_curve[0]["trip_time_s"]) else on_curve[-1]
+    return [end["cruise"]]
+
+
 def summarise(rows: list[dict[str, Any]], logged: dict[str, Any] | None,
               defaults: dict[str, str]) -> dict[str, Any]:
     """``time_matched``, ``time_matched_logged``, ``speed_matched`` and ``non_dominated`` of a
@@ -74,7 +95,7 @@ def summarise(rows: list[dict[str, Any]], logged: dict[str, Any] | None,
     ref = _find(rows, "baseline", ref_setting)
     tm: dict[str, Any] = {"reference": f"baseline@{ref_setting}", "trip_time_s": None,
                           "ehmpp_wh_per_km": None, "baseline_wh_per_km": None, "saving_pct": None,
-                          "reason": None, "time_offset_s": None}
+                          "reason": None, "time_offset_s": None, "matched_runs": []}
     if ref is None or "ehmpp" not in {r["planner"] for r in rows}:
         tm["reason"] = "the sweep has no baseline default run or no EHMPP run"
     elif not ref["completed"]:
@@ -83,6 +104,7 @@ def summarise(rows: list[dict[str, Any]], logged: dict[str, Any] | None,
         tm["trip_time_s"] = ref["trip_time_s"]
         tm["baseline_wh_per_km"] = ref[ENERGY]
         tm["ehmpp_wh_per_km"], tm["reason"], tm["time_offset_s"] = _match(rows, "ehmpp", ref["trip_time_s"])
+        tm["matched_runs"] = _matched_runs(rows, "ehmpp", ref["trip_time_s"], tm["ehmpp_wh_per_km"])
         tm["saving_pct"] = saving_pct(tm["ehmpp_wh_per_km"], tm["baseline_wh_per_km"])
     out["time_matched"] = tm
     # The other way round: the baseline's energy at EHMPP's default trip time, read off the
@@ -92,12 +114,13 @@ def summarise(rows: list[dict[str, Any]], logged: dict[str, Any] | None,
     eref = _find(rows, "ehmpp", e_set)
     te: dict[str, Any] = {"reference": f"ehmpp@{e_set}", "trip_time_s": None, "ehmpp_wh_per_km": None,
                           "baseline_wh_per_km": None, "saving_pct": None, "reason": None,
-                          "time_offset_s": None}
+                          "time_offset_s": None, "matched_runs": []}
     if eref is None or not eref["completed"]:
         te["reason"] = f"ehmpp@{e_set} did not run or did not reach the destination"
     else:
         te["trip_time_s"], te["ehmpp_wh_per_km"] = eref["trip_time_s"], eref[ENERGY]
         te["baseline_wh_per_km"], te["reason"], te["time_offset_s"] = _match(rows, "baseline", eref["trip_time_s"])
+        te["matched_runs"] = _matched_runs(rows, "baseline", eref["trip_time_s"], te["baseline_wh_per_km"])
         te["saving_pct"] = saving_pct(te["ehmpp_wh_per_km"], te["baseline_wh_per_km"])
     out["time_matched_ehmpp_default"] = te
     if logged is not None and logged.get("completed") and logged.get("trip_time_s") is not None:
@@ -135,14 +158,14 @@ def time_matched_sentence(sweep: dict[str, Any]) -> str | None:
         text = (f"At equal trip time ({tm['trip_time_s']:.0f} s, the baseline at its default cruise "
                 f"setting) EHMPP uses {abs(s):.1f}% {'less' if s < 0 else 'more'} energy: "
                 f"{tm['ehmpp_wh_per_km']:.1f} vs {tm['baseline_wh_per_km']:.1f} Wh/km (end-state "
-                f"normalised, {_how(tm, 'EHMPP')} from a cruise-speed sweep of {n} runs)")
+                f"normalised, {_how(tm, 'EHMPP', 'ehmpp')} from a cruise-speed sweep of {n} runs)")
     elif te.get("saving_pct") is not None:
         s = te["saving_pct"]
         text = (f"At equal trip time ({te['trip_time_s']:.0f} s, EHMPP at its default cruise setting; "
                 f"no EHMPP setting is as fast as the baseline default) EHMPP uses {abs(s):.1f}% "
                 f"{'less' if s < 0 else 'more'} energy than the baseline would: "
                 f"{te['ehmpp_wh_per_km']:.1f} vs {te['baseline_wh_per_km']:.1f} Wh/km (end-state "
-                f"normalised, {_how(te, 'the baseline')} from a cruise-speed sweep of {n} runs)")
+                f"normalised, {_how(te, 'the baseline', 'baseline')} from a cruise-speed sweep of {n} runs)")
     elif tm.get("reason") or te.get("reason"):
         return f"No time-matched saving from the cruise-speed sweep: {tm.get('reason') or te.get('reason')}."
     else:
@@ -154,14 +177,18 @@ def time_matched_sentence(sweep: dict[str, Any]) -> str | None:
     return text + "."
 
 
-def _how(match: dict[str, Any], curve_of: str) -> str:
-    """How a matched energy was read off ``curve_of``'s curve, for the headline."""
+def _how(match: dict[str, Any], curve_of: str, planner: str) -> str:
+    """How a matched energy was read off ``curve_of``'s curve (``planner``'s runs), for the
+    headline: which runs, and by how much a curve end's trip time differs."""
+    runs = [f"{planner}@{c}" for c in match.get("matched_runs") or []]
     off = match.get("time_offset_s") or 0.0
     if abs(off) < 1e-9:
-        return f"interpolated along {curve_of}'s curve"
-    return (f"{curve_of}'s {'fastest' if off > 0 else 'slowest'} run, {abs(off):.1f} s "
-            f"{'longer' if off > 0 else 'shorter'}: equal within the {time_tolerance(match['trip_time_s']):.0f} s "
-            "trip-time tolerance")
+        if len(runs) == 2:
+            return f"interpolated along {curve_of}'s curve between {runs[0]} and {runs[1]}"
+        return f"{runs[0]}'s run" if runs else f"interpolated along {curve_of}'s curve"
+    which = runs[0] if runs else f"{curve_of}'s {'fastest' if off > 0 else 'slowest'} run"
+    return (f"{which}, {abs(off):.1f} s {'longer' if off > 0 else 'shorter'}: equal within the "
+            f"{time_tolerance(match['trip_time_s']):.0f} s trip-time tolerance")
 
 
 def matches_run(sweep: dict[str, Any], run_info: dict[str, Any]) -> bool:

@@ -120,7 +120,8 @@ def test_time_match_within_the_trip_time_tolerance():
     tm = s["time_matched"]
     assert tm["ehmpp_wh_per_km"] == pytest.approx(84.1) and tm["time_offset_s"] == pytest.approx(0.5)
     assert tm["saving_pct"] == pytest.approx(saving_pct(84.1, 112.7))
-    assert "0.5 s longer" in time_matched_sentence({**s, "runs": rows})
+    assert tm["matched_runs"] == ["60"]
+    assert "ehmpp@60, 0.5 s longer" in time_matched_sentence({**s, "runs": rows})
     # 1.5 s slower than the baseline default at 465.8 s: outside the 1.16 s tolerance
     rows[0] = _row("ehmpp", "60", 467.3, 84.1)
     rows[2] = _row("ehmpp", "v_opt", 467.4, 93.8)
@@ -130,3 +131,5 @@ def test_time_match_within_the_trip_time_tolerance():
     rows = [_row("ehmpp", "a", 100.0, 90.0), _row("ehmpp", "b", 120.0, 80.0), _row("baseline", "limit", 110.0, 95.0)]
     tm = summarise(rows, None, {"ehmpp": "v_opt", "baseline": "limit"})["time_matched"]
     assert tm["ehmpp_wh_per_km"] == pytest.approx(85.0) and tm["time_offset_s"] == 0.0
+    assert tm["matched_runs"] == ["a", "b"]  # the headline names the runs it read the value from
+    assert "between ehmpp@a and ehmpp@b" in time_matched_sentence({"time_matched": tm, "runs": rows})
