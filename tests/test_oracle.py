@@ -250,3 +250,24 @@ def test_a_car_entering_the_lane_behind_the_ego_is_no_lead() -> None:
     r = solve_oracle(ahead, BOLT, 60.0, 500.0)
     ub = lead_bound(ahead, BOLT, OracleConfig().min_gap_m).at(r.t)
     assert np.isfinite(ub).all() and np.all(r.s <= ub + 1e-6)  # a bound, and kept
+
+
+def test_only_the_cars_the_matched_driver_had_ahead_bound_the_oracle() -> None:
+    """`ahead_of`: a car that enters 100 m behind a reference driver at 10 m/s and drives through
+    it at 14 m/s (a non-reactive recorded car) counts only from when it is ahead; the reference's
+    own profile is then within the oracle's lead bound, which the unfiltered car would break."""
+    from replay.sim.oracle_world import ahead_of
+
+    road = toy_drive(10.0, limit=15.0)
+    t_ref = np.arange(0.0, 60.01, 0.5)
+    s_ref = 10.0 * t_ref
+    drive = with_car(road, 100.0, 20.0, 14.0)  # at 200 m at t = 20 s, level at t = 45 s
+    kept = ahead_of(drive, t_ref, s_ref)
+    t_kept = kept.obstacles["t"].to_numpy()
+    assert t_kept.min() >= 45.0 and kept.obstacles.height == int(np.sum(np.arange(20.0, 60.01) >= 45.0))
+    gap = OracleConfig().min_gap_m
+    assert np.any(s_ref > lead_bound(drive, BOLT, gap).at(t_ref) + 1e-6)  # the raw car blocks it
+    ub = lead_bound(kept, BOLT, gap).at(t_ref)
+    late = t_ref >= 49.0  # a few seconds after level, the car has pulled away beyond the gap
+    assert np.all(s_ref[late] <= ub[late] + 1e-6) and np.isinf(ub[t_ref < 45.0]).all()
+    assert ahead_of(road, t_ref, s_ref) is road  # nothing to drop

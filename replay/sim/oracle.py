@@ -13,7 +13,9 @@ s(T) = s(0) + D, subject to:
     top speed, over every step's reach;
   * the front bumper never crosses a stop line during any step in which that line is red;
   * s(t) <= s_lead(t) - the planners' minimum gap (bumper to bumper) for every vehicle driving
-    along the ego's lane, at every 1/n_sub of a step;
+    along the ego's lane ahead of it, at every 1/n_sub of a step (a car that enters the lane
+    behind every feasible profile is no lead; matched to a replayed driver, only the cars that
+    driver had ahead of it count: `replay.sim.oracle_world`);
   * acceleration within the vehicle's braking limit and its acceleration and traction-power
     limits (power checked at each step's end speed), jerk within the planners' jerk bounds;
   * grade from the route. Energy: `planner.energy.power_split`, the metrics' model, on n_sub
@@ -50,7 +52,7 @@ from replay.sim.results import DriverTrace, phase_from_accel, project_path, rout
 from replay.sim.oracle_grid import (Lattice, accel_cap, latest_times, make_lattice, step_caps, step_energy,
                                     step_tables)
 from replay.sim.oracle_kernel import INF, dp_stage, next_walls
-from replay.sim.oracle_world import LeadBound, RedIntervals, lead_bound, red_intervals, speed_cap
+from replay.sim.oracle_world import LeadBound, RedIntervals, ahead_of, lead_bound, red_intervals, speed_cap
 
 _J_PER_KWH = 3.6e6
 
@@ -531,14 +533,16 @@ def oracle_trace(result: OracleResult, drive: Drive) -> DriverTrace:
 def oracle_driver(drive: Drive, vehicle: Vehicle, matched: DriverTrace,
                   config: OracleConfig | None = None) -> tuple[DriverTrace | None, dict[str, Any]]:
     """The oracle as a fourth driver of a replay, matched to ``matched``'s trip time and distance
-    (its executed trace as the metrics measure it). Never raises: on any failure the trace is
+    (its executed trace as the metrics measure it), bounded by the vehicles ``matched`` had ahead
+    of it (`replay.sim.oracle_world.ahead_of`). Never raises: on any failure the trace is
     None and the info says why, so the other drivers' results are written regardless.
     Info: ``{"ok", "match", "time_s", "distance_m", "reason", "summary"}``."""
     info: dict[str, Any] = {"ok": False, "match": matched.driver, "clairvoyant": True, "reason": None}
     try:
         e = trace_energy(matched.t, matched.v, None, drive.route.grade_at(matched.s), vehicle)
         info["time_s"], info["distance_m"] = e.duration_s, e.distance_m
-        result = solve_oracle(drive, vehicle, e.duration_s, e.distance_m, config)
+        # the cars the matched driver had ahead of it (`ahead_of`): its own profile stays feasible
+        result = solve_oracle(ahead_of(drive, matched.t, matched.s), vehicle, e.duration_s, e.distance_m, config)
     except UserError as err:
         info["reason"] = err.problem
         return None, info

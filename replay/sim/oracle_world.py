@@ -16,11 +16,16 @@ signal schedule and the lead vehicles' motion (the oracle is clairvoyant).
   (in the non-reactive replay it would drive through the ego, as the planners'
   ``contacts_by_recorded_traffic`` count), and bounding the oracle by it made every profile
   matched to such a driver infeasible.
+* `ahead_of(drive, t, s)`: the drive with only the vehicle snapshots ahead of a reference
+  driver (the one the oracle is matched to): the cars that driver had ahead of it, so that its
+  own profile is one the oracle may drive (a car entering the lane between the earliest
+  feasible station and the driver, or driving through it in the non-reactive replay, is no
+  lead of it).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
@@ -118,3 +123,19 @@ def lead_bound(drive: Drive, vehicle: Vehicle, min_gap_m: float,
         k = np.clip(k, 0, times.size - 1)
         np.minimum.at(bound, k[in_lane], cap[in_lane])
     return LeadBound(times, bound)
+
+
+def ahead_of(drive: Drive, t_ref: np.ndarray, s_ref: np.ndarray) -> Drive:
+    """``drive`` without the obstacle snapshots whose centre is behind the reference driver's
+    centre at that time (stations ``s_ref`` at times ``t_ref``, held at the ends; each track
+    projected along itself as in `lead_bound`)."""
+    obs = drive.obstacles
+    if obs.height == 0 or len(t_ref) == 0:
+        return drive
+    rows = obs.with_row_index("_row")
+    keep = np.ones(obs.height, bool)
+    for _, track in rows.sort("t").group_by("id", maintain_order=True):
+        s, _ = project_path(drive.route, track["x"].to_numpy(), track["y"].to_numpy())
+        behind = s < np.interp(track["t"].to_numpy(), np.asarray(t_ref, float), np.asarray(s_ref, float))
+        keep[track["_row"].to_numpy()[behind]] = False
+    return drive if keep.all() else replace(drive, obstacles=obs.filter(pl.Series(keep)))
