@@ -73,11 +73,16 @@ def pass_speed_caps(d: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray
     if not obstacles or len(d) < 2:
         return None
     cap = np.full(len(d), np.inf)
-    for o in obstacles:
-        near = np.hypot(x - o.x, y - o.y) < 0.5 * (ego_length + np.hypot(o.length, o.width)) + reach_m
-        if not np.any(near):
-            continue
-        idx = np.flatnonzero(near)
+    # Which path points each obstacle is near, for all obstacles at once (one (n_obs, n_pts)
+    # matrix, the same element-wise hypot as one obstacle at a time); the footprint distances
+    # only for the obstacles near some point.
+    ox = np.array([o.x for o in obstacles], float)
+    oy = np.array([o.y for o in obstacles], float)
+    reach = 0.5 * (ego_length + np.hypot([o.length for o in obstacles], [o.width for o in obstacles])) + reach_m
+    near_all = np.hypot(x[None, :] - ox[:, None], y[None, :] - oy[:, None]) < reach[:, None]
+    for k in np.flatnonzero(near_all.any(axis=1)):
+        o = obstacles[k]
+        idx = np.flatnonzero(near_all[k])
         c = box_distance(x[idx], y[idx], yaw[idx], ego_length, ego_width, o.x, o.y, o.yaw, o.length, o.width)
         v = cfg.pass_speed(c, static=True)
         np.minimum.at(cap, idx, v)

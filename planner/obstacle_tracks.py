@@ -49,14 +49,37 @@ class ObstacleTracker:
             while h and h[0][0] < t - self.window_s - 1e-9:
                 h.popleft()
             if len(h) >= 2 and h[-1][0] - h[0][0] >= self.min_span_s - 1e-9:
-                ts = np.array([p[0] for p in h])
-                vs = np.array([p[1] for p in h])
-                tc = ts - ts.mean()
-                a = float((tc * (vs - vs.mean())).sum() / max((tc * tc).sum(), 1e-12))
-                out[o.id] = max(a, -self.max_decel_mps2)
+                out[o.id] = max(slope(h), -self.max_decel_mps2)
         for k in [k for k, h in self._hist.items() if h[-1][0] < t - self.forget_s]:
             del self._hist[k]
         return out
+
+
+def slope(samples: deque[tuple[float, float]]) -> float:
+    """Least-squares slope dv/dt of a few (t, v) samples. Plain float loops: a track holds 2-3
+    samples, where numpy's per-call overhead was most of a cycle's tracking time with 20
+    obstacles. The sums run in index order, as numpy's for fewer than 8 elements (the same
+    float operations, so the same result bit for bit; tests/test_kernels.py compares)."""
+    n = len(samples)
+    t_sum = v_sum = 0.0
+    for t, v in samples:
+        t_sum += t
+        v_sum += v
+    t_mean, v_mean = t_sum / n, v_sum / n
+    num = den = 0.0
+    for t, v in samples:
+        tc = t - t_mean
+        num += tc * (v - v_mean)
+        den += tc * tc
+    return num / max(den, 1e-12)
+
+
+def slope_reference(samples: deque[tuple[float, float]]) -> float:
+    """The numpy version of `slope` (the reference the tests compare it with)."""
+    ts = np.array([p[0] for p in samples])
+    vs = np.array([p[1] for p in samples])
+    tc = ts - ts.mean()
+    return float((tc * (vs - vs.mean())).sum() / max((tc * tc).sum(), 1e-12))
 
 
 def travel(v: float, a: float, t: np.ndarray, brake_threshold_mps2: float) -> np.ndarray:

@@ -255,6 +255,11 @@ def _nan_solution(n: int, ok: bool, status: str, iterations: int, solve_ms: floa
 # same problem data and form (G z <= h, no lower h). One cache per process; not thread safe (as the
 # Planner). Set _PIQP_REUSE = False to set a fresh solver up on every call.
 _PIQP_REUSE = True
+# Skip P in the update when its values equal the cached solver's (most cycles). Measured: the
+# solution then differs from an update that passes the same P again by up to ~1e-10 (PIQP
+# redoes its Hessian-dependent set-up only when P is passed), far below the 1e-6 the planners'
+# results are compared at; set False to pass P on every update.
+_PIQP_SKIP_SAME_P = True
 _PIQP_CACHE: dict[tuple[int, float, bool], tuple[object, sp.csc_matrix]] = {}
 _PIQP_CACHE_MAX = 64
 
@@ -293,8 +298,13 @@ def _solve_piqp_direct(n: int, step: float, scale: bool, d: np.ndarray, st: dict
             _PIQP_CACHE[key] = (solver, P)
     else:
         solver, P = entry
-        P.data[:] = p_data  # same pattern as at setup: only the values change
-        solver.update(P=P, c=q, b=b, h_u=h, x_l=lb, x_u=ub)
+        if _PIQP_SKIP_SAME_P and np.array_equal(P.data, p_data):
+            # The Hessian is unchanged in most cycles (same phase weights): PIQP's update of P
+            # costs ~7x the update of the vectors, and passing the same values changes nothing.
+            solver.update(c=q, b=b, h_u=h, x_l=lb, x_u=ub)
+        else:
+            P.data[:] = p_data  # same pattern as at setup: only the values change
+            solver.update(P=P, c=q, b=b, h_u=h, x_l=lb, x_u=ub)
     status = solver.solve()
     res = solver.result
     name = str(getattr(status, "name", status)).removeprefix("PIQP_").lower()

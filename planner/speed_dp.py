@@ -286,13 +286,15 @@ def build_dp_problem(graph: StGraph, phase: PhaseDecision, v0: float, a0: float,
         _stack([z[0] for z in zn], K), _stack([z[1] for z in zn], V), _stack([z[2] for z in zn], V, bool))
     wd = wdec
     vfin = phase.v_final if phase.phase == Phase.DECELERATE else 0.0
-    vi_spd = vg[gi["vi"]]  # (A, V) predecessor speeds
+    vi = gi["vi"]  # (A, V) predecessor speed index
     a_step = (da * ds / (dt * dt))[:, None]
-    gr = np.full(vi_spd.shape, grade0)
-    tb, mb = accel_targets(base_phase, vi_spd, np.full(vi_spd.shape, vt[0]), gr, vehicle, cfg)
-    td, md = accel_targets(Phase.DECELERATE, vi_spd, np.full(vi_spd.shape, vt[0]), gr, vehicle, cfg, v_final=vfin)
-    acc_base = w.w_acc * mb * (a_step - tb) ** 2 * dt
-    acc_dec = wd.w_acc * md * (a_step - td) ** 2 * dt
+    # The targets are element-wise in the speed: evaluated once per grid speed (V,) and gathered
+    # for the (A, V) predecessor speeds (the same numbers as evaluating them on (A, V)).
+    gr = np.full(V, grade0)
+    tb, mb = accel_targets(base_phase, vg, np.full(V, vt[0]), gr, vehicle, cfg)
+    td, md = accel_targets(Phase.DECELERATE, vg, np.full(V, vt[0]), gr, vehicle, cfg, v_final=vfin)
+    acc_base = w.w_acc * mb[vi] * (a_step - tb[vi]) ** 2 * dt
+    acc_dec = wd.w_acc * md[vi] * (a_step - td[vi]) ** 2 * dt
     a1 = (vg[np.minimum(np.arange(R), V - 1)] - v0) / dt
     t0b, m0b = accel_targets(base_phase, np.array([v0]), vt[:1], np.array([grade0]), vehicle, cfg)
     t0d, m0d = accel_targets(Phase.DECELERATE, np.array([v0]), vt[:1], np.array([grade0]), vehicle, cfg, v_final=vfin)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -78,8 +78,9 @@ class Drive:
         elapsed = float(t) - t_snap
         if elapsed <= 0.0:
             return snap
-        return [s if s.min_end_s is None and s.likely_end_s is None else replace(
-            s, min_end_s=_count_down(s.min_end_s, elapsed), likely_end_s=_count_down(s.likely_end_s, elapsed))
+        # The constructor directly, not dataclasses.replace: this runs every tick for every signal.
+        return [s if s.min_end_s is None and s.likely_end_s is None else Signal(
+            s.id, s.s_m, s.state, _count_down(s.min_end_s, elapsed), _count_down(s.likely_end_s, elapsed))
             for s in snap]
 
     def _obstacle_groups(self) -> dict[float, list[Obstacle]]:
