@@ -31,7 +31,17 @@ from planner.route import Route
 from planner.types import EgoState, Obstacle, PlanningRequest, Signal
 from planner.vehicle import load_vehicle
 
-STAGES = ("reference_line", "obstacles", "path_dp", "path_qp", "st_graph", "speed_dp", "speed_qp", "total")
+STAGES = ("reference_line", "obstacles", "path_dp", "path_qp", "st_graph", "speed_dp", "speed_qp", "qp_solver",
+          "total")
+# "qp_solver": of the path_qp and speed_qp stages, the time inside the QP solver calls (PIQP's
+# update + solve, every call of the cycle: retries and the terminal re-solve included), from
+# `Diagnostics.solver[...]["solve_ms"]`; the rest of those stages is Python around the solver.
+
+
+def solver_ms(diag) -> float:
+    """Time (ms) a cycle spent inside QP solver calls (path and speed QPs)."""
+    return float(sum(v.get("solve_ms", 0.0) for k, v in diag.solver.items()
+                     if isinstance(v, dict) and (k.startswith("speed_qp") or k == "path_qp")))
 
 
 def frames_from_logs(log_dir: Path, n_per_log: int) -> list[list[PlanningRequest]]:
@@ -94,7 +104,8 @@ def timed_plan(planner, req: PlanningRequest, repeat: int):
         c0 = _clock()
         out = p.plan(req)
         wall = (_clock() - c0) * 1e3
-        ms = {k: float(out.diagnostics.stage_ms.get(k, 0.0)) for k in STAGES[:-1]}
+        ms = {k: float(out.diagnostics.stage_ms.get(k, 0.0)) for k in STAGES[:-2]}
+        ms["qp_solver"] = solver_ms(out.diagnostics)
         ms["total"] = wall
         best = ms if not best else {k: min(best[k], ms[k]) for k in STAGES}
         if r == 0:

@@ -72,7 +72,10 @@ def resist_force(v: ArrayLike, grade: ArrayLike, vehicle: Vehicle) -> np.ndarray
 
     Applies for v >= 0 (rolling resistance is counted even at v = 0, where it does no work).
     """
-    return air_drag_force(v, vehicle) + rolling_force(grade, vehicle) + slope_force(grade, vehicle)
+    # rolling_force + slope_force with the grade angle computed once (the same float operations).
+    theta = np.arctan(np.asarray(grade, dtype=float))
+    return (air_drag_force(v, vehicle) + vehicle.crr * vehicle.mass_kg * G * np.cos(theta)
+            + vehicle.mass_kg * G * np.sin(theta))
 
 
 def motor_efficiency(frac: ArrayLike, vehicle: Vehicle) -> np.ndarray:
@@ -139,13 +142,15 @@ def regen_force_band(v: ArrayLike, vehicle: Vehicle) -> tuple[float, np.ndarray]
     return m * vehicle.regen_min_decel_mps2, np.minimum(m * vehicle.regen_max_decel_mps2, power_cap)
 
 
-def regen_decel_band(v: ArrayLike, grade: ArrayLike, vehicle: Vehicle) -> tuple[np.ndarray, np.ndarray]:
+def regen_decel_band(v: ArrayLike, grade: ArrayLike, vehicle: Vehicle,
+                     resist: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The vehicle decelerations (m/s^2, positive = slowing) whose braking `power_split` books
     entirely as regen at (v, grade): [(f_lo + F_resist) / m_i, (f_hi + F_resist) / m_i] with
     `regen_force_band` and the inertial mass m_i. Empty (lo > hi) only where the regen power cap
-    is below f_lo, which validation rules out below ``v_max_mps``."""
+    is below f_lo, which validation rules out below ``v_max_mps``. ``resist``: F_resist(v, grade)
+    when the caller has it already."""
     f_lo, f_hi = regen_force_band(v, vehicle)
-    f = resist_force(v, grade, vehicle)
+    f = resist_force(v, grade, vehicle) if resist is None else resist
     mi = vehicle.inertial_mass_kg
     return (f_lo + f) / mi, (f_hi + f) / mi
 

@@ -298,7 +298,7 @@ def _plan_path(ref: ReferenceLine, req: PlanningRequest, s_ego: float, l_ego: fl
     diag.solver["path_dp"] = {"status": "ok" if dp.ok else f"violations: {dp.reason}", "iterations": dp.n_edges,
                               "objective": dp.cost}
     diag.solver["path_qp"] = {"status": qp.status, "iterations": qp.iterations, "objective": qp.objective,
-                              "relax": qp.relax, "conflicts": qp.conflicts[:5]}
+                              "relax": qp.relax, "conflicts": qp.conflicts[:5], "solve_ms": qp.solve_ms}
     diag.corridor_s, diag.corridor_lo, diag.corridor_hi = qp.s, qp.corridor_lo, qp.corridor_hi
     if qp.ok:
         s, l, dl, ddl = qp.s, qp.l, qp.dl, qp.ddl

@@ -118,14 +118,16 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
                 stop_bounds.append(float(reg.lo[-1] - gap))
         elif reg.decision == "overtake":
             s_lo = np.where(ex, np.maximum(s_lo, reg.hi + sf.min_gap_m * (0.5 if relax else 1.0)), s_lo)
-    lim = graph.speed_limit_at(s_dp) + (1.0 if relax else 0.0)
+    lim_route = graph.speed_limit_at(s_dp)
+    grade = graph.grade_at(s_dp)
+    v_raw = v_target(lim_route, grade, vehicle, cfg)  # the cruise policy's speed along the DP profile
+    lim = lim_route + (1.0 if relax else 0.0)
     if parse_cruise(cfg.strategy.cruise).kind in ("speed", "fraction"):
         # A cruise speed the user set (`strategy.cruise = 60`, "0.9 limit") is a hard cap, not
         # only the reference: levelling off from an acceleration would otherwise overshoot it
         # (0.3 m/s with the inertial mass), and a sweep's settings must not drift into each
         # other. "v_opt" stays the paper's soft cruise target, "limit" is the limit already.
-        cap = v_target(graph.speed_limit_at(s_dp), graph.grade_at(s_dp), vehicle, cfg)
-        lim = np.minimum(lim, cap + (1.0 if relax else 0.0))
+        lim = np.minimum(lim, v_raw + (1.0 if relax else 0.0))
     v0c = max(float(v0), 0.0)
     jlo0, jhi0 = sf.jerk_min_mps3, sf.jerk_max_mps3
     # Initial-state clipping: at (nearly) standstill a negative a0 would drive v below 0 before
@@ -148,7 +150,6 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
     v_hi = lim.copy()
     v_hi[0] = max(v_hi[0], v0c)
     vv = np.maximum(v_dp, 1.0)
-    grade = graph.grade_at(s_dp)
     p_wheel = vehicle.peak_wheel_power_w
     # The planning limit (Apollo: 2 m/s^2, as in the DP) below the vehicle's own capability; the
     # traction power limit P_max / (m v) linearised along the DP profile.
@@ -159,7 +160,7 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
     # need it; shedding an over-speed or tracking a target never does. Relaxed: full braking.
     needs_brakes = relax > 0 or any(r.slows_ego for r in graph.regions) or graph.cap_v is not None
     a_lo = np.full(n, -(vehicle.max_decel_mps2 if needs_brakes else vehicle.regen_max_decel_mps2))
-    a0c = float(np.clip(a0, a_lo[0], a_hi[0]))
+    a0c = float(min(max(a0, a_lo[0]), a_hi[0]))  # np.clip's result for a scalar, without its overhead
     if a0c != a0:
         notes.append(f"a0 {a0:.2f} clipped to {a0c:.2f}")
     jlo, jhi = sf.jerk_min_mps3, sf.jerk_max_mps3
@@ -185,7 +186,6 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
     vfin = np.minimum.accumulate(vfin)
     vfin = np.where(np.isfinite(vfin), vfin, 0.0)
     v_ref0 = graph.target_at(s_dp)
-    v_raw = v_target(graph.speed_limit_at(s_dp), grade, vehicle, cfg)
     low_ahead = np.minimum.accumulate(v_ref0[::-1])[::-1]  # lowest target still ahead
     # Decelerate knots also where the profile is above the (drop-anticipating) target, or on the
     # slope of its envelope ahead of a drop (a lower limit, a curve, a lower V_OPT): toward the

@@ -96,7 +96,7 @@ def a_dec_opt(v: ArrayLike, vehicle: Vehicle, grade: ArrayLike = 0.0) -> ArrayLi
     vv = np.maximum(np.asarray(v, dtype=float), V_EPS)
     f = resist_force(vv, grade, vehicle)
     raw = (vehicle.p_m_w / vv + f) / vehicle.inertial_mass_kg
-    lo, hi = regen_decel_band(vv, grade, vehicle)
+    lo, hi = regen_decel_band(vv, grade, vehicle, resist=f)
     lo = np.maximum(lo, A_DEC_OPT_MIN)
     hi = np.minimum(hi, vehicle.regen_max_decel_mps2)  # the paper's band top, on the vehicle too
     return _out(np.clip(raw, lo, np.maximum(hi, lo)), v, grade)
