@@ -288,18 +288,19 @@ def build_dp_problem(graph: StGraph, phase: PhaseDecision, v0: float, a0: float,
     vfin = phase.v_final if phase.phase == Phase.DECELERATE else 0.0
     vi = gi["vi"]  # (A, V) predecessor speed index
     a_step = (da * ds / (dt * dt))[:, None]
-    # The targets are element-wise in the speed: evaluated once per grid speed (V,) and gathered
-    # for the (A, V) predecessor speeds (the same numbers as evaluating them on (A, V)).
-    gr = np.full(V, grade0)
-    tb, mb = accel_targets(base_phase, vg, np.full(V, vt[0]), gr, vehicle, cfg)
-    td, md = accel_targets(Phase.DECELERATE, vg, np.full(V, vt[0]), gr, vehicle, cfg, v_final=vfin)
+    # The targets are element-wise in the speed: evaluated once per grid speed and at v0 (the
+    # first step's), in one call per phase, then gathered for the (A, V) predecessor speeds
+    # (the same numbers as evaluating them on (A, V) and on [v0] separately).
+    v_eval = np.append(vg, v0)
+    vt_eval = np.full(V + 1, vt[0])
+    gr = np.full(V + 1, grade0)
+    tb, mb = accel_targets(base_phase, v_eval, vt_eval, gr, vehicle, cfg)
+    td, md = accel_targets(Phase.DECELERATE, v_eval, vt_eval, gr, vehicle, cfg, v_final=vfin)
     acc_base = w.w_acc * mb[vi] * (a_step - tb[vi]) ** 2 * dt
     acc_dec = wd.w_acc * md[vi] * (a_step - td[vi]) ** 2 * dt
     a1 = (vg[np.minimum(np.arange(R), V - 1)] - v0) / dt
-    t0b, m0b = accel_targets(base_phase, np.array([v0]), vt[:1], np.array([grade0]), vehicle, cfg)
-    t0d, m0d = accel_targets(Phase.DECELERATE, np.array([v0]), vt[:1], np.array([grade0]), vehicle, cfg, v_final=vfin)
-    acc1_base = w.w_acc * m0b[0] * (a1 - t0b[0]) ** 2 * dt
-    acc1_dec = wd.w_acc * m0d[0] * (a1 - t0d[0]) ** 2 * dt
+    acc1_base = w.w_acc * mb[V] * (a1 - tb[V]) ** 2 * dt
+    acc1_dec = wd.w_acc * md[V] * (a1 - td[V]) ** 2 * dt
     top = w.w_ref * (vg - vt[-1]) ** 2 * dt
     return SpeedDpProblem(dt, ds, K, R, V, da, v0, float(a0), g.a_min_mps2, g.a_max_mps2, node, zone,
                           acc_base, acc_dec, acc1_base, acc1_dec, max(w.w_jerk, wd.w_jerk), top)

@@ -195,9 +195,13 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
     zone = zone | above
     v_tar = np.minimum(v_ref0, reference_cap(graph, np.arange(n), s_dp, vehicle, cfg))
     tb, mb = accel_targets(base_phase, v_dp, v_tar, grade, vehicle, cfg)
-    td, md = accel_targets(Phase.DECELERATE, v_dp, v_tar, grade, vehicle, cfg, v_final=vfin)
-    a_tar = np.where(zone, td, tb)
-    w_acc = np.where(zone, wd.w_acc * md, wb.w_acc * mb)
+    if zone.any():
+        td, md = accel_targets(Phase.DECELERATE, v_dp, v_tar, grade, vehicle, cfg, v_final=vfin)
+        a_tar = np.where(zone, td, tb)
+        w_acc = np.where(zone, wd.w_acc * md, wb.w_acc * mb)
+    else:  # no decelerate knot: the decelerate targets would not be used (most cruising cycles)
+        a_tar = np.array(tb, float)
+        w_acc = wb.w_acc * np.asarray(mb, float)
     if cfg.strategy.coast:  # coast where SPaT says so (`planner.coasting`)
         a_tar, w_acc = coasting.qp_targets(a_tar, w_acc, s_dp, v_dp, grade, graph.coast_until_d,
                                            cfg.spat.w_coast, vehicle)

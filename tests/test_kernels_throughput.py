@@ -3,8 +3,8 @@
 - `planner.obstacle_tracks.slope` (plain float loops) against `slope_reference` (numpy): bit for bit.
 - `planner.clearance.pass_speed_caps` (near test for all obstacles at once) against the
   one-obstacle-at-a-time loop it replaced, written out here: bit for bit.
-- the speed DP's acceleration-target tables, evaluated per grid speed and gathered, against the
-  targets evaluated on the (steps, speeds) grid: bit for bit.
+- the speed DP's acceleration-target tables, evaluated per grid speed (and at v0) in one call and
+  gathered, against the targets evaluated on the (steps, speeds) grid and on [v0]: bit for bit.
 - the PIQP update that skips an unchanged Hessian against a solver set up afresh and against
   qpsolvers' PIQP route: the same solution (1e-8), KKT residuals and bounds satisfied.
 """
@@ -109,6 +109,12 @@ def test_speed_dp_accel_tables_equal_the_grid_evaluation():
             spd = vg[vi]
             a2, m2 = accel_targets(dec, spd, np.full(spd.shape, 12.0), np.full(spd.shape, grade), veh, cfg, v_final=3.0)
             assert np.array_equal(a1[vi], a2) and np.array_equal(m1[vi], m2)
+            # ... and the first step's target at v0, evaluated with the grid speeds in one call
+            v0 = 7.3
+            a3, m3 = accel_targets(dec, np.append(vg, v0), np.full(len(vg) + 1, 12.0), np.full(len(vg) + 1, grade),
+                                   veh, cfg, v_final=3.0)
+            a4, m4 = accel_targets(dec, np.array([v0]), np.array([12.0]), np.array([grade]), veh, cfg, v_final=3.0)
+            assert a3[-1] == a4[0] and m3[-1] == m4[0] and np.array_equal(a3[:-1], a1)
 
 
 def _speed_problem(rng: np.random.Generator, n: int = 81) -> "PiecewiseJerkProblem":  # noqa: F821
