@@ -6,7 +6,8 @@ and (optionally) the Rerun recording, with the time split by stage (target: urba
                                       [--compare-kernels [--rounds N]]
 
 Prints read / planners (per planner: inside plan() vs the engine around it) / table / metrics /
-report+figures / recording / total. ``--compare-workers`` runs the planners once with 1 and
+report+figures / recording / total, and per planner the median / p99 wall time of a cycle and of
+its stages (the results table's timing columns). ``--compare-workers`` runs the planners once with 1 and
 once with 2 processes (on the same window) and prints both walls. ``--compare-kernels`` runs the
 replay with the planner's compiled kernels off (numpy references, ``EHMPP_KERNELS=0``) and on,
 alternating for ``--rounds`` rounds, and prints each run, the medians and the ratios (planner
@@ -38,14 +39,33 @@ def one(log: Path, end: float | None, workers: int | None, rrd: bool) -> dict[st
     timing["total_s"] = time.perf_counter() - t0
     ticks = {d: v["ticks"] for d, v in run.run_info["drivers"].items()}
     timing["_ticks"] = ticks  # type: ignore[assignment]
+    timing["_cycles"] = cycle_stats(run.result.table)  # type: ignore[assignment]
     return timing
+
+
+def cycle_stats(table) -> dict[str, dict[str, tuple[float, float]]]:
+    """Per planner and timing column of the results table (wall ms per cycle, measured in the
+    planner's process): (median, p99)."""
+    import polars as pl
+
+    from replay.sim.results import TIMING_COLUMNS
+
+    out: dict[str, dict[str, tuple[float, float]]] = {}
+    for (driver,), part in table.filter(pl.col("cycle_ms").is_not_null()).group_by(["driver"], maintain_order=True):
+        out[str(driver)] = {c: (float(part[c].median()), float(part[c].quantile(0.99, "nearest")))
+                            for c in TIMING_COLUMNS}
+    return out
 
 
 def show(title: str, timing: dict) -> None:
     print(f"== {title}")
     print(f"   ticks per driver: {timing.pop('_ticks')}")
+    cycles = timing.pop("_cycles")
     for k, v in timing.items():
         print(f"   {k:28s} {v:8.2f} s")
+    for driver, cols in cycles.items():  # wall time per cycle inside the replay (median / p99 ms)
+        print(f"   {driver} per cycle (wall ms, median / p99): "
+              + ", ".join(f"{c.removesuffix('_ms')} {m:.2f} / {p:.2f}" for c, (m, p) in cols.items()))
 
 
 def compare_kernels(log: Path, end: float | None, workers: int | None, rrd: bool, rounds: int) -> None:
