@@ -13,7 +13,9 @@ s(T) = s(0) + D, subject to:
     top speed, over every step's reach;
   * the front bumper never crosses a stop line during any step in which that line is red;
   * s(t) <= s_lead(t) - the planners' minimum gap (bumper to bumper) for every vehicle driving
-    along the ego's lane, at every 1/n_sub of a step;
+    along the ego's lane ahead of it, at every 1/n_sub of a step (a car that enters the lane
+    behind every feasible profile is no lead; matched to a replayed driver, only the cars that
+    driver had ahead of it count: `replay.sim.oracle_world`);
   * acceleration within the vehicle's braking limit and its acceleration and traction-power
     limits (power checked at each step's end speed), jerk within the planners' jerk bounds;
   * grade from the route. Energy: `planner.energy.power_split`, the metrics' model, on n_sub
@@ -50,7 +52,7 @@ from replay.sim.results import DriverTrace, phase_from_accel, project_path, rout
 from replay.sim.oracle_grid import (Lattice, accel_cap, latest_times, make_lattice, step_caps, step_energy,
                                     step_tables)
 from replay.sim.oracle_kernel import INF, dp_stage, next_walls
-from replay.sim.oracle_world import LeadBound, RedIntervals, lead_bound, red_intervals, speed_cap
+from replay.sim.oracle_world import LeadBound, RedIntervals, ahead_of, lead_bound, red_intervals, speed_cap
 
 _J_PER_KWH = 3.6e6
 
@@ -189,9 +191,25 @@ def _world(drive: Drive, vehicle: Vehicle, start: _Start, s_end: float, dt: floa
               reds.t_to[reds.s_m == s_m] - start.t0) for s_m in np.unique(reds.s_m)]
     t_latest = latest_times(cap[:max(lat.p_end, 0) + 1], lat.q, t_total, walls)
     w = _World(lat=lat, start=start, cap=cap, vstep=vstep.astype(np.int32), grade=grade,
-               t_latest=t_latest, reds=reds, leads=lead_bound(drive, vehicle, cfg.min_gap_m),
+               t_latest=t_latest, reds=reds,
+               leads=lead_bound(drive, vehicle, cfg.min_gap_m, _earliest_station(lat, start, t_latest)),
                vehicle=vehicle, cfg=cfg, route=drive.route, t_total=t_total)
     return w
+
+
+def _earliest_station(lat: Lattice, start: _Start, t_latest: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    """The lowest station a feasible profile can be at, at absolute times ``t``: the first
+    lattice point whose latest passing time (`latest_times`, never later than any real
+    profile's) is not yet over (the start station before t0; -inf without a time limit)."""
+    t_ok = np.maximum.accumulate(t_latest) if t_latest.size else t_latest
+
+    def floor(t: np.ndarray) -> np.ndarray:
+        tau = np.asarray(t, float) - start.t0
+        if not t_ok.size or not np.isfinite(t_ok[-1]):
+            return np.full(tau.shape, -np.inf)
+        p = np.searchsorted(t_ok, tau - 1e-9, side="left")
+        return np.where(tau <= 0.0, start.s0, lat.station(np.minimum(p, t_ok.size - 1)))
+    return floor
 
 
 def _jerk_bounds(cfg: OracleConfig, dt: float) -> tuple[float, float]:
@@ -285,16 +303,9 @@ def solve_oracle(drive: Drive, vehicle: Vehicle, time_s: float, distance_m: floa
     w = _world(drive, vehicle, start, s_end, dt, cfg, float(time_s))
     if float(w.t_latest[0]) < -dt and K > 1:
         _too_short(drive, vehicle, start, distance_m, time_s, cfg)
-    corridor = None
-    coarse: dict[str, Any] = {}
+    first, corridor, coarse = None, None, {}
     if cfg.corridor_m > 0:
-        cc = replace(cfg, dv_mps=max(cfg.coarse_dv_mps, cfg.dv_mps), bucket_m=cfg.coarse_bucket_m)
-        wc = _world(drive, vehicle, start, s_end, dt, cc, float(time_s))
-        first = _forward(wc, K, float(time_s), keep=True, progress=_pass(progress, "coarse"))
-        if first is None:
-            _too_short(drive, vehicle, start, distance_m, time_s, cfg)
-        corridor = (first[1] - cfg.corridor_m, first[1] + cfg.corridor_m)
-        coarse = {"coarse_" + k: v for k, v in first[2].items()}
+        first, corridor, coarse = _coarse_pass(drive, vehicle, start, s_end, dt, K, cfg, float(time_s), progress)
         coarse["coarse_s"] = round(time.perf_counter() - c0, 3)
     out = _forward(w, K, float(time_s), keep=True, corridor=corridor,
                    progress=_pass(progress, "fine" if corridor is not None else "solve"))
@@ -309,6 +320,30 @@ def solve_oracle(drive: Drive, vehicle: Vehicle, time_s: float, distance_m: floa
     return _result(w, v_grid, s_grid, float(time_s), float(distance_m), stats)
 
 
+def _coarse_pass(drive: Drive, vehicle: Vehicle, start: _Start, s_end: float, dt: float, K: int,
+                 cfg: OracleConfig, time_s: float, progress: Callable[[str, int, int], None] | None
+                 ) -> tuple[Any, tuple[np.ndarray, np.ndarray] | None, dict[str, Any]]:
+    """The coarse DP that gives the fine pass its corridor: (its result or None, the corridor
+    or None, its stats). Grids are tried coarsest first. Near the fastest feasible time (a
+    matched driver who kept to the caps, or drove above them) a 1 m/s, 5 m grid finds no profile
+    where the fine grid does, or a corridor far from the optimum (aggressive_us06 at 560 s: 143
+    vs 124 Wh/km), because its speeds sit up to 1 m/s under a cap; a 0.5 m/s, 2 m grid finds
+    the optimum's corridor there (within 0.2 %) at about 3x the coarse cost. If no grid finds a
+    profile, there is no corridor and the fine pass searches everything."""
+    grids = [(max(cfg.coarse_dv_mps, cfg.dv_mps), cfg.coarse_bucket_m)]
+    finer = (max(min(cfg.coarse_dv_mps, 0.5), cfg.dv_mps), min(cfg.coarse_bucket_m, 2.0))
+    if finer != grids[0]:
+        grids.append(finer)
+    for tried, (dv, bucket) in enumerate(grids):
+        wc = _world(drive, vehicle, start, s_end, dt, replace(cfg, dv_mps=dv, bucket_m=bucket), time_s)
+        first = _forward(wc, K, time_s, keep=True, progress=_pass(progress, "coarse"))
+        if first is not None:
+            stats = {"coarse_" + k: v for k, v in first[2].items()}
+            stats.update(coarse_dv_mps=dv, coarse_bucket_m=bucket, coarse_retries=tried)
+            return first, (first[1] - cfg.corridor_m, first[1] + cfg.corridor_m), stats
+    return None, None, {"coarse_failed": True, "coarse_retries": len(grids)}
+
+
 def _too_short(drive: Drive, vehicle: Vehicle, start: _Start, distance_m: float, time_s: float,
                cfg: OracleConfig) -> None:
     t_min = min_feasible_time(drive, vehicle, distance_m, cfg, start=start)
@@ -319,7 +354,8 @@ def _too_short(drive: Drive, vehicle: Vehicle, start: _Start, distance_m: float,
         raise UserError("--time", f"{time_s:.1f} s is too short to cover {distance_m:.1f} m: the "
                                   f"minimum feasible time is about {t_min:.0f} s")
     raise UserError("--time", f"no profile covers {distance_m:.1f} m in exactly {time_s:.1f} s on "
-                              "this grid within the limits, signals and leads (try a slightly longer time)")
+                              "this grid within the limits, signals and leads, though the minimum "
+                              f"feasible time is about {t_min:.0f} s (try a slightly longer time)")
 
 
 def min_feasible_time(drive: Drive, vehicle: Vehicle, distance_m: float,
@@ -497,14 +533,16 @@ def oracle_trace(result: OracleResult, drive: Drive) -> DriverTrace:
 def oracle_driver(drive: Drive, vehicle: Vehicle, matched: DriverTrace,
                   config: OracleConfig | None = None) -> tuple[DriverTrace | None, dict[str, Any]]:
     """The oracle as a fourth driver of a replay, matched to ``matched``'s trip time and distance
-    (its executed trace as the metrics measure it). Never raises: on any failure the trace is
+    (its executed trace as the metrics measure it), bounded by the vehicles ``matched`` had ahead
+    of it (`replay.sim.oracle_world.ahead_of`). Never raises: on any failure the trace is
     None and the info says why, so the other drivers' results are written regardless.
     Info: ``{"ok", "match", "time_s", "distance_m", "reason", "summary"}``."""
     info: dict[str, Any] = {"ok": False, "match": matched.driver, "clairvoyant": True, "reason": None}
     try:
         e = trace_energy(matched.t, matched.v, None, drive.route.grade_at(matched.s), vehicle)
         info["time_s"], info["distance_m"] = e.duration_s, e.distance_m
-        result = solve_oracle(drive, vehicle, e.duration_s, e.distance_m, config)
+        # the cars the matched driver had ahead of it (`ahead_of`): its own profile stays feasible
+        result = solve_oracle(ahead_of(drive, matched.t, matched.s), vehicle, e.duration_s, e.distance_m, config)
     except UserError as err:
         info["reason"] = err.problem
         return None, info
