@@ -179,6 +179,9 @@ def log_row(name: str, metrics: dict[str, Any], sweep: dict[str, Any] | None = N
                                           ("wh_per_km_normalised", ("energy", "wh_per_km_normalised")),
                                           ("completed", ("progress", "completed"))):
             row[f"{d}_{key}"] = _path(M, *path) if M is not None else None
+        for m in SCORING:  # the energy each scoring model books (`planner.scoring`), for fleet totals
+            for key, name in (("net_kwh", "net_kwh"), ("net_kwh_normalised", "normalised_net_kwh")):
+                row[f"{d}_{m}_{key}"] = _path(M, "energy", "scoring", m, name) if M is not None else None
     row["energy_saving_pct"] = _saving(*_pair(metrics, "energy", "net_kwh"))
     row["wh_per_km_saving_pct"] = _saving(*_pair(metrics, "energy", "wh_per_km"))
     sd = _path(metrics, "comparison", "same_distance") or {}
@@ -266,10 +269,28 @@ def describe_saving(rows: list[dict[str, Any]], q: Saving) -> dict[str, Any]:
     return out
 
 
+def scoring_totals(rows: list[dict[str, Any]], d: str) -> dict[str, dict[str, float | None]]:
+    """Per scoring model, driver ``d``'s fleet totals over ``rows``: net and end-state normalised
+    energy, each over the logs that carry it, and fleet Wh/km = that energy over those logs'
+    total distance (the models book the same trips, so the distances are the driver's)."""
+    out: dict[str, dict[str, float | None]] = {}
+    for m in SCORING:
+        t: dict[str, float | None] = {}
+        for key in ("net_kwh", "net_kwh_normalised"):
+            have = [r for r in rows if r.get(f"{d}_{m}_{key}") is not None and r.get(f"{d}_distance_m")]
+            dist = sum(float(r[f"{d}_distance_m"]) for r in have)
+            t[key] = float(sum(float(r[f"{d}_{m}_{key}"]) for r in have)) if have else None
+            t["wh_per_km" + key.removeprefix("net_kwh")] = t[key] * 1e6 / dist if have and dist > 0 else None
+        out[m] = t
+    return out
+
+
 def fleet_summary(rows: list[dict[str, Any]], failed: list[dict[str, str]]) -> dict[str, Any]:
     """summary.json: ``logs`` (the rows), ``fleet`` (per `SAVINGS` quantity `describe_saving`),
-    ``drivers`` (fleet totals; fleet Wh/km, raw and normalised = total energy / total distance),
-    ``failed``."""
+    ``drivers`` (fleet totals; fleet Wh/km, raw and normalised = total energy / total distance;
+    the same per scoring model in ``scoring``), ``failed``; with EHMPP and the baseline, the fleet
+    Wh/km savings, overall and per scoring model (``fleet_scoring``), beside the total trip-time
+    difference."""
     fleet = {q.key: describe_saving(rows, q) for q in SAVINGS}
     drivers: dict[str, Any] = {}
     for d in DRIVER_ORDER:
@@ -287,6 +308,7 @@ def fleet_summary(rows: list[dict[str, Any]], failed: list[dict[str, str]]) -> d
         t["wh_per_km_normalised"] = (sum(float(r[f"{d}_net_kwh_normalised"]) for r in norm) * 1e6 / dist
                                      if norm and dist > 0 else None)
         t["completed_logs"] = sum(1 for r in have if r.get(f"{d}_completed"))
+        t["scoring"] = scoring_totals(have, d)
         drivers[d] = t
     out: dict[str, Any] = {"logs": rows, "fleet": fleet, "drivers": drivers, "failed": failed,
                            "counts": {"logs": len(rows) + len(failed), "replayed": len(rows),
@@ -298,4 +320,7 @@ def fleet_summary(rows: list[dict[str, Any]], failed: list[dict[str, str]]) -> d
         out["fleet_wh_per_km_saving_pct"] = _saving(e["wh_per_km"], b["wh_per_km"])
         out["fleet_wh_per_km_normalised_saving_pct"] = _saving(e["wh_per_km_normalised"], b["wh_per_km_normalised"])
         out["fleet_trip_time_delta_s"] = _delta(e["duration_s"], b["duration_s"])
+        out["fleet_scoring"] = {m: {f"wh_per_km{k}_saving_pct": _saving(e["scoring"][m][f"wh_per_km{k}"],
+                                                                  b["scoring"][m][f"wh_per_km{k}"])
+                                    for k in ("", "_normalised")} for m in SCORING}
     return out

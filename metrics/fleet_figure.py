@@ -11,10 +11,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from metrics.fleet import QUANTITIES  # noqa: E402
+from metrics.fleet import QUANTITIES, SCORING  # noqa: E402
 
 FIGURE = "fig_fleet_savings.png"
 SHOWN = ("energy_saving_pct", "same_distance_saving_pct", "trip_time_delta_s",
+         *(f"{m}_normalised_saving_pct" for m in SCORING),  # the saving under each scoring model
          "ehmpp_gap_closed_pct", "ehmpp_spat_gap_closed_pct", "spat_trip_time_pct")  # those some log has
 
 

@@ -93,6 +93,7 @@ def fleet_markdown(summary: dict[str, Any], figure: str | None = None) -> str:
         lines += [f"Fleet Wh/km saving, EHMPP vs baseline: {summary['fleet_wh_per_km_saving_pct']:.2f} %"
                   + (f" ({norm:.2f} % normalised)" if norm is not None else "")
                   + f", at {_f(summary.get('fleet_trip_time_delta_s'), '+.0f')} s of total trip time.", ""]
+    lines += scoring_lines(summary)
     if figure:
         lines += [f"![Per-log savings]({figure})", ""]
     lrows = [[r["log"], _f(r["ehmpp_wh_per_km"], ".1f"), _f(r["ehmpp_duration_s"], ".0f"),
@@ -115,6 +116,28 @@ def fleet_markdown(summary: dict[str, Any], figure: str | None = None) -> str:
     if summary["failed"]:
         lines += ["## Failed logs", ""] + [f"- `{f['log']}`: {f['error']}" for f in summary["failed"]] + [""]
     return "\n".join(lines)
+
+
+def scoring_lines(summary: dict[str, Any]) -> list[str]:
+    """summary.md's fleet Wh/km per scoring model (`planner.scoring`): per driver raw and end-state
+    normalised, and EHMPP's saving against the baseline under each, at the total trip time."""
+    rows = [[d, m, _f(t["scoring"][m]["wh_per_km"], ".1f"), _f(t["scoring"][m]["wh_per_km_normalised"], ".1f"),
+             _f(t["duration_s"], ".0f")]
+            for d, t in summary["drivers"].items() for m in t.get("scoring", {})]
+    if not rows:
+        return []
+    lines = ["### Fleet Wh/km per scoring model", "",
+             "`paper`: the vehicle as given (regen only inside the paper's band); `physical`: regen at "
+             "any deceleration up to the motor's limits. Same trips, booked two ways.", "",
+             markdown_table(["driver", "scoring model", "fleet Wh/km", "fleet Wh/km, normalised", "trip time (s)"],
+                            rows), ""]
+    for m, v in (summary.get("fleet_scoring") or {}).items():
+        if v.get("wh_per_km_saving_pct") is not None:
+            norm = v.get("wh_per_km_normalised_saving_pct")
+            lines += [f"- {m}: EHMPP's fleet Wh/km saving {v['wh_per_km_saving_pct']:.2f} %"
+                      + (f" ({norm:.2f} % normalised)" if norm is not None else "")
+                      + f", at {_f(summary.get('fleet_trip_time_delta_s'), '+.0f')} s of total trip time."]
+    return lines + [""]
 
 
 def _count(r: dict[str, Any], key: str) -> str:

@@ -257,3 +257,28 @@ def test_fleet_gap_closed_with_its_interval_spat_totals_and_tables(tmp_path) -> 
     md = fleet_markdown(plain)
     assert "EHMPP + SPaT" not in md and "ehmpp_spat" not in md
     assert "Baseline-to-oracle gap closed by ehmpp" in md.split("Not in any log:")[1]
+
+
+def test_fleet_wh_per_km_under_each_scoring_model_by_hand() -> None:
+    from metrics.fleet_figure import shown
+    from metrics.fleet_report import fleet_markdown
+
+    e2, b2 = dict(E, km=20.0, phys_kwh=1.0, phys_norm=0.9), dict(B, km=20.0)
+    s = fleet_summary([log_row("a", rich_metrics(E, B)), log_row("b", rich_metrics(e2, b2))], [])
+    ph, bp = s["drivers"]["ehmpp"]["scoring"]["physical"], s["drivers"]["baseline"]["scoring"]["physical"]
+    assert ph["net_kwh"] == pytest.approx(1.7)  # 0.7 + 1.0 kWh
+    assert ph["wh_per_km"] == pytest.approx(1.7e6 / 30e3)  # over 10 + 20 km, not a mean of Wh/km
+    assert ph["wh_per_km_normalised"] == pytest.approx((0.66 + 0.9) * 1e6 / 30e3)
+    assert bp["wh_per_km"] == pytest.approx(1.6e6 / 30e3)
+    # physical: EHMPP 1.7 kWh vs baseline 1.6 kWh over the same 30 km: 6.25 % more, a negative saving
+    assert s["fleet_scoring"]["physical"]["wh_per_km_saving_pct"] == pytest.approx(-6.25)
+    assert s["fleet_scoring"]["physical"]["wh_per_km_normalised_saving_pct"] == pytest.approx(100 * (1.6 - 1.56) / 1.6)
+    # paper: 1.6 vs 2.0 kWh (20 %), normalised 1.5 vs 2.0 (25 %), the same as the unprefixed fleet figures
+    assert s["fleet_scoring"]["paper"]["wh_per_km_saving_pct"] == pytest.approx(20.0)
+    assert s["fleet_scoring"]["paper"]["wh_per_km_normalised_saving_pct"] == pytest.approx(
+        s["fleet_wh_per_km_normalised_saving_pct"])
+    md = fleet_markdown(s)
+    assert "### Fleet Wh/km per scoring model" in md
+    assert "| ehmpp | physical | 56.7 | 52.0 | 1220 |" in md  # 1.7 kWh / 30 km; 1.56 / 30; 610 + 610 s
+    assert "- physical: EHMPP's fleet Wh/km saving -6.25 %" in md and "at +20 s of total trip time" in md
+    assert {"paper_normalised_saving_pct", "physical_normalised_saving_pct"} <= set(shown(s))
