@@ -26,7 +26,7 @@ from planner.config import PlannerConfig
 from planner.energy import resist_force
 from planner.route import Route
 from planner.speed_targets import v_target
-from planner.st_graph import PathGeom, StGraph
+from planner.st_graph import PathGeom, StGraph, curvature_speed_limit
 from planner.vehicle import Vehicle
 
 V_GRID = np.linspace(0.0, 60.0, 1201)  # speed grid of the coasting tables, m/s
@@ -118,7 +118,8 @@ def coast_envelope(d: np.ndarray, v_t: np.ndarray, grade: float, vehicle: Vehicl
 def coast_into_limits(graph: StGraph, route: Route, geom: PathGeom, v0: float, vehicle: Vehicle,
                       cfg: PlannerConfig) -> tuple[float, float] | None:
     """Lift off early for a lower target ahead (a lower speed limit, a curve, a lower V_OPT),
-    up to ``spat.limit_lookahead_m`` ahead (beyond the path: the route's limits): cap the graph's
+    up to ``spat.limit_lookahead_m`` ahead (on the path: the route's limit and the path's
+    curvature limit, not the clearance caps; beyond it: the route's limits): cap the graph's
     reference speed by the coasting envelope (`coast_envelope`) of the targets ahead, so that the
     ego rolls down to each lower target by its start instead of holding its speed and braking
     in the regen band just before it, and, once the ego is on the envelope, mark the knots up to
@@ -131,9 +132,15 @@ def coast_into_limits(graph: StGraph, route: Route, geom: PathGeom, v0: float, v
     if look <= 0.0 or graph.target_v is None:
         return None
     grade0 = float(graph.grade_at(np.array([0.0]))[0])
-    ahead = graph.limit_d >= 0.0
-    d_in = graph.limit_d[ahead]
-    vt_in = v_target(graph.limit_v[ahead], graph.grade_d[ahead], vehicle, cfg)
+    # The route's limits and the path's curvature limit only: not the clearance caps folded into
+    # graph.limit_v (`planner.clearance`), which belong to this cycle's path past a parked car
+    # and vanish once the path steers around it; coasting hundreds of metres down to one (2 m/s
+    # 250 m ahead on urban_udds) crawled.
+    ahead = geom.d >= 0.0
+    d_in = geom.d[ahead]
+    lim_in = np.minimum(route.speed_limit_at(geom.s[ahead]),
+                        curvature_speed_limit(geom.kappa, cfg.safety.a_lat_max_mps2)[ahead])
+    vt_in = v_target(lim_in, route.grade_at(geom.s[ahead]), vehicle, cfg)
     d_far = np.arange(float(geom.d[-1]) + LIMIT_STEP_M, look + LIMIT_STEP_M, LIMIT_STEP_M)
     s_far = float(geom.s[-1]) + (d_far - float(geom.d[-1]))
     s_far = s_far[s_far <= route.length_m]

@@ -181,3 +181,34 @@ def test_coasting_into_a_lower_limit_saves_energy(drop_runs, model):
     (e_c, t_c), (e_b, t_b) = out["coast"], out["brake"]
     assert e_c < 0.93 * e_b  # > 7 % less over these 1.5 km (about 12 Wh of 93)
     assert 0.0 < t_c - t_b < 8.0  # for a few seconds
+
+
+def test_limit_coasting_ignores_clearance_caps_of_this_cycles_path():
+    """A clearance cap (a parked car the current path passes too close to: 2 m/s, 200 m ahead)
+    is this cycle's, not the road's: the ego does not coast down to it (on urban_udds that made
+    ehmpp_spat crawl); a route limit drop at the same place it does coast into."""
+    from planner.coasting import coast_into_limits
+    from planner.st_graph import PathGeom, StGraph
+
+    n = 301
+    s = np.linspace(0.0, 300.0, n)
+    geom = PathGeom.from_arrays(s, np.zeros(n), s, np.zeros(n), np.zeros(n), np.zeros(n), (0.0, 0.0))
+    cfg = ehmpp_spat_config()
+    v0 = 50 / 3.6
+
+    def graph(cap_v):
+        lim = np.minimum(np.full(n, v0), cap_v)
+        return StGraph(np.arange(cfg.n_knots) * cfg.dt_s, [], geom.d, lim, np.zeros(n), 300.0,
+                       target_v=lim.copy(), cap_v=cap_v)
+    caps = np.where((s > 200.0) & (s < 210.0), 2.0, np.inf)
+    g = graph(caps)
+    flat = Route(centerline=np.column_stack([np.linspace(0, 2000, 201), np.zeros(201)]),
+                 speed_limit_mps=np.array([v0]))
+    assert coast_into_limits(g, flat, geom, v0, VEH, cfg) is None
+    assert g.spat_cap_mps is None and np.isneginf(g.coast_until_d)
+    drop = Route(centerline=flat.centerline, speed_limit_s=np.array([0.0, 200.0]),
+                 speed_limit_mps=np.array([v0, 30 / 3.6]))
+    g = graph(np.full(n, np.inf))
+    d_drop, v_new = coast_into_limits(g, drop, geom, v0, VEH, cfg)
+    assert d_drop == pytest.approx(200.0, abs=1.0) and v_new == pytest.approx(30 / 3.6)
+    assert g.spat_cap_mps < v0 and g.coast_until_d == pytest.approx(200.0, abs=1.0)
