@@ -23,7 +23,7 @@ import polars as pl  # noqa: E402
 from metrics.energy import cumulative_energy  # noqa: E402
 from planner.vehicle import Vehicle  # noqa: E402
 
-COLORS = {"ehmpp": "#1b9e77", "ehmpp_spat": "#9467bd", "baseline": "#d95f02", "logged": "#7570b3", "oracle": "#222222"}
+COLORS = {"ehmpp": "#1b9e77", "ehmpp_spat": "#9467bd", "baseline": "#d95f02", "logged": "#8c8c8c", "oracle": "#222222"}  # logged grey as in the recording
 FIGURES = ("fig_accel_histogram.png", "fig_power_energy.png", "fig_speed.png")
 
 
