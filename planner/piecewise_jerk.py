@@ -255,11 +255,13 @@ def _nan_solution(n: int, ok: bool, status: str, iterations: int, solve_ms: floa
 # same problem data and form (G z <= h, no lower h). One cache per process; not thread safe (as the
 # Planner). Set _PIQP_REUSE = False to set a fresh solver up on every call.
 _PIQP_REUSE = True
-# Skip P in the update when its values equal the cached solver's (most cycles). Measured: the
-# solution then differs from an update that passes the same P again by up to ~1e-10 (PIQP
-# redoes its Hessian-dependent set-up only when P is passed), far below the 1e-6 the planners'
-# results are compared at; set False to pass P on every update.
-_PIQP_SKIP_SAME_P = True
+# Skip P in the update when its values equal the cached solver's (about 3 solves in 4). PIQP's
+# update costs ~66 us with P and ~9 us without (81 knots), but the solution then differs from an
+# update that passes the same P again by ~1e-10 (PIQP redoes its Hessian-dependent set-up only
+# when P is passed), and a closed-loop replay amplifies that: over the whole urban_udds log the
+# plans drift apart by up to 0.77 m / 0.3 m/s (first beyond 1e-6 after 255-280 s). So it is off:
+# with it off the planners give bit for bit what they gave before it existed (issue 14's notes).
+_PIQP_SKIP_SAME_P = False
 _PIQP_CACHE: dict[tuple[int, float, bool], tuple[object, sp.csc_matrix]] = {}
 _PIQP_CACHE_MAX = 64
 

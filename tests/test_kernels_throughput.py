@@ -5,8 +5,9 @@
   one-obstacle-at-a-time loop it replaced, written out here: bit for bit.
 - the speed DP's acceleration-target tables, evaluated per grid speed (and at v0) in one call and
   gathered, against the targets evaluated on the (steps, speeds) grid and on [v0]: bit for bit.
-- the PIQP update that skips an unchanged Hessian against a solver set up afresh and against
-  qpsolvers' PIQP route: the same solution (1e-8), KKT residuals and bounds satisfied.
+- the PIQP update that skips an unchanged Hessian (optional, off by default) against a solver set
+  up afresh and against qpsolvers' PIQP route: the same solution (1e-8), KKT residuals and
+  bounds satisfied.
 """
 
 from __future__ import annotations
@@ -183,6 +184,7 @@ def test_unchanged_hessian_update_equals_fresh_setup_and_qpsolvers(monkeypatch):
     from planner import piecewise_jerk as pj
 
     rng = np.random.default_rng(21)
+    monkeypatch.setattr(pj, "_PIQP_SKIP_SAME_P", True)  # exercise the update without P
     pj.clear_solver_cache()
     solved = 0
     for i in range(20):
