@@ -86,6 +86,12 @@ def pass_speed_caps(d: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray
         c = box_distance(x[idx], y[idx], yaw[idx], ego_length, ego_width, o.x, o.y, o.yaw, o.length, o.width)
         v = cfg.pass_speed(c, static=True)
         np.minimum.at(cap, idx, v)
+    return reach_caps_back(cap, d, cfg, v_ego)
+
+
+def reach_caps_back(cap: np.ndarray, d: np.ndarray, cfg: ClearanceConfig, v_ego: float) -> np.ndarray | None:
+    """Per-point caps ``cap`` (inf where none) with each finite cap reaching back
+    ``zone_before_m + zone_time_s * v_ego`` along ``d``; None if no point has a cap."""
     if not np.all(np.isfinite(cap)) and np.any(np.isfinite(cap)):
         back = cfg.zone_before_m + cfg.zone_time_s * max(v_ego, 0.0)
         out = cap.copy()

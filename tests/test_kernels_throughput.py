@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from qpsolvers import Problem, solve_problem
 
-from planner.clearance import ClearanceConfig, pass_speed_caps
+from planner.clearance import ClearanceConfig, pass_speed_caps, reach_caps_back
 from planner.footprint import box_distance
 from planner.piecewise_jerk import objective_value
 from planner.obstacle_tracks import ObstacleTracker, slope, slope_reference
@@ -57,14 +57,7 @@ def _caps_one_at_a_time(d, x, y, yaw, obstacles, ego_length, ego_width, cfg, v_e
         idx = np.flatnonzero(near)
         c = box_distance(x[idx], y[idx], yaw[idx], ego_length, ego_width, o.x, o.y, o.yaw, o.length, o.width)
         np.minimum.at(cap, idx, cfg.pass_speed(c, static=True))
-    if not np.all(np.isfinite(cap)) and np.any(np.isfinite(cap)):
-        back = cfg.zone_before_m + cfg.zone_time_s * max(v_ego, 0.0)
-        out = cap.copy()
-        for i in np.flatnonzero(np.isfinite(cap)):
-            zone = (d >= d[i] - back) & (d <= d[i])
-            out[zone] = np.minimum(out[zone], cap[i])
-        return out
-    return cap if np.any(np.isfinite(cap)) else None
+    return reach_caps_back(cap, d, cfg, v_ego)  # unchanged by the vectorisation: shared
 
 
 def test_pass_speed_caps_equals_the_one_obstacle_at_a_time_loop():
