@@ -328,7 +328,7 @@ def _coarse_pass(drive: Drive, vehicle: Vehicle, start: _Start, s_end: float, dt
     matched driver who kept to the caps, or drove above them) a 1 m/s grid, whose speeds sit up
     to 1 m/s under a cap, finds no profile where the fine grid does (5 m cells: aggressive_us06
     at 560 s) or a corridor far from the optimum (2 m cells: 143 vs 124 Wh/km there); a
-    0.5 m/s, 2 m grid finds the optimum's corridor (within 0.2 %) at about 3x the coarse cost.
+    0.5 m/s, 2 m grid finds the optimum's corridor (within 0.2 %) at 4-5x the coarse cost.
     If no grid finds a profile, there is no corridor and the fine pass searches everything."""
     grids = [(max(cfg.coarse_dv_mps, cfg.dv_mps), cfg.coarse_bucket_m)]
     finer = (max(min(cfg.coarse_dv_mps, 0.5), cfg.dv_mps), min(cfg.coarse_bucket_m, 2.0))
