@@ -361,10 +361,11 @@ def _leaves(obj: Any, prefix: str = "") -> Iterator[tuple[str, Any]]:
 
 
 def qp_solver_names() -> list[str]:
-    """QP backends usable here: PIQP's direct path and whatever qpsolvers finds installed."""
-    import qpsolvers
+    """QP backends usable here (`planner.pj_backends`): PIQP's direct path, the structured IPM
+    ``pj_ipm`` and whatever qpsolvers finds installed."""
+    from planner import pj_backends
 
-    return sorted(set(qpsolvers.available_solvers) | {"piqp"})
+    return pj_backends.names()
 
 
 def check_config(cfg: PlannerConfig, source: str | Path) -> None:

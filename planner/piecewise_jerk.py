@@ -15,24 +15,24 @@ the knot spacing into the weights) is
     + sum_{i<n-1} w_dddx ((x''_{i+1} - x''_i) / step)^2
     + sum_k w_end,k (x^{(k)}_{n-1} - end_ref,k)^2
 
-The matrices are assembled vectorised from index arrays; the constant equality/jerk structure is
-cached per ``(n, step)``. Variables are scaled per block (x, 10 x', 100 x'', as Apollo) inside
-the solver; the answer is unscaled before it is returned.
-
-Backend: ``solver="piqp"`` (the default) calls PIQP's sparse API directly with one cached solver
-per (n, step, scale) updated in place (see `_solve_piqp_direct`); any other name goes through
-qpsolvers' ``solve_problem`` as before.
+Backends (`planner.pj_backends`, one module each, one signature, one registry): ``solver="piqp"``
+(the default) calls PIQP's sparse API directly with one cached solver per (n, step, scale)
+updated in place, on the sparse form of `planner.pj_backends.sparse_form` (vectorised assembly,
+per-block variable scaling x, 10 x', 100 x'' as Apollo); ``"pj_ipm"`` is the structured
+interior-point solver (`planner.kernels.pj_ipm`: Riccati Newton steps, compiled); any other name
+goes through qpsolvers' ``solve_problem``.
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from functools import lru_cache
 
 import numpy as np
-import scipy.sparse as sp
-from qpsolvers import Problem, solve_problem
+
+from planner import pj_backends
+from planner.pj_backends import piqp_direct
+from planner.pj_backends.data import PjData
 
 __all__ = [
     "PiecewiseJerkProblem",
@@ -147,57 +147,6 @@ def bound_conflicts(problem: PiecewiseJerkProblem) -> list[str]:
     return out
 
 
-@lru_cache(maxsize=64)
-def _structure(n: int, step: float) -> dict[str, np.ndarray]:
-    """Constant sparsity + values of the equality (dynamics + init) and jerk matrices, and the
-    Hessian's index pattern, for ``n`` knots at spacing ``step``. Arrays are read-only."""
-    i = np.arange(n - 1)
-    ix, idx, iddx = i, n + i, 2 * n + i  # columns of x_i, x'_i, x''_i
-    # Velocity rows r = i: x'_{i+1} - x'_i - step/2 x''_i - step/2 x''_{i+1} = 0
-    # Position rows r = n-1+i: x_{i+1} - x_i - step x'_i - step^2/3 x''_i - step^2/6 x''_{i+1} = 0
-    rv = i
-    rp = n - 1 + i
-    rows = [rv, rv, rv, rv, rp, rp, rp, rp, rp]
-    cols = [idx + 1, idx, iddx, iddx + 1, ix + 1, ix, idx, iddx, iddx + 1]
-    vals = [1.0, -1.0, -step / 2, -step / 2, 1.0, -1.0, -step, -step * step / 3, -step * step / 6]
-    r_init = 2 * (n - 1) + np.arange(3)
-    a_rows = np.concatenate([np.concatenate(rows), r_init])
-    a_cols = np.concatenate([np.concatenate(cols), np.array([0, n, 2 * n])])
-    a_vals = np.concatenate([np.concatenate([np.full(n - 1, v) for v in vals]), np.ones(3)])
-    A = sp.csc_matrix((a_vals, (a_rows, a_cols)), shape=(2 * (n - 1) + 3, 3 * n))
-    A.sort_indices()
-    # Jerk rows: +(x''_{i+1} - x''_i) <= hi*step  and  -(x''_{i+1} - x''_i) <= -lo*step
-    g_rows = np.concatenate([i, i, n - 1 + i, n - 1 + i])
-    g_cols = np.concatenate([iddx + 1, iddx, iddx + 1, iddx])
-    g_vals = np.concatenate([np.ones(n - 1), -np.ones(n - 1), -np.ones(n - 1), np.ones(n - 1)])
-    G = sp.csc_matrix((g_vals, (g_rows, g_cols)), shape=(2 * (n - 1), 3 * n))
-    G.sort_indices()
-    # Hessian pattern: full diagonal + symmetric x'' off-diagonal (jerk) entries.
-    d = np.arange(3 * n)
-    p_rows = np.concatenate([d, iddx, iddx + 1])
-    p_cols = np.concatenate([d, iddx + 1, iddx])
-    # CSC order of those entries (column-major, rows ascending), so P is built without a COO sort.
-    p_perm = np.lexsort((p_rows, p_cols))
-    p_indptr = np.concatenate([[0], np.cumsum(np.bincount(p_cols, minlength=3 * n))])
-    out = {
-        "p_perm": p_perm, "p_indices": p_rows[p_perm], "p_indptr": p_indptr,
-        "A_data": A.data, "A_indices": A.indices, "A_indptr": A.indptr,
-        "A_col": np.repeat(np.arange(3 * n), np.diff(A.indptr)),
-        "G_data": G.data, "G_indices": G.indices, "G_indptr": G.indptr,
-        "G_col": np.repeat(np.arange(3 * n), np.diff(G.indptr)),
-        "p_rows": p_rows, "p_cols": p_cols,
-    }
-    return out  # shared across calls: never mutated
-
-
-# Solver variables are y = z / d: Apollo's {1, 10, 100} scaling (x, 10 x', 100 x''). Measured on
-# 100/200-knot path and 41/81-knot speed problems: PIQP's own Ruiz equilibration makes variable
-# scaling nearly neutral (8-14 iterations for every choice tried: none, bound magnitudes, Apollo's);
-# Apollo's factors were as fast as any and keep the solver's absolute tolerance meaningful for the
-# small l' / l'' of paths.
-_SCALE = (1.0, 0.1, 0.01)
-
-
 def _weights(w: float | np.ndarray, n: int) -> np.ndarray:
     return _as_knots(w, n)
 
@@ -247,73 +196,11 @@ def _nan_solution(n: int, ok: bool, status: str, iterations: int, solve_ms: floa
                                  iterations, float("nan"), solve_ms, setup_ms, conflicts or [])
 
 
-# Direct PIQP fast path (solver="piqp"). qpsolvers stays the generic path for every other backend;
-# for PIQP it would build a Problem, check it and set a new solver up on every call. Here one
-# `piqp.SparseSolver` is kept per (n, step, scale) (finite jerk bounds only): A and G (dynamics,
-# jerk rows) are constant for that key and the Hessian's sparsity pattern is fixed, so later calls only `update` P's values and
-# the vectors, which skips PIQP's symbolic setup. Same settings as qpsolvers' PIQP call (defaults),
-# same problem data and form (G z <= h, no lower h). One cache per process; not thread safe (as the
-# Planner). Set _PIQP_REUSE = False to set a fresh solver up on every call.
-_PIQP_REUSE = True
-# Skip P in the update when its values equal the cached solver's (about 3 solves in 4). PIQP's
-# update costs ~66 us with P and ~9 us without (81 knots), but the solution then differs from an
-# update that passes the same P again by ~1e-10 (PIQP redoes its Hessian-dependent set-up only
-# when P is passed), and a closed-loop replay amplifies that: over the whole urban_udds log the
-# plans drift apart by up to 0.77 m / 0.3 m/s (first beyond 1e-6 after 255-280 s). So it is off:
-# with it off the planners give bit for bit what they gave before it existed (issue 14's notes).
-_PIQP_SKIP_SAME_P = False
-_PIQP_CACHE: dict[tuple[int, float, bool], tuple[object, sp.csc_matrix]] = {}
-_PIQP_CACHE_MAX = 64
-
-
 def clear_solver_cache() -> None:
     """Forget the cached PIQP solvers. A reused solver's result differs from a fresh set-up's in
     the last digits (~1e-14), so a replay starts from an empty cache: its numbers then do not
     depend on what else ran in the same process before (batch workers run many replays)."""
-    _PIQP_CACHE.clear()
-
-
-def _solve_piqp_direct(n: int, step: float, scale: bool, d: np.ndarray, st: dict[str, np.ndarray],
-                       p_data: np.ndarray, q: np.ndarray, b: np.ndarray, h: np.ndarray, lb: np.ndarray,
-                       ub: np.ndarray) -> tuple[np.ndarray | None, str, int]:
-    """Solve with PIQP's sparse API directly: (x or None, status name, iterations)."""
-    import piqp
-
-    # PIQP zeroes the G rows of an infinite h at setup (and keeps them zero on later updates), and
-    # reusing such a solver was measured to drift from a fresh set-up (1e-8, +-1 iteration): an
-    # unbounded jerk block (never used by the planners) always gets a fresh solver, not cached.
-    reuse = _PIQP_REUSE and bool(np.isfinite(h[0]) and np.isfinite(h[-1]))
-    key = (n, step, scale)
-    entry = _PIQP_CACHE.get(key) if reuse else None
-    if entry is None:
-        P = sp.csc_matrix((p_data.copy(), st["p_indices"].copy(), st["p_indptr"].copy()), shape=(3 * n, 3 * n))
-        A = sp.csc_matrix((st["A_data"] * d[st["A_col"]], st["A_indices"].copy(), st["A_indptr"].copy()),
-                          shape=(2 * (n - 1) + 3, 3 * n))
-        G = sp.csc_matrix((st["G_data"] * d[st["G_col"]], st["G_indices"].copy(), st["G_indptr"].copy()),
-                          shape=(2 * (n - 1), 3 * n))
-        solver = piqp.SparseSolver()
-        solver.settings.verbose = False
-        solver.setup(P, q, A, b, G, None, h, lb, ub)
-        if reuse:
-            if len(_PIQP_CACHE) >= _PIQP_CACHE_MAX:
-                _PIQP_CACHE.pop(next(iter(_PIQP_CACHE)))
-            _PIQP_CACHE[key] = (solver, P)
-    else:
-        solver, P = entry
-        if _PIQP_SKIP_SAME_P and np.array_equal(P.data, p_data):
-            # The Hessian is unchanged in most cycles (same phase weights): PIQP's update of P
-            # costs ~7x the update of the vectors, and passing the same values changes nothing.
-            solver.update(c=q, b=b, h_u=h, x_l=lb, x_u=ub)
-        else:
-            P.data[:] = p_data  # same pattern as at setup: only the values change
-            solver.update(P=P, c=q, b=b, h_u=h, x_l=lb, x_u=ub)
-    status = solver.solve()
-    res = solver.result
-    name = str(getattr(status, "name", status)).removeprefix("PIQP_").lower()
-    iters = int(getattr(res.info, "iter", -1))
-    if status != piqp.PIQP_SOLVED:
-        return None, name, iters
-    return np.array(res.x, dtype=float), name, iters
+    piqp_direct.clear_cache()
 
 
 def solve_piecewise_jerk(problem: PiecewiseJerkProblem, *, solver: str = "piqp",
@@ -321,9 +208,10 @@ def solve_piecewise_jerk(problem: PiecewiseJerkProblem, *, solver: str = "piqp",
     """Solve a piecewise-jerk QP. Never raises for a bad or infeasible problem: returns ok=False.
 
     If :func:`bound_conflicts` finds anything the QP is not attempted (status ``"bound_conflict"``,
-    the list in ``conflicts``). ``scale`` turns the per-block variable scaling on/off. ``solver`` is
-    ``"piqp"`` (direct PIQP fast path) or any other qpsolvers backend name; iterations are reported
-    for PIQP (-1 for others).
+    the list in ``conflicts``). ``scale`` turns the per-block variable scaling on/off (sparse
+    backends). ``solver`` is a `planner.pj_backends` name: ``"piqp"`` (direct PIQP fast path),
+    ``"pj_ipm"`` (structured IPM) or any other qpsolvers backend name; iterations are reported for
+    PIQP and pj_ipm (-1 for others).
     """
     t0 = time.perf_counter()
     n = int(problem.n)
@@ -335,75 +223,28 @@ def solve_piecewise_jerk(problem: PiecewiseJerkProblem, *, solver: str = "piqp",
     if conflicts:
         return _nan_solution(n, False, "bound_conflict", 0, 0.0, (time.perf_counter() - t0) * 1e3, conflicts)
 
-    st = _structure(n, step)
     xlo, xhi = _bounds_pair(problem.x_bounds, n)
     dlo, dhi = _bounds_pair(problem.dx_bounds, n)
     alo, ahi = _bounds_pair(problem.ddx_bounds, n)
-    x0, dx0, ddx0 = (float(v) for v in problem.x_init)
-    sc = _SCALE if scale else (1.0, 1.0, 1.0)
-    d = np.repeat(np.asarray(sc), n)  # z = d * y, y is what the solver sees
-
+    x_init = (float(problem.x_init[0]), float(problem.x_init[1]), float(problem.x_init[2]))
     diag, w_j, lin, const = _cost_terms(problem)
-    # 1/2 y' P y + q' y with P = 2 D H D, q = D lin.
-    dd = d[2 * n:]
-    jdiag = np.zeros(n)
-    jdiag[:-1] += w_j
-    jdiag[1:] += w_j
-    pdiag = 2.0 * d * d * diag
-    pdiag[2 * n:] += 2.0 * dd * dd * jdiag
-    off = -2.0 * w_j * dd[:-1] * dd[1:]
-    p_data = np.concatenate([pdiag, off, off])[st["p_perm"]]
-    q = d * lin
-    b = np.zeros(2 * (n - 1) + 3)
-    b[-3:] = (x0, dx0, ddx0)
     jlo, jhi = (float(v) for v in problem.dddx_bounds)
-    h = np.concatenate([np.full(n - 1, jhi * step), np.full(n - 1, -jlo * step)])
-    lb = np.concatenate([xlo, dlo, alo]) / d
-    ub = np.concatenate([xhi, dhi, ahi]) / d
-    # The pinned initial state must lie inside the knot-0 box exactly (it may sit within _INIT_TOL).
-    for k, v in enumerate((x0, dx0, ddx0)):
-        lb[k * n] = min(lb[k * n], v / sc[k])
-        ub[k * n] = max(ub[k * n], v / sc[k])
-    if not np.isfinite(jhi):
-        h[: n - 1] = np.inf
-    if not np.isfinite(jlo):
-        h[n - 1:] = np.inf
+    data = PjData(n, step, x_init, np.vstack([xlo, dlo, alo]), np.vstack([xhi, dhi, ahi]), (jlo, jhi), diag,
+                  float(w_j), lin)
     t1 = time.perf_counter()
-    setup_ms = (t1 - t0) * 1e3
-    if solver == "piqp":
-        try:
-            x_sol, status, iterations = _solve_piqp_direct(n, step, bool(scale), d, st, p_data, q, b, h, lb, ub)
-        except Exception as exc:  # solver-level failure must not crash a planning cycle
-            _PIQP_CACHE.clear()  # a solver in an unknown state is never reused
-            return _nan_solution(n, False, f"error: {type(exc).__name__}: {exc}", 0,
-                                 (time.perf_counter() - t1) * 1e3, setup_ms)
-        found = status == "solved"
-    else:
-        P = sp.csc_matrix((p_data, st["p_indices"].copy(), st["p_indptr"].copy()), shape=(3 * n, 3 * n))
-        # Index arrays are copied: the cached structure must never be touched by scipy/solvers.
-        A = sp.csc_matrix((st["A_data"] * d[st["A_col"]], st["A_indices"].copy(), st["A_indptr"].copy()),
-                          shape=(2 * (n - 1) + 3, 3 * n))
-        G = sp.csc_matrix((st["G_data"] * d[st["G_col"]], st["G_indices"].copy(), st["G_indptr"].copy()),
-                          shape=(2 * (n - 1), 3 * n))
-        try:
-            sol = solve_problem(Problem(P, q, G, h, A, b, lb, ub), solver=solver)
-        except Exception as exc:  # solver-level failure must not crash a planning cycle
-            return _nan_solution(n, False, f"error: {type(exc).__name__}: {exc}", 0,
-                                 (time.perf_counter() - t1) * 1e3, setup_ms)
-        info = (sol.extras or {}).get("info")
-        iterations = int(getattr(info, "iter", -1)) if info is not None else -1
-        if info is not None and hasattr(info, "status"):
-            status = str(getattr(info.status, "name", info.status)).removeprefix("PIQP_").lower()
-        else:
-            status = "solved" if sol.found else "not_solved"
-        found, x_sol = bool(sol.found), sol.x
-    solve_ms = (time.perf_counter() - t1) * 1e3
-    if not found or x_sol is None or not np.all(np.isfinite(x_sol)):
+    try:
+        res = pj_backends.backend(solver)(data, bool(scale))
+    except Exception as exc:  # solver-level failure must not crash a planning cycle
+        return _nan_solution(n, False, f"error: {type(exc).__name__}: {exc}", 0,
+                             (time.perf_counter() - t1) * 1e3, (t1 - t0) * 1e3)
+    setup_ms = (t1 - t0) * 1e3 + res.setup_ms
+    z = res.z
+    status = res.status
+    if z is None or status != "solved" or not np.all(np.isfinite(z)):
         if status == "solved":
             status = "not_solved"
-        return _nan_solution(n, False, status, iterations, solve_ms, setup_ms)
-    z = np.asarray(x_sol, dtype=float) * d
+        return _nan_solution(n, False, status, res.iterations, res.solve_ms, setup_ms)
     x, dx, ddx = z[:n].copy(), z[n:2 * n].copy(), z[2 * n:].copy()
     obj = float(z @ (diag * z) + w_j * np.sum(np.diff(ddx) ** 2) + lin @ z + const)
-    return PiecewiseJerkSolution(x, dx, ddx, np.diff(ddx) / step, True, "solved", iterations, obj,
-                                 solve_ms, setup_ms)
+    return PiecewiseJerkSolution(x, dx, ddx, np.diff(ddx) / step, True, "solved", res.iterations, obj,
+                                 res.solve_ms, setup_ms)

@@ -175,16 +175,17 @@ def test_unchanged_hessian_update_equals_fresh_setup_and_qpsolvers(monkeypatch):
     change: the cached solver's update skips P) gives what a freshly set-up PIQP gives and what
     the same QP assembled independently gives through qpsolvers, and satisfies the constraints."""
     from planner import piecewise_jerk as pj
+    from planner.pj_backends import piqp_direct
 
     rng = np.random.default_rng(21)
-    monkeypatch.setattr(pj, "_PIQP_SKIP_SAME_P", True)  # exercise the update without P
+    monkeypatch.setattr(piqp_direct, "SKIP_SAME_P", True)  # exercise the update without P
     pj.clear_solver_cache()
     solved = 0
     for i in range(20):
         p = _speed_problem(rng)
-        monkeypatch.setattr(pj, "_PIQP_REUSE", True)
+        monkeypatch.setattr(piqp_direct, "REUSE", True)
         a = pj.solve_piecewise_jerk(p)
-        monkeypatch.setattr(pj, "_PIQP_REUSE", False)
+        monkeypatch.setattr(piqp_direct, "REUSE", False)
         b = pj.solve_piecewise_jerk(p)
         assert a.ok == b.ok, i
         if not a.ok:
@@ -207,13 +208,14 @@ def test_skipping_the_hessian_update_is_what_the_flag_says(monkeypatch):
     """With the skip off, the cached solver is updated with P every time; both give the same
     solution to 1e-8 over a run where P alternates between two values."""
     from planner import piecewise_jerk as pj
+    from planner.pj_backends import piqp_direct
 
     rng = np.random.default_rng(5)
     probs = [_speed_problem(rng) for _ in range(12)]
     probs = [dataclasses.replace(p, w_dddx=3.0 if k % 3 else 5.0) for k, p in enumerate(probs)]
     out = {}
     for skip in (True, False):
-        monkeypatch.setattr(pj, "_PIQP_SKIP_SAME_P", skip)
+        monkeypatch.setattr(piqp_direct, "SKIP_SAME_P", skip)
         pj.clear_solver_cache()
         out[skip] = [pj.solve_piecewise_jerk(p) for p in probs]
     for a, b in zip(out[True], out[False]):

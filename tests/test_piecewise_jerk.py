@@ -243,6 +243,7 @@ def test_cached_piqp_solver_equals_a_fresh_setup(monkeypatch):
     import dataclasses
 
     from planner import piecewise_jerk as pj
+    from planner.pj_backends import piqp_direct
 
     rng = np.random.default_rng(3)
     base = [_speed_problem(), _path_problem()]
@@ -257,9 +258,9 @@ def test_cached_piqp_solver_equals_a_fresh_setup(monkeypatch):
         jb = (p.dddx_bounds[0], np.inf) if i % 5 == 4 else p.dddx_bounds
         q = dataclasses.replace(p, x_bounds=(lo, hi), dx_bounds=(dlo, dhi), dddx_bounds=jb,
                                 w_x_ref=float(rng.uniform(0.5, 2.0)))
-        monkeypatch.setattr(pj, "_PIQP_REUSE", True)
+        monkeypatch.setattr(piqp_direct, "REUSE", True)
         a = pj.solve_piecewise_jerk(q)
-        monkeypatch.setattr(pj, "_PIQP_REUSE", False)
+        monkeypatch.setattr(piqp_direct, "REUSE", False)
         b = pj.solve_piecewise_jerk(q)
         assert (a.ok, a.status, a.iterations) == (b.ok, b.status, b.iterations), i
         if a.ok:
