@@ -6,18 +6,22 @@ stateful planner over the frames of one log in time order). Without logs, frames
 (straight road, random lead / parked car / red light).
 
     python benchmarks/bench_planner.py [--frames N] [--logs DIR] [--synthetic] [--repeat N] [--cpu] [--compare]
+                                       [--solver NAME] [--compare-solvers A,B]
 
 ``--compare`` times the numpy references of the compiled kernels (planner/kernels/, "ref") and the
 kernels ("jit") back to back in one run: two planners of each kind over the same frames, the
 two modes alternating frame by frame, so both see the same machine load. It prints both
 profiles, the ratios ref / jit (of the medians, of the p99s, and the median over frames of the
 per-frame ratio, "paired"), and the largest trajectory difference between the modes.
+``--compare-solvers piqp,pj_ipm`` does the same for two QP backends (`planner.pj_backends`),
+kernels on; ``--solver`` picks the backend of the other modes (default piqp).
 """
 
 from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import glob
 import os
 import time
@@ -26,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from planner import kernels
+from planner.config import default_config
 from planner.pipeline import make_planner
 from planner.route import Route
 from planner.types import EgoState, Obstacle, PlanningRequest, Signal
@@ -113,17 +118,18 @@ def timed_plan(planner, req: PlanningRequest, repeat: int):
     return tr, best
 
 
-def run(groups: list[list[PlanningRequest]], name: str, repeat: int = 1) -> dict[str, np.ndarray]:
+def run(groups: list[list[PlanningRequest]], name: str, repeat: int = 1, solver: str = "piqp") -> dict[str, np.ndarray]:
     veh = load_vehicle()
+    cfg = dataclasses.replace(default_config(name), qp_solver=solver)
     times: dict[str, list[float]] = {k: [] for k in STAGES}
     rungs = np.zeros(3, int)
     cold: list[float] = []
     for reqs in groups:
-        planner = make_planner(name, veh)
+        planner = make_planner(name, veh, cfg)
         # The first cycle on a route smooths its whole reference line once (cached per route):
         # timed separately as "cold" and not mixed into the per-cycle statistics.
         c0 = time.perf_counter()
-        make_planner(name, veh).plan(reqs[0])
+        make_planner(name, veh, cfg).plan(reqs[0])
         cold.append((time.perf_counter() - c0) * 1e3)
         for req in reqs:
             tr, ms = timed_plan(planner, req, repeat)
@@ -136,29 +142,33 @@ def run(groups: list[list[PlanningRequest]], name: str, repeat: int = 1) -> dict
     return out
 
 
-def compare(groups: list[list[PlanningRequest]], name: str, repeat: int = 1) -> dict[str, dict[str, np.ndarray]]:
-    """Kernels off ("ref") and on ("jit"), alternating frame by frame; per-stage times per mode,
-    plus the largest |difference| of the trajectories (x, y, s in m; v in m/s) between modes."""
+def compare(groups: list[list[PlanningRequest]], name: str, repeat: int = 1,
+            modes: dict[str, tuple[bool, str]] | None = None) -> dict[str, dict[str, np.ndarray]]:
+    """Two modes alternating frame by frame; per-stage times per mode, plus the largest
+    |difference| of the trajectories (x, y, s in m; v in m/s) between them. ``modes``: label ->
+    (compiled kernels on, QP solver); default kernels off ("ref") vs on ("jit"), PIQP."""
     veh = load_vehicle()
-    modes = {"ref": False, "jit": True}
+    modes = modes or {"ref": (False, "piqp"), "jit": (True, "piqp")}
+    labels = list(modes)
     times = {m: {k: [] for k in STAGES} for m in modes}
     diff = {"pos_m": 0.0, "v_mps": 0.0, "decisions": 0}
     for reqs in groups:
         planners = {}
-        for m, on in modes.items():
+        for m, (on, solver) in modes.items():
             kernels.set_enabled(on)
-            make_planner(name, veh).plan(reqs[0])  # cold cycle (route smoothing, kernel load)
-            planners[m] = make_planner(name, veh)
+            cfg = dataclasses.replace(default_config(name), qp_solver=solver)
+            make_planner(name, veh, cfg).plan(reqs[0])  # cold cycle (route smoothing, kernel load)
+            planners[m] = make_planner(name, veh, cfg)
         for i, req in enumerate(reqs):
             out = {}
-            order = list(modes) if i % 2 == 0 else list(modes)[::-1]
+            order = labels if i % 2 == 0 else labels[::-1]
             for m in order:
-                kernels.set_enabled(modes[m])
+                kernels.set_enabled(modes[m][0])
                 tr, ms = timed_plan(planners[m], req, repeat)
                 for k in STAGES:
                     times[m][k].append(ms[k])
                 out[m] = tr
-            a, b = out["ref"], out["jit"]
+            a, b = out[labels[0]], out[labels[1]]
             diff["pos_m"] = max(diff["pos_m"], *(float(np.max(np.abs(getattr(a, k) - getattr(b, k))))
                                                  for k in ("x", "y", "s")))
             diff["v_mps"] = max(diff["v_mps"], float(np.max(np.abs(a.v - b.v))))
@@ -183,6 +193,10 @@ def main() -> None:
                          "(a loaded machine preempts a cycle often; its CPU time stays honest)")
     ap.add_argument("--compare", action="store_true",
                     help="numpy references vs compiled kernels, alternating frame by frame")
+    ap.add_argument("--solver", default="piqp",
+                    help="QP backend of the planners (planner.pj_backends; default piqp)")
+    ap.add_argument("--compare-solvers", metavar="A,B",
+                    help="two QP backends (e.g. piqp,pj_ipm), alternating frame by frame, kernels on")
     args = ap.parse_args()
     global _clock
     if args.cpu:
@@ -198,27 +212,36 @@ def main() -> None:
         load = float("nan")
     rep = f"; each stage the minimum of {args.repeat} runs per frame" if args.repeat > 1 else ""
     rep += "; total = CPU time of plan()" if args.cpu else ""
+    rep += f"; QP backend {args.solver}" if not args.compare_solvers else ""
     print(f"ehmpp planner benchmark: {source}; {os.cpu_count()} CPUs, load average {load:.1f}{rep}")
-    if args.compare:
+    if args.compare or args.compare_solvers:
+        if args.compare_solvers:
+            sa, sb = (x.strip() for x in args.compare_solvers.split(","))
+            modes = {sa: (True, sa), sb: (True, sb)}
+            what = f"{sa} vs {sb} (QP backends, kernels on)"
+        else:
+            modes = {"ref": (False, args.solver), "jit": (True, args.solver)}
+            what = f"ref = numpy references, jit = compiled kernels ({args.solver})"
+        la, lb = list(modes)
         for name in ("ehmpp", "baseline"):
-            res = compare(groups, name, args.repeat)
+            res = compare(groups, name, args.repeat, modes)
             d = res.pop("diff")
-            print(f"\n{name}: ref = numpy references, jit = compiled kernels (alternating); max |diff| "
+            print(f"\n{name}: {what}, alternating; max |diff| "
                   f"{d['pos_m']:.2e} m, {d['v_mps']:.2e} m/s; frames with other decisions/rung: {d['decisions']}")
-            print(f"  {'stage':<15}{'ref med':>9}{'jit med':>9}{'ratio':>7}{'ref p99':>9}{'jit p99':>9}{'ratio':>7}"
-                  f"{'paired':>8}")
+            print(f"  {'stage':<15}{la[:7] + ' med':>12}{lb[:7] + ' med':>12}{'ratio':>7}{la[:7] + ' p99':>12}"
+                  f"{lb[:7] + ' p99':>12}{'ratio':>7}{'paired':>8}")
             for k in STAGES:
-                r, j = res["ref"][k], res["jit"][k]
+                r, j = res[la][k], res[lb][k]
                 mr, mj, pr, pj = np.median(r), np.median(j), np.percentile(r, 99), np.percentile(j, 99)
                 # Median over frames of ref / jit on the same frame (frames where the stage ran).
                 ran = (r > 0) & (j > 0)
                 paired = f"{np.median(r[ran] / j[ran]):>8.2f}" if ran.any() else f"{'-':>8}"
-                print(f"  {k:<15}{mr:>9.3f}{mj:>9.3f}{mr / max(mj, 1e-9):>7.2f}{pr:>9.3f}{pj:>9.3f}{pr / max(pj, 1e-9):>7.2f}"
+                print(f"  {k:<15}{mr:>12.3f}{mj:>12.3f}{mr / max(mj, 1e-9):>7.2f}{pr:>12.3f}{pj:>12.3f}{pr / max(pj, 1e-9):>7.2f}"
                       f"{paired}")
         print(f"\nload average after: {os.getloadavg()[0]:.1f}")
         return
     for name in ("ehmpp", "baseline"):
-        res = run(groups, name, args.repeat)
+        res = run(groups, name, args.repeat, args.solver)
         print(f"\n{name}  (fallback rungs nominal/relaxed/stop: {res['rungs'].tolist()}; "
               f"cold first cycle per route: {', '.join(f'{c:.0f}' for c in res['cold'])} ms)")
         print(f"  {'stage':<15}{'median ms':>11}{'p99 ms':>10}{'max ms':>10}")

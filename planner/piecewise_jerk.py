@@ -37,6 +37,7 @@ from planner.pj_backends.data import PjData
 __all__ = [
     "PiecewiseJerkProblem",
     "PiecewiseJerkSolution",
+    "backend_data",
     "bound_conflicts",
     "objective_value",
     "solve_piecewise_jerk",
@@ -203,6 +204,21 @@ def clear_solver_cache() -> None:
     piqp_direct.clear_cache()
 
 
+def backend_data(problem: PiecewiseJerkProblem) -> tuple[PjData, float]:
+    """What a backend receives for ``problem`` (bounds as (3, n), the cost folded into diag / w_j
+    / lin), and the cost's constant term. The problem is assumed checked (`bound_conflicts`)."""
+    n = int(problem.n)
+    xlo, xhi = _bounds_pair(problem.x_bounds, n)
+    dlo, dhi = _bounds_pair(problem.dx_bounds, n)
+    alo, ahi = _bounds_pair(problem.ddx_bounds, n)
+    x_init = (float(problem.x_init[0]), float(problem.x_init[1]), float(problem.x_init[2]))
+    diag, w_j, lin, const = _cost_terms(problem)
+    jlo, jhi = (float(v) for v in problem.dddx_bounds)
+    data = PjData(n, float(problem.step), x_init, np.vstack([xlo, dlo, alo]), np.vstack([xhi, dhi, ahi]),
+                  (jlo, jhi), diag, float(w_j), lin, float(const))
+    return data, const
+
+
 def solve_piecewise_jerk(problem: PiecewiseJerkProblem, *, solver: str = "piqp",
                          scale: bool = True) -> PiecewiseJerkSolution:
     """Solve a piecewise-jerk QP. Never raises for a bad or infeasible problem: returns ok=False.
@@ -223,14 +239,8 @@ def solve_piecewise_jerk(problem: PiecewiseJerkProblem, *, solver: str = "piqp",
     if conflicts:
         return _nan_solution(n, False, "bound_conflict", 0, 0.0, (time.perf_counter() - t0) * 1e3, conflicts)
 
-    xlo, xhi = _bounds_pair(problem.x_bounds, n)
-    dlo, dhi = _bounds_pair(problem.dx_bounds, n)
-    alo, ahi = _bounds_pair(problem.ddx_bounds, n)
-    x_init = (float(problem.x_init[0]), float(problem.x_init[1]), float(problem.x_init[2]))
-    diag, w_j, lin, const = _cost_terms(problem)
-    jlo, jhi = (float(v) for v in problem.dddx_bounds)
-    data = PjData(n, step, x_init, np.vstack([xlo, dlo, alo]), np.vstack([xhi, dhi, ahi]), (jlo, jhi), diag,
-                  float(w_j), lin)
+    data, const = backend_data(problem)
+    diag, w_j, lin = data.diag, data.w_j, data.lin
     t1 = time.perf_counter()
     try:
         res = pj_backends.backend(solver)(data, bool(scale))

@@ -45,7 +45,7 @@ STATUS_NAMES = ("solved", "max_iter_reached", "primal_infeasible", "numerics")
 
 
 @kernels.jit
-def _ipm(h, z0, qd, ql, wj, lo, hi, jlo, jhi, eps, eps_mu, max_iter, z, j, lam_lo, lam_hi, lam_jlo, lam_jhi, p_out):
+def _ipm(h, z0, qd, ql, wj, const, lo, hi, jlo, jhi, eps, eps_d, eps_mu, eps_stall, max_iter, z, j, lam_lo, lam_hi, lam_jlo, lam_jhi, p_out):
     """The solver loop (numba). Writes z (3, n), j (n-1), the multipliers and the adjoint
     p_out (3, n); returns (status, iterations)."""
     n = qd.shape[1]
@@ -140,6 +140,10 @@ def _ipm(h, z0, qd, ql, wj, lo, hi, jlo, jhi, eps, eps_mu, max_iter, z, j, lam_l
     reg = 1e-12
     status = MAX_ITER
     it = 0
+    best_rd = np.inf
+    stall = 0
+    loose = False
+    start = True  # the first Newton step only places the starting point (Gertz & Wright's heuristic)
     while it <= max_iter:
         # Residuals, gradient of the Lagrangian (without the dynamics), complementarity.
         rp = 0.0
@@ -187,8 +191,10 @@ def _ipm(h, z0, qd, ql, wj, lo, hi, jlo, jhi, eps, eps_mu, max_iter, z, j, lam_l
         p0, p1, p2 = gz[0, n - 1], gz[1, n - 1], gz[2, n - 1]
         p_out[0, n - 1], p_out[1, n - 1], p_out[2, n - 1] = p0, p1, p2
         rd = 0.0
+        dscale = max(gscale, lmax)
         for i in range(m - 1, -1, -1):
             rd = max(rd, abs(gj[i] + B0 * p0 + B1 * p1 + B2 * p2))
+            dscale = max(dscale, abs(B0 * p0) + abs(B1 * p1) + abs(B2 * p2))
             p2 = gz[2, i] + A02 * p0 + A12 * p1 + p2
             p1 = gz[1, i] + A01 * p0 + p1
             p0 = gz[0, i] + p0
@@ -197,13 +203,30 @@ def _ipm(h, z0, qd, ql, wj, lo, hi, jlo, jhi, eps, eps_mu, max_iter, z, j, lam_l
         if not (np.isfinite(rp) and np.isfinite(rd) and np.isfinite(mu_avg)):
             status = NUMERICAL
             break
-        if rp <= eps * (1.0 + bscale) and rd <= eps * (1.0 + gscale) and comp <= eps_mu * (1.0 + abs(cost)):
+        pc_ok = rp <= eps * (1.0 + bscale) and comp <= eps_mu * (1.0 + abs(cost + const))
+        if pc_ok and rd <= eps_d * (1.0 + dscale):
             status = SOLVED
             break
+        # Once primal and complementarity have converged, the barrier terms lambda / s of the
+        # active bounds grow past 1e15 and the Newton step (hence the reduced gradient) stops
+        # improving, at ~1e-8 of its scale: four iterations without halving it and within
+        # eps_stall of the scale end the solve as solved.
+        loose = pc_ok and rd <= eps_stall * (1.0 + dscale)
+        if pc_ok:
+            if rd < 0.5 * best_rd:
+                best_rd = rd
+                stall = 0
+            else:
+                stall += 1
+            if stall >= 4 and loose:
+                status = SOLVED
+                break
         if it >= 25 and rp > 1e-6 * (1.0 + bscale) and lmax > 1e10 * (1.0 + gscale):
             status = PRIMAL_INFEASIBLE
             break
         if it == max_iter:
+            if loose:
+                status = SOLVED
             break
         it += 1
 
@@ -262,7 +285,7 @@ def _ipm(h, z0, qd, ql, wj, lo, hi, jlo, jhi, eps, eps_mu, max_iter, z, j, lam_l
                 V12 = W12 - M * K1 * K2
                 V22 = Qd[2, i] + W22 - M * K2 * K2
 
-        for corr in range(2):
+        for corr in range(1 if start else 2):
             # Complementarity right-hand side: predictor s lam; corrector s lam + ds dl - sigma mu.
             if corr == 0:
                 for k in range(3):
@@ -373,6 +396,91 @@ def _ipm(h, z0, qd, ql, wj, lo, hi, jlo, jhi, eps, eps_mu, max_iter, z, j, lam_l
                     dsju[i] = -dj[i] + rju[i]
                     dlju[i] = -(rcju[i] + lam_jhi[i] * dsju[i]) / sju[i]
 
+        if start:
+            # Full affine step in z, j; slacks and multipliers then shifted into the interior
+            # and balanced (Mehrotra's starting-point heuristic).
+            start = False
+            for i in range(m):
+                j[i] += dj[i]
+            for k in range(3):
+                for i in range(1, n):
+                    z[k, i] += dz[k, i]
+            smin = 0.0
+            lmin = 0.0
+            for k in range(3):
+                for i in range(1, n):
+                    if ml[k, i]:
+                        sl[k, i] += dsl[k, i]
+                        lam_lo[k, i] += dll[k, i]
+                        smin = min(smin, sl[k, i])
+                        lmin = min(lmin, lam_lo[k, i])
+                    if mu[k, i]:
+                        su[k, i] += dsu[k, i]
+                        lam_hi[k, i] += dlu[k, i]
+                        smin = min(smin, su[k, i])
+                        lmin = min(lmin, lam_hi[k, i])
+            for i in range(m):
+                if mjl:
+                    sjl[i] += dsjl[i]
+                    lam_jlo[i] += dljl[i]
+                    smin = min(smin, sjl[i])
+                    lmin = min(lmin, lam_jlo[i])
+                if mju:
+                    sju[i] += dsju[i]
+                    lam_jhi[i] += dlju[i]
+                    smin = min(smin, sju[i])
+                    lmin = min(lmin, lam_jhi[i])
+            ds0 = -1.5 * smin + 1e-3
+            dl0 = -1.5 * lmin + 1e-3
+            sdot = 0.0
+            ssum = 0.0
+            lsum = 0.0
+            for k in range(3):
+                for i in range(1, n):
+                    if ml[k, i]:
+                        sl[k, i] += ds0
+                        lam_lo[k, i] += dl0
+                        sdot += sl[k, i] * lam_lo[k, i]
+                        ssum += sl[k, i]
+                        lsum += lam_lo[k, i]
+                    if mu[k, i]:
+                        su[k, i] += ds0
+                        lam_hi[k, i] += dl0
+                        sdot += su[k, i] * lam_hi[k, i]
+                        ssum += su[k, i]
+                        lsum += lam_hi[k, i]
+            for i in range(m):
+                if mjl:
+                    sjl[i] += ds0
+                    lam_jlo[i] += dl0
+                    sdot += sjl[i] * lam_jlo[i]
+                    ssum += sjl[i]
+                    lsum += lam_jlo[i]
+                if mju:
+                    sju[i] += ds0
+                    lam_jhi[i] += dl0
+                    sdot += sju[i] * lam_jhi[i]
+                    ssum += sju[i]
+                    lsum += lam_jhi[i]
+            if ncon > 0:
+                ds1 = 0.5 * sdot / lsum
+                dl1 = 0.5 * sdot / ssum
+                for k in range(3):
+                    for i in range(1, n):
+                        if ml[k, i]:
+                            sl[k, i] += ds1
+                            lam_lo[k, i] += dl1
+                        if mu[k, i]:
+                            su[k, i] += ds1
+                            lam_hi[k, i] += dl1
+                for i in range(m):
+                    if mjl:
+                        sjl[i] += ds1
+                        lam_jlo[i] += dl1
+                    if mju:
+                        sju[i] += ds1
+                        lam_jhi[i] += dl1
+            continue
         # Step length: fraction to the boundary, one length for primal and dual.
         amax = 1.0 / 0.995
         for k in range(3):
@@ -400,7 +508,7 @@ def _ipm(h, z0, qd, ql, wj, lo, hi, jlo, jhi, eps, eps_mu, max_iter, z, j, lam_l
                     amax = min(amax, -lam_jhi[i] / dlju[i])
         alpha = 0.995 * amax
         if not np.isfinite(alpha) or alpha < 1e-12:
-            status = NUMERICAL
+            status = SOLVED if loose else NUMERICAL
             break
         for i in range(m):
             j[i] += alpha * dj[i]
@@ -424,7 +532,8 @@ def _ipm(h, z0, qd, ql, wj, lo, hi, jlo, jhi, eps, eps_mu, max_iter, z, j, lam_l
 
 
 def solve(h: float, z0: np.ndarray, qd: np.ndarray, ql: np.ndarray, wj: float, lo: np.ndarray, hi: np.ndarray,
-          jlo: float, jhi: float, *, eps: float = 1e-10, eps_mu: float = 1e-12,
+          jlo: float, jhi: float, *, const: float = 0.0, eps: float = 1e-9, eps_d: float = 1e-9, eps_mu: float = 1e-11,
+          eps_stall: float = 1e-7,
           max_iter: int = 80) -> dict[str, object]:
     """Solve the piecewise-jerk QP of the module docstring.
 
@@ -441,8 +550,8 @@ def solve(h: float, z0: np.ndarray, qd: np.ndarray, ql: np.ndarray, wj: float, l
     lam_jhi = np.zeros(n - 1)
     p = np.zeros((3, n))
     status, it = _ipm(float(h), np.ascontiguousarray(z0, dtype=np.float64), np.ascontiguousarray(qd, dtype=np.float64),
-                      np.ascontiguousarray(ql, dtype=np.float64), float(wj), np.ascontiguousarray(lo, dtype=np.float64),
-                      np.ascontiguousarray(hi, dtype=np.float64), float(jlo), float(jhi), float(eps), float(eps_mu),
+                      np.ascontiguousarray(ql, dtype=np.float64), float(wj), float(const), np.ascontiguousarray(lo, dtype=np.float64),
+                      np.ascontiguousarray(hi, dtype=np.float64), float(jlo), float(jhi), float(eps), float(eps_d), float(eps_mu), float(eps_stall),
                       int(max_iter), z, j, lam_lo, lam_hi, lam_jlo, lam_jhi, p)
     return {"status": STATUS_NAMES[status], "iterations": int(it), "z": z, "j": j, "lam_lo": lam_lo,
             "lam_hi": lam_hi, "lam_jlo": lam_jlo, "lam_jhi": lam_jhi, "adjoint": p}

@@ -27,6 +27,7 @@ class PjData:
     diag: np.ndarray  # (3n,)
     w_j: float
     lin: np.ndarray  # (3n,)
+    const: float = 0.0  # the cost's constant term (the objective is the cost above plus this)
 
 
 @dataclass

@@ -18,6 +18,6 @@ def solve(data: PjData, scale: bool) -> BackendResult:
     t0 = time.perf_counter()
     n = data.n
     out = pj_ipm.solve(data.step, data.x_init, data.diag.reshape(3, n), data.lin.reshape(3, n), data.w_j * data.step ** 2,
-                       data.lo, data.hi, data.jerk[0], data.jerk[1])
+                       data.lo, data.hi, data.jerk[0], data.jerk[1], const=data.const)
     z = out["z"].reshape(-1) if out["status"] == "solved" else None
     return BackendResult(z, str(out["status"]), int(out["iterations"]), 0.0, (time.perf_counter() - t0) * 1e3)
