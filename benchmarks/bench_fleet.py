@@ -2,6 +2,7 @@
 --jobs 2 (the scaling ratio), and the Ray backend's overhead against the local one.
 
     python benchmarks/bench_fleet.py [--source LOG] [--logs 16] [--end 600] [--ray] [--keep DIR]
+                                     [--order jobs1,jobs2,ray]
 
 The fleet: ``--logs`` scenario variants (`ehmpp make-logs --variants`) of a sample log (default
 sample_logs/urban_udds.mcap), each replayed for its first ``--end`` seconds (default 600: ten
@@ -58,7 +59,17 @@ def main() -> None:
     ap.add_argument("--end", type=float, default=600.0, help="replay the first END seconds of each log")
     ap.add_argument("--ray", action="store_true", help="also run the Ray backend (needs ehmpp[ray])")
     ap.add_argument("--keep", type=Path, default=None, help="work in this folder and keep it")
+    ap.add_argument("--order", default="jobs1,jobs2,ray",
+                    help="the order of the runs (e.g. jobs2,ray,jobs1: the two-CPU runs first)")
     args = ap.parse_args()
+    window = ["--end", str(args.end)] if args.end is not None else []
+    by_key = {"jobs1": ("local, --jobs 1", ["--jobs", "1", *window]),
+              "jobs2": ("local, --jobs 2", ["--jobs", "2", *window]),
+              "ray": ("ray, 2 CPUs", ["--jobs", "2", *window, "--backend", "ray"])}
+    order = [k.strip() for k in args.order.split(",") if k.strip()]
+    if sorted(set(order)) != sorted(order) or not {"jobs1", "jobs2"} <= set(order) <= set(by_key):
+        raise SystemExit(f"--order: give jobs1, jobs2 and optionally ray once each, not {args.order!r}")
+    runs = [by_key[k] for k in order if k != "ray" or args.ray]
     work = args.keep or Path(tempfile.mkdtemp(prefix="ehmpp-bench-fleet-"))
     work.mkdir(parents=True, exist_ok=True)
     fleet = work / "fleet"
@@ -67,11 +78,6 @@ def main() -> None:
     t_make = 0.0 if reuse else cli("make-logs", str(fleet), "--from", str(args.source),
                                    "--variants", str(args.logs), "--seed", str(args.seed), "--force")
     print(f"make-logs: {args.logs} variants of {args.source.name} in {t_make:.1f} s", flush=True)
-    runs = [("local, --jobs 1", ["--jobs", "1"]), ("local, --jobs 2", ["--jobs", "2"])]
-    if args.end is not None:
-        runs = [(name, extra + ["--end", str(args.end)]) for name, extra in runs]
-    if args.ray:
-        runs.append(("ray, 2 CPUs", runs[1][1] + ["--backend", "ray"]))
     walls: dict[str, float] = {}
     for i, (name, extra) in enumerate(runs):
         out = work / f"out{i}"

@@ -5,6 +5,7 @@ the timing fields. Skipped when the optional extra is not installed (pip install
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import polars as pl
@@ -13,6 +14,7 @@ import pytest
 ray = pytest.importorskip("ray", reason='Ray is optional: pip install -e ".[ray]" to run this test')
 
 from jobs.fleet import run_batch  # noqa: E402
+from jobs.memory import ALLOCATOR_ENV  # noqa: E402
 from jobs.replay_job import ReplayOptions  # noqa: E402
 from metrics.summary import strip_timing  # noqa: E402
 from replay.sim.results import TIMING_COLUMNS  # noqa: E402
@@ -23,11 +25,30 @@ LOGS = [ROOT / "sample_logs" / f"{n}.mcap" for n in ("urban_udds", "hilly_wltc",
 
 @pytest.fixture(scope="module")
 def local_ray():
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    """A Ray started by the caller, like a cluster's nodes: without the CLI's allocator settings
+    in its environment (jobs.memory), so the tasks must bring them."""
+    saved = {k: os.environ.pop(k) for k in ALLOCATOR_ENV if k in os.environ}
+    try:
+        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    finally:
+        os.environ.update(saved)
     try:
         yield
     finally:
         ray.shutdown()
+
+
+def _allocator_env_seen() -> dict[str, str | None]:
+    return {k: os.environ.get(k) for k in ALLOCATOR_ENV}
+
+
+def test_tasks_on_a_ray_started_elsewhere_get_the_allocator_settings(local_ray):
+    from jobs.backends.ray import RayExecutor
+
+    ex = RayExecutor(2)
+    seen = ex.submit(_allocator_env_seen).result(timeout=120)
+    # polars, once loaded in the worker, puts its own defaults first: ours must be the last word
+    assert all((seen[k] or "").endswith(v) for k, v in ALLOCATOR_ENV.items()), seen
 
 
 def test_ray_outputs_equal_local(local_ray, tmp_path):

@@ -12,7 +12,13 @@ from __future__ import annotations
 from concurrent.futures import Executor, Future
 from typing import Any, Callable
 
+from jobs.memory import ALLOCATOR_ENV
 from planner.errors import UserError
+
+# Workers of a Ray started here inherit the CLI's environment, allocator settings included
+# (jobs.memory); workers on a cluster's nodes do not, so a cluster's tasks carry them in their
+# runtime_env.
+WORKER_RUNTIME_ENV: dict[str, Any] = {"env_vars": dict(ALLOCATOR_ENV)}
 
 
 def _ray() -> Any:
@@ -35,12 +41,15 @@ class RayExecutor(Executor):
                 kwargs["num_cpus"] = jobs
             else:
                 kwargs["address"] = address
+                kwargs["runtime_env"] = WORKER_RUNTIME_ENV
             try:
                 ray.init(**kwargs)
             except (ConnectionError, RuntimeError, ValueError) as err:
                 raise UserError("--ray-address" if address else "--backend",
                                 f"cannot start or reach Ray: {str(err).splitlines()[0] if str(err) else err!r}") from None
         self._remote: dict[Callable[..., Any], Any] = {}
+        # a Ray the caller started may be a cluster's: each task carries the runtime_env then
+        self._task_options: dict[str, Any] = {} if self._owns else {"runtime_env": WORKER_RUNTIME_ENV}
         self._refs: list[Any] = []
         # a Ray started here has ``jobs`` CPUs; a cluster joined (or a Ray the caller started)
         # runs as many one-CPU tasks at once as it has CPUs
@@ -51,7 +60,7 @@ class RayExecutor(Executor):
         """Run ``fn(*args, **kwargs)`` as a one-CPU Ray task; a `Future` of its result."""
         remote = self._remote.get(fn)
         if remote is None:
-            remote = self._remote[fn] = self._ray.remote(num_cpus=1, max_retries=0)(fn)
+            remote = self._remote[fn] = self._ray.remote(num_cpus=1, max_retries=0, **self._task_options)(fn)
         ref = remote.remote(*args, **kwargs)
         self._refs.append(ref)
         return ref.future()
