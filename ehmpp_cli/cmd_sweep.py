@@ -62,6 +62,7 @@ class SweepProgress:
 
 def console_summary(summary: dict[str, Any]) -> str:
     """What `ehmpp sweep` prints for one log: the headline first, then the speed-matched savings."""
+    from metrics.sweep_gap import gap_closed_sentence
     from metrics.sweep_summary import time_matched_sentence
 
     out = [f"{summary.get('log')}"]
@@ -84,6 +85,9 @@ def console_summary(summary: dict[str, Any]) -> str:
                        "distance): " + "; ".join(parts))
     elif (summary.get("oracle") or {}).get("reason"):
         out.append(f"  oracle: {summary['oracle']['reason']}")
+    closed = gap_closed_sentence(summary)
+    if closed:
+        out.append("  " + closed)
     return "\n".join(out)
 
 
@@ -97,8 +101,9 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(Path("ehmpp_out"), "--out", "-o", help="Output root; writes DIR/<log>/sweep/."),
         cruise: str = typer.Option("40,50,60,70,80,90,limit", "--cruise",
                                    help="Comma-separated cruise settings: km/h, 'limit', 'v_opt' or "
-                                        "'<fraction> limit'. Each planner also runs its default."),
-        planners: str = typer.Option("ehmpp,baseline", "--planners", help="Comma-separated: ehmpp, baseline."),
+                                        "'<fraction> limit'; PLANNER:SETTING for one planner only "
+                                        "(e.g. limit,baseline:60). Each planner also runs its default."),
+        planners: str = typer.Option("ehmpp,baseline", "--planners", help="Comma-separated: ehmpp, baseline, ehmpp_spat."),
         jobs: int = typer.Option(1, "--jobs", "-j", help="Runs in parallel (spawned processes, or the CPUs of a Ray started here)."),
         backend: str = typer.Option("local", "--backend", help="Where runs go: local (processes here) or ray (one Ray task per planner and setting)."),
         ray_address: Optional[str] = typer.Option(None, "--ray-address", help="Ray cluster to join with --backend ray (e.g. auto, ray://head:10001)."),
@@ -127,12 +132,13 @@ def register(app: typer.Typer) -> None:
         from dataclasses import asdict
 
         from ehmpp_cli.cmd_replay import log_paths
-        from jobs.sweep import SweepOptions, parse_settings, sweep_logs
+        from jobs.sweep import SweepOptions, parse_cruise_option, sweep_logs
         from replay.logs.adapters.mapping import use_settings
 
         setup = log_setup(mapping, ego_topic, obstacles_topic, route_topic, signals_topic,
                           speed_limit, no_infer_stops)
-        opts = SweepOptions(settings=parse_settings(cruise),
+        shared, only = parse_cruise_option(cruise)
+        opts = SweepOptions(settings=shared, planner_settings=only,
                             planners=tuple(p.strip() for p in planners.split(",") if p.strip()),
                             vehicle=vehicle, config=str(config) if config is not None else None,
                             start_s=start, end_s=end, hz=hz, jobs=jobs, mapping=setup.mapping,
@@ -155,3 +161,8 @@ def register(app: typer.Typer) -> None:
         for r in results:
             typer.echo(console_summary(r.summary))
             typer.echo(f"outputs: {r.out_dir}")
+        from jobs.summary import refresh_fleet_summary
+
+        fleet = refresh_fleet_summary(out)  # a replayed fleet in --out: its summary takes the sweeps
+        if fleet is not None:
+            typer.echo(f"fleet summary: {fleet}")

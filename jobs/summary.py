@@ -74,3 +74,35 @@ def write_fleet_summary(out_root: str | Path, outcomes: Sequence[LogOutcome], *,
     for name in ("summary.json", "summary.md", "summary.parquet") + ((FIGURE,) if figure else ()):
         os.chmod(out_root / name, shared_mode(0o666))
     return md, summ
+
+
+def refresh_fleet_summary(out_root: str | Path) -> Path | None:
+    """Rewrite the fleet summary of ``out_root`` from its logs' folders as they are now (e.g.
+    after `ehmpp sweep` added sweeps to a replayed fleet): the logs of the existing
+    summary.json, in its order, each from its metrics.json (and matching sweep). None, and
+    nothing written, when ``out_root`` has no fleet summary."""
+    out_root = Path(out_root)
+    try:
+        old = json.loads((out_root / "summary.json").read_text())
+    except (OSError, ValueError):
+        return None
+    paths = {r["log"]: r.get("log_path") for r in old.get("logs", [])}
+    errors = {f["log"]: f for f in old.get("failed", [])}
+    outcomes = []
+    for name, status in (old.get("status") or {}).items():
+        folder = out_root / name
+        try:
+            metrics = json.loads((folder / "metrics.json").read_text()) if status != "failed" else None
+        except (OSError, ValueError):
+            metrics = None
+        if metrics is None:
+            f = errors.get(name) or {}
+            outcomes.append(LogOutcome(f.get("path") or paths.get(name) or name, name, "failed",
+                                       error=f.get("error") or "no metrics.json in its folder"))
+        else:
+            outcomes.append(LogOutcome(paths.get(name) or metrics.get("log") or name, name, status,
+                                       metrics=metrics, out_dir=str(folder)))
+    if not outcomes:
+        return None
+    md, _ = write_fleet_summary(out_root, outcomes, wall_s=old.get("wall_s"))
+    return md

@@ -11,7 +11,7 @@ battery energy up to there, end-state normalised (`planner.end_state`). A run th
 there within the log has no comparable trip time: it is kept in the table (``completed`` false)
 but not on the curve.
 
-Entry points: `parse_settings`, `SweepOptions`, `sweep_tasks` (plain dicts), `run_setting` (one
+Entry points: `parse_cruise_option` (and `parse_settings`), `SweepOptions`, `sweep_tasks` (plain dicts), `run_setting` (one
 run; a top-level function of plain data, so any process pool or cluster can run it),
 `run_sweep` (all runs of one log through an execution backend, `jobs.backends`: ``local``
 spawned processes, polars is not fork-safe, or ``ray`` tasks on a Ray cluster; each (planner,
@@ -47,29 +47,51 @@ Progress = Callable[[int, int, dict[str, Any] | None], None]  # (done, total, fi
 
 def parse_settings(text: str, source: str = "--cruise") -> tuple[str, ...]:
     """Comma-separated cruise settings as canonical labels (`planner.cruise`); `UserError` on an
-    empty list, an unknown value or a duplicate."""
+    empty list, an unknown value, a duplicate or a planner-only setting (`parse_cruise_option`)."""
+    shared, only = parse_cruise_option(text, source)
+    if only:
+        raise UserError(source, f"a setting for one planner ({next(iter(only))}:...) is not allowed here")
+    return shared
+
+
+def parse_cruise_option(text: str, source: str = "--cruise") -> tuple[tuple[str, ...], dict[str, tuple[str, ...]]]:
+    """``--cruise`` as (settings every planner runs, settings only one planner runs): items are
+    cruise settings (`planner.cruise`) or ``PLANNER:SETTING`` for one planner only, e.g.
+    ``limit,baseline:60`` (every planner at the limit, the baseline also at 60 km/h). Canonical
+    labels; `UserError` on an empty list, an unknown value or a duplicate."""
     items = [t.strip() for t in str(text).split(",")]
     if not any(items):
         raise UserError(source, "give at least one cruise setting (e.g. 40,50,60,limit)")
     if any(not t for t in items):
         raise UserError(source, f"empty cruise setting in {text!r}")
-    labels = tuple(parse_cruise(t, source).label for t in items)
-    dup = sorted({x for x in labels if labels.count(x) > 1})
-    if dup:
-        raise UserError(source, f"cruise setting {dup[0]!r} is listed twice")
-    return labels
+    shared: list[str] = []
+    only: dict[str, list[str]] = {}
+    for t in items:
+        planner, sep, value = t.rpartition(":")
+        planner = planner.strip()
+        if sep and not planner:
+            raise UserError(source, f"no planner before ':' in {t!r} (e.g. baseline:60)")
+        label = parse_cruise(value.strip() if sep else t, source).label
+        (only.setdefault(planner, []) if sep else shared).append(label)
+    for who, labels in [(None, shared), *only.items()]:
+        dup = sorted({x for x in labels if labels.count(x) > 1 or (who and x in shared)})
+        if dup:
+            raise UserError(source, f"cruise setting {dup[0]!r} is listed twice" + (f" for {who}" if who else ""))
+    return tuple(shared), {p: tuple(v) for p, v in only.items()}
 
 
 @dataclass
 class SweepOptions:
-    """Options of a sweep. ``settings``: canonical cruise labels (`parse_settings`); every
-    planner also runs its default (EHMPP ``v_opt``, baseline ``limit``) so the replay's own
-    numbers sit on the plot. ``adapter``: `replay.logs.adapters.mapping.AdapterSettings` as a dict
+    """Options of a sweep. ``settings``: canonical cruise labels every planner runs
+    (`parse_cruise_option`), ``planner_settings``: more labels for one planner only (e.g. the
+    baseline also at 60 km/h); every planner also runs its default (EHMPP ``v_opt``, baseline
+    ``limit``) so the replay's own numbers sit on the plot. ``adapter``: `replay.logs.adapters.mapping.AdapterSettings` as a dict
     (third-party log options). ``backend``: where the runs go (`jobs.backends`: ``local`` or
     ``ray``), ``ray_address`` the Ray cluster to join (None: start a local Ray of ``jobs`` CPUs)."""
 
     settings: tuple[str, ...]
     planners: tuple[str, ...] = ("ehmpp", "baseline")
+    planner_settings: dict[str, tuple[str, ...]] = field(default_factory=dict)
     vehicle: str | None = None
     config: str | None = None
     start_s: float | None = None
@@ -99,18 +121,24 @@ class SweepOptions:
         get_backend(self.backend)  # an unknown backend fails before any work
         if self.ray_address is not None and self.backend != "ray":
             raise UserError("--ray-address", "only applies with --backend ray")
-        if not self.settings:
+        if not self.settings and not self.planner_settings:
             raise UserError("--cruise", "give at least one cruise setting (e.g. 40,50,60,limit)")
+        for p in self.planner_settings:
+            if p not in self.planners:
+                raise UserError("--cruise", f"setting for planner {p!r}, which is not in --planners "
+                                            f"({', '.join(self.planners)})")
         self.replay_options().validate()
         vehicle = load_vehicle(self.vehicle)
-        for s in self.settings:
+        for s in (*self.settings, *(x for v in self.planner_settings.values() for x in v)):
             check_top_speed(parse_cruise(s, "--cruise"), vehicle.v_max_mps, "--cruise")
 
 
-def run_cruise(planner: str, settings: tuple[str, ...]) -> list[str]:
-    """The settings ``planner`` runs: ``settings`` plus its default when not listed."""
+def run_cruise(planner: str, settings: tuple[str, ...], only: dict[str, tuple[str, ...]] | None = None) -> list[str]:
+    """The settings ``planner`` runs: ``settings``, then its own ones in ``only``, then its
+    default when not listed."""
+    mine = list(dict.fromkeys([*settings, *(only or {}).get(planner, ())]))
     d = DEFAULT_CRUISE.get(planner)
-    return list(settings) + ([d] if d is not None and d not in settings else [])
+    return mine + ([d] if d is not None and d not in mine else [])
 
 
 def sweep_tasks(log: str | Path, options: SweepOptions) -> list[dict[str, Any]]:
@@ -119,7 +147,8 @@ def sweep_tasks(log: str | Path, options: SweepOptions) -> list[dict[str, Any]]:
     for key in ("jobs", "backend", "ray_address"):  # where the runs go, not what they compute
         base.pop(key)
     return [{"log": str(log), "planner": p, "cruise": c, "default": c == DEFAULT_CRUISE.get(p),
-             "options": base} for p in options.planners for c in run_cruise(p, options.settings)]
+             "options": base} for p in options.planners
+            for c in run_cruise(p, options.settings, options.planner_settings)]
 
 
 def driver_row(metrics: dict[str, Any], driver: str) -> dict[str, Any]:
@@ -204,7 +233,9 @@ def run_sweep(log: str | Path, options: SweepOptions, progress: Progress | None 
     logged = outs[0]["logged"]
     summary: dict[str, Any] = {**outs[0]["info"], "mode": "closed-loop", "hz": options.hz,
                                "config": options.config, "planners": list(options.planners),
-                               "settings": list(options.settings), "defaults": dict(DEFAULT_CRUISE),
+                               "settings": list(options.settings),
+                               "planner_settings": {p: list(v) for p, v in options.planner_settings.items()},
+                               "defaults": dict(DEFAULT_CRUISE),
                                "energy": "wh_per_km_normalised", "runs": rows, "logged": logged}
     summary.update(summarise(rows, logged, DEFAULT_CRUISE))
     if options.oracle:
@@ -226,6 +257,7 @@ def write_sweep(result: SweepResult, target: Path, *, force: bool = False,
     from jobs.sweep_oracle import frontier_curve
     from metrics.pareto_figure import write_pareto_figure
     from metrics.summary import clean_json
+    from metrics.sweep_gap import gap_closed_markdown
     from metrics.sweep_summary import sweep_markdown
 
     if target.exists() and not force:
@@ -234,7 +266,7 @@ def write_sweep(result: SweepResult, target: Path, *, force: bool = False,
     with atomic_directory(target, force=force) as tmp:
         result.rows.write_parquet(tmp / "pareto.parquet")
         write_pareto_figure(summary, tmp / "pareto.png", [*frontier_curve(summary), *(extra_curves or [])])
-        (tmp / "sweep.md").write_text(sweep_markdown(summary))
+        (tmp / "sweep.md").write_text("\n".join([sweep_markdown(summary), *gap_closed_markdown(summary)]))
         (tmp / "sweep.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
         mask = os.umask(0)
         os.umask(mask)

@@ -18,6 +18,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from metrics.sweep_gap import KEY as GAP_KEY, time_matched_gap_closed
+
 ENERGY = "wh_per_km_normalised"
 TIME_QUANTUM_S = 0.1  # runs whose trip times agree to this are one oracle solve
 
@@ -103,8 +105,10 @@ def _parallel_frontier(log: str | Path, options: Any, distance: float, times: li
 
 def add_oracle_frontier(summary: dict[str, Any], log: str | Path, options: Any) -> dict[str, Any]:
     """Solve the oracle at every completed run's trip time over the sweep's trip distance and
-    add ``oracle_frontier`` (points), ``oracle_gaps`` (per run) and ``oracle`` (what was solved,
-    how long it took; ``reason`` when it could not be) to ``summary`` (the sweep.json dict).
+    add ``oracle_frontier`` (points), ``oracle_gaps`` (per run), ``gap_closed_time_matched``
+    (`metrics.sweep_gap`: each planner's share of the baseline's gap to the oracle at equal trip
+    time) and ``oracle`` (what was solved, how long it took; ``reason`` when it could not be) to
+    ``summary`` (the sweep.json dict).
     With ``options.jobs`` > 1 the solves run on that many local processes. Never raises for the
     oracle's own failures: the sweep's results stand without it."""
     from planner.errors import UserError
@@ -118,6 +122,8 @@ def add_oracle_frontier(summary: dict[str, Any], log: str | Path, options: Any) 
     summary["oracle"], summary["oracle_frontier"], summary["oracle_gaps"] = info, [], []
     if not times or not summary.get("trip_distance_m"):
         info["reason"] = "no run reached the destination: no trip time to match the oracle to"
+        summary[GAP_KEY] = time_matched_gap_closed(summary.get("runs", []), [], summary.get("defaults") or {},
+                                                   quantum_s=TIME_QUANTUM_S)
         return summary
     t0 = time.perf_counter()
     distance = float(summary["trip_distance_m"])
@@ -136,6 +142,8 @@ def add_oracle_frontier(summary: dict[str, Any], log: str | Path, options: Any) 
         info["reason"] = f"oracle failed: {err!r}"
     info["solve_s"] = time.perf_counter() - t0
     summary["oracle_gaps"] = run_gaps(summary.get("runs", []), summary["oracle_frontier"])
+    summary[GAP_KEY] = time_matched_gap_closed(summary.get("runs", []), summary["oracle_frontier"],
+                                               summary.get("defaults") or {}, quantum_s=TIME_QUANTUM_S)
     return summary
 
 

@@ -29,11 +29,14 @@ driver used than the clairvoyant oracle (`metrics.optimality`, replays with ``--
 
 With ``--planners ...,ehmpp_spat`` (EHMPP with SPaT and coasting, `planner.spat`):
 ``<d>_gap_closed_pct`` (d = ehmpp, ehmpp_spat): the share of the baseline's normalised-energy
-gap to the oracle the planner closes, ``100 (e_baseline - e) / (e_baseline - e_oracle)``
-(`metrics.optimality.gap_closed`; time-matched: given only when the planner and the baseline both
-drove the oracle's distance in its time), beside ``<d>_gap_closed_trip_delta_s`` (planner minus
-baseline trip time) and, where missing, ``<d>_gap_closed_reason`` (e.g. the oracle could not be
-matched to the baseline's trip); ``spat_normalised_saving_pct`` (EHMPP + SPaT vs EHMPP,
+gap to the oracle the planner closes, ``100 (e_baseline - e) / (e_baseline - e_oracle)``, always
+time-matched: the replay's (`metrics.optimality.gap_closed`, given only when the planner and the
+baseline both drove the oracle's distance in its time), else, from a ``ehmpp sweep --oracle`` of
+the same log, window, vehicle and config, the sweep's at equal trip time (`metrics.sweep_gap`);
+``<d>_gap_closed_source`` says which (``replay`` | ``sweep``), beside
+``<d>_gap_closed_trip_delta_s`` (planner minus baseline trip time) and, where missing,
+``<d>_gap_closed_reason`` (e.g. the oracle could not be matched to the baseline's trip);
+``<d>_gap_closed_sweep_pct``: the sweep's value on every log that has one; ``spat_normalised_saving_pct`` (EHMPP + SPaT vs EHMPP,
 normalised Wh/km) beside ``spat_trip_delta_s``, and ``spat_trip_time_pct``: the trip time to the
 common distance, EHMPP + SPaT vs EHMPP. Logs whose metrics lack a quantity (a single-planner
 replay, no oracle, no sweep) count as missing for it, never as zero.
@@ -123,6 +126,8 @@ SAVINGS: tuple[Saving, ...] = (
              f"{d}_oracle_trip_delta_s", SPAT if d == SPAT else None) for d in ORACLE_DRIVERS),
     *(Saving(f"{d}_gap_closed_pct", f"Baseline-to-oracle gap closed by {d} (normalised, time-matched)", "%",
              f"{d}_gap_closed_trip_delta_s", SPAT if d == SPAT else None) for d in GAP_CLOSED_DRIVERS),
+    *(Saving(f"{d}_gap_closed_sweep_pct", f"Gap closed by {d}, from the cruise sweep only (equal trip time)", "%",
+             f"{d}_gap_closed_sweep_trip_delta_s", SPAT if d == SPAT else None) for d in GAP_CLOSED_DRIVERS),
     Saving("spat_normalised_saving_pct", "End-state normalised Wh/km saving, EHMPP + SPaT vs EHMPP", "%",
            "spat_trip_delta_s", SPAT),
     Saving("spat_trip_time_pct", "Trip time to the common distance, EHMPP + SPaT vs EHMPP", "%", None, SPAT),
@@ -202,33 +207,58 @@ def log_row(name: str, metrics: dict[str, Any], sweep: dict[str, Any] | None = N
         row[f"{d}_optimality_gap_pct"] = gap
         row[f"{d}_oracle_trip_delta_s"] = (_delta(_path(drivers.get(d), "progress", "duration_s"), t_oracle)
                                            if gap is not None else None)
-    row.update(spat_fields(metrics))
+    row.update(spat_fields(metrics, sweep))
     row["trip_time_delta_s"] = _delta(*_pair(metrics, "progress", "duration_s"))
     return row
 
 
-def spat_fields(metrics: dict[str, Any]) -> dict[str, Any]:
-    """The row fields of the baseline-to-oracle gap closed (`metrics.optimality.gap_closed`, with
-    ``--oracle``) per `GAP_CLOSED_DRIVERS` planner, beside its trip time minus the baseline's and,
-    where it is missing, the reason (``<d>_gap_closed_reason``: e.g. the oracle could not be
-    matched); the oracle's normalised Wh/km; and EHMPP + SPaT against EHMPP: the normalised
-    Wh/km saving (positive = SPaT used less per km) and the trip time to the distance every driver covered
-    (``comparison.same_distance.time_s``: in a fixed window every driver's duration is the
-    window's), SPaT minus EHMPP in s and in % of EHMPP's."""
+def spat_fields(metrics: dict[str, Any], sweep: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The row fields of the baseline-to-oracle gap closed per `GAP_CLOSED_DRIVERS` planner: the
+    replay's (`metrics.optimality.gap_closed`, with ``--oracle``) where it is time-matched, else
+    the log's sweep's (``sweep``: its sweep.json, `metrics.sweep_gap`, ``ehmpp sweep --oracle``),
+    beside the planner's trip time minus the baseline's, ``<d>_gap_closed_source`` (``replay`` or
+    ``sweep``; ``<d>_gap_closed_at``: the run whose trip time the sweep matched at) and, where
+    neither has it, the reasons (``<d>_gap_closed_reason``); the sweep's value on its own in
+    ``<d>_gap_closed_sweep_pct`` (every log the same definition); the oracle's normalised Wh/km;
+    and EHMPP + SPaT against EHMPP: the normalised Wh/km saving (positive = SPaT used less per
+    km) and the trip time to the distance every driver covered (``comparison.same_distance.time_s``:
+    in a fixed window every driver's duration is the window's), SPaT minus EHMPP in s and in %
+    of EHMPP's."""
     drivers = metrics.get("drivers", {})
     closed = _path(metrics, "comparison", "gap_closed") or {}
     reasons = _path(metrics, "comparison", "optimality", "gap_closed", "reasons") or {}
     asked = "optimality_gap" in metrics.get("comparison", {})
+    swept = _path(sweep, "gap_closed_time_matched", "planners") or {}
     t_base = _path(drivers.get("baseline"), "progress", "duration_s")
     out: dict[str, Any] = {"oracle_wh_per_km_normalised": _num(_path(metrics, "comparison", "optimality",
                                                                      "oracle_normalised_wh_per_km"))}
     for d in GAP_CLOSED_DRIVERS:
         pct = _num(closed.get(d)) if d in drivers else None
-        out[f"{d}_gap_closed_pct"] = pct
-        out[f"{d}_gap_closed_trip_delta_s"] = (_delta(_path(drivers.get(d), "progress", "duration_s"), t_base)
-                                               if pct is not None else None)
-        out[f"{d}_gap_closed_reason"] = (None if pct is not None or not asked or d not in drivers
-                                         else reasons.get(d) or "no gap closed in metrics.json")
+        sw = swept.get(d) or {}
+        sw_pct = _num(sw.get("pct"))
+        sw_delta = ((_num(sw.get("time_offset_s")) or 0.0) - (_num(sw.get("baseline_time_offset_s")) or 0.0) + 0.0
+                    if sw_pct is not None else None)
+        out[f"{d}_gap_closed_sweep_pct"] = sw_pct
+        out[f"{d}_gap_closed_sweep_trip_delta_s"] = sw_delta
+        source = "replay" if pct is not None else ("sweep" if sw_pct is not None else None)
+        out[f"{d}_gap_closed_source"] = source
+        out[f"{d}_gap_closed_at"] = sw.get("at") if source == "sweep" else None
+        if source == "replay":
+            out[f"{d}_gap_closed_pct"] = pct
+            out[f"{d}_gap_closed_trip_delta_s"] = _delta(_path(drivers.get(d), "progress", "duration_s"), t_base)
+            out[f"{d}_gap_closed_reason"] = None
+            continue
+        out[f"{d}_gap_closed_pct"] = sw_pct
+        out[f"{d}_gap_closed_trip_delta_s"] = sw_delta
+        replay_why = (reasons.get(d) or "no gap closed in metrics.json") if asked and d in drivers else None
+        if sw_pct is not None or not (replay_why or sw):
+            why = None
+        elif not sw:  # no sweep with the oracle: the replay's reason
+            why = replay_why
+        else:
+            why = "; ".join(x for x in (f"replay: {replay_why}" if replay_why else None,
+                                        f"sweep: {sw.get('reason') or 'no value'}") if x)
+        out[f"{d}_gap_closed_reason"] = why
     t = _path(metrics, "comparison", "same_distance", "time_s") or {}
     s_t, e_t = _num(t.get(SPAT)), _num(t.get("ehmpp"))
     out["spat_normalised_saving_pct"] = _saving(_path(drivers.get(SPAT), "energy", "wh_per_km_normalised"),

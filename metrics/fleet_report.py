@@ -11,7 +11,8 @@ from metrics.report import markdown_table, text_table
 
 # what a user runs to get the quantities a fleet may lack
 HOW_TO_GET = {"time_matched_saving_pct": "run `ehmpp sweep` of the logs into the same --out",
-              "optimality_gap_pct": "replay with --oracle", "gap_closed_pct": "replay with --oracle"}
+              "optimality_gap_pct": "replay with --oracle", "gap_closed_pct": "replay with --oracle",
+              "gap_closed_sweep_pct": "run `ehmpp sweep --oracle` of the logs into the same --out"}
 
 
 def _f(x: Any, fmt: str) -> str:
@@ -154,8 +155,11 @@ def spat_lines(summary: dict[str, Any]) -> list[str]:
 
     def closed(r: dict[str, Any], d: str) -> str:
         pct = r.get(f"{d}_gap_closed_pct")
-        return _f(pct, ".1f") if pct is not None else (f"- ({r[f'{d}_gap_closed_reason']})"
-                                                        if r.get(f"{d}_gap_closed_reason") else "-")
+        if pct is None:
+            return f"- ({r[f'{d}_gap_closed_reason']})" if r.get(f"{d}_gap_closed_reason") else "-"
+        if r.get(f"{d}_gap_closed_source") == "sweep":
+            return f"{pct:.1f} (sweep, at {r.get(f'{d}_gap_closed_at')}'s trip time)"
+        return f"{pct:.1f}"
     rows = [[r["log"], _f(r.get(f"{SPAT}_wh_per_km_normalised"), ".1f"), _f(r.get("ehmpp_wh_per_km_normalised"), ".1f"),
              _f(r.get("baseline_wh_per_km_normalised"), ".1f"), _f(r.get("oracle_wh_per_km_normalised"), ".1f"),
              _f(r.get("spat_trip_delta_s"), "+.1f"), _f(r.get("spat_trip_time_pct"), "+.2f"),
@@ -164,10 +168,12 @@ def spat_lines(summary: dict[str, Any]) -> list[str]:
             for r in logs]
     return ["## EHMPP + SPaT per log", "",
             "Gap closed: the share of the baseline's end-state normalised Wh/km gap to the oracle "
-            "(matched to the baseline's trip time and distance) a planner closes, "
-            "100 (e_baseline - e) / (e_baseline - e_oracle); only where the planner and the baseline "
-            "both drove the oracle's distance in its time (time-matched), else missing with the reason. "
-            "Trip time: to the distance every driver covered.", "",
+            "a planner closes, 100 (e_baseline - e) / (e_baseline - e_oracle), always at equal trip time "
+            "and distance: the replay's (the oracle matched to the baseline's window) where the planner "
+            "and the baseline both drove the oracle's distance in its time; else, marked (sweep), from "
+            "the log's `ehmpp sweep --oracle`: to the sweep's destination, at the trip time of the run "
+            "named, energies read off the planners' cruise-sweep curves (never extrapolated); else "
+            "missing with the reasons. Trip time: to the distance every driver covered.", "",
             markdown_table(["log", "EHMPP + SPaT Wh/km, normalised", "EHMPP", "baseline", "oracle",
                             "trip time, SPaT minus EHMPP (s)", "(%)",
                             *(f"gap closed, {d} (%)" for d in GAP_CLOSED_DRIVERS),

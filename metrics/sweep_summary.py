@@ -36,7 +36,7 @@ def time_tolerance(t: float) -> float:
     return max(TIME_TOLERANCE_S, TIME_TOLERANCE_FRAC * abs(float(t)))
 
 
-def _match(rows: list[dict[str, Any]], planner: str, t: float | None) -> tuple[float | None, str | None, float | None]:
+def match_on_curve(rows: list[dict[str, Any]], planner: str, t: float | None) -> tuple[float | None, str | None, float | None]:
     """``planner``'s energy at trip time ``t`` along its curve: (value, reason when none, offset).
 
     Interpolated inside the curve (offset 0). Just outside it, within `time_tolerance`, the
@@ -61,9 +61,9 @@ def _find(rows: list[dict[str, Any]], planner: str, cruise: str) -> dict[str, An
     return next((r for r in rows if r["planner"] == planner and r["cruise"] == cruise), None)
 
 
-def _matched_runs(rows: list[dict[str, Any]], planner: str, t: float | None,
+def matched_runs(rows: list[dict[str, Any]], planner: str, t: float | None,
                   value: float | None) -> list[str]:
-    """The cruise settings of ``planner``'s runs a `_match` value was read from: the one run at
+    """The cruise settings of ``planner``'s runs a `match_on_curve` value was read from: the one run at
     that trip time (or the curve end taken as equal), else the two runs it was interpolated
     between (empty when there is no value)."""
     if t is None or value is None:
@@ -103,8 +103,8 @@ def summarise(rows: list[dict[str, Any]], logged: dict[str, Any] | None,
     else:
         tm["trip_time_s"] = ref["trip_time_s"]
         tm["baseline_wh_per_km"] = ref[ENERGY]
-        tm["ehmpp_wh_per_km"], tm["reason"], tm["time_offset_s"] = _match(rows, "ehmpp", ref["trip_time_s"])
-        tm["matched_runs"] = _matched_runs(rows, "ehmpp", ref["trip_time_s"], tm["ehmpp_wh_per_km"])
+        tm["ehmpp_wh_per_km"], tm["reason"], tm["time_offset_s"] = match_on_curve(rows, "ehmpp", ref["trip_time_s"])
+        tm["matched_runs"] = matched_runs(rows, "ehmpp", ref["trip_time_s"], tm["ehmpp_wh_per_km"])
         tm["saving_pct"] = saving_pct(tm["ehmpp_wh_per_km"], tm["baseline_wh_per_km"])
     out["time_matched"] = tm
     # The other way round: the baseline's energy at EHMPP's default trip time, read off the
@@ -119,15 +119,15 @@ def summarise(rows: list[dict[str, Any]], logged: dict[str, Any] | None,
         te["reason"] = f"ehmpp@{e_set} did not run or did not reach the destination"
     else:
         te["trip_time_s"], te["ehmpp_wh_per_km"] = eref["trip_time_s"], eref[ENERGY]
-        te["baseline_wh_per_km"], te["reason"], te["time_offset_s"] = _match(rows, "baseline", eref["trip_time_s"])
-        te["matched_runs"] = _matched_runs(rows, "baseline", eref["trip_time_s"], te["baseline_wh_per_km"])
+        te["baseline_wh_per_km"], te["reason"], te["time_offset_s"] = match_on_curve(rows, "baseline", eref["trip_time_s"])
+        te["matched_runs"] = matched_runs(rows, "baseline", eref["trip_time_s"], te["baseline_wh_per_km"])
         te["saving_pct"] = saving_pct(te["ehmpp_wh_per_km"], te["baseline_wh_per_km"])
     out["time_matched_ehmpp_default"] = te
     if logged is not None and logged.get("completed") and logged.get("trip_time_s") is not None:
         tl: dict[str, Any] = {"reference": "logged", "trip_time_s": logged["trip_time_s"],
                               "logged_wh_per_km": logged.get(ENERGY)}
-        tl["ehmpp_wh_per_km"], tl["reason"], tl["time_offset_s"] = _match(rows, "ehmpp", logged["trip_time_s"])
-        tl["baseline_wh_per_km"], tl["baseline_reason"], tl["baseline_time_offset_s"] = _match(
+        tl["ehmpp_wh_per_km"], tl["reason"], tl["time_offset_s"] = match_on_curve(rows, "ehmpp", logged["trip_time_s"])
+        tl["baseline_wh_per_km"], tl["baseline_reason"], tl["baseline_time_offset_s"] = match_on_curve(
             rows, "baseline", logged["trip_time_s"])
         tl["saving_pct"] = saving_pct(tl["ehmpp_wh_per_km"], tl["logged_wh_per_km"])
         out["time_matched_logged"] = tl
