@@ -2,7 +2,9 @@
 (one row per log, failed logs included with their error) and ``fig_fleet_savings.png``, each
 written atomically into the output root. A log whose folder holds a cruise-speed sweep of the
 same log, window, vehicle and config (``OUT/<log>/sweep/sweep.json``) brings its time-matched
-saving into the summary."""
+saving into the summary and, with ``--oracle``, its gap closed at equal trip time where the
+replay's is not time-matched (`metrics.fleet.spat_fields`). `refresh_fleet_summary` rewrites an
+existing summary from the folders (after ``ehmpp sweep`` into a replayed fleet's ``--out``)."""
 
 from __future__ import annotations
 
