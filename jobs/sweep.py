@@ -168,7 +168,8 @@ def run_setting(task: dict[str, Any]) -> dict[str, Any]:
 
     ``task``: a dict from `sweep_tasks` (plain data only). Returns ``{"row": ..., "logged": ...,
     "info": {...}}`` with the rows in `ROW_SCHEMA`'s fields (``logged``: the recorded driver over
-    the same trip)."""
+    the same trip) and, with ``oracle``, ``"trace": {"t", "s"}`` (the run's times and stations up
+    to the destination)."""
     from metrics.summary import compute_metrics
     from metrics.trip import crop_to_station, destination_station
     from replay.logs.adapters.mapping import AdapterSettings, use_settings
@@ -194,10 +195,14 @@ def run_setting(task: dict[str, Any]) -> dict[str, Any]:
            **driver_row(m, task["planner"])}
     logged = {"planner": "logged", "cruise": "recorded", "default": False, **driver_row(m, "logged")}
     s0 = float(table.filter(pl.col("driver") == "logged")["s"][0])
-    return {"row": row, "logged": logged,
-            "info": {"log": info["log"], "log_name": info["log_name"], "vehicle": run.vehicle.name,
-                     "window_s": info["window_s"], "trip_distance_m": s_dest - s0,
-                     "destination_s_m": s_dest}}
+    out = {"row": row, "logged": logged,
+           "info": {"log": info["log"], "log_name": info["log_name"], "vehicle": run.vehicle.name,
+                    "window_s": info["window_s"], "trip_distance_m": s_dest - s0,
+                    "destination_s_m": s_dest}}
+    if opts.oracle:  # where the run drove, so its oracle is bounded by the cars it had ahead (jobs.sweep_oracle)
+        mine = trip.filter(pl.col("driver") == task["planner"])
+        out["trace"] = {"t": mine["t"].to_list(), "s": mine["s"].to_list()}
+    return out
 
 
 def _pool_run(tasks: list[dict[str, Any]], jobs: int, progress: Progress | None, *,
@@ -241,7 +246,8 @@ def run_sweep(log: str | Path, options: SweepOptions, progress: Progress | None 
     if options.oracle:
         from jobs.sweep_oracle import add_oracle_frontier
 
-        add_oracle_frontier(summary, log, options)
+        traces = {(o["row"]["planner"], o["row"]["cruise"]): o.get("trace") for o in outs}
+        add_oracle_frontier(summary, log, options, traces)
     return SweepResult(rows=pl.DataFrame(rows, schema=ROW_SCHEMA), summary=summary)
 
 

@@ -13,7 +13,8 @@ sweep's distance) the gap closed at trip time T is
     100 (e_baseline(T) - e_d(T)) / (e_baseline(T) - e_oracle(T))
 
 on end-state-normalised Wh/km. T is the baseline default's trip time (baseline@limit: its own
-run, the oracle solved at exactly that time). EHMPP accelerates more gently, so often none of
+run, the oracle solved at exactly that time, bounded by the cars that run had ahead of it, as a
+replay's oracle matched to the baseline). EHMPP accelerates more gently, so often none of
 its settings is as fast as the baseline at the limit; then T is the planner default's trip time
 (e.g. ehmpp_spat@v_opt) and the baseline's energy is read off the baseline's curve there, which
 needs a baseline run slower than the planner (e.g. baseline at 60 km/h). Where neither works the
@@ -30,30 +31,37 @@ REFERENCE = "baseline"
 KEY = "gap_closed_time_matched"  # sweep.json's key
 
 
-def _oracle_at(frontier: list[dict[str, Any]], t: float, quantum_s: float) -> tuple[float | None, str | None]:
-    """The oracle's normalised Wh/km solved at trip time ``t`` (to ``quantum_s``), or the reason."""
+def _oracle_at(frontier: list[dict[str, Any]], t: float, quantum_s: float,
+               run: tuple[str, str]) -> tuple[float | None, str | None]:
+    """The oracle's normalised Wh/km solved for ``run`` (planner, cruise) at trip time ``t`` (to
+    ``quantum_s``: bounded by the cars that run had ahead of it, ``"runs"``), or the reason.
+    Frontier points without ``runs`` (older sweeps) serve any run at their time."""
     for p in frontier:
-        if abs(float(p["time_s"]) - float(t)) <= quantum_s / 2 + 1e-9:
-            if p.get("normalised_wh_per_km") is None:
-                return None, f"the oracle at {t:.1f} s: {p.get('reason') or 'no solution'}"
-            return float(p["normalised_wh_per_km"]), None
-    return None, f"the oracle was not solved at {t:.1f} s"
+        if abs(float(p["time_s"]) - float(t)) > quantum_s / 2 + 1e-9:
+            continue
+        if p.get("runs") and list(run) not in [list(k) for k in p["runs"]]:
+            continue
+        if p.get("normalised_wh_per_km") is None:
+            return None, f"the oracle at {t:.1f} s: {p.get('reason') or 'no solution'}"
+        return float(p["normalised_wh_per_km"]), None
+    return None, f"the oracle was not solved at {t:.1f} s for {run[0]}@{run[1]}"
 
 
 def _default_run(rows: list[dict[str, Any]], planner: str, setting: str | None) -> dict[str, Any] | None:
     return next((r for r in rows if r["planner"] == planner and r["cruise"] == setting), None)
 
 
-def _at(rows: list[dict[str, Any]], frontier: list[dict[str, Any]], d: str, t: float, at: str,
-        quantum_s: float) -> dict[str, Any]:
-    """Planner ``d``'s gap closed at trip time ``t`` (the trip time of run ``at``)."""
-    out: dict[str, Any] = {"pct": None, "at": at, "trip_time_s": float(t), "wh_per_km": None,
+def _at(rows: list[dict[str, Any]], frontier: list[dict[str, Any]], d: str, t: float,
+        at: tuple[str, str], quantum_s: float) -> dict[str, Any]:
+    """Planner ``d``'s gap closed at trip time ``t``, the trip time of run ``at`` (planner,
+    cruise), against the oracle solved for that run."""
+    out: dict[str, Any] = {"pct": None, "at": f"{at[0]}@{at[1]}", "trip_time_s": float(t), "wh_per_km": None,
                            "baseline_wh_per_km": None, "oracle_wh_per_km": None, "time_offset_s": None,
                            "baseline_time_offset_s": None, "matched_runs": [], "baseline_runs": [],
                            "reason": None}
     e_d, why_d, off_d = match_on_curve(rows, d, t)
     e_b, why_b, off_b = match_on_curve(rows, REFERENCE, t)
-    e_o, why_o = _oracle_at(frontier, t, quantum_s)
+    e_o, why_o = _oracle_at(frontier, t, quantum_s, at)
     out.update(wh_per_km=e_d, baseline_wh_per_km=e_b, oracle_wh_per_km=e_o, time_offset_s=off_d,
                baseline_time_offset_s=off_b, matched_runs=matched_runs(rows, d, t, e_d),
                baseline_runs=matched_runs(rows, REFERENCE, t, e_b))
@@ -95,11 +103,11 @@ def time_matched_gap_closed(rows: list[dict[str, Any]], frontier: list[dict[str,
         if out["reason"]:
             out["planners"][d] = {"pct": None, "reason": out["reason"]}
             continue
-        first = _at(rows, frontier, d, out["trip_time_s"], out["reference"], quantum_s)
+        first = _at(rows, frontier, d, out["trip_time_s"], (REFERENCE, ref_setting), quantum_s)
         entry = first
         own = _default_run(rows, d, defaults.get(d))
         if first["pct"] is None and own is not None and own.get("completed") and own.get(ENERGY) is not None:
-            entry = _at(rows, frontier, d, float(own["trip_time_s"]), f"{d}@{own['cruise']}", quantum_s)
+            entry = _at(rows, frontier, d, float(own["trip_time_s"]), (d, own["cruise"]), quantum_s)
             if entry["pct"] is None:
                 entry["reason"] = f"at {out['reference']}'s trip time: {first['reason']}; at {entry['at']}'s: {entry['reason']}"
         entry["reason_at_reference"] = first["reason"]

@@ -67,6 +67,18 @@ def test_outside_the_curve_it_is_read_at_the_planner_default_trip_time():
     assert "outside the curve's range" in e["reason_at_reference"] and "not extrapolated" in e["reason_at_reference"]
 
 
+def test_the_oracle_of_the_run_matched_to_is_used():
+    # two solves at 200 s, bounded by the cars different runs had ahead: the baseline@limit one counts
+    rows = [*BASE, run("ehmpp_spat", "limit", 200.0, 100.0), run("ehmpp_spat", "v_opt", 230.0, 95.0)]
+    frontier = [{**point(200.0, 90.0), "runs": [["ehmpp_spat", "limit"]]},
+                {**point(200.0, 80.0), "runs": [["baseline", "limit"]]}]
+    e = time_matched_gap_closed(rows, frontier, DEFAULTS, quantum_s=Q)["planners"]["ehmpp_spat"]
+    assert e["oracle_wh_per_km"] == 80.0 and e["pct"] == pytest.approx(50.0)
+    only_spat = frontier[:1]
+    e = time_matched_gap_closed(rows, only_spat, DEFAULTS, quantum_s=Q)["planners"]["ehmpp_spat"]
+    assert e["pct"] is None and "the oracle was not solved at 200.0 s for baseline@limit" in e["reason"]
+
+
 def test_null_with_the_reason_where_no_curve_spans_the_time():
     # no baseline run slower than ehmpp, and ehmpp slower than the baseline: nothing to read
     rows = [run("baseline", "limit", 200.0, 120.0), run("ehmpp", "limit", 210.0, 112.0),
