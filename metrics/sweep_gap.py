@@ -86,8 +86,9 @@ def time_matched_gap_closed(rows: list[dict[str, Any]], frontier: list[dict[str,
     ``{"reference": "baseline@limit", "planners": {d: {"pct", "at" (the run whose trip time it
     was matched at), "trip_time_s", "wh_per_km", "baseline_wh_per_km", "oracle_wh_per_km",
     "time_offset_s", "baseline_time_offset_s", "matched_runs", "baseline_runs", "reason",
-    "reason_at_reference"}}, "reason"}``; ``pct`` None with ``reason`` where it cannot be read
-    without extrapolating."""
+    "reason_at_reference", "pct_at_reference", "pct_at_default" (both readings: at the baseline
+    default's and at the planner default's trip time)}}, "reason"}``; ``pct`` None with
+    ``reason`` where it cannot be read without extrapolating."""
     ref_setting = defaults.get(REFERENCE, "limit")
     out: dict[str, Any] = {"reference": f"{REFERENCE}@{ref_setting}", "trip_time_s": None,
                            "planners": {}, "reason": None}
@@ -104,13 +105,18 @@ def time_matched_gap_closed(rows: list[dict[str, Any]], frontier: list[dict[str,
             out["planners"][d] = {"pct": None, "reason": out["reason"]}
             continue
         first = _at(rows, frontier, d, out["trip_time_s"], (REFERENCE, ref_setting), quantum_s)
-        entry = first
         own = _default_run(rows, d, defaults.get(d))
-        if first["pct"] is None and own is not None and own.get("completed") and own.get(ENERGY) is not None:
-            entry = _at(rows, frontier, d, float(own["trip_time_s"]), (d, own["cruise"]), quantum_s)
+        second = (_at(rows, frontier, d, float(own["trip_time_s"]), (d, own["cruise"]), quantum_s)
+                  if own is not None and own.get("completed") and own.get(ENERGY) is not None else None)
+        entry = first
+        if first["pct"] is None and second is not None:
+            entry = dict(second)
             if entry["pct"] is None:
                 entry["reason"] = f"at {out['reference']}'s trip time: {first['reason']}; at {entry['at']}'s: {entry['reason']}"
         entry["reason_at_reference"] = first["reason"]
+        # both readings, for comparing planners at the same reference
+        entry["pct_at_reference"] = first["pct"]
+        entry["pct_at_default"] = second["pct"] if second is not None else None
         out["planners"][d] = entry
     return out
 

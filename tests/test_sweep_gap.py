@@ -39,6 +39,9 @@ def test_interpolated_at_the_baseline_default_trip_time():
     assert e["pct"] == pytest.approx(34.375)
     assert e["matched_runs"] == ["limit", "v_opt"] and e["baseline_runs"] == ["limit"]
     assert e["time_offset_s"] == 0.0 and e["reason"] is None
+    # the other reading, at ehmpp_spat@v_opt's 230 s: baseline 120 - 30/60 * 30 = 105, oracle 70:
+    # 100 (105 - 95) / (105 - 70)
+    assert e["pct_at_reference"] == pytest.approx(34.375) and e["pct_at_default"] == pytest.approx(100 * 10 / 35)
     assert "34.4% at baseline@limit's trip time" in gap_closed_sentence({"gap_closed_time_matched": g})
     md = "\n".join(gap_closed_markdown({"gap_closed_time_matched": g}))
     assert "## Gap closed at equal trip time" in md and "34.4" in md
@@ -64,6 +67,7 @@ def test_outside_the_curve_it_is_read_at_the_planner_default_trip_time():
     assert e["at"] == "ehmpp@v_opt" and e["trip_time_s"] == 240.0
     assert e["baseline_wh_per_km"] == pytest.approx(100.0) and e["baseline_runs"] == ["limit", "60"]
     assert e["pct"] == pytest.approx(16.0)
+    assert e["pct_at_reference"] is None and e["pct_at_default"] == pytest.approx(16.0)
     assert "outside the curve's range" in e["reason_at_reference"] and "not extrapolated" in e["reason_at_reference"]
 
 
