@@ -156,7 +156,8 @@ def gap_closed_markdown(sweep: dict[str, Any]) -> list[str]:
 
     rows = [[d, e.get("at") or "-", f(e.get("trip_time_s")), f(e.get("wh_per_km")), runs(d, e.get("matched_runs")),
              f(e.get("baseline_wh_per_km")), runs(REFERENCE, e.get("baseline_runs")), f(e.get("oracle_wh_per_km")),
-             f(e["pct"]) if e.get("pct") is not None else f"- ({e.get('reason')})"]
+             f(e["pct"]) if e.get("pct") is not None else f"- ({e.get('reason')})",
+             f(e.get("pct_at_reference")), f(e.get("pct_at_default"))]
             for d, e in g.get("planners", {}).items()]
     return ["## Gap closed at equal trip time", "",
             "The share of the baseline's end-state normalised Wh/km gap to the oracle each planner "
@@ -165,7 +166,8 @@ def gap_closed_markdown(sweep: dict[str, Any]) -> list[str]:
             "planner default's trip time with the baseline read off its own curve. Energies are "
             "interpolated along each planner's non-dominated runs, never extrapolated.", "",
             markdown_table(["planner", "matched at", "trip time, s", "Wh/km", "from", "baseline Wh/km", "from",
-                            "oracle Wh/km", "gap closed, %"], rows), ""]
+                            "oracle Wh/km", "gap closed, %", f"at {g.get('reference')}'s trip time, %",
+                            "at the planner default's trip time, %"], rows), ""]
 
 
 __all__ = ["KEY", "REFERENCE", "time_matched_gap_closed", "gap_closed_sentence", "gap_closed_markdown"]
