@@ -28,6 +28,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from planner.kernels import path_dp_levels
+from planner.kernels.path_dp_levels import obstacle_cost_arrays
 from planner.path_config import PathConfig
 from planner.route import Route
 from planner.sl_obstacles import SLBoxes
@@ -138,31 +140,9 @@ def obstacle_cost(s: np.ndarray, l: np.ndarray, boxes: SLBoxes, *, d1: float, d2
     obstacle: physically wrong (it rewards getting closer). We use costs that are 0 beyond d1,
     rise as the gap shrinks, and are infinite (a collision, handled lexicographically) below d2.
     """
-    s = np.asarray(s, dtype=float)
-    l = np.asarray(l, dtype=float)
-    n_obs = len(boxes)
-    if n_obs == 0:
-        return np.zeros(l.shape), np.zeros(l.shape + (0,), dtype=bool)
-    half_len = 0.5 * length
-    smin, smax = boxes.s_min[None, :], boxes.s_max[None, :]  # (1, O)
-    gap_s = np.maximum(np.maximum(smin - (s[:, None] + half_len), (s[:, None] - half_len) - smax), 0.0)  # (U, O)
-    alongside = gap_s <= config.lon_buffer_m
-    ahead_gap = smin - (s[:, None] + half_len)  # (U, O), > 0: box ahead of the bumper
-    lv = l[..., None]  # (..., U, 1)
-    gap_l = np.maximum(np.maximum(boxes.l_min - (lv + half_width), (lv - half_width) - boxes.l_max), 0.0)
-    d1l, d2l = config.lat_d1_m, config.lat_d2_m
-    lat_close = gap_l < d2l
-    collide = alongside & lat_close
-    band = alongside & ~lat_close & (gap_l < d1l)
-    lat_cost = np.where(band, np.minimum((d1l - gap_l) / np.maximum(gap_l - d2l, 1e-9), config.obs_cost_cap), 0.0)
-    cost = lat_cost.sum(-1)
-    if config.w_obs_lon > 0 and d1 > 0:
-        span = d1 - d2 if d1 - d2 > 1e-6 else d1
-        in_line = lat_close & (ahead_gap > config.lon_buffer_m)
-        g = ahead_gap
-        lon = np.where(in_line & (g < d1), np.minimum(((d1 - g) / span) ** 2, config.obs_cost_cap), 0.0)
-        cost = cost + config.w_obs_lon * lon.sum(-1)
-    return cost, collide
+    return obstacle_cost_arrays(np.asarray(s, dtype=float), np.asarray(l, dtype=float), boxes.s_min, boxes.s_max,
+                                boxes.l_min, boxes.l_max, d1, d2, half_width, length, config.lon_buffer_m,
+                                config.lat_d1_m, config.lat_d2_m, config.obs_cost_cap, config.w_obs_lon)
 
 
 def _basis(u: np.ndarray, deriv: int) -> np.ndarray:
@@ -261,23 +241,22 @@ def plan_path_dp(start: tuple[float, float, float, float], v: float, route: Rout
     acc_c = cost_f + obs_f
     acc_v = viol_f.astype(np.int64) * tier + kin_f
     n_edges, n_coll, n_off, n_kin = M, int(coll_f.sum()), int(offany_f.sum()), int((kin_f > 0).sum())
-    back = np.zeros((K, M), dtype=np.int64)
     c_between = quintic_coeffs(lat[:, None], 0.0, 0.0, lat[None, :], step)  # (M, M, 6), same every level
     l_b, cost_b, off_b, offany_b, kin_b = static_terms(c_between)
-    cols = np.arange(M)
-    for k in range(1, K):
-        obs_b, viol_b, coll_b = moving_terms(l_b, off_b, stations[k - 1])  # (M, M)
-        n_edges += M * M
-        n_coll += int(coll_b.sum())
-        n_off += int(offany_b.sum())
-        n_kin += int((kin_b > 0).sum())
-        tot_c = acc_c[:, None] + cost_b + obs_b
-        tot_v = acc_v[:, None] + viol_b.astype(np.int64) * tier + kin_b
-        best_v = tot_v.min(axis=0)
-        masked = np.where(tot_v == best_v[None, :], tot_c, np.inf)
-        back[k] = np.argmin(masked, axis=0)
-        acc_c = masked[back[k], cols]
-        acc_v = best_v
+    # Levels 1..K-1 (`planner.kernels.path_dp_levels`: compiled, same numbers as numpy).
+    if len(statics):
+        s_lo = stations[:-1, None]
+        near = (statics.s_max[None, :] >= s_lo - reach) & (statics.s_min[None, :] <= s_lo + step + reach)
+    else:
+        near = np.zeros((max(K - 1, 0), 0), dtype=bool)
+    back, acc_c, acc_v, n_coll_b = path_dp_levels.levels(
+        l_b, off_b, cost_b, kin_b, acc_c, acc_v, stations, u, w_u, statics.s_min, statics.s_max, statics.l_min,
+        statics.l_max, near, float(d1), float(d2), half_width, length, config.lon_buffer_m, config.lat_d1_m,
+        config.lat_d2_m, config.obs_cost_cap, config.w_obs_lon, config.w_obs, tier)
+    n_edges += (K - 1) * M * M
+    n_coll += n_coll_b
+    n_off += (K - 1) * int(offany_b.sum())
+    n_kin += (K - 1) * int((kin_b > 0).sum())
     # Tail at constant l from the last station to the end of the horizon.
     tail_len = s0 + path_len - stations[-1]
     if tail_len > 1e-6:

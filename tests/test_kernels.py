@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from planner import kernels
-from planner.kernels import polyline_projection, speed_dp_forward, speed_dp_tables
+from planner.kernels import path_dp_levels, polyline_projection, speed_dp_forward, speed_dp_tables
 from planner.pipeline import make_planner
 from planner.types import EgoState, PlanningRequest
 from planner.vehicle import load_vehicle
@@ -252,3 +252,69 @@ def test_planners_give_the_same_trajectories_with_kernels_on_and_off(frames):
                 np.testing.assert_allclose(getattr(b, k), getattr(a, k), rtol=0, atol=1e-9)
             assert a.diagnostics.st_decisions == b.diagnostics.st_decisions
             assert a.diagnostics.fallback_rung == b.diagnostics.fallback_rung
+
+
+def _random_levels(seed: int):
+    """Path DP level inputs: up to 13 lateral samples, 6 stations, 30 samples an edge and 14
+    boxes (so both the short and the 8-way pairwise sums are exercised), exact cost ties."""
+    rng = np.random.default_rng(seed)
+    M, K, U, O = (int(rng.integers(1, 14)), int(rng.integers(1, 7)), int(rng.integers(2, 31)), int(rng.integers(0, 15)))
+    step = float(rng.uniform(5, 25))
+    lat = np.sort(rng.uniform(-3, 5, M))
+    l_b = lat[:, None, None] + (lat[None, :, None] - lat[:, None, None]) * np.linspace(0, 1, U)[None, None, :] ** 2
+    off_b = rng.uniform(size=(M, M, U)) < 0.05
+    cost_b = np.round(rng.uniform(0, 50, (M, M)), 1)  # rounded: ties between predecessors
+    kin_b = rng.integers(0, 2, (M, M)).astype(np.int64)
+    tier = 1_000_000
+    acc_c = np.round(rng.uniform(0, 100, M), 1)
+    acc_v = rng.integers(0, 2, M).astype(np.int64) * tier
+    stations = float(rng.uniform(0, 20)) + step * np.arange(1, K + 1)
+    u = np.linspace(0.0, step, U)
+    w_u = np.full(U, step / (U - 1))
+    w_u[0] = w_u[-1] = 0.5 * step / (U - 1)
+    s_min = rng.uniform(0, step * (K + 1), O)
+    s_max = s_min + rng.uniform(1, 6, O)
+    l_min = rng.uniform(-3, 4, O)
+    l_max = l_min + rng.uniform(0.3, 2, O)
+    near = rng.uniform(size=(max(K - 1, 0), O)) < 0.85
+    d1 = float(rng.uniform(5, 40))
+    d2 = float(rng.uniform(0, d1))
+    w_obs_lon = float(rng.choice([0.0, 1.5]))
+    return (l_b, off_b, cost_b, kin_b, acc_c, acc_v, stations, u, w_u, s_min, s_max, l_min, l_max, near, d1, d2,
+            0.9, 4.6, 0.5, 1.0, 0.1, 50.0, w_obs_lon, 10.0, tier)
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_path_dp_levels_equal_reference_on_random_lattices(seed):
+    args = _random_levels(seed)
+    assert _same(path_dp_levels.levels_reference(*args), path_dp_levels._levels_compiled(*args))
+
+
+@pytest.mark.parametrize("kind", ["parked", "two_parked", "blocked"])
+def test_path_dp_same_with_kernel_on_and_off(kind):
+    """plan_path_dp around parked cars (and a blocked lane): every output equal bit for bit."""
+    from planner.path_config import ehmpp_path_config
+    from planner.path_dp import plan_path_dp
+    from planner.reference_line import ReferenceLine
+    from planner.route import Route
+    from planner.sl_obstacles import sl_boxes
+    from planner.types import Obstacle
+
+    route = Route(np.array([[0.0, 0.0], [600.0, 0.0]]), lanes_left=0 if kind == "blocked" else 1)
+    obs = [Obstacle("p1", "static", 40.0, 0.3, 0.0, 0.0, 4.5, 1.9)]
+    if kind == "two_parked":
+        obs.append(Obstacle("p2", "static", 62.0, 3.2, 0.0, 0.0, 4.5, 1.9))
+    boxes = sl_boxes(ReferenceLine.for_route(route), obs)
+    out = {}
+    for on in (False, True):
+        prev = kernels.set_enabled(on)
+        try:
+            out[on] = plan_path_dp((10.0, 0.1, 0.0, 0.0), 12.0, route, boxes, d1=40.0, d2=15.0, half_width=0.95,
+                                   length=4.7, config=ehmpp_path_config(), max_curvature=0.2, wheelbase=2.6)
+        finally:
+            kernels.set_enabled(prev)
+    a, b = out[False], out[True]
+    for f in ("lattice_s", "node_index", "s", "l", "dl", "ddl"):
+        assert np.array_equal(getattr(a, f), getattr(b, f)), f
+    assert (a.ok, a.cost, a.violations, a.n_edges, a.n_collision_edges, a.n_offroad_edges, a.blocking_ids) == \
+        (b.ok, b.cost, b.violations, b.n_edges, b.n_collision_edges, b.n_offroad_edges, b.blocking_ids)
