@@ -3,7 +3,7 @@ and (optionally) the Rerun recording, with the time split by stage (target: urba
 1369 s at 10 Hz, <= 60 s wall).
 
     python benchmarks/bench_replay.py [LOG] [--end S] [--workers N] [--no-rrd] [--compare-workers]
-                                      [--compare-kernels [--rounds N]]
+                                      [--compare-kernels [--rounds N]] [--solver NAME] [--compare-solvers A,B]
 
 Prints read / planners (per planner: inside plan() vs the engine around it) / table / metrics /
 report+figures / recording / total, and per planner the median / p99 wall time of a cycle and of
@@ -12,6 +12,8 @@ once with 2 processes (on the same window) and prints both walls. ``--compare-ke
 replay with the planner's compiled kernels off (numpy references, ``EHMPP_KERNELS=0``) and on,
 alternating for ``--rounds`` rounds, and prints each run, the medians and the ratios (planner
 time inside plan() per planner, real time per planner = drive duration / that time).
+``--solver pj_ipm`` replays with that QP backend (`planner.pj_backends`); ``--compare-solvers
+piqp,pj_ipm`` runs the replay with each, one after the other.
 """
 
 from __future__ import annotations
@@ -29,10 +31,30 @@ from jobs.replay_job import ReplayOptions, run_replay, write_outputs
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def one(log: Path, end: float | None, workers: int | None, rrd: bool) -> dict[str, float]:
-    """One replay + outputs; returns the timing breakdown (s)."""
+def solver_factory(name: str, vehicle, config=None):
+    """The built-in planner ``name`` with the QP backend named by $EHMPP_BENCH_QP_SOLVER
+    (`planner.pj_backends`; the spawned planner processes inherit the variable)."""
+    from dataclasses import replace
+
+    from planner import registry
+    from planner.config import default_config
+
+    cfg = config if config is not None else default_config(name)
+    return registry.make(name, vehicle, replace(cfg, qp_solver=os.environ.get(SOLVER_ENV, cfg.qp_solver)))
+
+
+SOLVER_ENV = "EHMPP_BENCH_QP_SOLVER"
+
+
+def one(log: Path, end: float | None, workers: int | None, rrd: bool, solver: str | None = None) -> dict[str, float]:
+    """One replay + outputs (planners with QP backend ``solver``, default: their config's);
+    returns the timing breakdown (s)."""
     t0 = time.perf_counter()
-    run = run_replay(log, ReplayOptions(end_s=end, workers=workers))
+    extra = {}
+    if solver is not None:
+        os.environ[SOLVER_ENV] = solver
+        extra["planner_factory"] = "benchmarks.bench_replay:solver_factory"
+    run = run_replay(log, ReplayOptions(end_s=end, workers=workers, **extra))
     with tempfile.TemporaryDirectory() as tmp:
         write_outputs(run, Path(tmp) / log.stem, rrd=rrd)
     timing = dict(run.timing_s)
@@ -113,8 +135,16 @@ def main() -> None:
     ap.add_argument("--compare-kernels", action="store_true",
                     help="compiled kernels off / on, alternating (see --rounds)")
     ap.add_argument("--rounds", type=int, default=2, help="rounds of --compare-kernels (default 2)")
+    ap.add_argument("--solver", default=None, help="QP backend of both planners (planner.pj_backends)")
+    ap.add_argument("--compare-solvers", metavar="A,B",
+                    help="the replay with QP backend A, then B (e.g. piqp,pj_ipm), one after the other")
     args = ap.parse_args()
     log = Path(args.log)
+    if args.compare_solvers:
+        for solver in (x.strip() for x in args.compare_solvers.split(",")):
+            timing = one(log, args.end, args.workers, not args.no_rrd, solver)
+            show(f"{log.name} end={args.end} QP backend {solver} (load average {os.getloadavg()[0]:.1f})", timing)
+        return
     if args.compare_kernels:
         compare_kernels(log, args.end, args.workers, not args.no_rrd, args.rounds)
         return
@@ -122,8 +152,8 @@ def main() -> None:
         for w in (1, 2):
             show(f"{log.name} end={args.end} workers={w}", one(log, args.end, w, not args.no_rrd))
         return
-    show(f"{log.name} end={args.end} workers={args.workers or 'auto'}",
-         one(log, args.end, args.workers, not args.no_rrd))
+    show(f"{log.name} end={args.end} workers={args.workers or 'auto'}" + (f" QP backend {args.solver}" if args.solver else ""),
+         one(log, args.end, args.workers, not args.no_rrd, args.solver))
 
 
 if __name__ == "__main__":
