@@ -3,7 +3,9 @@
 Every kernel module holds one loop in two versions with one signature: ``*_reference`` (numpy,
 the definition; tests compare against it) and the same loop written element by element and
 compiled with numba (`jit`). The planner calls the module's dispatcher, which runs the compiled
-version when kernels are enabled and the reference otherwise.
+version when kernels are enabled and the reference otherwise. One module is a solver, not a
+loop beside a reference: `pj_ipm` (the structured interior-point QP solver behind
+``qp_solver = "pj_ipm"``) is always compiled; its reference is PIQP (tests/test_pj_ipm.py).
 
 Kernels are on by default. ``EHMPP_KERNELS=0`` in the environment, or `set_enabled(False)`,
 switches every dispatcher to the numpy reference (benchmarks time both in one run; tests compare
