@@ -33,8 +33,23 @@ def _variants(out_dir: Path, source: Path, n: int | None, seed: int, force: bool
         typer.echo(f"wrote {v.path}: {v.varied}")
 
 
-def _scenarios(out_dir: Path, kind: str, seed: int, count: int, force: bool) -> None:
-    from replay.logs.scenarios import KINDS, make_scenario, scenario_path
+def _overrides(params: list[str]) -> dict[str, float] | None:
+    """``--param NAME=VALUE`` options as {name: value}."""
+    out: dict[str, float] = {}
+    for p in params:
+        name, eq, val = p.partition("=")
+        try:
+            out[name.strip()] = float(val)
+        except ValueError:
+            raise UserError("--param", f"expected NAME=NUMBER, got {p!r}") from None
+        if not eq or not name.strip():
+            raise UserError("--param", f"expected NAME=NUMBER, got {p!r}")
+    return out or None
+
+
+def _scenarios(out_dir: Path, kind: str, seed: int, count: int, force: bool,
+               overrides: dict[str, float] | None = None) -> None:
+    from replay.logs.scenarios import KINDS, draw, make_scenario, scenario_path
 
     kinds = KINDS if kind == "all" else tuple(k.strip() for k in kind.split(","))
     for k in kinds:
@@ -44,12 +59,14 @@ def _scenarios(out_dir: Path, kind: str, seed: int, count: int, force: bool) -> 
         raise UserError("--count", f"must be >= 1, got {count}")
     if out_dir.exists() and not out_dir.is_dir():
         raise UserError(out_dir, "is a file, not a folder")
+    for k in kinds:  # unknown --param names fail before anything is written
+        draw(k, seed, overrides)
     paths = [(k, sd, scenario_path(out_dir, k, sd)) for k in kinds for sd in range(seed, seed + count)]
     taken = [p for _, _, p in paths if p.exists()]
     if taken and not force:
         raise UserError(taken[0], f"already exists ({len(taken)} of the {len(paths)} logs do); use --force to overwrite")
     for k, sd, p in paths:
-        log = make_scenario(k, p, sd)
+        log = make_scenario(k, p, sd, overrides)
         typer.echo(f"wrote {log.path}: " + ", ".join(f"{n} {v:g}" for n, v in log.params.items()))
 
 
@@ -64,8 +81,14 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(0, "--seed", help="Random seed: the same seed gives byte-identical logs."),
         scenario: Optional[str] = typer.Option(
             None, "--scenario", help="Stress scenario(s) to write instead of variants: hard-brake, cut-in, "
-                                     "pedestrian, stalled, parked, cyclist (comma-separated) or all."),
+                                     "pedestrian, stalled, parked, cyclist, lead-brake, cut-in-close, "
+                                     "cut-in-alongside, pedestrian-wide, stalled-blocked, cyclist-overtaken "
+                                     "(comma-separated) or all."),
         count: int = typer.Option(1, "--count", help="With --scenario: logs per kind, seeds S, S+1, ..."),
+        param: Optional[list[str]] = typer.Option(
+            None, "--param", help="With --scenario: set a parameter NAME=VALUE (any value, also outside "
+                                  "the documented ranges; the road's free_lane 1/-1/0, rate_hz, limit_mps "
+                                  "for any kind). Repeatable."),
         force: bool = typer.Option(False, "--force", help="Overwrite logs that exist."),
     ) -> None:
         """Write format-v1 drive logs for a fleet replay.
@@ -75,19 +98,23 @@ def register(app: typer.Typer) -> None:
         driver still never crosses a red light nor touches the new cars. `ehmpp info` on a
         variant says what was varied.
 
-        Stress scenarios (--scenario KIND [--seed S] [--count N]): a straight two-lane road at
-        72 km/h with one stress situation whose parameters are drawn from the seed within the
-        ranges of docs/stress_scenarios.md; written as OUT_DIR/KIND_sSSS.mcap.
+        Stress scenarios (--scenario KIND [--seed S] [--count N] [--param NAME=VALUE]): a
+        straight road with one stress situation whose parameters are drawn from the seed within
+        the ranges of docs/stress_scenarios.md; written as OUT_DIR/KIND_sSSS.mcap.
 
         Example: ehmpp make-logs fleet/ --from sample_logs/urban_udds.mcap --variants 16 --seed 1
 
         Example: ehmpp make-logs stress/ --scenario hard-brake --seed 3
+
+        Example: ehmpp make-logs stress/ --scenario hard-brake --param gap_m=30 --param decel_mps2=8
         """
         if scenario is not None:
             if source is not None or variants is not None:
                 raise UserError("--scenario", "give either --scenario or --from LOG --variants N, not both")
-            _scenarios(out_dir, scenario, seed, count, force)
+            _scenarios(out_dir, scenario, seed, count, force, _overrides(param or []))
             return
+        if param:
+            raise UserError("--param", "only with --scenario")
         if source is None:
             raise UserError("--from", "give the log to derive variants from (--from LOG --variants N)")
         _variants(out_dir, source, variants, seed, force)

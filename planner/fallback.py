@@ -61,14 +61,15 @@ def _valid(sol: PiecewiseJerkSolution, setup: SpeedQpSetup, tol: float = 1e-3) -
 
 
 def closed_form_stop(v0: float, a0: float, n: int, dt: float, decel: float,
-                     jerk: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                     jerk: float, at_once: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Jerk-limited stop: a ramps from a0 to -decel at ``jerk`` (> 0, magnitude), then -decel to
-    v = 0, then rest. Integrated exactly per knot (piecewise-constant jerk / acceleration)."""
+    v = 0, then rest. Integrated exactly per knot (piecewise-constant jerk / acceleration).
+    ``at_once`` (an emergency, `planner.emergency`): -decel from the first knot, no ramp."""
     s = np.zeros(n)
     v = np.zeros(n)
     a = np.zeros(n)
     v[0] = max(v0, 0.0)
-    a[0] = min(max(a0, -decel), 0.0) if v[0] > 0 else 0.0
+    a[0] = (-decel if at_once else min(max(a0, -decel), 0.0)) if v[0] > 0 else 0.0
     for i in range(1, n):
         if v[i - 1] <= 0.0:
             s[i], v[i], a[i] = s[i - 1], 0.0, 0.0
@@ -99,7 +100,8 @@ def solve_with_fallback(build: Callable[[int], SpeedQpSetup], v0: float, a0: flo
     """Run the ladder. ``build(relax)`` assembles the QP (relax 0 or 1). A solved profile whose
     end state cannot stop before a stop-type bound at ``terminal_brake`` is re-solved once with
     the end speed capped (`planner.speed_qp.terminal_speed_cap`). ``min_stop_decel``: the
-    closed-form stop brakes at least this hard (an emergency's braking, `planner.emergency`)."""
+    closed-form stop brakes at least this hard (an emergency's braking, `planner.emergency`),
+    and at once (not ramped in from a0) when it is > 0."""
     info: dict[str, dict] = {}
     reasons: list[str] = []
     setup = build(0)
@@ -149,6 +151,7 @@ def solve_with_fallback(build: Callable[[int], SpeedQpSetup], v0: float, a0: flo
     hi = np.asarray(p.x_bounds[1], float)
     room = float(np.min(hi)) if np.all(np.isfinite(hi)) else 1e9
     b = max(stop_decel(v0, room, vehicle), min(float(min_stop_decel), vehicle.max_decel_mps2))
-    s, v, a, j = closed_form_stop(v0, a0, p.n, p.step, b, jerk=max(abs(p.dddx_bounds[0]), 1.0) * 2)
+    s, v, a, j = closed_form_stop(v0, a0, p.n, p.step, b, jerk=max(abs(p.dddx_bounds[0]), 1.0) * 2,
+                                  at_once=min_stop_decel > 0.0)
     reasons.append(f"closed-form stop at {b:.2f} m/s^2 (room {room:.1f} m)")
     return SpeedOutcome(s, v, a, j, FallbackRung.FALLBACK_STOP, "; ".join(reasons + setup.notes), info), setup

@@ -3,6 +3,8 @@
 A `PlanningRequest` carries only snapshots (position, heading, speed). `ObstacleTracker` keeps
 each id's recent speeds and estimates its acceleration along its heading by a least-squares
 slope over the last `window_s` seconds (at least `min_span_s` of history, else no estimate).
+An id whose position jumps further than its speed explains is a new object (ids may be reused
+across snapshots) and starts a new track.
 
 Prediction (`travel`): an obstacle braking harder than ``brake_threshold_mps2`` is predicted to
 keep braking at that rate until it stops; otherwise constant velocity. Accelerations are never
@@ -31,6 +33,7 @@ class ObstacleTracker:
         self.forget_s = forget_s
         self.max_decel_mps2 = max_decel_mps2
         self._hist: dict[str, deque[tuple[float, float]]] = {}
+        self._last_xy: dict[str, tuple[float, float, float]] = {}  # id -> (t, x, y) of its last sample
 
     def update(self, t: float, obstacles: Sequence[Obstacle]) -> dict[str, float]:
         """Record the snapshot at time ``t`` and return {id: acceleration along heading, m/s^2}
@@ -39,9 +42,15 @@ class ObstacleTracker:
         for h in self._hist.values():
             if h and t < h[-1][0]:
                 self._hist.clear()
+                self._last_xy.clear()
                 break
         out: dict[str, float] = {}
         for o in obstacles:
+            last = self._last_xy.get(o.id)
+            if last is not None and t > last[0] and (np.hypot(o.x - last[1], o.y - last[2])
+                                                     > 2.0 + 1.5 * max(abs(float(o.v)), 1.0) * (t - last[0])):
+                self._hist.pop(o.id, None)  # the id was reused by another object: a new track
+            self._last_xy[o.id] = (t, float(o.x), float(o.y))
             h = self._hist.setdefault(o.id, deque())
             if h and abs(h[-1][0] - t) < 1e-9:
                 h.pop()
@@ -52,6 +61,7 @@ class ObstacleTracker:
                 out[o.id] = max(slope(h), -self.max_decel_mps2)
         for k in [k for k, h in self._hist.items() if h[-1][0] < t - self.forget_s]:
             del self._hist[k]
+            self._last_xy.pop(k, None)
         return out
 
 

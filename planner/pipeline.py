@@ -26,6 +26,7 @@ from planner.clearance import pass_speed_caps
 from planner.config import PlannerConfig, default_config, ehmpp_config
 from planner.cruise import check_top_speed, parse_cruise
 from planner.emergency import assess, emergency_problem
+from planner.lane_traffic import traffic_ghosts
 from planner.errors import UserError
 from planner.obstacle_tracks import ObstacleTracker
 from planner.fallback import SpeedOutcome, closed_form_stop, solve_with_fallback
@@ -133,9 +134,9 @@ class Planner:
 
         out, setup = solve_with_fallback(build, v0, float(ego.a), veh, cfg.qp_solver, cfg.safety.terminal_brake_mps2,
                                          min_stop_decel=emerg.b_use if emerg.emergency else 0.0)
-        if emerg.emergency:  # the emergency rung: the QP solved with emergency braking allowed
-            if out.rung != FallbackRung.FALLBACK_STOP:
-                out.rung = FallbackRung.EMERGENCY
+        closed_form = out.rung == FallbackRung.FALLBACK_STOP
+        if emerg.emergency:  # the emergency rung: the QP (or the closed-form stop) braking up to max_decel at once
+            out.rung = FallbackRung.EMERGENCY
             out.reason = "; ".join(x for x in (emerg.reason, out.reason) if x)
         ms["speed_qp"] = (time.perf_counter() - tic) * 1e3
         if not dp.feasible:
@@ -172,8 +173,8 @@ class Planner:
         }
         diag.solver.setdefault("speed_dp", {"status": "solved" if dp.feasible else "violations",
                                             "iterations": dp_prob.K, "objective": dp.cost})
-        self._prev_phase = phase if out.rung != FallbackRung.FALLBACK_STOP else None
-        if out.rung != FallbackRung.FALLBACK_STOP:
+        self._prev_phase = phase if not closed_form else None
+        if not closed_form:
             self._last_path = _WorldPath(geom.s, geom.l, geom.x, geom.y, geom.yaw, geom.kappa)
         ms["total"] = (time.perf_counter() - t0) * 1e3
         return traj
@@ -269,6 +270,9 @@ def _plan_path(ref: ReferenceLine, req: PlanningRequest, s_ego: float, l_ego: fl
         diag.solver["path"] = {"status": "skipped: nothing static near the path ahead (l = 0)"}
         return _reference_path(ref, s_ego, length)
     ego = req.ego
+    # traffic in the other lanes blocks them where the ego would meet it (planner.lane_traffic)
+    near = near + traffic_ghosts(ref, req.obstacles, s_ego, float(ego.v), vehicle.length_m, req.route.lane_width_m,
+                                 vehicle.comfort_decel_mps2, cfg.safety.static_speed_mps)
     pc = cfg.path
     # Clearance at the current speed (planner.clearance): the DP's cost-free lateral distance and
     # the QP corridor's margin grow to it where the road allows (the QP retries with the path

@@ -14,7 +14,7 @@ from jobs.replay_job import ReplayOptions, run_replay
 from planner.footprint import box_corners
 from planner.vehicle import load_vehicle
 from replay.logs import read_drive, validate_log
-from replay.logs.scenarios import KINDS, RANGES, draw, make_scenario, scenario_path
+from replay.logs.scenarios import BASE_KINDS, KINDS, RANGES, draw, make_scenario, scenario_path
 
 VEH = load_vehicle()
 SEED = 7
@@ -67,7 +67,7 @@ def test_parameters_drawn_within_documented_ranges() -> None:
             vals = np.array([p[name] for p in seen])
             assert vals.min() >= lo - 1e-9 and vals.max() <= hi + 1e-9, (kind, name)
             if hi > lo and name != "count":
-                assert np.unique(vals).size > 30  # actually randomised per seed
+                assert np.unique(vals).size > 25  # actually randomised per seed (3 decimals)
         assert draw(kind, 5) == draw(kind, 5)
 
 
@@ -84,13 +84,13 @@ def _sampled_clearance(ego: tuple, obs: tuple) -> float:
 def replays(tmp_path_factory):
     out = tmp_path_factory.mktemp("stress")
     runs = {}
-    for kind in KINDS:
+    for kind in BASE_KINDS:  # the wider kinds: tests/test_stress_wide.py
         path = make_scenario(kind, scenario_path(out, kind, SEED), SEED).path
         runs[kind] = (read_drive(path), run_replay(path, ReplayOptions(workers=1, keep_plans="none")))
     return runs
 
 
-@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("kind", BASE_KINDS)
 def test_scenario_replay_meets_the_safety_bar(replays, kind) -> None:
     drive, run = replays[kind]
     obs = drive.obstacles.sort("t")

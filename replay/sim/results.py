@@ -29,6 +29,7 @@ from planner.types import Diagnostics, Phase
 from planner.vehicle import Vehicle
 from replay.logs.format import MAX_EGO_GAP_S
 from replay.logs.drive import Drive
+from replay.sim.responsibility import entry_unavoidable
 from replay.logs.route_geometry import project_path, project_windowed, route_heading  # noqa: F401 - re-exported
 from planner.footprint import box_distance, boxes_overlap  # noqa: F401 - boxes_overlap re-exported
 
@@ -198,6 +199,7 @@ class ObstacleTrack:
     width: np.ndarray
     first_t: np.ndarray  # time the object's id was first seen
     starts: np.ndarray  # row offset of each snapshot (len = n_snapshots + 1)
+    oid: np.ndarray | None = None  # integer code of each row's object id (None: not known)
 
 
 def obstacle_track(drive: Drive) -> ObstacleTrack:
@@ -208,16 +210,38 @@ def obstacle_track(drive: Drive) -> ObstacleTrack:
         z = np.zeros(0)
         return ObstacleTrack(z, z, z, z, z, z, z, np.zeros(times.size + 1, np.int64))
     obs = obs.sort("t", maintain_order=True).with_columns(
-        pl.col("t").min().over("id").alias("_first_t"))
+        pl.col("t").min().over("id").alias("_first_t"), pl.col("id").rank("dense").alias("_oid"))
     snap = np.clip(np.searchsorted(times, obs["t"].to_numpy(), side="left"), 0, times.size - 1)
     col = lambda c: obs[c].to_numpy().astype(float)  # noqa: E731
     return ObstacleTrack(x=col("x"), y=col("y"), yaw=col("yaw"), v=col("v"), length=col("length"),
                          width=col("width"), first_t=col("_first_t"),
-                         starts=np.searchsorted(snap, np.arange(times.size + 1), side="left"))
+                         starts=np.searchsorted(snap, np.arange(times.size + 1), side="left"),
+                         oid=obs["_oid"].to_numpy().astype(np.int64))
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def _entered_unavoidably(track: ObstacleTrack, r0: int, k0: int, snap: np.ndarray, t: np.ndarray,
+                         x: np.ndarray, y: np.ndarray, yaw: np.ndarray, v: np.ndarray, vehicle: Vehicle) -> bool:
+    """`replay.sim.responsibility.entry_unavoidable` for the object of row ``r0`` in contact at
+    tick ``k0``: its rows on the ticks from its first perception to ``k0``."""
+    ticks, rows = [], []
+    for k in range(k0, -1, -1):
+        if snap[k] < 0:
+            break
+        lo, hi = track.starts[snap[k]], track.starts[snap[k] + 1]
+        r = np.flatnonzero(track.oid[lo:hi] == track.oid[r0])
+        if r.size == 0:
+            break
+        ticks.append(k)
+        rows.append(lo + int(r[0]))
+    ticks, rows = np.array(ticks[::-1]), np.array(rows[::-1])
+    ok, _ = entry_unavoidable(x[ticks], y[ticks], yaw[ticks], v[ticks], track.x[rows], track.y[rows],
+                              track.yaw[rows], track.v[rows], track.length[rows], track.width[rows],
+                              vehicle.length_m, vehicle.width_m, vehicle.max_decel_mps2, t=t[ticks])
+    return ok
 
 
 def interaction(track: ObstacleTrack, obstacle_times: np.ndarray, route: Route, t: np.ndarray,
@@ -237,7 +261,9 @@ def interaction(track: ObstacleTrack, obstacle_times: np.ndarray, route: Route, 
     At fault = the ego ran into the object: NOT (the object's centre is behind the ego's centre
     along the ego's heading, i.e. recorded traffic drove into the ego from behind) and NOT (the
     object was first seen less than `APPEARED_WITHIN_S` before, i.e. a recorded cut-in or spawn
-    on top of a replayed ego that is not where the recorded ego was).
+    on top of a replayed ego that is not where the recorded ego was) and NOT (it entered the
+    ego's strip inside the ego's stopping distance relative to it, or beside it:
+    `replay.sim.responsibility`, a cut-in alongside or a pedestrian stepping out too close).
 
     Each tick meets the latest obstacle snapshot at or before its own time (the recorded world,
     not reactive). Obstacles within `GAP_RANGE_M` are projected onto the route in a window
@@ -280,8 +306,13 @@ def interaction(track: ObstacleTrack, obstacle_times: np.ndarray, route: Route, 
     ahead = ((track.x[row] - x[tick]) * np.cos(yaw[tick]) + (track.y[row] - y[tick]) * np.sin(yaw[tick])) >= 0
     seen = (t[tick] - track.first_t[row]) >= APPEARED_WITHIN_S
     np.logical_or.at(fault, tick, coll_pairs & ahead & seen)
-    # a contact keeps the cause of its first tick (the car from behind ends up ahead of centre)
     onset = coll & ~np.concatenate([[False], coll[:-1]])
+    if track.oid is not None:
+        for k0 in np.flatnonzero(onset & fault):
+            hit = (tick == k0) & coll_pairs & ahead & seen
+            fault[k0] = not all(_entered_unavoidably(track, row[j], k0, snap, t, x, y, yaw, v, vehicle)
+                                for j in np.flatnonzero(hit))
+    # a contact keeps the cause of its first tick (the car from behind ends up ahead of centre)
     run_id = np.cumsum(onset) - 1
     fault = coll & fault[np.flatnonzero(onset)][np.maximum(run_id, 0)] if onset.any() else fault
     so, lo_ = project_windowed(route, track.x[row], track.y[row], s[tick] - 30.0,
