@@ -29,6 +29,7 @@ class EmergencyConfig:
     enabled: bool = True
     brake_threshold_mps2: float = 1.5  # an obstacle braking harder than this is predicted to go on braking
     margin: float = 1.2  # braking used = margin * the least that keeps min_gap_m (within comfort..max)
+    hold_missing_s: float = 0.5  # an obstacle missing from a snapshot is kept this long (perception dropouts)
 
 
 @dataclass

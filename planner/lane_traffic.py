@@ -7,8 +7,9 @@ lane were empty, and the speed stage cannot yield to a car that is faster and be
 
 `traffic_ghosts` turns each vehicle or cyclist that keeps to another lane (not overlapping the
 ego lane, moving along the route) into static boxes in its lane over the stations where the ego
-would be while that vehicle is alongside it, predicted at constant velocity against two ego
-motions (holding its speed, and braking at the comfort deceleration to a stop) over
+would be while that vehicle is alongside it, predicted at constant velocity against three ego
+motions (holding its speed, braking at the comfort deceleration to a stop, and speeding up at
+``accel_mps2``: a stopped ego waiting for a gap still drives its path later) over
 ``horizon_s``. "Alongside" is a bumper-to-bumper distance below ``gap_m + gap_s * |dv|`` (the
 closing speed buys time to be out of the way). The path stage adds them to its static obstacles,
 so the ego swerves only through gaps it can use and otherwise stays in its lane and stops.
@@ -35,6 +36,7 @@ class TrafficGhostConfig:
     gap_s: float = 1.0  # plus this much per m/s of speed difference
     max_lateral_mps: float = 0.5  # faster sideways than this: changing lanes (the speed stage's)
     piece_m: float = 10.0  # longest ghost box (curved roads)
+    accel_mps2: float = 1.5  # the third ego motion: moving off / speeding up at this
 
 
 def traffic_ghosts(ref: ReferenceLine, obstacles: Sequence[Obstacle], s_ego: float, v0: float,
@@ -49,8 +51,10 @@ def traffic_ghosts(ref: ReferenceLine, obstacles: Sequence[Obstacle], s_ego: flo
     v0 = max(float(v0), 0.0)
     b = max(float(comfort_decel), 0.1)
     tau = np.minimum(t, v0 / b)
-    ego_s = np.stack([s_ego + v0 * t, s_ego + v0 * tau - 0.5 * b * tau * tau])  # (2 motions, n_t)
-    ego_v = np.stack([np.full(t.shape, v0), np.maximum(v0 - b * t, 0.0)])
+    acc = cfg.accel_mps2
+    ego_s = np.stack([s_ego + v0 * t, s_ego + v0 * tau - 0.5 * b * tau * tau,
+                      s_ego + v0 * t + 0.5 * acc * t * t])  # (3 motions, n_t)
+    ego_v = np.stack([np.full(t.shape, v0), np.maximum(v0 - b * t, 0.0), v0 + acc * t])
     s_o, l_o = ref.to_frenet(np.array([o.x for o in movers]), np.array([o.y for o in movers]), s_hint=s_ego)
     _, _, heading, _, _ = ref.evaluate(np.atleast_1d(s_o))
     out: list[Obstacle] = []

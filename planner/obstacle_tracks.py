@@ -65,6 +65,45 @@ class ObstacleTracker:
         return out
 
 
+class ObstacleMemory:
+    """Perception dropouts: an obstacle missing from a snapshot is kept for ``hold_s`` after it
+    was last seen, moved on along its heading by `travel` from its last speed and acceleration
+    estimate (a static one stays where it was). A stalled car that drops out of one snapshot
+    must not release the brakes for a cycle; an object that is really gone costs at most
+    ``hold_s`` of caution. ``hold_s`` 0 = off (every snapshot taken as complete)."""
+
+    def __init__(self, hold_s: float = 0.5) -> None:
+        self.hold_s = hold_s
+        self._last: dict[str, tuple[float, Obstacle, float]] = {}  # id -> (t seen, obstacle, accel)
+
+    def fill(self, t: float, obstacles: Sequence[Obstacle], accel: dict[str, float],
+             brake_threshold_mps2: float) -> tuple[list[Obstacle], dict[str, float]]:
+        """``obstacles`` plus the held ones, and ``accel`` with the held ones' last estimates."""
+        t = float(t)
+        if any(t < seen for seen, _, _ in self._last.values()):
+            self._last.clear()  # time went backwards: a new replay
+        for o in obstacles:
+            self._last[o.id] = (t, o, accel.get(o.id, 0.0))
+        if self.hold_s <= 0.0:
+            self._last = {k: v for k, v in self._last.items() if v[0] == t}
+            return list(obstacles), accel
+        here = {o.id for o in obstacles}
+        out, acc = list(obstacles), dict(accel)
+        for k, (seen, o, a) in list(self._last.items()):
+            if k in here:
+                continue
+            if t - seen > self.hold_s + 1e-9:
+                del self._last[k]
+                continue
+            dt = np.array([t - seen])
+            d = float(travel(o.v, a, dt, brake_threshold_mps2)[0])
+            v = float(speed_at(o.v, a, dt, brake_threshold_mps2)[0])
+            out.append(Obstacle(o.id, o.kind, o.x + d * np.cos(o.yaw), o.y + d * np.sin(o.yaw), o.yaw, v,
+                                o.length, o.width))
+            acc[k] = a
+        return out, acc
+
+
 def slope(samples: deque[tuple[float, float]]) -> float:
     """Least-squares slope dv/dt of a few (t, v) samples. Plain float loops: a track holds 2-3
     samples, where numpy's per-call overhead was most of a cycle's tracking time with 20

@@ -17,7 +17,7 @@ fails) and the previous phase decision (hysteresis of the phase rule).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -28,7 +28,7 @@ from planner.cruise import check_top_speed, parse_cruise
 from planner.emergency import assess, emergency_problem
 from planner.lane_traffic import traffic_ghosts
 from planner.errors import UserError
-from planner.obstacle_tracks import ObstacleTracker
+from planner.obstacle_tracks import ObstacleMemory, ObstacleTracker
 from planner.fallback import SpeedOutcome, closed_form_stop, solve_with_fallback
 from planner.phases import PhaseDecision, select_phase
 from planner.path_dp import plan_path_dp
@@ -69,6 +69,7 @@ class Planner:
         self._prev_phase: PhaseDecision | None = None
         self._path_state: dict[str, Any] = {}
         self._tracks = ObstacleTracker()
+        self._memory = ObstacleMemory(self.config.emergency.hold_missing_s)
 
     # ------------------------------------------------------------------------------------
     def plan(self, request: PlanningRequest) -> Trajectory:
@@ -88,6 +89,13 @@ class Planner:
         if not all(np.isfinite([ego.x, ego.y, ego.yaw, ego.v, ego.a])):
             raise ValueError(f"non-finite ego state {ego}")
         v0 = max(float(ego.v), 0.0)
+        # obstacle tracks (acceleration estimates) and perception dropouts held for a moment
+        tic = time.perf_counter()
+        accel = self._tracks.update(req.t, req.obstacles)
+        held, accel = self._memory.fill(req.t, req.obstacles, accel, cfg.emergency.brake_threshold_mps2)
+        if len(held) != len(req.obstacles):
+            req = replace(req, obstacles=held)
+        tracks_ms = (time.perf_counter() - tic) * 1e3  # counted with the ST graph (its user)
         # ---- 1. reference line ------------------------------------------------------------
         tic = time.perf_counter()
         d1_now, _ = stop_distances_fast(v0, 0.0, float(req.route.grade_at(req.s_hint if req.s_hint is not None else 0.0)), veh)
@@ -105,7 +113,6 @@ class Planner:
         geom = PathGeom.from_arrays(path.s, path.l, path.x, path.y, path.yaw, path.kappa, (ego.x, ego.y))
         # ---- ST graph ---------------------------------------------------------------------
         tic = time.perf_counter()
-        accel = self._tracks.update(req.t, req.obstacles)
         caps = pass_speed_caps(geom.d, geom.x, geom.y, geom.yaw, _standing(req.obstacles, cfg), veh.length_m,
                                veh.width_m, cfg.clearance, v0)
         graph = build_st_graph(geom, req.route, ego, s_ego, req.obstacles, req.signals, veh, cfg, accel, caps)
@@ -113,7 +120,7 @@ class Planner:
         coast = coast_into_limits(graph, req.route, geom, v0, veh, cfg) if cfg.strategy.coast else None
         phase = select_phase(v0, graph, veh, cfg, self._prev_phase)
         emerg = assess(graph, v0, cfg.safety.min_gap_m, veh.comfort_decel_mps2, veh.max_decel_mps2, cfg.emergency)
-        ms["st_graph"] = (time.perf_counter() - tic) * 1e3
+        ms["st_graph"] = (time.perf_counter() - tic) * 1e3 + tracks_ms
         # ---- 5. speed DP --------------------------------------------------------------------
         tic = time.perf_counter()
         dp_prob = build_dp_problem(graph, phase, v0, float(ego.a), veh, cfg)

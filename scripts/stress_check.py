@@ -86,9 +86,13 @@ def _classify(events, t, x, y, yaw, v, a, obs, otimes, veh, extra) -> tuple[int,
         ks, rows = [], []
         for k in range(k0, -1, -1):
             j = np.searchsorted(otimes, t[k], side="right") - 1
-            r = obs.filter((obs["t"] == otimes[j]) & (obs["id"] == oid)) if j >= 0 else obs.clear()
-            if r.height == 0:
+            if j < 0:
                 break
+            r = obs.filter((obs["t"] == otimes[j]) & (obs["id"] == oid))
+            if r.height == 0:
+                if t[ks[-1]] - t[k] > 1.0:  # gone for longer than a perception dropout
+                    break
+                continue
             ks.append(k)
             rows.append(r.row(0, named=True))
         ks = np.array(ks[::-1])

@@ -183,3 +183,39 @@ def test_wide_kind_meets_the_bar_with_unavoidable_events_apart(tmp_path, kind) -
     for row in _stress_check().check_one((kind, 7, str(tmp_path))):
         assert row["ok"], row
         assert row["collisions"] == 0 and not row["gap_bad"]
+
+
+def test_memory_holds_an_obstacle_missing_from_a_snapshot_briefly() -> None:
+    from planner.obstacle_tracks import ObstacleMemory
+
+    mem = ObstacleMemory(0.5)
+    stalled = Obstacle("s", "vehicle", 100.0, 0.0, 0.0, 0.0, 4.6, 1.85)
+    lead = Obstacle("l", "vehicle", 50.0, 0.0, 0.0, 10.0, 4.6, 1.85)
+    out, acc = mem.fill(0.0, [stalled, lead], {"l": -4.0}, 1.5)
+    assert len(out) == 2
+    out, acc = mem.fill(0.2, [], {}, 1.5)  # both dropped out of one snapshot
+    by = {o.id: o for o in out}
+    assert by["s"].x == 100.0 and by["s"].v == 0.0
+    # the lead moves on at its last speed and braking: 10 * 0.2 - 0.5 * 4 * 0.04
+    assert by["l"].x == pytest.approx(50.0 + 2.0 - 0.08) and by["l"].v == pytest.approx(9.2) and acc["l"] == -4.0
+    assert mem.fill(0.6, [], {}, 1.5)[0] == []  # gone for longer than hold_s: gone
+    off = ObstacleMemory(0.0)
+    off.fill(0.0, [stalled], {}, 1.5)
+    assert off.fill(0.1, [], {}, 1.5)[0] == []
+
+
+def test_responsibility_ignores_a_reused_id_jump() -> None:
+    # id "x" was a car far ahead (gone), then reused by a car that cuts in beside the ego: the
+    # history starts at the jump, so the entry is beside the ego (unavoidable)
+    n = 20
+    t = np.arange(n) * 0.1
+    ex = 20.0 * t
+    ox = np.where(t < 0.45, ex + 60.0, ex + 1.0)  # a lead 60 m ahead, then the id is on a car beside
+    oy = np.where(t < 0.45, 0.0, 1.5)
+    un, k = entry_unavoidable(ex, np.zeros(n), np.zeros(n), np.full(n, 20.0), ox, oy, np.zeros(n),
+                              np.full(n, 20.0), np.full(n, 4.6), np.full(n, 1.85), 4.5, 1.8, 7.0, t=t)
+    assert un and k == 5
+    # read as one object (no jump), the entry would be the lead's, 55 m ahead: the planner's
+    un, k = entry_unavoidable(ex, np.zeros(n), np.zeros(n), np.full(n, 20.0), ex + 60.0, np.zeros(n),
+                              np.zeros(n), np.full(n, 20.0), np.full(n, 4.6), np.full(n, 1.85), 4.5, 1.8, 7.0, t=t)
+    assert not un and k == 0

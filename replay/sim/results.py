@@ -185,6 +185,9 @@ GAP_RANGE_M = 250.0  # obstacles further than this (straight line) are not "ahea
 # A contact with an object first seen less than this before it is not the ego's fault (the
 # recorded world is not reactive: a recorded cut-in can appear on top of a replayed ego).
 APPEARED_WITHIN_S = 1.0
+# Missing from the snapshots for up to this long (a perception dropout), an object's history
+# is still one track for the responsibility rule (`replay.sim.responsibility`).
+MISSING_BRIDGE_S = 1.0
 
 
 @dataclass
@@ -234,7 +237,9 @@ def _entered_unavoidably(track: ObstacleTrack, r0: int, k0: int, snap: np.ndarra
         lo, hi = track.starts[snap[k]], track.starts[snap[k] + 1]
         r = np.flatnonzero(track.oid[lo:hi] == track.oid[r0])
         if r.size == 0:
-            break
+            if t[ticks[-1]] - t[k] > MISSING_BRIDGE_S:  # gone for longer than a dropout
+                break
+            continue
         ticks.append(k)
         rows.append(lo + int(r[0]))
     ticks, rows = np.array(ticks[::-1]), np.array(rows[::-1])
