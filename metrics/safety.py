@@ -3,8 +3,9 @@
 * ``collisions``: number of collision *events* the ego caused (runs of consecutive ticks with
   ``collision`` true whose first tick has ``collision_at_fault``: the ego ran into something it
   had seen for at least 1 s, see `replay.sim.results.interaction`). ``contacts_by_recorded_traffic``:
-  the other events (recorded traffic drove into the replayed ego from behind, or a recorded
-  cut-in appeared on top of it: the replayed world is not reactive). ``collision_events`` =
+  the other events (recorded traffic drove into the replayed ego from behind, a recorded
+  cut-in appeared on top of it, or the object entered the ego's strip closer than the ego could
+  stop or beside it, `replay.sim.responsibility`: the replayed world is not reactive). ``collision_events`` =
   both; ``collision_ticks`` counts all overlapping ticks. One footprint geometry for all the
   numbers below (`planner.footprint`, through `replay.sim.results.interaction`): ``min_gap_m``:
   smallest footprint distance to the obstacle ahead in the ego's corridor (null if there never
