@@ -3,7 +3,7 @@
 A `PlanningRequest` carries only snapshots (position, heading, speed). `ObstacleTracker` keeps
 each id's recent speeds and estimates its acceleration along its heading by a least-squares
 slope over the last `window_s` seconds (at least `min_span_s` of history, else no estimate).
-An id whose position jumps further than its speed explains is a new object (ids may be reused
+An id whose position jumps further than its speed explains (by over 10 m) is a new object (ids may be reused
 across snapshots) and starts a new track.
 
 Prediction (`travel`): an obstacle braking harder than ``brake_threshold_mps2`` is predicted to
@@ -48,7 +48,7 @@ class ObstacleTracker:
         for o in obstacles:
             last = self._last_xy.get(o.id)
             if last is not None and t > last[0] and (np.hypot(o.x - last[1], o.y - last[2])
-                                                     > 2.0 + 1.5 * max(abs(float(o.v)), 1.0) * (t - last[0])):
+                                                     > 10.0 + 2.0 * abs(float(o.v)) * (t - last[0])):
                 self._hist.pop(o.id, None)  # the id was reused by another object: a new track
             self._last_xy[o.id] = (t, float(o.x), float(o.y))
             h = self._hist.setdefault(o.id, deque())

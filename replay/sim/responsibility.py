@@ -44,7 +44,7 @@ def entry_unavoidable(ex: np.ndarray, ey: np.ndarray, eyaw: np.ndarray, ev: np.n
     # starts after the last jump no motion at the recorded speeds explains
     oxa, oya, ova = (np.atleast_1d(np.asarray(a, float)) for a in (ox, oy, ov))
     step = np.hypot(np.diff(oxa), np.diff(oya))
-    jump = np.flatnonzero(step > 2.0 + 1.5 * np.maximum(ova[1:], ova[:-1]) * np.diff(tt))
+    jump = np.flatnonzero(step > 10.0 + 2.0 * np.maximum(ova[1:], ova[:-1]) * np.diff(tt))
     k0 = int(jump[-1]) + 1 if jump.size else 0
     if k0:
         sl = slice(k0, None)
