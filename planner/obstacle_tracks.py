@@ -3,6 +3,8 @@
 A `PlanningRequest` carries only snapshots (position, heading, speed). `ObstacleTracker` keeps
 each id's recent speeds and estimates its acceleration along its heading by a least-squares
 slope over the last `window_s` seconds (at least `min_span_s` of history, else no estimate).
+An id whose position jumps further than its speed explains (by over 10 m) is a new object (ids may be reused
+across snapshots) and starts a new track.
 
 Prediction (`travel`): an obstacle braking harder than ``brake_threshold_mps2`` is predicted to
 keep braking at that rate until it stops; otherwise constant velocity. Accelerations are never
@@ -31,6 +33,7 @@ class ObstacleTracker:
         self.forget_s = forget_s
         self.max_decel_mps2 = max_decel_mps2
         self._hist: dict[str, deque[tuple[float, float]]] = {}
+        self._last_xy: dict[str, tuple[float, float, float]] = {}  # id -> (t, x, y) of its last sample
 
     def update(self, t: float, obstacles: Sequence[Obstacle]) -> dict[str, float]:
         """Record the snapshot at time ``t`` and return {id: acceleration along heading, m/s^2}
@@ -39,9 +42,15 @@ class ObstacleTracker:
         for h in self._hist.values():
             if h and t < h[-1][0]:
                 self._hist.clear()
+                self._last_xy.clear()
                 break
         out: dict[str, float] = {}
         for o in obstacles:
+            last = self._last_xy.get(o.id)
+            if last is not None and t > last[0] and (np.hypot(o.x - last[1], o.y - last[2])
+                                                     > 10.0 + 2.0 * abs(float(o.v)) * (t - last[0])):
+                self._hist.pop(o.id, None)  # the id was reused by another object: a new track
+            self._last_xy[o.id] = (t, float(o.x), float(o.y))
             h = self._hist.setdefault(o.id, deque())
             if h and abs(h[-1][0] - t) < 1e-9:
                 h.pop()
@@ -52,7 +61,47 @@ class ObstacleTracker:
                 out[o.id] = max(slope(h), -self.max_decel_mps2)
         for k in [k for k, h in self._hist.items() if h[-1][0] < t - self.forget_s]:
             del self._hist[k]
+            self._last_xy.pop(k, None)
         return out
+
+
+class ObstacleMemory:
+    """Perception dropouts: an obstacle missing from a snapshot is kept for ``hold_s`` after it
+    was last seen, moved on along its heading by `travel` from its last speed and acceleration
+    estimate (a static one stays where it was). A stalled car that drops out of one snapshot
+    must not release the brakes for a cycle; an object that is really gone costs at most
+    ``hold_s`` of caution. ``hold_s`` 0 = off (every snapshot taken as complete)."""
+
+    def __init__(self, hold_s: float = 0.5) -> None:
+        self.hold_s = hold_s
+        self._last: dict[str, tuple[float, Obstacle, float]] = {}  # id -> (t seen, obstacle, accel)
+
+    def fill(self, t: float, obstacles: Sequence[Obstacle], accel: dict[str, float],
+             brake_threshold_mps2: float) -> tuple[list[Obstacle], dict[str, float]]:
+        """``obstacles`` plus the held ones, and ``accel`` with the held ones' last estimates."""
+        t = float(t)
+        if any(t < seen for seen, _, _ in self._last.values()):
+            self._last.clear()  # time went backwards: a new replay
+        for o in obstacles:
+            self._last[o.id] = (t, o, accel.get(o.id, 0.0))
+        if self.hold_s <= 0.0:
+            self._last = {k: v for k, v in self._last.items() if v[0] == t}
+            return list(obstacles), accel
+        here = {o.id for o in obstacles}
+        out, acc = list(obstacles), dict(accel)
+        for k, (seen, o, a) in list(self._last.items()):
+            if k in here:
+                continue
+            if t - seen > self.hold_s + 1e-9:
+                del self._last[k]
+                continue
+            dt = np.array([t - seen])
+            d = float(travel(o.v, a, dt, brake_threshold_mps2)[0])
+            v = float(speed_at(o.v, a, dt, brake_threshold_mps2)[0])
+            out.append(Obstacle(o.id, o.kind, o.x + d * np.cos(o.yaw), o.y + d * np.sin(o.yaw), o.yaw, v,
+                                o.length, o.width))
+            acc[k] = a
+        return out, acc
 
 
 def slope(samples: deque[tuple[float, float]]) -> float:

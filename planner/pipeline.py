@@ -17,7 +17,7 @@ fails) and the previous phase decision (hysteresis of the phase rule).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -26,8 +26,9 @@ from planner.clearance import pass_speed_caps
 from planner.config import PlannerConfig, default_config, ehmpp_config
 from planner.cruise import check_top_speed, parse_cruise
 from planner.emergency import assess, emergency_problem
+from planner.lane_traffic import traffic_ghosts
 from planner.errors import UserError
-from planner.obstacle_tracks import ObstacleTracker
+from planner.obstacle_tracks import ObstacleMemory, ObstacleTracker
 from planner.fallback import SpeedOutcome, closed_form_stop, solve_with_fallback
 from planner.phases import PhaseDecision, select_phase
 from planner.path_dp import plan_path_dp
@@ -68,6 +69,7 @@ class Planner:
         self._prev_phase: PhaseDecision | None = None
         self._path_state: dict[str, Any] = {}
         self._tracks = ObstacleTracker()
+        self._memory = ObstacleMemory(self.config.emergency.hold_missing_s)
 
     # ------------------------------------------------------------------------------------
     def plan(self, request: PlanningRequest) -> Trajectory:
@@ -87,6 +89,13 @@ class Planner:
         if not all(np.isfinite([ego.x, ego.y, ego.yaw, ego.v, ego.a])):
             raise ValueError(f"non-finite ego state {ego}")
         v0 = max(float(ego.v), 0.0)
+        # obstacle tracks (acceleration estimates) and perception dropouts held for a moment
+        tic = time.perf_counter()
+        accel = self._tracks.update(req.t, req.obstacles)
+        held, accel = self._memory.fill(req.t, req.obstacles, accel, cfg.emergency.brake_threshold_mps2)
+        if len(held) != len(req.obstacles):
+            req = replace(req, obstacles=held)
+        tracks_ms = (time.perf_counter() - tic) * 1e3  # counted with the ST graph (its user)
         # ---- 1. reference line ------------------------------------------------------------
         tic = time.perf_counter()
         d1_now, _ = stop_distances_fast(v0, 0.0, float(req.route.grade_at(req.s_hint if req.s_hint is not None else 0.0)), veh)
@@ -104,7 +113,6 @@ class Planner:
         geom = PathGeom.from_arrays(path.s, path.l, path.x, path.y, path.yaw, path.kappa, (ego.x, ego.y))
         # ---- ST graph ---------------------------------------------------------------------
         tic = time.perf_counter()
-        accel = self._tracks.update(req.t, req.obstacles)
         caps = pass_speed_caps(geom.d, geom.x, geom.y, geom.yaw, _standing(req.obstacles, cfg), veh.length_m,
                                veh.width_m, cfg.clearance, v0)
         graph = build_st_graph(geom, req.route, ego, s_ego, req.obstacles, req.signals, veh, cfg, accel, caps)
@@ -112,7 +120,7 @@ class Planner:
         coast = coast_into_limits(graph, req.route, geom, v0, veh, cfg) if cfg.strategy.coast else None
         phase = select_phase(v0, graph, veh, cfg, self._prev_phase)
         emerg = assess(graph, v0, cfg.safety.min_gap_m, veh.comfort_decel_mps2, veh.max_decel_mps2, cfg.emergency)
-        ms["st_graph"] = (time.perf_counter() - tic) * 1e3
+        ms["st_graph"] = (time.perf_counter() - tic) * 1e3 + tracks_ms
         # ---- 5. speed DP --------------------------------------------------------------------
         tic = time.perf_counter()
         dp_prob = build_dp_problem(graph, phase, v0, float(ego.a), veh, cfg)
@@ -133,9 +141,9 @@ class Planner:
 
         out, setup = solve_with_fallback(build, v0, float(ego.a), veh, cfg.qp_solver, cfg.safety.terminal_brake_mps2,
                                          min_stop_decel=emerg.b_use if emerg.emergency else 0.0)
-        if emerg.emergency:  # the emergency rung: the QP solved with emergency braking allowed
-            if out.rung != FallbackRung.FALLBACK_STOP:
-                out.rung = FallbackRung.EMERGENCY
+        closed_form = out.rung == FallbackRung.FALLBACK_STOP
+        if emerg.emergency:  # the emergency rung: the QP (or the closed-form stop) braking up to max_decel at once
+            out.rung = FallbackRung.EMERGENCY
             out.reason = "; ".join(x for x in (emerg.reason, out.reason) if x)
         ms["speed_qp"] = (time.perf_counter() - tic) * 1e3
         if not dp.feasible:
@@ -172,8 +180,8 @@ class Planner:
         }
         diag.solver.setdefault("speed_dp", {"status": "solved" if dp.feasible else "violations",
                                             "iterations": dp_prob.K, "objective": dp.cost})
-        self._prev_phase = phase if out.rung != FallbackRung.FALLBACK_STOP else None
-        if out.rung != FallbackRung.FALLBACK_STOP:
+        self._prev_phase = phase if not closed_form else None
+        if not closed_form:
             self._last_path = _WorldPath(geom.s, geom.l, geom.x, geom.y, geom.yaw, geom.kappa)
         ms["total"] = (time.perf_counter() - t0) * 1e3
         return traj
@@ -269,6 +277,9 @@ def _plan_path(ref: ReferenceLine, req: PlanningRequest, s_ego: float, l_ego: fl
         diag.solver["path"] = {"status": "skipped: nothing static near the path ahead (l = 0)"}
         return _reference_path(ref, s_ego, length)
     ego = req.ego
+    # traffic in the other lanes blocks them where the ego would meet it (planner.lane_traffic)
+    near = near + traffic_ghosts(ref, req.obstacles, s_ego, float(ego.v), vehicle.length_m, req.route.lane_width_m,
+                                 vehicle.comfort_decel_mps2, cfg.safety.static_speed_mps)
     pc = cfg.path
     # Clearance at the current speed (planner.clearance): the DP's cost-free lateral distance and
     # the QP corridor's margin grow to it where the road allows (the QP retries with the path
