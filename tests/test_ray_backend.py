@@ -38,16 +38,13 @@ def local_ray():
         ray.shutdown()
 
 
-def _allocator_env_seen() -> dict[str, str | None]:
-    return {k: os.environ.get(k) for k in ALLOCATOR_ENV}
-
-
 def test_tasks_on_a_ray_started_elsewhere_get_the_allocator_settings(local_ray):
     from jobs.backends.ray import RayExecutor
 
     ex = RayExecutor(2)
-    seen = ex.submit(_allocator_env_seen).result(timeout=120)
-    # polars, once loaded in the worker, puts its own defaults first: ours must be the last word
+    # os.getenv: a function the worker can import (this test module is not on its path)
+    seen = {k: ex.submit(os.getenv, k).result(timeout=120) for k in ALLOCATOR_ENV}
+    # polars, once loaded in a worker, puts its own defaults first: ours must be the last word
     assert all((seen[k] or "").endswith(v) for k, v in ALLOCATOR_ENV.items()), seen
 
 
