@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner import targets
+from planner.kernels import ev_targets
 from planner.config import PlannerConfig
 from planner.speed_targets import GRADE_STEP, V_TAB, dist_tables, stop_distances_fast, v_target
 from planner.st_graph import StGraph
@@ -149,10 +149,10 @@ def accel_targets(phase: PhaseDecision | Phase, v: np.ndarray, v_tar: np.ndarray
         return zero, np.ones_like(v)
     if ph == Phase.ACCELERATE:
         active = v < np.asarray(v_tar) - 0.3
-        a = np.asarray(targets.a_acc_opt(v, vehicle, grade), float)
+        a = ev_targets.a_acc_opt(v, vehicle, grade)
         return np.where(active, a, 0.0), np.where(active, 1.0, 0.3)
     active = v > np.asarray(v_final, float) + 0.3
-    a = -np.asarray(targets.a_dec_opt(v, vehicle, grade), float)
+    a = -ev_targets.a_dec_opt(v, vehicle, grade)
     return np.where(active, a, 0.0), np.where(active, 1.0, 0.3)
 
 

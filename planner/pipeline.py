@@ -43,7 +43,7 @@ from planner.spat import apply_spat
 from planner.st_graph import PathGeom, build_st_graph
 from planner.types import Diagnostics, FallbackRung, Phase, PlanningRequest, Trajectory
 from planner.vehicle import Vehicle
-from planner import targets
+from planner.kernels import ev_targets
 
 
 @dataclass
@@ -172,8 +172,8 @@ class Planner:
         diag.targets = {
             "v_target": float(v_target(np.array([lim0]), np.array([grade0]), veh, cfg)[0]),
             "v_opt": float(v_opt_fast(veh, grade0)),
-            "a_acc_opt": float(targets.a_acc_opt(v0, veh, grade0)),
-            "a_dec_opt": float(targets.a_dec_opt(v0, veh, grade0)),
+            "a_acc_opt": float(ev_targets.a_acc_opt(np.array([v0]), veh, np.array([grade0]))[0]),
+            "a_dec_opt": float(ev_targets.a_dec_opt(np.array([v0]), veh, np.array([grade0]))[0]),
             "d1": float(phase.d1), "d2": float(phase.d2), "v_final": float(phase.v_final),
             "energy_aware": float(cfg.strategy.energy_aware), "dp_cost": float(dp.cost),
             "dp_ds": float(dp.grid["ds"]),

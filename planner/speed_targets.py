@@ -12,6 +12,11 @@ from functools import lru_cache
 
 import numpy as np
 
+try:  # np.interp without its Python wrapper (the complex-input check): the same C routine
+    from numpy._core.multiarray import interp as _interp
+except ImportError:  # pragma: no cover - other numpy layouts
+    _interp = np.interp
+
 from planner import targets
 from planner.config import PlannerConfig
 from planner.cruise import parse_cruise
@@ -41,7 +46,13 @@ def _v_opt_table(vehicle: Vehicle) -> np.ndarray:
 
 def v_opt_fast(vehicle: Vehicle, grade: np.ndarray | float) -> np.ndarray:
     """V_OPT(grade) interpolated in a per-vehicle table (0.1 % grade steps, |grade| <= 40 %)."""
-    return np.interp(np.asarray(grade, float), _G_TAB, _v_opt_table(vehicle))
+    return _interp(np.asarray(grade, float), _G_TAB, _v_opt_table(vehicle))
+
+
+@lru_cache(maxsize=16)
+def _v_opt_flat(vehicle: Vehicle) -> np.float64:
+    """`v_opt_fast` on a flat road (the floor of V_OPT on climbs), once per vehicle."""
+    return v_opt_fast(vehicle, 0.0)
 
 
 def stop_distances_fast(v: np.ndarray | float, v_final: np.ndarray | float, grade: float,
@@ -50,8 +61,8 @@ def stop_distances_fast(v: np.ndarray | float, v_final: np.ndarray | float, grad
     d1t, d2t = dist_tables(vehicle, int(round(float(grade) / GRADE_STEP)))
     v = np.maximum(np.asarray(v, float), 0.0)
     vf = np.maximum(np.asarray(v_final, float), 0.0)
-    d1 = np.interp(v, V_TAB, d1t) - np.interp(vf, V_TAB, d1t)
-    d2 = np.interp(v, V_TAB, d2t) - np.interp(vf, V_TAB, d2t)
+    d1 = _interp(v, V_TAB, d1t) - _interp(vf, V_TAB, d1t)
+    d2 = _interp(v, V_TAB, d2t) - _interp(vf, V_TAB, d2t)
     return np.maximum(d1, 0.0), np.maximum(d2, 0.0)
 
 
@@ -65,9 +76,10 @@ def v_target(v_limit: np.ndarray, grade: np.ndarray, vehicle: Vehicle, cfg: Plan
     policy = parse_cruise(cfg.strategy.cruise)
     v_opt = None
     if policy.kind == "v_opt":
-        v_opt = v_opt_fast(vehicle, np.broadcast_to(np.asarray(grade, float), v_limit.shape))
+        grade = np.asarray(grade, float)
+        v_opt = v_opt_fast(vehicle, grade if grade.shape == v_limit.shape else np.broadcast_to(grade, v_limit.shape))
         if cfg.strategy.climb_at_flat_v_opt:  # see StrategyConfig: no crawling up hills
-            v_opt = np.maximum(v_opt, v_opt_fast(vehicle, 0.0))
+            v_opt = np.maximum(v_opt, _v_opt_flat(vehicle))
     vt = policy.speed(v_limit, v_opt)
     f = min(cfg.strategy.v_target_floor_frac, 1.0)
     return np.maximum(vt, f * v_limit) if f > 0 else vt
@@ -85,9 +97,9 @@ def target_profile(d: np.ndarray, v_limit: np.ndarray, grade: np.ndarray, vehicl
     vt = v_target(v_limit, grade, vehicle, cfg)
     if cfg.strategy.energy_aware:
         d1t, _ = dist_tables(vehicle, int(round(float(np.mean(grade[: max(len(grade) // 4, 1)])) / GRADE_STEP)))
-        D = np.interp(vt, V_TAB, d1t)
+        D = _interp(vt, V_TAB, d1t)
         U = np.minimum.accumulate((D + d)[::-1])[::-1] - d
-        env = np.interp(U, d1t, V_TAB)
+        env = _interp(U, d1t, V_TAB)
     else:
         b = cfg.phase.trigger_decel_mps2
         D = vt * vt / (2.0 * b)

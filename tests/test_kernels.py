@@ -318,3 +318,28 @@ def test_path_dp_same_with_kernel_on_and_off(kind):
         assert np.array_equal(getattr(a, f), getattr(b, f)), f
     assert (a.ok, a.cost, a.violations, a.n_edges, a.n_collision_edges, a.n_offroad_edges, a.blocking_ids) == \
         (b.ok, b.cost, b.violations, b.n_edges, b.n_collision_edges, b.n_offroad_edges, b.blocking_ids)
+
+
+@pytest.mark.parametrize("preset", ["bolt_2020", "tesla_model3_2022"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_ev_targets_equal_the_physics_reference(preset, seed):
+    """a_acc_opt / a_dec_opt compiled: bit-identical to `planner.targets` (the definition) over
+    speeds from standstill to the top speed, flat and on random grades (scalar or per speed),
+    including the regen-band clamps at both ends."""
+    from planner import targets
+    from planner.kernels import ev_targets
+
+    veh = load_vehicle(preset)
+    rng = np.random.default_rng(seed)
+    v = np.concatenate([[0.0, 0.05, 0.1], rng.uniform(0.0, veh.v_max_mps, 400), [veh.v_max_mps]])
+    for grade in (0.0, float(rng.uniform(-0.15, 0.15)), rng.uniform(-0.3, 0.3, len(v))):
+        acc = ev_targets.a_acc_opt(v, veh, grade)
+        dec = ev_targets.a_dec_opt(v, veh, grade)
+        assert _same(acc, np.asarray(targets.a_acc_opt(v, veh, grade), float))
+        assert _same(dec, np.asarray(targets.a_dec_opt(v, veh, grade), float))
+        assert np.all(acc >= targets.A_ACC_OPT_MIN) and np.all(dec >= targets.A_DEC_OPT_MIN)
+    previous = kernels.set_enabled(False)
+    try:
+        assert _same(ev_targets.a_dec_opt(v, veh, 0.02), np.asarray(targets.a_dec_opt(v, veh, 0.02), float))
+    finally:
+        kernels.set_enabled(previous)

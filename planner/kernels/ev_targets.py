@@ -1,0 +1,91 @@
+"""The paper's acceleration targets a_acc_opt (eq. 7) and a_dec_opt (eq. 8) over an array of
+speeds, for the speed DP and QP (`planner.phases.accel_targets`) and the cycle's diagnostics.
+
+The reference is `planner.targets` itself (the definition: numpy over arrays, with road load,
+the regen band and the clamps of its docstrings). The compiled version does the same float
+operations element by element in the same order; the grade's trigonometry (cos and sin of
+arctan(grade)) is computed in numpy first and passed in, because numpy's vectorised arctan, cos
+and sin and libm's (which numba calls) differ in the last bit for about 1 grade in 140: with
+the angles computed once by numpy both versions are bit-identical (tests/test_kernels.py).
+One call replaces about 40 small numpy operations (~18 us -> ~2 us for a_dec_opt on 81 knots).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from planner import kernels, targets
+from planner.vehicle import G, Vehicle
+
+__all__ = ["a_acc_opt", "a_dec_opt", "vehicle_constants"]
+
+
+@lru_cache(maxsize=32)
+def vehicle_constants(vehicle: Vehicle) -> np.ndarray:
+    """The vehicle's numbers the kernels use, as one float array, each formed by the same
+    products as in `planner.energy` / `planner.targets` (left to right):
+    [0.5 rho cd A, crr m G, m G, m_i, P2, P_m, a_acc_hi, m a_regen_min, m a_regen_max,
+    P_regen_max, a_regen_max]."""
+    v = vehicle
+    return np.array([0.5 * v.air_density * v.cd * v.frontal_area_m2, v.crr * v.mass_kg * G, v.mass_kg * G,
+                     v.inertial_mass_kg, v.p2_w, v.p_m_w, min(v.comfort_accel_mps2, v.max_accel_mps2),
+                     v.mass_kg * v.regen_min_decel_mps2, v.mass_kg * v.regen_max_decel_mps2, v.max_regen_power_w,
+                     v.regen_max_decel_mps2], dtype=np.float64)
+
+
+def _trig(v: np.ndarray, grade) -> tuple[np.ndarray, np.ndarray]:
+    """cos and sin of the grade angle, broadcast to ``v``'s shape (numpy's, as the reference)."""
+    theta = np.arctan(np.asarray(grade, dtype=float))
+    c, s = np.cos(theta), np.sin(theta)
+    if c.shape != v.shape:
+        c, s = np.broadcast_to(c, v.shape), np.broadcast_to(s, v.shape)
+    return np.ascontiguousarray(c), np.ascontiguousarray(s)
+
+
+@kernels.jit
+def _acc_compiled(v, cos_t, sin_t, k):  # pragma: no cover - compiled
+    out = np.empty(v.shape[0])
+    k_air, crr_mg, mg, mi, p2, hi = k[0], k[1], k[2], k[3], k[4], k[6]
+    for i in range(v.shape[0]):
+        vv = max(v[i], targets.V_EPS)
+        air = k_air * vv * vv
+        f = air + crr_mg * cos_t[i] + mg * sin_t[i]
+        raw = (p2 / vv - f) / mi
+        out[i] = min(max(raw, targets.A_ACC_OPT_MIN), hi)
+    return out
+
+
+@kernels.jit
+def _dec_compiled(v, cos_t, sin_t, k):  # pragma: no cover - compiled
+    out = np.empty(v.shape[0])
+    k_air, crr_mg, mg, mi, pm = k[0], k[1], k[2], k[3], k[5]
+    f_lo, m_rmax, p_regen, rmax = k[7], k[8], k[9], k[10]
+    for i in range(v.shape[0]):
+        vv = max(v[i], targets.V_EPS)
+        air = k_air * vv * vv
+        f = air + crr_mg * cos_t[i] + mg * sin_t[i]
+        raw = (pm / vv + f) / mi
+        cap = p_regen / vv if vv > 0.0 else np.inf
+        f_hi = min(m_rmax, cap)
+        lo = max((f_lo + f) / mi, targets.A_DEC_OPT_MIN)
+        hi = min((f_hi + f) / mi, rmax)
+        out[i] = min(max(raw, lo), max(hi, lo))
+    return out
+
+
+def a_acc_opt(v: np.ndarray, vehicle: Vehicle, grade=0.0) -> np.ndarray:
+    """`planner.targets.a_acc_opt` over a 1-D array of speeds (compiled when kernels are on)."""
+    v = np.ascontiguousarray(v, dtype=np.float64)
+    if not kernels.enabled() or v.ndim != 1:
+        return np.asarray(targets.a_acc_opt(v, vehicle, grade), float)
+    return _acc_compiled(v, *_trig(v, grade), vehicle_constants(vehicle))
+
+
+def a_dec_opt(v: np.ndarray, vehicle: Vehicle, grade=0.0) -> np.ndarray:
+    """`planner.targets.a_dec_opt` over a 1-D array of speeds (compiled when kernels are on)."""
+    v = np.ascontiguousarray(v, dtype=np.float64)
+    if not kernels.enabled() or v.ndim != 1:
+        return np.asarray(targets.a_dec_opt(v, vehicle, grade), float)
+    return _dec_compiled(v, *_trig(v, grade), vehicle_constants(vehicle))
