@@ -28,6 +28,7 @@ from planner.route import Route
 from planner.speed_targets import v_target
 from planner.st_graph import PathGeom, StGraph, curvature_speed_limit
 from planner.vehicle import Vehicle
+from planner.interp1d import interp as _interp
 
 V_GRID = np.linspace(0.0, 60.0, 1201)  # speed grid of the coasting tables, m/s
 GRADE_STEP = 0.005  # grade quantum of the table cache
@@ -69,7 +70,7 @@ def coast_profile(d: np.ndarray, v0: float, grade: float, vehicle: Vehicle, v_fl
     if tab is None:
         return np.full(d.shape, v0)
     _, X = tab
-    v = np.interp(float(np.interp(v0, V_GRID, X)) - d, X, V_GRID)
+    v = _interp(float(_interp(v0, V_GRID, X)) - d, X, V_GRID)
     return np.maximum(v, min(v_floor, v0))
 
 
@@ -81,12 +82,12 @@ def coast_state_after(t: float, v0: float, grade: float, vehicle: Vehicle, v_flo
     if tab is None or v0 <= v_floor:
         return v0 * t, v0
     T, X = tab
-    t0, x0 = float(np.interp(v0, V_GRID, T)), float(np.interp(v0, V_GRID, X))
-    t_floor = t0 - float(np.interp(v_floor, V_GRID, T))
+    t0, x0 = float(_interp(v0, V_GRID, T)), float(_interp(v0, V_GRID, X))
+    t_floor = t0 - float(_interp(v_floor, V_GRID, T))
     if t >= t_floor:  # slowed to the floor, then held there
-        return x0 - float(np.interp(v_floor, V_GRID, X)) + v_floor * (t - t_floor), v_floor
-    v = float(np.interp(t0 - t, T, V_GRID))
-    return x0 - float(np.interp(v, V_GRID, X)), v
+        return x0 - float(_interp(v_floor, V_GRID, X)) + v_floor * (t - t_floor), v_floor
+    v = float(_interp(t0 - t, T, V_GRID))
+    return x0 - float(_interp(v, V_GRID, X)), v
 
 
 def qp_targets(a_tar: np.ndarray, w_acc: np.ndarray, s_dp: np.ndarray, v_dp: np.ndarray, grade: np.ndarray,
@@ -111,8 +112,8 @@ def coast_envelope(d: np.ndarray, v_t: np.ndarray, grade: float, vehicle: Vehicl
         return None
     _, X = tab
     d = np.asarray(d, float)
-    reach = np.minimum.accumulate((np.interp(np.asarray(v_t, float), V_GRID, X) + d)[::-1])[::-1] - d
-    return np.interp(reach, X, V_GRID)
+    reach = np.minimum.accumulate((_interp(np.asarray(v_t, float), V_GRID, X) + d)[::-1])[::-1] - d
+    return _interp(reach, X, V_GRID)
 
 
 def coast_into_limits(graph: StGraph, route: Route, geom: PathGeom, v0: float, vehicle: Vehicle,
@@ -131,7 +132,7 @@ def coast_into_limits(graph: StGraph, route: Route, geom: PathGeom, v0: float, v
     look = cfg.spat.limit_lookahead_m
     if look <= 0.0 or graph.target_v is None:
         return None
-    grade0 = float(graph.grade_at(np.array([0.0]))[0])
+    grade0 = float(graph.grade_at(0.0))
     # The route's limits and the path's curvature limit only: not the clearance caps folded into
     # graph.limit_v (`planner.clearance`), which belong to this cycle's path past a parked car
     # and vanish once the path steers around it; coasting hundreds of metres down to one (2 m/s
@@ -159,7 +160,7 @@ def coast_into_limits(graph: StGraph, route: Route, geom: PathGeom, v0: float, v
     first = int(np.argmax(binds))
     after = np.nonzero(~binds[first:])[0]
     j = first + int(after[0]) if after.size else d_all.size - 1
-    graph.target_v = np.minimum(graph.target_v, np.interp(graph.limit_d, d_all, env))
+    graph.target_v = np.minimum(graph.target_v, _interp(graph.limit_d, d_all, env))
     if not binds[0]:
         return None  # cruise on until the envelope is reached (a later cycle coasts)
     # coasting from here to the drop; only once the ego is on the envelope, so that a stop before

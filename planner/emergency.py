@@ -72,10 +72,10 @@ def assess(graph, v0: float, min_gap_m: float, comfort: float, max_decel: float,
             continue
         ex = reg.exists()
         b = np.where(ex, reg.lo - min_gap_m, np.inf)
-        if np.any(b < bound):
+        if (b < bound).any():
             who = reg.id if who is None or np.min(b) < np.min(bound) else who
         bound = np.minimum(bound, b)
-    if not np.any(np.isfinite(bound)):
+    if not np.isfinite(bound).any():
         return Assessment(False, 0.0, comfort)
     bs = np.linspace(0.25, max_decel, int(round(max_decel / 0.25)))
     ok = np.all(_stop_distance(v0, bs, t) <= bound[None, :] + 1e-6, axis=1)

@@ -49,13 +49,14 @@ def _valid(sol: PiecewiseJerkSolution, setup: SpeedQpSetup, tol: float = 1e-3) -
     """Residual check of a 'solved' answer: finite, v >= 0, within the s/v bounds."""
     if not sol.ok:
         return sol.status
-    if not (np.all(np.isfinite(sol.x)) and np.all(np.isfinite(sol.dx))):
+    # (ndarray methods, not np.all / np.any: the same reductions without ~2 us of dispatch each)
+    if not (np.isfinite(sol.x).all() and np.isfinite(sol.dx).all()):
         return "non-finite solution"
     p = setup.problem
     lo, hi = p.x_bounds
-    if np.any(sol.x < np.asarray(lo) - 0.05) or np.any(sol.x > np.asarray(hi) + 0.05):
+    if (sol.x < np.asarray(lo) - 0.05).any() or (sol.x > np.asarray(hi) + 0.05).any():
         return "solution violates s bounds"
-    if np.any(sol.dx < -tol - 0.01):
+    if (sol.dx < -tol - 0.01).any():
         return "negative speed"
     return None
 

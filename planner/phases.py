@@ -36,6 +36,7 @@ from planner.speed_targets import GRADE_STEP, V_TAB, dist_tables, stop_distances
 from planner.st_graph import StGraph
 from planner.types import Phase
 from planner.vehicle import Vehicle
+from planner.interp1d import interp as _interp
 
 
 @dataclass
@@ -76,8 +77,8 @@ def trigger_distance(v, v_final, grade: float, vehicle: Vehicle, cfg: PlannerCon
 def select_phase(v0: float, graph: StGraph, vehicle: Vehicle, cfg: PlannerConfig,
                  previous: PhaseDecision | None = None) -> PhaseDecision:
     """Apply the rule of the module docstring at the ego's current speed ``v0``."""
-    grade0 = float(graph.grade_at(np.array([0.0]))[0])
-    lim0 = float(graph.speed_limit_at(np.array([0.0]))[0])
+    grade0 = float(graph.grade_at(0.0))
+    lim0 = float(graph.speed_limit_at(0.0))
     vt = float(v_target(np.array([lim0]), np.array([grade0]), vehicle, cfg)[0])
     if graph.spat_cap_mps is not None:  # SPaT's approach to a signal, coasting into a lower limit
         vt = min(vt, graph.spat_cap_mps)
@@ -165,7 +166,7 @@ def knot_decel_zone(graph: StGraph, t_idx: np.ndarray, s: np.ndarray, v: np.ndar
     decelerate from d1, as the paper's phases do over a drive."""
     zone = np.zeros(np.shape(s), bool)
     vfin = np.full(np.shape(s), np.inf)
-    grade0 = float(graph.grade_at(np.array([0.0]))[0])
+    grade0 = float(graph.grade_at(0.0))
     for reg in graph.regions:
         if not reg.holds_ego:
             continue
@@ -195,8 +196,8 @@ def envelope_speed(gap: np.ndarray, v_final: float, grade: float, vehicle: Vehic
         b = cfg.phase.trigger_decel_mps2
         return np.where(gap >= 0, np.sqrt(max(v_final, 0.0) ** 2 + 2.0 * b * np.maximum(gap, 0.0)), 0.0)
     d1t, _ = dist_tables(vehicle, int(round(float(grade) / GRADE_STEP)))
-    base = np.interp(max(v_final, 0.0), V_TAB, d1t)
-    return np.where(gap > 0, np.interp(np.maximum(gap, 0.0) + base, d1t, V_TAB), max(v_final, 0.0) * (gap >= 0))
+    base = _interp(max(v_final, 0.0), V_TAB, d1t)
+    return np.where(gap > 0, _interp(np.maximum(gap, 0.0) + base, d1t, V_TAB), max(v_final, 0.0) * (gap >= 0))
 
 
 def reference_cap(graph: StGraph, t_idx: np.ndarray, s: np.ndarray, vehicle: Vehicle,
@@ -205,7 +206,7 @@ def reference_cap(graph: StGraph, t_idx: np.ndarray, s: np.ndarray, vehicle: Veh
     first axis aligned with ``t_idx`` when ``s`` is 2-D: (T,) or (T, R))."""
     s = np.asarray(s, float)
     cap = np.full(s.shape, np.inf)
-    grade0 = float(graph.grade_at(np.array([0.0]))[0])
+    grade0 = float(graph.grade_at(0.0))
     for reg in graph.regions:
         if not reg.holds_ego:
             continue

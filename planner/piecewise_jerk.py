@@ -164,13 +164,15 @@ def _cost_terms(problem: PiecewiseJerkProblem) -> tuple[np.ndarray, np.ndarray, 
     diag[2 * n:] = problem.w_ddx
     for k, (ref, w) in enumerate(((problem.x_ref, problem.w_x_ref), (problem.dx_ref, problem.w_dx_ref),
                                   (problem.ddx_ref, problem.w_ddx_ref))):
+        if ref is None:
+            continue
         wv = _weights(w, n)
-        if ref is None or not np.any(wv):
+        if not wv.any():
             continue
         r = _as_knots(ref, n)
         diag[k * n:(k + 1) * n] += wv
         lin[k * n:(k + 1) * n] -= 2.0 * wv * r
-        const += float(np.sum(wv * r * r))
+        const += float((wv * r * r).sum())
     if problem.end_state_ref is not None:
         for k in range(3):
             w = float(problem.w_end_state[k])
@@ -214,7 +216,7 @@ def backend_data(problem: PiecewiseJerkProblem) -> tuple[PjData, float]:
     x_init = (float(problem.x_init[0]), float(problem.x_init[1]), float(problem.x_init[2]))
     diag, w_j, lin, const = _cost_terms(problem)
     jlo, jhi = (float(v) for v in problem.dddx_bounds)
-    data = PjData(n, float(problem.step), x_init, np.vstack([xlo, dlo, alo]), np.vstack([xhi, dhi, ahi]),
+    data = PjData(n, float(problem.step), x_init, np.array([xlo, dlo, alo]), np.array([xhi, dhi, ahi]),
                   (jlo, jhi), diag, float(w_j), lin, float(const))
     return data, const
 
@@ -250,11 +252,12 @@ def solve_piecewise_jerk(problem: PiecewiseJerkProblem, *, solver: str = "piqp",
     setup_ms = (t1 - t0) * 1e3 + res.setup_ms
     z = res.z
     status = res.status
-    if z is None or status != "solved" or not np.all(np.isfinite(z)):
+    if z is None or status != "solved" or not np.isfinite(z).all():
         if status == "solved":
             status = "not_solved"
         return _nan_solution(n, False, status, res.iterations, res.solve_ms, setup_ms)
     x, dx, ddx = z[:n].copy(), z[n:2 * n].copy(), z[2 * n:].copy()
-    obj = float(z @ (diag * z) + w_j * np.sum(np.diff(ddx) ** 2) + lin @ z + const)
-    return PiecewiseJerkSolution(x, dx, ddx, np.diff(ddx) / step, True, "solved", res.iterations, obj,
+    dddx = ddx[1:] - ddx[:-1]  # np.diff's own arithmetic
+    obj = float(z @ (diag * z) + w_j * (dddx ** 2).sum() + lin @ z + const)
+    return PiecewiseJerkSolution(x, dx, ddx, dddx / step, True, "solved", res.iterations, obj,
                                  res.solve_ms, setup_ms)

@@ -44,6 +44,7 @@ from planner.st_graph import PathGeom, build_st_graph
 from planner.types import Diagnostics, FallbackRung, Phase, PlanningRequest, Trajectory
 from planner.vehicle import Vehicle
 from planner.kernels import ev_targets
+from planner.interp1d import interp as _interp
 
 
 @dataclass
@@ -126,7 +127,7 @@ class Planner:
         dp_prob = build_dp_problem(graph, phase, v0, float(ego.a), veh, cfg)
         dp = solve_speed_dp(dp_prob)
         tt = graph.t
-        s_dp_knots = np.interp(tt, dp.t, dp.s)
+        s_dp_knots = _interp(tt, dp.t, dp.s)
         finalize_decisions(graph, s_dp_knots)
         ms["speed_dp"] = (time.perf_counter() - tic) * 1e3
         # ---- 6-7. speed QP with the failure ladder ---------------------------------------------
@@ -167,8 +168,8 @@ class Planner:
         diag.speed_dp_t, diag.speed_dp_s = dp.t, dp.s
         diag.speed_qp_t, diag.speed_qp_s = tt, out.s
         diag.speed_limit = setup.v_limit
-        grade0 = float(graph.grade_at(np.array([0.0]))[0])
-        lim0 = float(graph.speed_limit_at(np.array([0.0]))[0])
+        grade0 = float(graph.grade_at(0.0))
+        lim0 = float(graph.speed_limit_at(0.0))
         diag.targets = {
             "v_target": float(v_target(np.array([lim0]), np.array([grade0]), veh, cfg)[0]),
             "v_opt": float(v_opt_fast(veh, grade0)),

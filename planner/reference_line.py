@@ -33,6 +33,7 @@ from planner import kernels
 from planner.frenet import cartesian_to_frenet_state, frenet_to_cartesian_state
 from planner.kernels import spline_eval, spline_projection
 from planner.route import Route
+from planner.interp1d import interp as _interp
 
 __all__ = ["ReferenceLine", "ReferenceLineParams", "smooth_polyline"]
 
@@ -59,7 +60,7 @@ def _resample(centerline: np.ndarray, ds: float) -> tuple[np.ndarray, np.ndarray
     # Uniform spacing (the smoothing kernel assumes it) that ends exactly at the route end.
     n = max(int(round(s[-1] / ds)), 1)
     st = np.linspace(0.0, s[-1], n + 1)
-    return np.column_stack([np.interp(st, s, pts[:, 0]), np.interp(st, s, pts[:, 1])]), st
+    return np.column_stack([_interp(st, s, pts[:, 0]), _interp(st, s, pts[:, 1])]), st
 
 
 def smooth_polyline(points: np.ndarray, ds: float, smooth_length_m: float, max_deviation_m: float,

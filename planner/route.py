@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from planner.interp1d import interp as _interp
+
 
 @dataclass(frozen=True, eq=False)
 class Route:
@@ -50,7 +52,7 @@ class Route:
 
     def grade_at(self, s: np.ndarray | float) -> np.ndarray:
         """Road grade (rise over run) at arc length ``s``, linearly interpolated, held at the ends."""
-        return np.interp(np.asarray(s, dtype=float), self.grade_s, self.grade)
+        return _interp(np.asarray(s, dtype=float), self.grade_s, self.grade)
 
     @property
     def left_bound_m(self) -> float:

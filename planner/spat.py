@@ -42,6 +42,7 @@ from planner.config import PlannerConfig
 from planner.st_graph import PathGeom, StGraph, StRegion
 from planner.types import Signal
 from planner.vehicle import Vehicle
+from planner.interp1d import interp as _interp
 
 
 @dataclass
@@ -64,7 +65,7 @@ def apply_spat(graph: StGraph, signals: list[Signal] | tuple, geom: PathGeom, s_
     half_len = 0.5 * vehicle.length_m
     out: list[SpatDecision] = []
     v0 = max(float(v0), 0.0)
-    grade0 = float(graph.grade_at(np.array([0.0]))[0])
+    grade0 = float(graph.grade_at(0.0))
     v_tar0 = float(graph.target_at(np.array([0.0]))[0])
     for sig in sorted(signals, key=lambda s: s.s_m):
         if sig.min_end_s is None:
@@ -99,7 +100,7 @@ def _line_distance(sig: Signal, geom: PathGeom, s_ego: float) -> float | None:
     """Distance along the path from the ego centre to the stop line (along the route beyond the
     path's end); None when the line is behind."""
     if geom.s[0] <= sig.s_m <= geom.s[-1]:
-        return float(np.interp(sig.s_m, geom.s, geom.d))
+        return float(_interp(sig.s_m, geom.s, geom.d))
     if sig.s_m > geom.s[-1]:
         return float(geom.d[-1] + (sig.s_m - geom.s[-1]))
     return None

@@ -40,6 +40,7 @@ from planner.cruise import parse_cruise
 from planner.speed_targets import v_target
 from planner.st_graph import StGraph
 from planner.vehicle import Vehicle
+from planner.interp1d import interp as _interp
 
 
 @dataclass
@@ -57,10 +58,10 @@ class SpeedQpSetup:
 
 def dp_profile_at(dp: SpeedDpResult, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """DP s(t) (piecewise linear) and v(t) (edge speeds placed at edge midpoints) on ``t``."""
-    s = np.interp(t, dp.t, dp.s)
+    s = _interp(t, dp.t, dp.s)
     mid = np.concatenate([[0.0], 0.5 * (dp.t[1:] + dp.t[:-1])])
     v_edges = np.concatenate([[dp.v[0]], np.diff(dp.s) / np.diff(dp.t)])
-    return s, np.interp(t, mid, v_edges)
+    return s, _interp(t, mid, v_edges)
 
 
 def finalize_decisions(graph: StGraph, s_dp: np.ndarray) -> None:

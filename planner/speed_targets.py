@@ -12,12 +12,8 @@ from functools import lru_cache
 
 import numpy as np
 
-try:  # np.interp without its Python wrapper (the complex-input check): the same C routine
-    from numpy._core.multiarray import interp as _interp
-except ImportError:  # pragma: no cover - other numpy layouts
-    _interp = np.interp
-
 from planner import targets
+from planner.interp1d import interp as _interp
 from planner.config import PlannerConfig
 from planner.cruise import parse_cruise
 from planner.vehicle import Vehicle

@@ -26,6 +26,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from planner.config import PlannerConfig
+from planner.interp1d import interp as _interp
 from planner.kernels import polyline_projection
 from planner.obstacle_tracks import travel
 from planner.speed_targets import target_profile
@@ -68,11 +69,11 @@ class PathGeom:
         """Route s, l, x, y, yaw, kappa at path positions ``d`` (linear; extrapolated past the end
         along the last heading)."""
         d = np.asarray(d, float)
-        out = {k: np.interp(d, self.d, getattr(self, k)) for k in ("s", "l", "x", "y", "kappa")}
+        out = {k: _interp(d, self.d, getattr(self, k)) for k in ("s", "l", "x", "y", "kappa")}
         yaw_u = _unwrap(self.yaw)
-        out["yaw"] = np.interp(d, self.d, yaw_u)
+        out["yaw"] = _interp(d, self.d, yaw_u)
         beyond = d - self.d[-1]
-        if np.any(beyond > 0):
+        if (beyond > 0).any():
             b = np.maximum(beyond, 0.0)
             out["x"] = out["x"] + b * np.cos(yaw_u[-1])
             out["y"] = out["y"] + b * np.sin(yaw_u[-1])
@@ -187,15 +188,15 @@ class StGraph:
         """Reference speed (v_target made reachable ahead of drops) at path positions ``d``."""
         if self.target_v is None:
             return self.speed_limit_at(d)
-        return np.interp(d, self.limit_d, self.target_v)
+        return _interp(d, self.limit_d, self.target_v)
 
     def speed_limit_at(self, d: np.ndarray) -> np.ndarray:
         """Speed limit (route and curvature) at path positions ``d`` (piecewise linear samples)."""
-        return np.interp(d, self.limit_d, self.limit_v)
+        return _interp(d, self.limit_d, self.limit_v)
 
     def grade_at(self, d: np.ndarray) -> np.ndarray:
         """Road grade at path positions ``d``."""
-        return np.interp(d, self.limit_d, self.grade_d)
+        return _interp(d, self.limit_d, self.grade_d)
 
 
 _THIRDS = np.ones(3) / 3.0
@@ -318,7 +319,7 @@ def _stop_line_region(sig: Signal, geom: PathGeom, ego: EgoState, s_ego: float, 
     # Distance from the ego centre to the line along the path: route s -> path d.
     if not (geom.s[0] <= sig.s_m <= geom.s[-1] + 1e-6):
         return None if sig.s_m > geom.s[-1] or sig.s_m < s_ego else None
-    d_line = float(np.interp(sig.s_m, geom.s, geom.d))
+    d_line = float(_interp(sig.s_m, geom.s, geom.d))
     front_gap = d_line - 0.5 * vehicle.length_m  # front bumper to the line
     v = max(ego.v, 0.0)
     lo = np.full(len(t), d_line - 0.5 * vehicle.length_m)

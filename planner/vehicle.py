@@ -122,6 +122,21 @@ class Vehicle:
                                                     and not isinstance(x, bool) else x for x in val))
         _validate(self, self.name)
 
+    def __hash__(self) -> int:
+        # The planner's caches (`functools.lru_cache` on distance tables, V_OPT, kernel constants)
+        # key on the vehicle about 20 times a cycle; the dataclass hash of 35 fields costs 1.6 us
+        # each time, so it is computed once per object (not pickled: string hashes are per process).
+        h = self.__dict__.get("_hash")
+        if h is None:
+            h = hash(tuple(getattr(self, f.name) for f in fields(self)))
+            object.__setattr__(self, "_hash", h)
+        return h
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state.pop("_hash", None)
+        return state
+
     @property
     def inertial_mass_kg(self) -> float:
         """Mass in the inertial term: ``mass_kg`` plus the wheels' rotating inertia n J / r^2
