@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -29,6 +30,11 @@ import numpy as np
 from jobs.replay_job import ReplayOptions, run_replay, write_outputs
 
 ROOT = Path(__file__).resolve().parent.parent
+# The planner processes import this module's `solver_factory` as "benchmarks.bench_replay":
+# the repository root must be importable there (and here) however the script was started.
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p)
 
 
 def solver_factory(name: str, vehicle, config=None):
