@@ -36,6 +36,7 @@ import numpy as np
 
 from planner.config import PlannerConfig, SpeedWeights
 from planner.kernels import speed_dp_forward, speed_dp_tables
+from planner.kernels.window_stats import window_stats
 from planner.kernels.speed_dp_tables import BIG, BIG_D2
 from planner.phases import PhaseDecision, accel_targets, reference_cap, slow_distances, trigger_distance
 from planner.speed_targets import v_target
@@ -218,18 +219,6 @@ def profile_cost(p: SpeedDpProblem, rows: list[int]) -> float:
     return total
 
 
-def _window_stats(arr: np.ndarray, centres: np.ndarray, half: int, fn) -> np.ndarray:
-    """nan-aware min/max of ``arr`` (T,) over [c - half, c + half] for each centre index."""
-    T = len(arr)
-    pad = np.concatenate([np.full(half, np.nan), arr, np.full(half, np.nan)])
-    win = np.lib.stride_tricks.sliding_window_view(pad, 2 * half + 1)
-    sel = win[np.clip(centres, 0, T - 1)]
-    with np.errstate(all="ignore"):
-        allnan = np.all(np.isnan(sel), axis=1)
-        out = fn(np.where(np.isnan(sel), np.inf if fn is np.min else -np.inf, sel), axis=1)
-    return np.where(allnan, np.nan, out)
-
-
 def build_dp_problem(graph: StGraph, phase: PhaseDecision, v0: float, a0: float, vehicle: Vehicle,
                      cfg: PlannerConfig) -> SpeedDpProblem:
     """Cost tables for the DP from the ST graph, the phase and the configuration."""
@@ -343,7 +332,7 @@ def _region_inputs(reg: StRegion, vg: np.ndarray, t_idx: np.ndarray, half: int, 
         return None
     gap = reg.hard_gap(cfg)
     two_sided = reg.decision in ("yield", "overtake")
-    lo = _window_stats(reg.lo, t_idx, half_ot if two_sided else half, np.min)  # (K,)
+    lo = window_stats(reg.lo, t_idx, half_ot if two_sided else half)  # (K,)
     if not np.any(np.isfinite(lo)):
         return None
     bound = lo - gap
@@ -355,7 +344,7 @@ def _region_inputs(reg: StRegion, vg: np.ndarray, t_idx: np.ndarray, half: int, 
         d2 = np.maximum(d2, stop_need(vg, cfg.spat.safe_decel_mps2, cfg.spat.brake_delay_s))
         d1 = np.maximum(d1, d2)
     closing = vg > v_f + 0.1
-    hi = (_window_stats(reg.hi, t_idx, half_ot, np.max) + cfg.safety.overtake_margin_m if two_sided
+    hi = (window_stats(reg.hi, t_idx, half_ot, take_max=True) + cfg.safety.overtake_margin_m if two_sided
           else np.full(len(bound), np.nan))
     # Terminal: at the end of the horizon the ego must still be able to stop (or match a lead's
     # speed) before the bound at the terminal braking deceleration.

@@ -343,3 +343,28 @@ def test_ev_targets_equal_the_physics_reference(preset, seed):
         assert _same(ev_targets.a_dec_opt(v, veh, 0.02), np.asarray(targets.a_dec_opt(v, veh, 0.02), float))
     finally:
         kernels.set_enabled(previous)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_window_stats_equal_reference_on_random_series(seed):
+    """Window minima / maxima: compiled == numpy reference on series with NaN gaps (all-NaN
+    windows give NaN), infinities, windows running off either end, and centres past the end."""
+    from planner.kernels import window_stats
+
+    rng = np.random.default_rng(seed)
+    T = int(rng.integers(5, 120))
+    arr = rng.normal(0, 20, T)
+    arr[rng.random(T) < 0.3] = np.nan
+    arr[: int(rng.integers(0, 4))] = np.nan
+    if seed == 2:
+        arr[rng.integers(0, T, 3)] = np.inf
+    centres = np.sort(rng.integers(-3, T + 3, 17))
+    for half in (0, 2, 7):
+        for take_max in (False, True):
+            got = window_stats._window_stats_compiled(arr, centres, half, take_max)
+            ref = window_stats.window_stats_reference(arr, centres, half, take_max)
+            assert _same(got, ref)
+    # a hand-checked case: NaN ignored, all-NaN window -> NaN
+    a = np.array([np.nan, 3.0, 1.0, np.nan, np.nan, np.nan, 5.0])
+    assert _same(window_stats.window_stats(a, np.array([0, 2, 4]), 1), np.array([3.0, 1.0, np.nan]))
+    assert _same(window_stats.window_stats(a, np.array([2, 6]), 1, take_max=True), np.array([3.0, 5.0]))
