@@ -47,9 +47,12 @@ class ObstacleTracker:
         out: dict[str, float] = {}
         for o in obstacles:
             last = self._last_xy.get(o.id)
-            if last is not None and t > last[0] and (np.hypot(o.x - last[1], o.y - last[2])
-                                                     > 10.0 + 2.0 * abs(float(o.v)) * (t - last[0])):
-                self._hist.pop(o.id, None)  # the id was reused by another object: a new track
+            if last is not None and t > last[0]:
+                dx, dy = o.x - last[1], o.y - last[2]
+                jump = 10.0 + 2.0 * abs(float(o.v)) * (t - last[0])
+                # hypot <= |dx| + |dy|: well inside the jump (every ordinary tick) needs no hypot
+                if abs(dx) + abs(dy) >= 0.99 * jump and np.hypot(dx, dy) > jump:
+                    self._hist.pop(o.id, None)  # the id was reused by another object: a new track
             self._last_xy[o.id] = (t, float(o.x), float(o.y))
             h = self._hist.setdefault(o.id, deque())
             if h and abs(h[-1][0] - t) < 1e-9:

@@ -27,7 +27,7 @@ import numpy as np
 
 from planner.config import PlannerConfig
 from planner.interp1d import interp as _interp
-from planner.kernels import polyline_projection
+from planner.kernels import polyline_projection, probe_distance
 from planner.obstacle_tracks import travel
 from planner.speed_targets import target_profile
 from planner.types import EgoState, Obstacle, Signal
@@ -305,8 +305,7 @@ def _maybe_near(obstacles: Sequence[Obstacle], geom: PathGeom, t: np.ndarray, ve
     px = ox[:, None] + vx[:, None] * tp[None, :]  # (n, 3) probes: start, middle, end of the motion
     py = oy[:, None] + vy[:, None] * tp[None, :]
     span = 0.5 * np.hypot(px[:, 2] - px[:, 0], py[:, 2] - py[:, 0])
-    d2 = (geom.x[None, :] - px.reshape(-1, 1)) ** 2 + (geom.y[None, :] - py.reshape(-1, 1)) ** 2
-    dmin = d2.min(axis=1).reshape(n, 3).min(axis=1)
+    dmin = probe_distance.min_sq_distance(px.reshape(-1), py.reshape(-1), geom.x, geom.y).reshape(n, 3).min(axis=1)
     return ~(np.sqrt(dmin) > reach + span + 2.0 + 1e-6)
 
 

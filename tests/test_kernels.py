@@ -368,3 +368,18 @@ def test_window_stats_equal_reference_on_random_series(seed):
     a = np.array([np.nan, 3.0, 1.0, np.nan, np.nan, np.nan, 5.0])
     assert _same(window_stats.window_stats(a, np.array([0, 2, 4]), 1), np.array([3.0, 1.0, np.nan]))
     assert _same(window_stats.window_stats(a, np.array([2, 6]), 1, take_max=True), np.array([3.0, 5.0]))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_min_sq_distance_equals_reference(seed):
+    """Probe-to-polyline squared distances: compiled == numpy reference (and a hand-checked one)."""
+    from planner.kernels import probe_distance
+
+    rng = np.random.default_rng(seed)
+    gx, gy = np.cumsum(rng.normal(1, 0.3, 300)), np.cumsum(rng.normal(0, 0.3, 300))
+    px, py = rng.uniform(-20, 320, 45), rng.uniform(-50, 50, 45)
+    assert _same(probe_distance._min_sq_distance_compiled(px, py, gx, gy),
+                 probe_distance.min_sq_distance_reference(px, py, gx, gy))
+    got = probe_distance.min_sq_distance(np.array([0.0, 10.0]), np.array([3.0, 0.0]),
+                                         np.array([0.0, 4.0, 8.0]), np.array([0.0, 0.0, 0.0]))
+    assert _same(got, np.array([9.0, 4.0]))
