@@ -26,6 +26,7 @@ from typing import Sequence
 import numpy as np
 
 from planner.footprint import box_distance
+from planner.kernels import clearance_caps
 from planner.types import Obstacle
 
 
@@ -79,7 +80,7 @@ def pass_speed_caps(d: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray
     ox = np.array([o.x for o in obstacles], float)
     oy = np.array([o.y for o in obstacles], float)
     reach = 0.5 * (ego_length + np.hypot([o.length for o in obstacles], [o.width for o in obstacles])) + reach_m
-    near_all = np.hypot(x[None, :] - ox[:, None], y[None, :] - oy[:, None]) < reach[:, None]
+    near_all = clearance_caps.near_matrix(x, y, ox, oy, reach)
     for k in np.flatnonzero(near_all.any(axis=1)):
         o = obstacles[k]
         idx = np.flatnonzero(near_all[k])
@@ -92,11 +93,8 @@ def pass_speed_caps(d: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray
 def reach_caps_back(cap: np.ndarray, d: np.ndarray, cfg: ClearanceConfig, v_ego: float) -> np.ndarray | None:
     """Per-point caps ``cap`` (inf where none) with each finite cap reaching back
     ``zone_before_m + zone_time_s * v_ego`` along ``d``; None if no point has a cap."""
-    if not np.all(np.isfinite(cap)) and np.any(np.isfinite(cap)):
+    finite = np.isfinite(cap)
+    if finite.any() and not finite.all():
         back = cfg.zone_before_m + cfg.zone_time_s * max(v_ego, 0.0)
-        out = cap.copy()
-        for i in np.flatnonzero(np.isfinite(cap)):
-            zone = (d >= d[i] - back) & (d <= d[i])
-            out[zone] = np.minimum(out[zone], cap[i])
-        return out
-    return cap if np.any(np.isfinite(cap)) else None
+        return clearance_caps.reach_back(cap, d, back)
+    return cap if finite.any() else None

@@ -383,3 +383,24 @@ def test_min_sq_distance_equals_reference(seed):
     got = probe_distance.min_sq_distance(np.array([0.0, 10.0]), np.array([3.0, 0.0]),
                                          np.array([0.0, 4.0, 8.0]), np.array([0.0, 0.0, 0.0]))
     assert _same(got, np.array([9.0, 4.0]))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_clearance_caps_kernels_equal_reference(seed):
+    """The clearance caps' near matrix and reach-back: compiled == numpy reference, and a
+    hand-checked reach-back (a 3 m/s cap at d = 10 reaches back 4 m, not forward)."""
+    from planner.kernels import clearance_caps
+
+    rng = np.random.default_rng(seed)
+    x, y = np.cumsum(rng.normal(1, 0.2, 250)), rng.normal(0, 0.5, 250)
+    ox, oy, reach = rng.uniform(0, 250, 12), rng.uniform(-6, 6, 12), rng.uniform(2, 8, 12)
+    assert _same(clearance_caps._near_matrix_compiled(x, y, ox, oy, reach),
+                 clearance_caps.near_matrix_reference(x, y, ox, oy, reach))
+    d = np.cumsum(rng.uniform(0.2, 1.5, 250))
+    cap = np.where(rng.random(250) < 0.1, rng.uniform(1, 15, 250), np.inf)
+    assert _same(clearance_caps._reach_back_compiled(cap, d, 7.5), clearance_caps.reach_back_reference(cap, d, 7.5))
+    d = np.arange(0.0, 16.0, 1.0)
+    cap = np.full(16, np.inf)
+    cap[10] = 3.0
+    out = clearance_caps.reach_back(cap, d, 4.0)
+    assert _same(out, np.where((d >= 6.0) & (d <= 10.0), 3.0, np.inf))
