@@ -70,7 +70,7 @@ class PathGeom:
         along the last heading)."""
         d = np.asarray(d, float)
         out = {k: _interp(d, self.d, getattr(self, k)) for k in ("s", "l", "x", "y", "kappa")}
-        yaw_u = _unwrap(self.yaw)
+        yaw_u = unwrap_yaw(self.yaw)
         out["yaw"] = _interp(d, self.d, yaw_u)
         beyond = d - self.d[-1]
         if (beyond > 0).any():
@@ -88,7 +88,7 @@ class PathGeom:
         return out
 
 
-def _unwrap(yaw: np.ndarray) -> np.ndarray:
+def unwrap_yaw(yaw: np.ndarray) -> np.ndarray:
     """``np.unwrap(yaw)`` (bit for bit), without its general-case work when no step reaches pi
     (the usual path: then it only adds zeros)."""
     dd = yaw[1:] - yaw[:-1]

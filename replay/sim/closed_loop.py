@@ -17,6 +17,8 @@ from typing import Any, Callable
 
 import numpy as np
 
+from planner.interp1d import interp
+from planner.st_graph import unwrap_yaw
 from planner.types import EgoState, PlanningRequest
 from planner.vehicle import Vehicle
 from replay.logs.drive import Drive
@@ -48,9 +50,9 @@ def _interp_path(plan: Any, s_new: float) -> tuple[float, float, float, float, f
         return (float(plan.l[i]), float(plan.x[i]), float(plan.y[i]), float(plan.yaw[i]),
                 float(plan.kappa[i]))
     ps = np.maximum.accumulate(ps)  # guard against tiny numerical backsteps
-    yaw = np.unwrap(np.asarray(plan.yaw, float))
-    f = lambda arr: float(np.interp(s_new, ps, np.asarray(arr, float)))  # noqa: E731
-    return f(plan.l), f(plan.x), f(plan.y), float(np.interp(s_new, ps, yaw)), f(plan.kappa)
+    yaw = unwrap_yaw(np.asarray(plan.yaw, float))
+    f = lambda arr: float(interp(s_new, ps, np.asarray(arr, float)))  # noqa: E731
+    return f(plan.l), f(plan.x), f(plan.y), float(interp(s_new, ps, yaw)), f(plan.kappa)
 
 
 def run_closed_loop(drive: Drive, planner: Any, vehicle: Vehicle, driver: str, *,
