@@ -25,8 +25,8 @@ from typing import Sequence
 
 import numpy as np
 
-from planner.footprint import box_distance
 from planner.kernels import clearance_caps
+from planner.kernels.box_distance import box_distance_to_one
 from planner.types import Obstacle
 
 
@@ -68,9 +68,10 @@ def pass_speed_caps(d: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray
                     cfg: ClearanceConfig, v_ego: float, reach_m: float = 4.0) -> np.ndarray | None:
     """Speed cap (m/s) at each path point ``d`` (inf where none) from the clearance the path
     leaves to each static obstacle: the ego footprint placed at every path point (path heading),
-    `planner.footprint.box_distance` to each obstacle, `ClearanceConfig.pass_speed` of it. The
-    cap of a narrow stretch reaches back ``zone_before_m + zone_time_s * v_ego`` along the path
-    (so the planned slowdown is done before the ego's front is alongside). None if no cap."""
+    `planner.footprint.box_distance` to each obstacle (compiled: `planner.kernels.box_distance`),
+    `ClearanceConfig.pass_speed` of it. The cap of a narrow stretch reaches back
+    ``zone_before_m + zone_time_s * v_ego`` along the path (so the planned slowdown is done
+    before the ego's front is alongside). None if no cap."""
     if not obstacles or len(d) < 2:
         return None
     cap = np.full(len(d), np.inf)
@@ -84,7 +85,7 @@ def pass_speed_caps(d: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray
     for k in np.flatnonzero(near_all.any(axis=1)):
         o = obstacles[k]
         idx = np.flatnonzero(near_all[k])
-        c = box_distance(x[idx], y[idx], yaw[idx], ego_length, ego_width, o.x, o.y, o.yaw, o.length, o.width)
+        c = box_distance_to_one(x[idx], y[idx], yaw[idx], ego_length, ego_width, o.x, o.y, o.yaw, o.length, o.width)
         v = cfg.pass_speed(c, static=True)
         np.minimum.at(cap, idx, v)
     return reach_caps_back(cap, d, cfg, v_ego)

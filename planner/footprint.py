@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-_SIGNS = np.array([[1.0, 1.0], [1.0, -1.0], [-1.0, -1.0], [-1.0, 1.0]])  # FL, FR, RR, RL
+CORNER_SIGNS = np.array([[1.0, 1.0], [1.0, -1.0], [-1.0, -1.0], [-1.0, 1.0]])  # FL, FR, RR, RL: (+-l/2, +-w/2)
+_SIGNS = CORNER_SIGNS
 
 
 def boxes_overlap(ax: np.ndarray, ay: np.ndarray, ayaw: np.ndarray, al: np.ndarray,

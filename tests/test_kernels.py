@@ -404,3 +404,27 @@ def test_clearance_caps_kernels_equal_reference(seed):
     cap[10] = 3.0
     out = clearance_caps.reach_back(cap, d, 4.0)
     assert _same(out, np.where((d >= 6.0) & (d <= 10.0), 3.0, np.inf))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_box_distance_kernel_equals_footprint_reference(seed):
+    """One box at many poses to one fixed box: compiled == `planner.footprint.box_distance`
+    bit for bit, over poses that overlap (0), touch and clear it, at any heading."""
+    from planner import footprint
+    from planner.kernels import box_distance
+
+    rng = np.random.default_rng(seed)
+    zeros = 0
+    for _ in range(60):
+        m = int(rng.integers(1, 50))
+        ax, ay, ayaw = rng.uniform(-10, 10, m), rng.uniform(-5, 5, m), rng.uniform(-np.pi, np.pi, m)
+        b = (float(rng.uniform(-5, 5)), float(rng.uniform(-3, 3)), float(rng.uniform(-np.pi, np.pi)),
+             float(rng.uniform(2, 6)), float(rng.uniform(1, 2.5)))
+        ref = footprint.box_distance(ax, ay, ayaw, 4.7, 1.9, *b)
+        assert _same(box_distance.box_distance_to_one(ax, ay, ayaw, 4.7, 1.9, *b), np.asarray(ref, float))
+        zeros += int((ref == 0).sum())
+    assert zeros > 0  # overlapping poses were exercised
+    # hand-checked: two axis-aligned 4 x 2 boxes 6 m apart centre to centre leave 2 m
+    got = box_distance.box_distance_to_one(np.array([0.0]), np.array([0.0]), np.array([0.0]), 4.0, 2.0,
+                                           6.0, 0.0, 0.0, 4.0, 2.0)
+    assert got[0] == pytest.approx(2.0, abs=1e-12)
