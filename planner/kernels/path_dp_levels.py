@@ -95,6 +95,9 @@ def _levels_compiled(l_b, off_b, cost_b, kin_b, acc_c, acc_v, stations, u, w_u, 
     lon_on = w_obs_lon > 0 and d1 > 0
     span = d1 - d2 if d1 - d2 > 1e-6 else d1
     sel = np.zeros(O, np.int64)
+    t_along = np.zeros((U, max(O, 1)), np.bool_)  # per (sample, selected obstacle) of a level
+    t_ahead = np.zeros((U, max(O, 1)))
+    t_lon = np.zeros((U, max(O, 1)), np.bool_)
     buf = np.zeros((2, max(O, 1)))  # per obstacle: lateral, longitudinal cost of one sample
     ubuf = np.zeros(U)  # per sample: cost * trapezoid weight
     sums = np.zeros(2)
@@ -108,31 +111,41 @@ def _levels_compiled(l_b, off_b, cost_b, kin_b, acc_c, acc_v, stations, u, w_u, 
             if near[k - 1, o]:
                 sel[nsel] = o
                 nsel += 1
+        # What depends on the station only (not on the edge's l), once per level: the same
+        # values the edge loop used to recompute for every (i, jj).
+        for t in range(U):
+            s = s_from + u[t]
+            for q in range(nsel):
+                o = sel[q]
+                gs = max(max(s_min[o] - (s + half_len), (s - half_len) - s_max[o]), 0.0)
+                ahead = s_min[o] - (s + half_len)
+                t_along[t, q] = gs <= lon_buffer
+                t_ahead[t, q] = ahead
+                t_lon[t, q] = lon_on and ahead > lon_buffer and ahead < d1
         for i in range(M):
             for jj in range(M):
                 viol = 0
                 edge_coll = False
                 for t in range(U):
-                    s = s_from + u[t]
                     lv = l_b[i, jj, t]
                     coll_t = False
                     for q in range(nsel):
-                        o = sel[q]
-                        gs = max(max(s_min[o] - (s + half_len), (s - half_len) - s_max[o]), 0.0)
-                        alongside = gs <= lon_buffer
-                        ahead = s_min[o] - (s + half_len)
-                        gl = max(max(l_min[o] - (lv + half_width), (lv - half_width) - l_max[o]), 0.0)
-                        close = gl < lat_d2
-                        if alongside and close:
-                            coll_t = True
+                        alongside = t_along[t, q]
+                        lon_t = t_lon[t, q]
                         latc = 0.0
-                        if alongside and not close and gl < lat_d1:
-                            latc = min((lat_d1 - gl) / max(gl - lat_d2, 1e-9), cap)
-                        buf[0, q] = latc
                         lonc = 0.0
-                        if lon_on and close and ahead > lon_buffer and ahead < d1:
-                            x = (d1 - ahead) / span
-                            lonc = min(x * x, cap)
+                        if alongside or lon_t:  # else this obstacle adds 0 here, whatever l is
+                            o = sel[q]
+                            gl = max(max(l_min[o] - (lv + half_width), (lv - half_width) - l_max[o]), 0.0)
+                            close = gl < lat_d2
+                            if alongside and close:
+                                coll_t = True
+                            if alongside and not close and gl < lat_d1:
+                                latc = min((lat_d1 - gl) / max(gl - lat_d2, 1e-9), cap)
+                            if lon_t and close:
+                                x = (d1 - t_ahead[t, q]) / span
+                                lonc = min(x * x, cap)
+                        buf[0, q] = latc
                         buf[1, q] = lonc
                     # numpy's pairwise summation of each buffer row (n < 8: in order from 0).
                     for row in range(2):
