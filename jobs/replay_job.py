@@ -25,6 +25,7 @@ import importlib
 import json
 import multiprocessing as mp
 import os
+import pickle
 import signal
 import shutil
 import tempfile
@@ -275,11 +276,13 @@ def run_planner(drive: Drive, vehicle: Vehicle, name: str, options: ReplayOption
     return trace, plans, errors, time.perf_counter() - t0
 
 
-def _worker(signals: Any, conn: Any, counter: Any, drive: Drive, vehicle: Vehicle, name: str,
-            options: ReplayOptions, logged: DriverTrace, plans: Any = None) -> None:
-    """Process entry: replay one planner, send the result (or the error) back. ``plans``: the
-    parent's `PlanSpool` (its file; sent back as a reference) or None for a list."""
+def _worker(signals: Any, conn: Any, counter: Any, payload: str, name: str, plans: Any = None) -> None:
+    """Process entry: replay one planner, send the result (or the error) back. ``payload``: the
+    file holding the pickled (drive, vehicle, options, logged trace) (`_write_payload`);
+    ``plans``: the parent's `PlanSpool` (its file; sent back as a reference) or None for a list."""
     try:
+        with open(payload, "rb") as f:
+            drive, vehicle, options, logged = pickle.load(f)
         ticks, route = counter
 
         def prog(done: int, total: int, route_frac: float) -> None:
@@ -315,16 +318,31 @@ def _worker_signals() -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
+def _write_payload(folder: str, drive: Drive, vehicle: Vehicle, options: ReplayOptions, logged: DriverTrace) -> str:
+    """Pickle what every planner process needs into one file in ``folder``; returns its path.
+
+    Through a file, not as process arguments: spawn writes a process's arguments into a pipe
+    whose read end the parent itself still holds, so a child that dies before reading them
+    (an import error, a script without the ``if __name__ == "__main__":`` guard) would block
+    that write for ever once the drive outgrows the pipe buffer. A path is a few bytes; the
+    drive is pickled once for all the planners instead of once per process."""
+    path = os.path.join(folder, "replay-payload.pkl")
+    with open(path, "wb") as f:
+        pickle.dump((drive, vehicle, options, logged), f, protocol=pickle.HIGHEST_PROTOCOL)
+    return path
+
+
 def _parallel(drive: Drive, vehicle: Vehicle, options: ReplayOptions, logged: DriverTrace,
               progress: Progress, total: int, spools: dict[str, PlanSpool]) -> dict[str, tuple]:
     ctx = mp.get_context("spawn")
     procs, conns, counters = {}, {}, {}
+    scratch = tempfile.TemporaryDirectory(prefix="ehmpp-replay-")
     try:
+        payload = _write_payload(scratch.name, drive, vehicle, options, logged)
         for name in options.drivers:
             parent, child = ctx.Pipe(duplex=False)
             counter = (ctx.Value("i", 0, lock=False), ctx.Value("d", 0.0, lock=False))
-            p = ctx.Process(target=_worker, args=(_WorkerSignals(), child, counter, drive, vehicle, name, options,
-                                                  logged, spools.get(name)),
+            p = ctx.Process(target=_worker, args=(_WorkerSignals(), child, counter, payload, name, spools.get(name)),
                             daemon=True, name=f"ehmpp-{name}")
             procs[name], conns[name], counters[name] = p, parent, counter
             with signals_deferred():
@@ -336,12 +354,16 @@ def _parallel(drive: Drive, vehicle: Vehicle, options: ReplayOptions, logged: Dr
                 if name in out:
                     continue
                 if conn.poll(0.1):
-                    status, payload = conn.recv()
+                    try:
+                        status, result = conn.recv()
+                    except EOFError:  # it died before it could report (e.g. while starting up)
+                        procs[name].join(timeout=5)
+                        raise RuntimeError(_died(name, procs[name].exitcode)) from None
                     if status == "error":
-                        raise payload
-                    out[name] = payload
+                        raise result
+                    out[name] = result
                 elif not procs[name].is_alive() and not conn.poll(0):
-                    raise RuntimeError(f"planner worker {name!r} died (exit code {procs[name].exitcode})")
+                    raise RuntimeError(_died(name, procs[name].exitcode))
             for name in procs:
                 if name in out:
                     progress.update(name, total, total, 1.0)
@@ -355,6 +377,14 @@ def _parallel(drive: Drive, vehicle: Vehicle, options: ReplayOptions, logged: Dr
             if p.is_alive():
                 p.terminate()
             p.join(timeout=5)
+        scratch.cleanup()
+
+
+def _died(name: str, exitcode: int | None) -> str:
+    """The error of a planner process that ended without a result."""
+    return (f"planner worker {name!r} died (exit code {exitcode}); if this replay runs from a script, "
+            "start it under `if __name__ == \"__main__\":` (planner processes are spawned and "
+            "import the main module)")
 
 
 def default_workers(n_planners: int) -> int:

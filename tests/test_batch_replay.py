@@ -274,3 +274,19 @@ def test_summary_takes_the_time_matched_saving_of_a_sweep_in_the_log_folder(tmp_
     assert "Saving at equal trip time" in (out / "summary.md").read_text()
     t = pl.read_parquet(out / "summary.parquet")
     assert t.filter(pl.col("log") == "flat")["time_matched_saving_pct"][0] == pytest.approx(-tm["saving_pct"])
+
+
+def test_library_replay_from_a_script_without_main_guard_fails_fast(tmp_path):
+    """A script calling `run_replay` at module level (no ``if __name__ == "__main__":``) makes
+    the spawned planner processes re-run it and die at start-up. The parent must report that
+    in one error naming the fix, not block for ever handing them the drive (spawn writes process
+    arguments into a pipe the parent itself still holds open)."""
+    script = tmp_path / "no_guard.py"
+    script.write_text(
+        "from pathlib import Path\n"
+        "from jobs.replay_job import ReplayOptions, run_replay\n"
+        f"run_replay(Path({str(LOGS / 'urban_udds.mcap')!r}), ReplayOptions(start_s=195, end_s=200, workers=2))\n")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300, env=env)
+    assert r.returncode != 0
+    assert "planner worker" in r.stderr and "died" in r.stderr and "__main__" in r.stderr
