@@ -19,6 +19,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from planner.kernels.slowdown import slowdown
 from planner.piecewise_jerk import PiecewiseJerkProblem
 
 
@@ -48,9 +49,7 @@ def braking_floor(v0: float, a0: float, t: np.ndarray, dt: float, decel: float, 
     (trapezoidal integration)."""
     t = np.asarray(t, float)
     a0 = min(float(a0), 0.0)
-    a = np.full(t.shape, -float(decel)) if jerk is None else np.maximum(a0 + jerk * t, -decel)
-    v = np.maximum(max(float(v0), 0.0) + np.concatenate([[0.0], np.cumsum(0.5 * (a[1:] + a[:-1]) * dt)]), 0.0)
-    return np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * dt)])
+    return slowdown(max(float(v0), 0.0), a0, t, dt, decel, 0.0 if jerk is None else jerk, at_once=jerk is None)[2]
 
 
 def _stop_distance(v0: float, b: np.ndarray, t: np.ndarray) -> np.ndarray:

@@ -49,6 +49,7 @@ class PhaseDecision:
     constraint_id: str | None = None
     d1: float = float("nan")
     d2: float = float("nan")
+    v_target: float = float("nan")  # the cruise policy's speed at the ego (before SPaT / coasting caps)
 
 
 def slow_distances(v: float | np.ndarray, v_final: float | np.ndarray, grade: float | np.ndarray,
@@ -79,7 +80,7 @@ def select_phase(v0: float, graph: StGraph, vehicle: Vehicle, cfg: PlannerConfig
     """Apply the rule of the module docstring at the ego's current speed ``v0``."""
     grade0 = float(graph.grade_at(0.0))
     lim0 = float(graph.speed_limit_at(0.0))
-    vt = float(v_target(np.array([lim0]), np.array([grade0]), vehicle, cfg)[0])
+    vt = vt_policy = float(v_target(np.array([lim0]), np.array([grade0]), vehicle, cfg)[0])
     if graph.spat_cap_mps is not None:  # SPaT's approach to a signal, coasting into a lower limit
         vt = min(vt, graph.spat_cap_mps)
     d1_stop, d2_stop = (float(x) for x in stop_distances_fast(max(v0, 0.0), 0.0, grade0, vehicle))
@@ -130,6 +131,7 @@ def select_phase(v0: float, graph: StGraph, vehicle: Vehicle, cfg: PlannerConfig
         best.d1 = d1_stop
     if not np.isfinite(best.d2):
         best.d2 = d2_stop
+    best.v_target = vt_policy
     return best
 
 

@@ -37,7 +37,7 @@ from planner.reference_line import ReferenceLine
 from planner.sl_obstacles import sl_boxes
 from planner.speed_dp import build_dp_problem, solve_speed_dp
 from planner.speed_qp import build_speed_qp, finalize_decisions
-from planner.speed_targets import stop_distances_fast, v_opt_fast, v_target
+from planner.speed_targets import stop_distances_fast, v_opt_fast
 from planner.coasting import coast_into_limits
 from planner.spat import apply_spat
 from planner.st_graph import PathGeom, build_st_graph
@@ -169,9 +169,8 @@ class Planner:
         diag.speed_qp_t, diag.speed_qp_s = tt, out.s
         diag.speed_limit = setup.v_limit
         grade0 = float(graph.grade_at(0.0))
-        lim0 = float(graph.speed_limit_at(0.0))
         diag.targets = {
-            "v_target": float(v_target(np.array([lim0]), np.array([grade0]), veh, cfg)[0]),
+            "v_target": phase.v_target,
             "v_opt": float(v_opt_fast(veh, grade0)),
             "a_acc_opt": float(ev_targets.a_acc_opt(np.array([v0]), veh, np.array([grade0]))[0]),
             "a_dec_opt": float(ev_targets.a_dec_opt(np.array([v0]), veh, np.array([grade0]))[0]),

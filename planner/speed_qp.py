@@ -31,6 +31,7 @@ import numpy as np
 from planner import coasting
 from planner.config import PlannerConfig
 from planner.emergency import braking_floor
+from planner.kernels.slowdown import slowdown
 from planner.energy import resist_force
 from planner.phases import PhaseDecision, accel_targets, knot_decel_zone, reference_cap
 from planner.types import Phase
@@ -138,8 +139,7 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
     # (the middle of the regen band). A speed cap below that is unreachable (an over-speed, or a
     # positive a0 right at the limit): the cap is lifted onto it, shed without friction brakes.
     ramp = 0.5 * (vehicle.regen_min_decel_mps2 + vehicle.regen_max_decel_mps2)
-    a_path = np.maximum(a0 + jlo0 * t, -ramp)
-    v_path = np.maximum(v0c + np.concatenate([[0.0], np.cumsum(0.5 * (a_path[1:] + a_path[:-1]) * cfg.dt_s)]), 0.0)
+    v_path = slowdown(v0c, a0, t, cfg.dt_s, ramp, jlo0)[1]
     if np.any(v_path > lim + 1e-9):
         notes.append(f"v0 {v0c:.2f} / a0 {a0:.2f} cannot stay under the limit {lim[0]:.2f}: cap lifted onto the "
                      f"jerk-limited slowdown")

@@ -428,3 +428,19 @@ def test_box_distance_kernel_equals_footprint_reference(seed):
     got = box_distance.box_distance_to_one(np.array([0.0]), np.array([0.0]), np.array([0.0]), 4.0, 2.0,
                                            6.0, 0.0, 0.0, 4.0, 2.0)
     assert got[0] == pytest.approx(2.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_slowdown_equals_reference(seed):
+    """The jerk-limited slowdown (a, v, s): compiled == numpy reference, ramped and at once,
+    from rest, stopping inside the horizon and not; and a hand-computed stop."""
+    from planner.kernels import slowdown
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(81) * 0.1
+    for _ in range(200):
+        args = (float(rng.uniform(0, 35)) * (rng.random() > 0.1), float(rng.uniform(-6, 2)), t, 0.1,
+                float(rng.uniform(0.5, 9)), float(rng.uniform(-8, -0.5)), bool(rng.random() < 0.3))
+        assert _same(slowdown._slowdown_compiled(*args), slowdown.slowdown_reference(*args))
+    a, v, s = slowdown.slowdown(10.0, 0.0, t, 0.1, 5.0, at_once=True)
+    assert v[20] == pytest.approx(0.0, abs=1e-12) and s[-1] == pytest.approx(10.0, abs=1e-9)  # 10^2 / (2 * 5)
