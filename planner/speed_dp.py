@@ -129,7 +129,7 @@ def solve_speed_dp(p: SpeedDpProblem) -> SpeedDpResult:
     R, V, K, dt, ds = p.R, p.V, p.K, p.dt, p.ds
     da = np.asarray(p.da)
     a_steps = da * ds / (dt * dt)
-    gi = _grid_index(R, V, tuple(int(x) for x in da))
+    gi = _grid_index(R, V, tuple(np.asarray(da).tolist()))
     idx = gi["idx"]
     vg = p.speeds
     # Column 1 from (s = 0, v0): next row n has incoming speed index n.
@@ -246,7 +246,7 @@ def build_dp_problem(graph: StGraph, phase: PhaseDecision, v0: float, a0: float,
     grade = graph.grade_at(sg)
     vt = graph.target_at(sg) if graph.target_v is not None else v_target(lim, grade, vehicle, cfg)
     # Speed terms (R, V): incoming edge from row n - v_idx to n.
-    gi = _grid_index(R, V, tuple(int(x) for x in da))
+    gi = _grid_index(R, V, tuple(np.asarray(da).tolist()))
     pred = gi["pred"]
     lim_edge = np.minimum(lim[:, None], lim[pred])
     over = np.maximum(vg[None, :] - lim_edge, 0.0)
