@@ -35,7 +35,7 @@ from functools import lru_cache
 import numpy as np
 
 from planner.config import PlannerConfig, SpeedWeights
-from planner.kernels import speed_dp_forward, speed_dp_tables
+from planner.kernels import speed_dp_backtrack, speed_dp_forward, speed_dp_tables
 from planner.kernels.window_stats import window_stats
 from planner.kernels.speed_dp_tables import BIG, BIG_D2
 from planner.phases import PhaseDecision, accel_targets, reference_cap, slow_distances, trigger_distance
@@ -152,21 +152,12 @@ def solve_speed_dp(p: SpeedDpProblem) -> SpeedDpResult:
     C, best_da, top_c, top_s = speed_dp_forward.forward(C, Aacc, idx, acc_base, acc_dec, p.zone, p.node_cost,
                                                         a_steps, p.w_jerk / dt, top_flat,
                                                         p.top_cost[gi["top_v"]], K)
-    cand_cost = [(float(top_c[k]), k, int(top_s[k])) for k in range(1, K)] if top_flat.size else []
-    j = int(np.argmin(C))
-    cand_cost.append((float(C.flat[j]), K, j))
-    cost, k_end, j_end = min(cand_cost, key=lambda c: c[0])
+    # The cheapest end (a top exit or the last column) and the rows back to column 1.
+    cost, k_end, rows_arr = speed_dp_backtrack.end_and_rows(C, top_c, top_s, bool(top_flat.size), best_da, da, K)
     if not np.isfinite(cost):
         raise RuntimeError("speed DP: no reachable state")  # cannot happen: column 1 always has one
-    # Backtrack.
-    n, vo = divmod(j_end, V)
-    rows = [n]
-    for k in range(k_end, 1, -1):
-        d = int(da[best_da[k, n, vo]])
-        n, vo = n - vo, vo - d
-        rows.append(n)
-    rows.reverse()
-    s_nodes = np.concatenate([[0.0], np.asarray(rows, float) * ds])
+    rows = rows_arr.tolist()
+    s_nodes = np.concatenate([[0.0], rows_arr.astype(float) * ds])
     v_nodes = np.concatenate([[p.v0], np.diff(s_nodes) / dt])
     if k_end < K:  # continue at constant speed
         extra = np.arange(1, K - k_end + 1)

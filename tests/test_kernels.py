@@ -444,3 +444,38 @@ def test_slowdown_equals_reference(seed):
         assert _same(slowdown._slowdown_compiled(*args), slowdown.slowdown_reference(*args))
     a, v, s = slowdown.slowdown(10.0, 0.0, t, 0.1, 5.0, at_once=True)
     assert v[20] == pytest.approx(0.0, abs=1e-12) and s[-1] == pytest.approx(10.0, abs=1e-9)  # 10^2 / (2 * 5)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_speed_dp_end_and_backtrack_equal_reference(seed):
+    """The DP's end choice (top exits vs the last column, ties to the first) and its backtrack:
+    compiled == the Python reference, on random costs with ties, infinities and NaN (states a
+    backtrack could not reach from column 1 are infinite, as in a real DP)."""
+    from planner.kernels import speed_dp_backtrack
+
+    rng = np.random.default_rng(seed)
+    for _ in range(300):
+        R, V, K = int(rng.integers(8, 40)), int(rng.integers(2, 6)), int(rng.integers(2, 6))
+        da = np.array([-1, 0, 1])
+        best_da = np.ones((K + 1, R, V), np.int8)  # step 0: row n - v, speed v, back to column 1
+        n_idx, v_idx = np.meshgrid(np.arange(R), np.arange(V), indexing="ij")
+        valid = n_idx >= v_idx * K
+        C = np.round(rng.uniform(0, 5, (R, V)), 1)  # rounded: ties
+        C[(rng.random((R, V)) < 0.3) | ~valid] = np.inf
+        if rng.random() < 0.1:
+            C[np.argwhere(valid)[rng.integers(valid.sum())][0], 0] = np.nan
+        has_top = bool(rng.random() < 0.6)
+        top_c = np.round(rng.uniform(0, 5, K), 1)
+        top_c[rng.random(K) < 0.3] = np.inf
+        flat_valid = np.flatnonzero(valid.ravel())
+        top_s = flat_valid[rng.integers(0, len(flat_valid), K)]
+        ref = speed_dp_backtrack.end_and_rows_reference(C, top_c, top_s, has_top, best_da, da, K)
+        got = speed_dp_backtrack._end_and_rows_compiled(C, top_c, top_s, has_top, best_da, da, K)
+        assert (ref[0] == got[0] or (np.isnan(ref[0]) and np.isnan(got[0]))) and ref[1] == got[1]
+        assert np.array_equal(ref[2], got[2])
+    # hand-checked: top exit at column 2 (cost 1.0) beats the last column's 1.5
+    C = np.full((6, 2), np.inf)
+    C[4, 1] = 1.5
+    got = speed_dp_backtrack.end_and_rows(C, np.array([9.0, 3.0, 1.0]), np.array([0, 0, 3]), True,
+                                          np.ones((4, 6, 2), np.int8), np.array([-1, 0, 1]), 3)
+    assert got[0] == 1.0 and got[1] == 2 and list(got[2]) == [0, 1]  # state 3 = (row 1, speed 1)
