@@ -239,17 +239,13 @@ def build_dp_problem(graph: StGraph, phase: PhaseDecision, v0: float, a0: float,
     # Speed terms (R, V): incoming edge from row n - v_idx to n.
     gi = _grid_index(R, V, tuple(np.asarray(da).tolist()))
     pred = gi["pred"]
-    lim_edge = np.minimum(lim[:, None], lim[pred])
-    over = np.maximum(vg[None, :] - lim_edge, 0.0)
-    tol = ds / dt + np.maximum(v0 - lim_edge, 0.0)
     kk = np.arange(1, K + 1)
     t_idx = np.round(kk * dt / cfg.dt_s).astype(int)
     # Reference speed per (column, row): v_target capped by EHMPP's regen envelope of every
     # stop/lead constraint (`planner.phases.reference_cap`; no cap for the baseline).
     vref = np.minimum(vt[None, :], reference_cap(graph, t_idx, np.broadcast_to(sg, (K, R)), vehicle, cfg))
     vref = np.concatenate([vref[:1], vref])  # (K + 1, R)
-    over2 = over ** 2
-    hard = np.where(over > tol, BIG * (1.0 + over), 0.0)
+    over_c, over_cd, hard = speed_dp_tables.speed_terms(lim, pred, vg, v0, ds, dt, w.w_over, wdec.w_over)
     # Obstacles and decelerate zones: small per-region vectors here, the (K + 1, R, V) tables in
     # one kernel (`planner.kernels.speed_dp_tables`).
     half = int(round(0.5 * dt / cfg.dt_s))
@@ -259,7 +255,7 @@ def build_dp_problem(graph: StGraph, phase: PhaseDecision, v0: float, a0: float,
           if r is not None]
     zn = [z for z in (_zone_inputs(reg, vg, t_idx, grade0, vehicle, cfg) for reg in graph.regions) if z is not None]
     node, zone = speed_dp_tables.tables(
-        vg, sg, vref, w.w_over * over2 * dt, wdec.w_over * over2 * dt, hard, w.w_ref, wdec.w_ref, dt, w.w_obs,
+        vg, sg, vref, over_c, over_cd, hard, w.w_ref, wdec.w_ref, dt, w.w_obs,
         _stack([r[0] for r in rc], K), _stack([r[1] for r in rc], K), _stack([r[2] for r in rc], V),
         _stack([r[3] for r in rc], V), _stack([r[4] for r in rc], V, bool), _stack([r[5] for r in rc], V),
         np.array([r[6] for r in rc], np.int64), np.array([r[7] for r in rc], np.bool_), over_speed,

@@ -479,3 +479,18 @@ def test_speed_dp_end_and_backtrack_equal_reference(seed):
     got = speed_dp_backtrack.end_and_rows(C, np.array([9.0, 3.0, 1.0]), np.array([0, 0, 3]), True,
                                           np.ones((4, 6, 2), np.int8), np.array([-1, 0, 1]), 3)
     assert got[0] == 1.0 and got[1] == 2 and list(got[2]) == [0, 1]  # state 3 = (row 1, speed 1)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_speed_dp_speed_terms_equal_reference(seed):
+    """The DP tables' over-limit terms: compiled == numpy reference (limits dropping and rising
+    along the rows, v0 above and below the limit)."""
+    rng = np.random.default_rng(seed)
+    for _ in range(50):
+        R, V = int(rng.integers(5, 90)), int(rng.integers(3, 30))
+        lim = np.repeat(rng.uniform(5, 30, R // 5 + 1), 5)[:R]
+        pred = np.clip(np.arange(R)[:, None] - np.arange(V)[None, :], 0, R - 1)
+        ds, dt = float(rng.uniform(0.5, 3)), 0.5
+        vg = np.arange(V) * ds / dt
+        args = (lim, pred, vg, float(rng.uniform(0, 35)), ds, dt, 3.0, 7.0)
+        assert _same(speed_dp_tables._speed_terms_compiled(*args), speed_dp_tables.speed_terms_reference(*args))

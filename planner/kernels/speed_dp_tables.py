@@ -158,3 +158,51 @@ def tables(vg, sg, vref, over_c, over_cd, hard, w_ref, w_ref_dec, dt, w_obs, rc_
     if not kernels.enabled():
         return tables_reference(*args)
     return _tables_compiled(*args)
+
+
+def speed_terms_reference(lim: np.ndarray, pred: np.ndarray, vg: np.ndarray, v0: float, ds: float, dt: float,
+                          w_over: float, w_over_dec: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The over-limit terms of the tables (R, V), in numpy (the definition): an edge into row n at
+    speed index v is limited by the lower of the limits at n and at its predecessor row
+    ``pred[n, v]``; ``over`` is the speed above it; beyond the tolerance (one grid speed step plus
+    the part of v0 already above the limit) it costs BIG (1 + over). Returns (w_over over^2 dt,
+    w_over_dec over^2 dt, hard)."""
+    lim_edge = np.minimum(lim[:, None], lim[pred])
+    over = np.maximum(vg[None, :] - lim_edge, 0.0)
+    tol = ds / dt + np.maximum(v0 - lim_edge, 0.0)
+    over2 = over ** 2
+    hard = np.where(over > tol, BIG * (1.0 + over), 0.0)
+    return w_over * over2 * dt, w_over_dec * over2 * dt, hard
+
+
+@kernels.jit
+def _speed_terms_compiled(lim, pred, vg, v0, ds, dt, w_over, w_over_dec):  # pragma: no cover - compiled
+    R, V = pred.shape
+    over_c = np.empty((R, V))
+    over_cd = np.empty((R, V))
+    hard = np.empty((R, V))
+    step = ds / dt
+    for n in range(R):
+        for v in range(V):
+            a, b = lim[n], lim[pred[n, v]]
+            le = a if (a <= b or a != a) else b  # np.minimum
+            x = vg[v] - le
+            over = x if (x >= 0.0 or x != x) else 0.0  # np.maximum(., 0)
+            y = v0 - le
+            tol = step + (y if (y >= 0.0 or y != y) else 0.0)
+            o2 = over * over
+            over_c[n, v] = w_over * o2 * dt
+            over_cd[n, v] = w_over_dec * o2 * dt
+            hard[n, v] = BIG * (1.0 + over) if over > tol else 0.0
+    return over_c, over_cd, hard
+
+
+def speed_terms(lim: np.ndarray, pred: np.ndarray, vg: np.ndarray, v0: float, ds: float, dt: float,
+                w_over: float, w_over_dec: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`speed_terms_reference` (compiled when `planner.kernels.enabled`)."""
+    args = (np.ascontiguousarray(lim, dtype=np.float64), np.ascontiguousarray(pred, dtype=np.int64),
+            np.ascontiguousarray(vg, dtype=np.float64), float(v0), float(ds), float(dt), float(w_over),
+            float(w_over_dec))
+    if not kernels.enabled():
+        return speed_terms_reference(*args)
+    return _speed_terms_compiled(*args)
