@@ -158,12 +158,12 @@ def solve_speed_dp(p: SpeedDpProblem) -> SpeedDpResult:
         raise RuntimeError("speed DP: no reachable state")  # cannot happen: column 1 always has one
     rows = rows_arr.tolist()
     s_nodes = np.concatenate([[0.0], rows_arr.astype(float) * ds])
-    v_nodes = np.concatenate([[p.v0], np.diff(s_nodes) / dt])
+    v_nodes = np.concatenate([[p.v0], (s_nodes[1:] - s_nodes[:-1]) / dt])
     if k_end < K:  # continue at constant speed
         extra = np.arange(1, K - k_end + 1)
         s_nodes = np.concatenate([s_nodes, s_nodes[-1] + v_nodes[-1] * dt * extra])
         v_nodes = np.concatenate([v_nodes, np.full(len(extra), v_nodes[-1])])
-    a_nodes = np.concatenate([[p.a0], np.diff(v_nodes) / dt])
+    a_nodes = np.concatenate([[p.a0], (v_nodes[1:] - v_nodes[:-1]) / dt])
     t = np.arange(K + 1) * dt
     return SpeedDpResult(t, s_nodes, v_nodes, a_nodes, cost, rows, cost < BIG_D2,
                          {"ds": ds, "rows": R, "speeds": V, "cols": K})

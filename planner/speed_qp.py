@@ -61,7 +61,7 @@ def dp_profile_at(dp: SpeedDpResult, t: np.ndarray) -> tuple[np.ndarray, np.ndar
     """DP s(t) (piecewise linear) and v(t) (edge speeds placed at edge midpoints) on ``t``."""
     s = _interp(t, dp.t, dp.s)
     mid = np.concatenate([[0.0], 0.5 * (dp.t[1:] + dp.t[:-1])])
-    v_edges = np.concatenate([[dp.v[0]], np.diff(dp.s) / np.diff(dp.t)])
+    v_edges = np.concatenate([[dp.v[0]], (dp.s[1:] - dp.s[:-1]) / (dp.t[1:] - dp.t[:-1])])
     return s, _interp(t, mid, v_edges)
 
 

@@ -53,7 +53,7 @@ class PathGeom:
         """Build from station arrays; ``d`` is measured from the ego's projection on the path."""
         x = np.asarray(x, float)
         y = np.asarray(y, float)
-        arc = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))])
+        arc = np.concatenate([[0.0], np.cumsum(np.hypot(x[1:] - x[:-1], y[1:] - y[:-1]))])
         geom = cls(arc, np.asarray(s, float), np.asarray(l, float), x, y, np.asarray(yaw, float),
                    np.asarray(kappa, float))
         d0, _ = project_points(geom, np.array([ego_xy[0]]), np.array([ego_xy[1]]))
