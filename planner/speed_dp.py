@@ -133,18 +133,8 @@ def solve_speed_dp(p: SpeedDpProblem) -> SpeedDpResult:
     idx = gi["idx"]
     vg = p.speeds
     # Column 1 from (s = 0, v0): next row n has incoming speed index n.
-    C = np.full((R, V), np.inf)
-    Aacc = np.zeros((R, V))
-    n1 = np.arange(min(R, V))
-    a1 = (vg[n1] - p.v0) / dt
-    ok1 = (a1 >= p.a_min - 1e-9) & (a1 <= p.a_max + 1e-9)
-    if not np.any(ok1):  # initial speed off the grid's reach: take the nearest reachable speed
-        err = np.abs(vg[n1] - np.clip(p.v0, 0, vg[n1[-1]]))
-        ok1 = err == np.min(err)
-    z1 = p.zone[1][n1, n1]
-    c1 = np.where(z1, p.acc1_dec[n1], p.acc1_base[n1]) + p.w_jerk * ((a1 - p.a0) / dt) ** 2 * dt
-    C[n1[ok1], n1[ok1]] = c1[ok1] + p.node_cost[1][n1[ok1], n1[ok1]]
-    Aacc[n1, n1] = a1
+    C, Aacc = speed_dp_forward.column1(vg, p.v0, p.a0, dt, p.a_min, p.a_max, p.zone[1], p.acc1_dec, p.acc1_base,
+                                       p.node_cost[1], p.w_jerk, R, V)
     a_ok = ((a_steps >= p.a_min - 1e-9) & (a_steps <= p.a_max + 1e-9))[:, None]
     acc_base = np.where(a_ok, p.acc_base, np.inf)
     acc_dec = np.where(a_ok, p.acc_dec, np.inf)

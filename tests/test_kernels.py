@@ -494,3 +494,22 @@ def test_speed_dp_speed_terms_equal_reference(seed):
         vg = np.arange(V) * ds / dt
         args = (lim, pred, vg, float(rng.uniform(0, 35)), ds, dt, 3.0, 7.0)
         assert _same(speed_dp_tables._speed_terms_compiled(*args), speed_dp_tables.speed_terms_reference(*args))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_speed_dp_column1_equals_reference(seed):
+    """The DP's first column: compiled == numpy reference, with v0 reachable and (fallback to
+    the nearest rows) unreachable from the grid."""
+    rng = np.random.default_rng(seed)
+    fallback = 0
+    for _ in range(100):
+        R, V = int(rng.integers(3, 60)), int(rng.integers(2, 25))
+        ds, dt = float(rng.uniform(0.5, 3)), 0.5
+        vg = np.arange(V) * ds / dt
+        v0 = float(rng.uniform(0, vg[-1] * 1.5))
+        a_min, a_max = -float(rng.uniform(1, 6)), float(rng.uniform(0.5, 3))
+        args = (vg, v0, float(rng.uniform(-2, 1)), dt, a_min, a_max, rng.random((R, V)) < 0.3,
+                rng.uniform(0, 5, R), rng.uniform(0, 5, R), rng.uniform(0, 9, (R, V)), 2.0, R, V)
+        fallback += not np.any(((vg[:min(R, V)] - v0) / dt >= a_min - 1e-9) & ((vg[:min(R, V)] - v0) / dt <= a_max + 1e-9))
+        assert _same(speed_dp_forward._column1_compiled(*args), speed_dp_forward.column1_reference(*args))
+    assert fallback > 0  # the nearest-row fallback was exercised

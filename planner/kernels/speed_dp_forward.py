@@ -136,3 +136,69 @@ def forward(C: np.ndarray, Aacc: np.ndarray, idx: np.ndarray, acc_base: np.ndarr
                              np.ascontiguousarray(node_cost, dtype=np.float64), np.ascontiguousarray(a_steps, dtype=np.float64),
                              float(wj), np.ascontiguousarray(top_flat, dtype=np.int64),
                              np.ascontiguousarray(top_cost_v, dtype=np.float64), int(K))
+
+
+def column1_reference(vg: np.ndarray, v0: float, a0: float, dt: float, a_min: float, a_max: float,
+                      zone1: np.ndarray, acc1_dec: np.ndarray, acc1_base: np.ndarray, node1: np.ndarray,
+                      w_jerk: float, R: int, V: int) -> tuple[np.ndarray, np.ndarray]:
+    """Column 1 of the DP from (s = 0, v0), in numpy (the definition): row n is reached at speed
+    index n with a = (vg[n] - v0) / dt, allowed inside [a_min, a_max] (or, when no row is, the
+    rows nearest the reachable speed); cost = acceleration term (decelerate table inside the zone)
+    + jerk from a0 + the node cost. Returns (C, A) (R, V): cost (inf = unreached), acceleration."""
+    C = np.full((R, V), np.inf)
+    Aacc = np.zeros((R, V))
+    n1 = np.arange(min(R, V))
+    a1 = (vg[n1] - v0) / dt
+    ok1 = (a1 >= a_min - 1e-9) & (a1 <= a_max + 1e-9)
+    if not np.any(ok1):  # initial speed off the grid's reach: take the nearest reachable speed
+        err = np.abs(vg[n1] - np.clip(v0, 0, vg[n1[-1]]))
+        ok1 = err == np.min(err)
+    z1 = zone1[n1, n1]
+    c1 = np.where(z1, acc1_dec[n1], acc1_base[n1]) + w_jerk * ((a1 - a0) / dt) ** 2 * dt
+    C[n1[ok1], n1[ok1]] = c1[ok1] + node1[n1[ok1], n1[ok1]]
+    Aacc[n1, n1] = a1
+    return C, Aacc
+
+
+@kernels.jit
+def _column1_compiled(vg, v0, a0, dt, a_min, a_max, zone1, acc1_dec, acc1_base, node1, w_jerk, R, V):  # pragma: no cover
+    C = np.full((R, V), np.inf)
+    Aacc = np.zeros((R, V))
+    m = min(R, V)
+    a1 = np.empty(m)
+    ok = np.zeros(m, np.bool_)
+    any_ok = False
+    for n in range(m):
+        a1[n] = (vg[n] - v0) / dt
+        ok[n] = (a1[n] >= a_min - 1e-9) and (a1[n] <= a_max + 1e-9)
+        any_ok = any_ok or ok[n]
+    if not any_ok:
+        hi = vg[m - 1]
+        c = v0 if v0 >= 0 else 0.0  # np.clip(v0, 0, hi): min(max(v0, 0), hi)
+        c = c if c <= hi else hi
+        emin = np.inf
+        err = np.empty(m)
+        for n in range(m):
+            err[n] = abs(vg[n] - c)
+            if err[n] < emin:
+                emin = err[n]
+        for n in range(m):
+            ok[n] = err[n] == emin
+    for n in range(m):
+        if ok[n]:
+            x = (a1[n] - a0) / dt
+            c1 = (acc1_dec[n] if zone1[n, n] else acc1_base[n]) + w_jerk * (x * x) * dt
+            C[n, n] = c1 + node1[n, n]
+        Aacc[n, n] = a1[n]
+    return C, Aacc
+
+
+def column1(vg, v0, a0, dt, a_min, a_max, zone1, acc1_dec, acc1_base, node1, w_jerk, R, V):
+    """`column1_reference` (compiled when `planner.kernels.enabled`)."""
+    args = (np.ascontiguousarray(vg, dtype=np.float64), float(v0), float(a0), float(dt), float(a_min), float(a_max),
+            np.ascontiguousarray(zone1, dtype=np.bool_), np.ascontiguousarray(acc1_dec, dtype=np.float64),
+            np.ascontiguousarray(acc1_base, dtype=np.float64), np.ascontiguousarray(node1, dtype=np.float64),
+            float(w_jerk), int(R), int(V))
+    if not kernels.enabled():
+        return column1_reference(*args)
+    return _column1_compiled(*args)
