@@ -55,6 +55,12 @@ def stop_distances_fast(v: np.ndarray | float, v_final: np.ndarray | float, grad
                         vehicle: Vehicle) -> tuple[np.ndarray, np.ndarray]:
     """`targets.stop_distances(v, vehicle, grade, v_final)` via the cached tables (one grade)."""
     d1t, d2t = dist_tables(vehicle, int(round(float(grade) / GRADE_STEP)))
+    if type(v) is float and type(v_final) is float and v >= 0.0 and v_final >= 0.0:
+        # Two plain non-negative floats (the phase rule's and the pipeline's calls): the same
+        # interpolations without the array round trips (np.maximum(x, 0) is x here).
+        d1 = _interp(v, V_TAB, d1t) - _interp(v_final, V_TAB, d1t)
+        d2 = _interp(v, V_TAB, d2t) - _interp(v_final, V_TAB, d2t)
+        return np.maximum(d1, 0.0), np.maximum(d2, 0.0)
     v = np.maximum(np.asarray(v, float), 0.0)
     vf = np.maximum(np.asarray(v_final, float), 0.0)
     d1 = _interp(v, V_TAB, d1t) - _interp(vf, V_TAB, d1t)
