@@ -1,9 +1,10 @@
 """Compiled kernels for the planner's hot loops, each beside its plain-numpy reference.
 
-Every kernel module holds one loop in two versions with one signature: ``*_reference`` (numpy,
-the definition; tests compare against it) and the same loop written element by element and
-compiled with numba (`jit`). The planner calls the module's dispatcher, which runs the compiled
-version when kernels are enabled and the reference otherwise. One module is a solver, not a
+Every kernel module holds the loops of one step (most hold one), each in two versions with one
+signature: ``*_reference`` (numpy, the definition; tests compare against it) and the same loop
+written element by element and compiled with numba (`jit`). The planner calls the module's
+dispatcher, which runs the compiled version when kernels are enabled and the reference
+otherwise. One module is a solver, not a
 loop beside a reference: `pj_ipm` (the structured interior-point QP solver behind
 ``qp_solver = "pj_ipm"``) is always compiled; its reference is PIQP (tests/test_pj_ipm.py).
 
