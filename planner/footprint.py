@@ -15,7 +15,6 @@ from __future__ import annotations
 import numpy as np
 
 CORNER_SIGNS = np.array([[1.0, 1.0], [1.0, -1.0], [-1.0, -1.0], [-1.0, 1.0]])  # FL, FR, RR, RL: (+-l/2, +-w/2)
-_SIGNS = CORNER_SIGNS
 
 
 def boxes_overlap(ax: np.ndarray, ay: np.ndarray, ayaw: np.ndarray, al: np.ndarray,
@@ -45,8 +44,8 @@ def box_corners(x: np.ndarray, y: np.ndarray, yaw: np.ndarray, length: np.ndarra
     """Corners (..., 4, 2) of boxes, ordered front-left, front-right, rear-right, rear-left."""
     x, y, yaw, length, width = np.broadcast_arrays(*(np.asarray(a, float) for a in (x, y, yaw, length, width)))
     c, s = np.cos(yaw)[..., None], np.sin(yaw)[..., None]
-    u = 0.5 * length[..., None] * _SIGNS[:, 0]
-    w = 0.5 * width[..., None] * _SIGNS[:, 1]
+    u = 0.5 * length[..., None] * CORNER_SIGNS[:, 0]
+    w = 0.5 * width[..., None] * CORNER_SIGNS[:, 1]
     return np.stack([x[..., None] + u * c - w * s, y[..., None] + u * s + w * c], axis=-1)
 
 

@@ -66,7 +66,7 @@ def apply_spat(graph: StGraph, signals: list[Signal] | tuple, geom: PathGeom, s_
     out: list[SpatDecision] = []
     v0 = max(float(v0), 0.0)
     grade0 = float(graph.grade_at(0.0))
-    v_tar0 = float(graph.target_at(np.array([0.0]))[0])
+    v_tar0 = float(graph.target_at(0.0))
     for sig in sorted(signals, key=lambda s: s.s_m):
         if sig.min_end_s is None:
             continue

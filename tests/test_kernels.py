@@ -338,9 +338,11 @@ def test_ev_targets_equal_the_physics_reference(preset, seed):
         assert _same(acc, np.asarray(targets.a_acc_opt(v, veh, grade), float))
         assert _same(dec, np.asarray(targets.a_dec_opt(v, veh, grade), float))
         assert np.all(acc >= targets.A_ACC_OPT_MIN) and np.all(dec >= targets.A_DEC_OPT_MIN)
+    # kernels off: the dispatcher's reference path gives what the compiled loop gives
+    compiled = ev_targets._dec_compiled(v, *ev_targets._trig(v, 0.02), ev_targets.vehicle_constants(veh))
     previous = kernels.set_enabled(False)
     try:
-        assert _same(ev_targets.a_dec_opt(v, veh, 0.02), np.asarray(targets.a_dec_opt(v, veh, 0.02), float))
+        assert _same(ev_targets.a_dec_opt(v, veh, 0.02), compiled)
     finally:
         kernels.set_enabled(previous)
 

@@ -19,8 +19,6 @@ from planner import footprint, kernels
 
 __all__ = ["box_distance_to_one"]
 
-_SIGNS = footprint.CORNER_SIGNS  # (4, 2): FL, FR, RR, RL
-
 
 @kernels.jit
 def _distance_compiled(ax, ay, ca, sa, al, aw, bx, by, cb, sb, bl, bw, sg):  # pragma: no cover - compiled
@@ -98,4 +96,4 @@ def box_distance_to_one(ax: np.ndarray, ay: np.ndarray, ayaw: np.ndarray, al: fl
     byaw = np.asarray(byaw, float)  # a 0-d angle: numpy's cos/sin of it, as the reference's
     cb, sb = float(np.cos(byaw)), float(np.sin(byaw))
     return _distance_compiled(ax, ay, ca, sa, float(al), float(aw), float(bx), float(by), cb, sb,
-                              float(bl), float(bw), _SIGNS)
+                              float(bl), float(bw), footprint.CORNER_SIGNS)
