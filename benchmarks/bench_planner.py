@@ -14,7 +14,8 @@ two modes alternating frame by frame, so both see the same machine load. It prin
 profiles, the ratios ref / jit (of the medians, of the p99s, and the median over frames of the
 per-frame ratio, "paired"), and the largest trajectory difference between the modes.
 ``--compare-solvers piqp,pj_ipm`` does the same for two QP backends (`planner.pj_backends`),
-kernels on; ``--solver`` picks the backend of the other modes (default piqp).
+kernels on; ``--solver`` picks the backend of the other modes (default: the planners' default,
+`planner.pj_backends.DEFAULT`).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planner import kernels
+from planner import kernels, pj_backends
 from planner.config import default_config
 from planner.pipeline import make_planner
 from planner.route import Route
@@ -118,7 +119,7 @@ def timed_plan(planner, req: PlanningRequest, repeat: int):
     return tr, best
 
 
-def run(groups: list[list[PlanningRequest]], name: str, repeat: int = 1, solver: str = "piqp") -> dict[str, np.ndarray]:
+def run(groups: list[list[PlanningRequest]], name: str, repeat: int = 1, solver: str = pj_backends.DEFAULT) -> dict[str, np.ndarray]:
     veh = load_vehicle()
     cfg = dataclasses.replace(default_config(name), qp_solver=solver)
     times: dict[str, list[float]] = {k: [] for k in STAGES}
@@ -146,9 +147,9 @@ def compare(groups: list[list[PlanningRequest]], name: str, repeat: int = 1,
             modes: dict[str, tuple[bool, str]] | None = None) -> dict[str, dict[str, np.ndarray]]:
     """Two modes alternating frame by frame; per-stage times per mode, plus the largest
     |difference| of the trajectories (x, y, s in m; v in m/s) between them. ``modes``: label ->
-    (compiled kernels on, QP solver); default kernels off ("ref") vs on ("jit"), PIQP."""
+    (compiled kernels on, QP solver); default kernels off ("ref") vs on ("jit"), default solver."""
     veh = load_vehicle()
-    modes = modes or {"ref": (False, "piqp"), "jit": (True, "piqp")}
+    modes = modes or {"ref": (False, pj_backends.DEFAULT), "jit": (True, pj_backends.DEFAULT)}
     labels = list(modes)
     times = {m: {k: [] for k in STAGES} for m in modes}
     diff = {"pos_m": 0.0, "v_mps": 0.0, "decisions": 0}
@@ -193,8 +194,8 @@ def main() -> None:
                          "(a loaded machine preempts a cycle often; its CPU time stays honest)")
     ap.add_argument("--compare", action="store_true",
                     help="numpy references vs compiled kernels, alternating frame by frame")
-    ap.add_argument("--solver", default="piqp",
-                    help="QP backend of the planners (planner.pj_backends; default piqp)")
+    ap.add_argument("--solver", default=pj_backends.DEFAULT,
+                    help=f"QP backend of the planners (planner.pj_backends; default {pj_backends.DEFAULT})")
     ap.add_argument("--compare-solvers", metavar="A,B",
                     help="two QP backends (e.g. piqp,pj_ipm), alternating frame by frame, kernels on")
     args = ap.parse_args()

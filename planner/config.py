@@ -214,7 +214,7 @@ class PlannerConfig:
     horizon_s: float = 8.0
     dt_s: float = 0.1  # trajectory / speed-QP knot spacing
     path_length_min_m: float = 60.0  # the chosen path covers max(this, v*horizon + margin, d1)
-    qp_solver: str = "piqp"  # planner.pj_backends name: "piqp" (default), "pj_ipm" (structured IPM, ~5x faster), qpsolvers names
+    qp_solver: str = "pj_ipm"  # planner.pj_backends name: "pj_ipm" (structured IPM, the default), "piqp", qpsolvers names
     st_grid: StGridConfig = field(default_factory=StGridConfig)
     dp_weights: dict[str, SpeedWeights] = field(default_factory=_ehmpp_dp)
     qp_weights: dict[str, SpeedWeights] = field(default_factory=_ehmpp_qp)

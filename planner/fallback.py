@@ -20,6 +20,7 @@ from typing import Callable
 
 import numpy as np
 
+from planner import pj_backends
 from planner.piecewise_jerk import PiecewiseJerkSolution, bound_conflicts, solve_piecewise_jerk
 from planner.speed_qp import SpeedQpSetup, terminal_speed_cap
 from planner.types import FallbackRung
@@ -96,7 +97,7 @@ def stop_decel(v0: float, room: float, vehicle: Vehicle) -> float:
 
 
 def solve_with_fallback(build: Callable[[int], SpeedQpSetup], v0: float, a0: float, vehicle: Vehicle,
-                        solver: str = "piqp", terminal_brake: float = 3.0,
+                        solver: str = pj_backends.DEFAULT, terminal_brake: float = 3.0,
                         min_stop_decel: float = 0.0) -> tuple[SpeedOutcome, SpeedQpSetup]:
     """Run the ladder. ``build(relax)`` assembles the QP (relax 0 or 1). A solved profile whose
     end state cannot stop before a stop-type bound at ``terminal_brake`` is re-solved once with

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from planner import pj_backends
 from planner.path_config import PathConfig
 from planner.path_dp import PathDPResult
 from planner.piecewise_jerk import PiecewiseJerkProblem, PiecewiseJerkSolution, bound_conflicts, solve_piecewise_jerk
@@ -94,7 +95,7 @@ def path_corridor(s: np.ndarray, dp_l: np.ndarray, boxes: SLBoxes, route: Route,
 def plan_path_qp(dp: PathDPResult, start: tuple[float, float, float, float], v: float, route: Route,
                  ref: ReferenceLine, boxes: SLBoxes, *, half_width: float, length: float,
                  max_curvature: float, wheelbase: float, config: PathConfig, relax: float = 0.0,
-                 solver: str = "piqp") -> PathQPResult:
+                 solver: str = pj_backends.DEFAULT) -> PathQPResult:
     """Smooth the DP path with the piecewise-jerk QP over the DP's knots (``dp.s``).
 
     ``start`` = (s0, l0, l0', l0'') of the ego. Returns ok=False (never raises) when the

@@ -15,11 +15,11 @@ the knot spacing into the weights) is
     + sum_{i<n-1} w_dddx ((x''_{i+1} - x''_i) / step)^2
     + sum_k w_end,k (x^{(k)}_{n-1} - end_ref,k)^2
 
-Backends (`planner.pj_backends`, one module each, one signature, one registry): ``solver="piqp"``
-(the default) calls PIQP's sparse API directly with one cached solver per (n, step, scale)
-updated in place, on the sparse form of `planner.pj_backends.sparse_form` (vectorised assembly,
-per-block variable scaling x, 10 x', 100 x'' as Apollo); ``"pj_ipm"`` is the structured
-interior-point solver (`planner.kernels.pj_ipm`: Riccati Newton steps, compiled); any other name
+Backends (`planner.pj_backends`, one module each, one signature, one registry): ``"pj_ipm"``
+(the default) is the structured interior-point solver (`planner.kernels.pj_ipm`: Riccati Newton
+steps, compiled); ``solver="piqp"`` calls PIQP's sparse API directly with one cached solver per
+(n, step, scale) updated in place, on the sparse form of `planner.pj_backends.sparse_form`
+(vectorised assembly, per-block variable scaling x, 10 x', 100 x'' as Apollo); any other name
 goes through qpsolvers' ``solve_problem``.
 """
 
@@ -221,14 +221,14 @@ def backend_data(problem: PiecewiseJerkProblem) -> tuple[PjData, float]:
     return data, const
 
 
-def solve_piecewise_jerk(problem: PiecewiseJerkProblem, *, solver: str = "piqp",
+def solve_piecewise_jerk(problem: PiecewiseJerkProblem, *, solver: str = pj_backends.DEFAULT,
                          scale: bool = True) -> PiecewiseJerkSolution:
     """Solve a piecewise-jerk QP. Never raises for a bad or infeasible problem: returns ok=False.
 
     If :func:`bound_conflicts` finds anything the QP is not attempted (status ``"bound_conflict"``,
     the list in ``conflicts``). ``scale`` turns the per-block variable scaling on/off (sparse
-    backends). ``solver`` is a `planner.pj_backends` name: ``"piqp"`` (direct PIQP fast path),
-    ``"pj_ipm"`` (structured IPM) or any other qpsolvers backend name; iterations are reported for
+    backends). ``solver`` is a `planner.pj_backends` name: ``"pj_ipm"`` (structured IPM, the
+    default), ``"piqp"`` (direct PIQP fast path) or any other qpsolvers backend name; iterations are reported for
     PIQP and pj_ipm (-1 for others).
     """
     t0 = time.perf_counter()

@@ -1,10 +1,11 @@
 """Backends of the piecewise-jerk QP, qpsolvers' shape: one module per backend, one signature
 (``solve(data: PjData, scale: bool) -> BackendResult``, `planner.pj_backends.data`), one registry.
 
+- ``"pj_ipm"`` (`ipm`, the default, `DEFAULT`): the structured interior-point solver of
+  `planner.kernels.pj_ipm` (Riccati Newton steps, numba), about 4x less time per QP than PIQP
+  on the planner's QPs and nearer the optimum (README, "The QP solver").
 - ``"piqp"`` (`piqp_direct`): PIQP's sparse API with a cached solver per problem shape (the
-  default; the reference the others are compared against).
-- ``"pj_ipm"`` (`ipm`): the structured interior-point solver of `planner.kernels.pj_ipm`
-  (Riccati Newton steps, numba), about 5x faster than PIQP on the planner's QPs.
+  default until issue 14's last pass; the independent solver the IPM is tested against).
 - any other name qpsolvers knows (`qpsolvers_generic`): the sparse form through
   ``qpsolvers.solve_problem``.
 """
@@ -16,7 +17,9 @@ from typing import Callable
 from planner.pj_backends import ipm, piqp_direct, qpsolvers_generic
 from planner.pj_backends.data import BackendResult, PjData
 
-__all__ = ["BackendResult", "PjData", "backend", "names"]
+__all__ = ["DEFAULT", "BackendResult", "PjData", "backend", "names"]
+
+DEFAULT = "pj_ipm"
 
 Backend = Callable[[PjData, bool], BackendResult]
 
