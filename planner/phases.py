@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.kernels import ev_targets
+from planner.kernels.reference_cap import envelope_cap
 from planner.config import PlannerConfig
 from planner.speed_targets import GRADE_STEP, V_TAB, dist_tables, stop_distances_fast, v_target
 from planner.st_graph import StGraph
@@ -203,21 +204,30 @@ def envelope_speed(gap: np.ndarray, v_final: float, grade: float, vehicle: Vehic
 
 
 def reference_cap(graph: StGraph, t_idx: np.ndarray, s: np.ndarray, vehicle: Vehicle,
-                  cfg: PlannerConfig) -> np.ndarray:
-    """min over stop/follow/yield constraints of `envelope_speed` at positions ``s`` (any shape,
-    first axis aligned with ``t_idx`` when ``s`` is 2-D: (T,) or (T, R))."""
+                  cfg: PlannerConfig, *, grid: bool = False) -> np.ndarray:
+    """min over stop/follow/yield constraints of `envelope_speed` at positions ``s``: a profile
+    aligned with ``t_idx`` ((T,) -> (T,)), or with ``grid`` the rows of the speed DP's grid at
+    every time ((R,) -> (T, R)). One pass over the constraints gathers their bounds; the caps are
+    computed by `planner.kernels.reference_cap` (its reference is this module's numpy code)."""
     s = np.asarray(s, float)
-    cap = np.full(s.shape, np.inf)
     grade0 = float(graph.grade_at(0.0))
+    energy = bool(cfg.strategy.energy_aware)
+    d1t = dist_tables(vehicle, int(round(grade0 / GRADE_STEP)))[0] if energy else V_TAB
+    bounds, vf0, vf0sq, base = [], [], [], []
     for reg in graph.regions:
         if not reg.holds_ego:
             continue
         lo = reg.lo[t_idx]
-        if not np.any(np.isfinite(lo)):
+        if not np.isfinite(lo).any():
             continue
-        v_f = reg.final_speed()
-        bound = lo - reg.hard_gap(cfg)
-        gap = (bound[:, None] if s.ndim == 2 else bound) - s
-        env = envelope_speed(np.where(np.isfinite(gap), gap, 1e9), v_f, grade0, vehicle, cfg)
-        cap = np.minimum(cap, np.where(np.isfinite(gap), env, np.inf))
-    return cap
+        vf = max(reg.final_speed(), 0.0)
+        bounds.append(lo - reg.hard_gap(cfg))
+        vf0.append(vf)
+        vf0sq.append(vf ** 2)
+        base.append(_interp(vf, V_TAB, d1t) if energy else 0.0)
+    n_t = len(t_idx)
+    if not bounds:
+        return np.full((n_t, len(s)) if grid else s.shape, np.inf)
+    cap = envelope_cap(np.array(bounds), np.array(vf0), np.array(vf0sq), np.array(base), s if grid else s[:0],
+                       s if not grid else s[:0], not grid, energy, 2.0 * cfg.phase.trigger_decel_mps2, d1t, V_TAB)
+    return cap if grid else cap[:, 0]

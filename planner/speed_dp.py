@@ -233,7 +233,7 @@ def build_dp_problem(graph: StGraph, phase: PhaseDecision, v0: float, a0: float,
     t_idx = np.round(kk * dt / cfg.dt_s).astype(int)
     # Reference speed per (column, row): v_target capped by EHMPP's regen envelope of every
     # stop/lead constraint (`planner.phases.reference_cap`; no cap for the baseline).
-    vref = np.minimum(vt[None, :], reference_cap(graph, t_idx, np.broadcast_to(sg, (K, R)), vehicle, cfg))
+    vref = np.minimum(vt[None, :], reference_cap(graph, t_idx, sg, vehicle, cfg, grid=True))
     vref = np.concatenate([vref[:1], vref])  # (K + 1, R)
     over_c, over_cd, hard = speed_dp_tables.speed_terms(lim, pred, vg, v0, ds, dt, w.w_over, wdec.w_over)
     # Obstacles and decelerate zones: small per-region vectors here, the (K + 1, R, V) tables in

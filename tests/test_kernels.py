@@ -515,3 +515,54 @@ def test_speed_dp_column1_equals_reference(seed):
         fallback += not np.any(((vg[:min(R, V)] - v0) / dt >= a_min - 1e-9) & ((vg[:min(R, V)] - v0) / dt <= a_max + 1e-9))
         assert _same(speed_dp_forward._column1_compiled(*args), speed_dp_forward.column1_reference(*args))
     assert fallback > 0  # the nearest-row fallback was exercised
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_reference_cap_kernel_equals_reference(seed):
+    """The reference-speed cap: compiled == numpy reference on random constraints (absent times,
+    gaps behind, at and beyond the bound, positions off both ends of the distance table), on the
+    DP grid and along a profile, energy aware and not; and the reference == the per-constraint
+    `planner.phases.envelope_speed` it replaces."""
+    from planner.config import default_config
+    from planner.kernels import reference_cap as rc
+    from planner.phases import envelope_speed
+    from planner.speed_targets import GRADE_STEP, V_TAB, dist_tables
+    from planner.interp1d import interp
+
+    rng = np.random.default_rng(seed)
+    veh = load_vehicle()
+    for energy, name in ((True, "ehmpp"), (False, "baseline")):
+        cfg = default_config(name)
+        grade = float(rng.uniform(-0.04, 0.04))
+        d1t = dist_tables(veh, int(round(grade / GRADE_STEP)))[0] if energy else V_TAB
+        for _ in range(20):
+            n_reg, K, R = int(rng.integers(1, 4)), int(rng.integers(1, 17)), int(rng.integers(1, 90))
+            bounds = rng.uniform(-20, 400, (n_reg, K))
+            bounds[rng.random((n_reg, K)) < 0.2] = np.inf
+            vf0 = np.maximum(rng.uniform(-3, 15, n_reg), 0.0)
+            vf0[rng.random(n_reg) < 0.4] = 0.0
+            base = np.array([interp(v, V_TAB, d1t) for v in vf0]) if energy else np.zeros(n_reg)
+            s_row = np.arange(R) * float(rng.uniform(0.5, 5.0))
+            s_col = np.sort(rng.uniform(0, 300, K))
+            s_col[rng.integers(0, K)] = bounds[0, 0] if np.isfinite(bounds[0, 0]) else 0.0  # a gap of exactly 0
+            two_b = 2.0 * cfg.phase.trigger_decel_mps2
+            for per_time in (False, True):
+                args = (bounds, vf0, vf0 ** 2, base, s_row, s_col, per_time, energy, two_b, d1t, V_TAB)
+                got = rc._envelope_cap_compiled(*args)
+                ref = rc.envelope_cap_reference(*args)
+                assert _same(got, ref)
+                # the reference against the per-constraint envelope of planner.phases
+                s = s_col[:, None] if per_time else np.broadcast_to(s_row, (K, R))
+                old = np.full(s.shape, np.inf)
+                for i in range(n_reg):
+                    gap = bounds[i][:, None] - s
+                    env = envelope_speed(np.where(np.isfinite(gap), gap, 1e9), float(vf0[i]), grade, veh, cfg)
+                    old = np.minimum(old, np.where(np.isfinite(gap), env, np.inf))
+                assert _same(ref, old)
+    # hand-computed (baseline): bound 50 m, final speed 0, 2 b = 2 x trigger decel; 18 m behind
+    # the bound -> sqrt(2 b * 32); at the bound -> 0; past it -> 0; an absent constraint -> inf
+    cfg = default_config("baseline")
+    tb = 2.0 * cfg.phase.trigger_decel_mps2
+    got = rc.envelope_cap(np.array([[50.0, 50.0, 50.0, np.inf]]), np.zeros(1), np.zeros(1), np.zeros(1),
+                          np.zeros(0), np.array([18.0, 50.0, 60.0, 0.0]), True, False, tb, V_TAB, V_TAB)
+    assert got[:, 0].tolist() == [np.sqrt(tb * 32.0), 0.0, 0.0, np.inf]
