@@ -29,13 +29,15 @@ charged the speed cost of continuing at constant speed for the remaining columns
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
 
 from planner.config import PlannerConfig, SpeedWeights
-from planner.kernels import speed_dp_backtrack, speed_dp_forward, speed_dp_tables
+from planner.kernels import speed_dp_backtrack, speed_dp_build, speed_dp_forward
 from planner.kernels.window_stats import window_stats
 from planner.kernels.speed_dp_tables import BIG, BIG_D2
 from planner.phases import PhaseDecision, accel_targets, reference_cap, slow_distances, trigger_distance
@@ -208,17 +210,14 @@ def build_dp_problem(graph: StGraph, phase: PhaseDecision, v0: float, a0: float,
     K = int(round(cfg.horizon_s / dt))
     v0 = max(float(v0), 0.0)
     T = cfg.horizon_s
-    v_cap = max(v0, float(np.max(graph.limit_v))) + 1.0
+    v_cap = max(v0, float(graph.limit_v.max())) + 1.0
     s_reach = min(v0 * T + 0.5 * g.a_max_mps2 * T * T, v_cap * T)
     s_max = max(min(s_reach, max(graph.path_end_d, 1.0)), 5.0)
     ds = max(g.ds_m, s_max / (g.max_rows - 1))
     R = int(np.ceil(s_max / ds)) + 1
     V = int(np.floor(v_cap * dt / ds)) + 2
-    da = np.arange(int(np.ceil(g.a_min_mps2 * dt * dt / ds - 1e-9)), int(np.floor(g.a_max_mps2 * dt * dt / ds + 1e-9)) + 1)
-    if not np.any(da == 0):
-        da = np.union1d(da, [0])
-    sg = np.arange(R) * ds
-    vg = np.arange(V) * ds / dt
+    gd = _grid(R, V, float(ds), float(dt), K, float(cfg.dt_s), float(g.a_min_mps2), float(g.a_max_mps2))
+    da, sg, vg, t_idx, gi = gd.da, gd.sg, gd.vg, gd.t_idx, gd.index
     wdec: SpeedWeights = cfg.dp_weights["decelerate"]
     base_phase = phase.phase if phase.phase != Phase.DECELERATE else Phase.CRUISE
     over_speed = phase.phase == Phase.DECELERATE and phase.constraint_id is None
@@ -226,50 +225,31 @@ def build_dp_problem(graph: StGraph, phase: PhaseDecision, v0: float, a0: float,
     lim = graph.speed_limit_at(sg)
     grade = graph.grade_at(sg)
     vt = graph.target_at(sg) if graph.target_v is not None else v_target(lim, grade, vehicle, cfg)
-    # Speed terms (R, V): incoming edge from row n - v_idx to n.
-    gi = _grid_index(R, V, tuple(np.asarray(da).tolist()))
-    pred = gi["pred"]
-    kk = np.arange(1, K + 1)
-    t_idx = np.round(kk * dt / cfg.dt_s).astype(int)
     # Reference speed per (column, row): v_target capped by EHMPP's regen envelope of every
     # stop/lead constraint (`planner.phases.reference_cap`; no cap for the baseline).
-    vref = np.minimum(vt[None, :], reference_cap(graph, t_idx, sg, vehicle, cfg, grid=True))
-    vref = np.concatenate([vref[:1], vref])  # (K + 1, R)
-    over_c, over_cd, hard = speed_dp_tables.speed_terms(lim, pred, vg, v0, ds, dt, w.w_over, wdec.w_over)
-    # Obstacles and decelerate zones: small per-region vectors here, the (K + 1, R, V) tables in
-    # one kernel (`planner.kernels.speed_dp_tables`).
+    cap = reference_cap(graph, t_idx, sg, vehicle, cfg, grid=True)
+    grade0 = float(grade[0])
+    # Obstacles and decelerate zones: small per-region vectors here, the tables in one kernel.
     half = int(round(0.5 * dt / cfg.dt_s))
     half_ot = half + int(round(cfg.safety.overtake_time_s / cfg.dt_s))
-    grade0 = float(grade[0])
-    rc = [r for r in (_region_inputs(reg, vg, t_idx, half, half_ot, grade0, vehicle, cfg) for reg in graph.regions)
-          if r is not None]
-    zn = [z for z in (_zone_inputs(reg, vg, t_idx, grade0, vehicle, cfg) for reg in graph.regions) if z is not None]
-    node, zone = speed_dp_tables.tables(
-        vg, sg, vref, over_c, over_cd, hard, w.w_ref, wdec.w_ref, dt, w.w_obs,
-        _stack([r[0] for r in rc], K), _stack([r[1] for r in rc], K), _stack([r[2] for r in rc], V),
-        _stack([r[3] for r in rc], V), _stack([r[4] for r in rc], V, bool), _stack([r[5] for r in rc], V),
-        np.array([r[6] for r in rc], np.int64), np.array([r[7] for r in rc], np.bool_), over_speed,
-        _stack([z[0] for z in zn], K), _stack([z[1] for z in zn], V), _stack([z[2] for z in zn], V, bool))
-    wd = wdec
+    rc = _region_inputs(graph.regions, vg, t_idx, half, half_ot, grade0, vehicle, cfg)
+    zn = _zone_inputs(graph.regions, vg, t_idx, grade0, vehicle, cfg)
     vfin = phase.v_final if phase.phase == Phase.DECELERATE else 0.0
-    vi = gi["vi"]  # (A, V) predecessor speed index
-    a_step = (da * ds / (dt * dt))[:, None]
     # The targets are element-wise in the speed: evaluated once per grid speed and at v0 (the
-    # first step's), in one call per phase, then gathered for the (A, V) predecessor speeds
-    # (the same numbers as evaluating them on (A, V) and on [v0] separately).
-    v_eval = np.append(vg, v0)
+    # first step's), in one call per phase; the kernel gathers them for the (A, V) predecessor
+    # speeds (the same numbers as evaluating them on (A, V) and on [v0] separately).
+    v_eval = np.empty(V + 1)
+    v_eval[:V] = vg
+    v_eval[V] = v0
     vt_eval = np.full(V + 1, vt[0])
     gr = np.full(V + 1, grade0)
-    tb, mb = accel_targets(base_phase, v_eval, vt_eval, gr, vehicle, cfg)
-    td, md = accel_targets(Phase.DECELERATE, v_eval, vt_eval, gr, vehicle, cfg, v_final=vfin)
-    acc_base = w.w_acc * mb[vi] * (a_step - tb[vi]) ** 2 * dt
-    acc_dec = wd.w_acc * md[vi] * (a_step - td[vi]) ** 2 * dt
-    a1 = (vg[np.minimum(np.arange(R), V - 1)] - v0) / dt
-    acc1_base = w.w_acc * mb[V] * (a1 - tb[V]) ** 2 * dt
-    acc1_dec = wd.w_acc * md[V] * (a1 - td[V]) ** 2 * dt
-    top = w.w_ref * (vg - vt[-1]) ** 2 * dt
+    tgt = np.array(accel_targets(base_phase, v_eval, vt_eval, gr, vehicle, cfg)
+                   + accel_targets(Phase.DECELERATE, v_eval, vt_eval, gr, vehicle, cfg, v_final=vfin), float)
+    sc = np.array([v0, ds, dt, w.w_over, wdec.w_over, w.w_ref, wdec.w_ref, w.w_obs, w.w_acc, wdec.w_acc], float)
+    node, zone, acc_base, acc_dec, acc1_base, acc1_dec, top = speed_dp_build.problem_tables(
+        vg, sg, vt, cap, lim, gi["pred"], gi["vi"], gd.a_step, gd.v_row, tgt, sc, over_speed, *rc, *zn)
     return SpeedDpProblem(dt, ds, K, R, V, da, v0, float(a0), g.a_min_mps2, g.a_max_mps2, node, zone,
-                          acc_base, acc_dec, acc1_base, acc1_dec, max(w.w_jerk, wd.w_jerk), top)
+                          acc_base, acc_dec, acc1_base, acc1_dec, max(w.w_jerk, wdec.w_jerk), top)
 
 
 def vi_tab_for(da: np.ndarray, V: int) -> np.ndarray:
@@ -277,56 +257,122 @@ def vi_tab_for(da: np.ndarray, V: int) -> np.ndarray:
     return np.clip(np.arange(V)[None, :] - np.asarray(da)[:, None], 0, V - 1)
 
 
-def _stack(rows: list[np.ndarray], n: int, dtype=np.float64) -> np.ndarray:
-    """Rows (each (n,)) as one C-contiguous (len(rows), n) array (also when there are none)."""
-    if not rows:
-        return np.zeros((0, n), dtype)
-    return np.ascontiguousarray(np.array(rows, dtype))
+@lru_cache(maxsize=64)
+def _empty(shape: tuple[int, ...], dtype=np.float64) -> np.ndarray:
+    """A zero-size array (cached: it holds no element that could change)."""
+    return np.zeros(shape, dtype)
 
 
-def _zone_inputs(reg: StRegion, vg: np.ndarray, t_idx: np.ndarray, grade0: float, vehicle: Vehicle,
-                 cfg: PlannerConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """This constraint's decelerate zone (gap <= d1(v -> v_f)) for the tables kernel: the gap
-    bound per column (K,), d1 per speed (V,) and the speeds still closing on it (V,); None when
-    it has no zone."""
-    if not reg.holds_ego:
-        return None
-    lo = reg.lo[t_idx]
-    if not np.any(np.isfinite(lo)):
-        return None
-    v_f = reg.final_speed()
-    d1 = trigger_distance(vg, np.full(len(vg), v_f), grade0, vehicle, cfg)  # (V,)
-    return lo - reg.hard_gap(cfg), np.asarray(d1, float), vg > v_f + 0.2
+def _zone_inputs(regions: list[StRegion], vg: np.ndarray, t_idx: np.ndarray, grade0: float, vehicle: Vehicle,
+                 cfg: PlannerConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The decelerate zones (gap <= d1(v -> v_f)) for `planner.kernels.speed_dp_build`, one row
+    per constraint that holds the ego and is present at some column: the gap bound per column
+    (z, K) and [d1, closing] per speed (z, 2, V). The distances are element-wise in (v, v_f), so
+    one call for every zone gives each row's numbers exactly."""
+    gaps, v_fs = [], []
+    for reg in regions:
+        if not reg.holds_ego:
+            continue
+        lo = reg.lo[t_idx]
+        if np.any(np.isfinite(lo)):
+            gaps.append(lo - reg.hard_gap(cfg))
+            v_fs.append(reg.final_speed())
+    V = len(vg)
+    if not gaps:
+        return _empty((0, len(t_idx))), _empty((0, 2, V))
+    vf = np.array(v_fs)[:, None]
+    zn_v = np.empty((len(v_fs), 2, V))
+    zn_v[:, 0] = trigger_distance(np.broadcast_to(vg, (len(v_fs), V)), vf, grade0, vehicle, cfg)
+    zn_v[:, 1] = vg[None, :] > vf + 0.2
+    return np.array(gaps), zn_v
 
 
-def _region_inputs(reg: StRegion, vg: np.ndarray, t_idx: np.ndarray, half: int, half_ot: int, grade0: float,
-                   vehicle: Vehicle, cfg: PlannerConfig) -> tuple | None:
-    """One region's obstacle-cost inputs for the tables kernel (see
-    `planner.kernels.speed_dp_tables`): bound and hi per column (K,), d1, d2, closing and the
-    terminal stopping need per speed (V,), mode and whether the terminal check applies; None
-    when the region costs nothing."""
-    if reg.decision not in ("stop", "follow", "yield", "overtake"):
-        return None
-    gap = reg.hard_gap(cfg)
-    two_sided = reg.decision in ("yield", "overtake")
-    lo = window_stats(reg.lo, t_idx, half_ot if two_sided else half)  # (K,)
-    if not np.any(np.isfinite(lo)):
-        return None
-    bound = lo - gap
-    v_f = reg.final_speed()
-    d1, d2 = slow_distances(vg, np.full(len(vg), v_f), grade0, vehicle, cfg)  # (V,)
-    if reg.window_end_s is not None:
+_MODES = {"stop": 0, "follow": 0, "yield": 1, "overtake": 2}
+
+
+def _region_inputs(regions: list[StRegion], vg: np.ndarray, t_idx: np.ndarray, half: int, half_ot: int,
+                   grade0: float, vehicle: Vehicle, cfg: PlannerConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The obstacle-cost inputs of `planner.kernels.speed_dp_build`, one row per region that
+    costs something (stop/follow/yield/overtake, present at some column): [bound, hi] per column
+    (m, 2, K), [d1, d2, closing, terminal stopping need] per speed (m, 4, V), [mode, terminal
+    check applies] (m, 2). The per-speed terms are element-wise in (v, v_f): computed for all
+    rows at once they are each row's numbers."""
+    bounds, his, v_fs, spat, modes = [], [], [], [], []
+    K, V = len(t_idx), len(vg)
+    for reg in regions:
+        mode = _MODES.get(reg.decision)
+        if mode is None:
+            continue
+        two_sided = mode != 0
+        lo = window_stats(reg.lo, t_idx, half_ot if two_sided else half)  # (K,)
+        if not np.any(np.isfinite(lo)):
+            continue
+        bounds.append(lo - reg.hard_gap(cfg))
+        his.append(window_stats(reg.hi, t_idx, half_ot, take_max=True) + cfg.safety.overtake_margin_m
+                   if two_sided else np.full(K, np.nan))
+        v_fs.append(reg.final_speed())
+        spat.append(reg.window_end_s is not None)
+        modes.append(mode)
+    m = len(modes)
+    if not m:
+        return _empty((0, 2, K)), _empty((0, 4, V)), _empty((0, 2), np.int64)
+    vf = np.array(v_fs)[:, None]
+    rc_k = np.empty((m, 2, K))
+    rc_k[:, 0] = bounds
+    rc_k[:, 1] = his
+    rc_v = np.empty((m, 4, V))
+    rc_v[:, 0], rc_v[:, 1] = slow_distances(np.broadcast_to(vg, (m, V)), vf, grade0, vehicle, cfg)
+    w = np.array(spat)
+    if w.any():
         # A SPaT window (`planner.spat`): until it opens the ego must stay able to stop at the safe
         # deceleration (the red may outlast its promised end), not only at the braking limit.
-        d2 = np.maximum(d2, stop_need(vg, cfg.spat.safe_decel_mps2, cfg.spat.brake_delay_s))
-        d1 = np.maximum(d1, d2)
-    closing = vg > v_f + 0.1
-    hi = (window_stats(reg.hi, t_idx, half_ot, take_max=True) + cfg.safety.overtake_margin_m if two_sided
-          else np.full(len(bound), np.nan))
+        d2 = np.maximum(rc_v[w, 1], stop_need(vg, cfg.spat.safe_decel_mps2, cfg.spat.brake_delay_s))
+        rc_v[w, 1] = d2
+        rc_v[w, 0] = np.maximum(rc_v[w, 0], d2)
+    rc_v[:, 2] = vg[None, :] > vf + 0.1
     # Terminal: at the end of the horizon the ego must still be able to stop (or match a lead's
     # speed) before the bound at the terminal braking deceleration.
     b = cfg.safety.terminal_brake_mps2
-    need = np.maximum(vg * vg - v_f * v_f, 0.0) / (2 * b)
-    mode = {"yield": 1, "overtake": 2}.get(reg.decision, 0)
-    terminal = bool(np.isfinite(bound[-1]) and not two_sided)
-    return bound, hi, np.broadcast_to(d1, vg.shape), np.broadcast_to(d2, vg.shape), closing, need, mode, terminal
+    rc_v[:, 3] = np.maximum(vg * vg - vf * vf, 0.0) / (2 * b)
+    rc_i = np.empty((m, 2), np.int64)
+    rc_i[:, 0] = modes
+    rc_i[:, 1] = np.isfinite(rc_k[:, 0, -1]) & (rc_i[:, 0] == 0)
+    return rc_k, rc_v, rc_i
+
+
+class _Grid(NamedTuple):
+    """The arrays of a DP grid (read-only where cached)."""
+
+    da: np.ndarray  # integer acceleration steps
+    sg: np.ndarray  # row positions (R,)
+    vg: np.ndarray  # grid speeds (V,)
+    t_idx: np.ndarray  # fine-knot index of each column 1..K
+    index: dict[str, np.ndarray]  # `_grid_index`
+    a_step: np.ndarray  # (A,) accelerations of the steps
+    v_row: np.ndarray  # (R,) speed of the first step to each row (clipped to the grid)
+
+
+def _grid(R: int, V: int, ds: float, dt: float, K: int, dt_fine: float, a_min: float, a_max: float) -> _Grid:
+    """The grid of `build_dp_problem`: R rows every ds, V speeds, K columns every dt (fine knots
+    every dt_fine), the integer steps of accelerations in [a_min, a_max]. The parts that do not
+    depend on ds itself (ds varies continuously with the ego speed) come from a cache."""
+    lo, hi = math.ceil(a_min * dt * dt / ds - 1e-9), math.floor(a_max * dt * dt / ds + 1e-9)
+    da, ar_r, ar_v, t_idx, gi, row_v = _grid_steps(R, V, K, lo, hi, dt, dt_fine)
+    vg = ar_v * ds / dt
+    return _Grid(da, ar_r * ds, vg, t_idx, gi, da * ds / (dt * dt), vg[row_v])
+
+
+@lru_cache(maxsize=256)
+def _grid_steps(R: int, V: int, K: int, lo: int, hi: int, dt: float, dt_fine: float) -> tuple:
+    """The integer parts of `_grid` (read-only, cached): the steps da = lo..hi (with 0), aranges
+    of R and V, the columns' fine-knot indices, `_grid_index` and the speed index of the first
+    step to each row."""
+    da = np.arange(lo, hi + 1)
+    if not np.any(da == 0):
+        da = np.union1d(da, [0])
+    out = (da, np.arange(R), np.arange(V), np.round(np.arange(1, K + 1) * dt / dt_fine).astype(int),
+           _grid_index(R, V, tuple(da.tolist())), np.minimum(np.arange(R), V - 1))
+    for a in out:
+        if isinstance(a, np.ndarray):
+            a.setflags(write=False)
+    return out

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from planner import kernels
-from planner.kernels import path_dp_levels, polyline_projection, speed_dp_forward, speed_dp_tables
+from planner.kernels import path_dp_levels, polyline_projection, speed_dp_build, speed_dp_forward
 from planner.pipeline import make_planner
 from planner.types import EgoState, PlanningRequest
 from planner.vehicle import load_vehicle
@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # name -> (module, reference function name, compiled function name)
 KERNELS = {
     "speed_dp_forward": (speed_dp_forward, "forward_reference", "_forward_compiled"),
-    "speed_dp_tables": (speed_dp_tables, "tables_reference", "_tables_compiled"),
+    "speed_dp_build": (speed_dp_build, "problem_tables_reference", "_problem_tables_compiled"),
     "polyline_projection": (polyline_projection, "project_reference", "_project_compiled"),
 }
 
@@ -127,33 +127,6 @@ def _random_dp(seed: int, w_jerk: float):
 def test_speed_dp_forward_equals_reference_on_random_grids(seed, w_jerk):
     args = _random_dp(seed, w_jerk)
     assert _same(speed_dp_forward.forward_reference(*args), speed_dp_forward._forward_compiled(*args))
-
-
-def _random_tables(seed: int):
-    rng = np.random.default_rng(seed)
-    R, V, K = int(rng.integers(4, 30)), int(rng.integers(3, 12)), int(rng.integers(2, 9))
-    sg, vg = np.arange(R) * 1.5, np.arange(V) * 1.5
-    vref = rng.uniform(0, 15, (K + 1, R))
-    over = np.maximum(vg[None, :] - rng.uniform(5, 15, (R, 1)), 0.0)
-    hard = np.where(over > 1.0, 1e6 * (1 + over), 0.0)
-    m, z = int(rng.integers(0, 4)), int(rng.integers(0, 3))
-    bound = rng.uniform(-5, 40, (m, K))
-    bound[rng.uniform(size=bound.shape) < 0.2] = np.nan  # region absent at some columns
-    hi = bound + rng.uniform(2, 10, (m, K))
-    d2 = rng.uniform(0, 10, (m, V))
-    d1 = d2 + rng.uniform(0, 30, (m, V))
-    gap = rng.uniform(-5, 40, (z, K))
-    gap[rng.uniform(size=gap.shape) < 0.2] = np.inf
-    return (vg, sg, vref, 0.5 * over ** 2, 0.1 * over ** 2, hard, 2.0, 0.3, 1.0, 40.0, bound, hi, d1, d2,
-            rng.uniform(size=(m, V)) < 0.7, rng.uniform(0, 30, (m, V)), rng.integers(0, 3, m).astype(np.int64),
-            rng.uniform(size=m) < 0.5, bool(rng.uniform() < 0.2), gap, rng.uniform(0, 30, (z, V)),
-            rng.uniform(size=(z, V)) < 0.7)
-
-
-@pytest.mark.parametrize("seed", range(30))
-def test_speed_dp_tables_equal_reference_on_random_inputs(seed):
-    args = _random_tables(seed)
-    assert _same(speed_dp_tables.tables_reference(*args), speed_dp_tables._tables_compiled(*args))
 
 
 @pytest.mark.parametrize("seed", range(30))
@@ -481,21 +454,6 @@ def test_speed_dp_end_and_backtrack_equal_reference(seed):
     got = speed_dp_backtrack.end_and_rows(C, np.array([9.0, 3.0, 1.0]), np.array([0, 0, 3]), True,
                                           np.ones((4, 6, 2), np.int8), np.array([-1, 0, 1]), 3)
     assert got[0] == 1.0 and got[1] == 2 and list(got[2]) == [0, 1]  # state 3 = (row 1, speed 1)
-
-
-@pytest.mark.parametrize("seed", [0, 1])
-def test_speed_dp_speed_terms_equal_reference(seed):
-    """The DP tables' over-limit terms: compiled == numpy reference (limits dropping and rising
-    along the rows, v0 above and below the limit)."""
-    rng = np.random.default_rng(seed)
-    for _ in range(50):
-        R, V = int(rng.integers(5, 90)), int(rng.integers(3, 30))
-        lim = np.repeat(rng.uniform(5, 30, R // 5 + 1), 5)[:R]
-        pred = np.clip(np.arange(R)[:, None] - np.arange(V)[None, :], 0, R - 1)
-        ds, dt = float(rng.uniform(0.5, 3)), 0.5
-        vg = np.arange(V) * ds / dt
-        args = (lim, pred, vg, float(rng.uniform(0, 35)), ds, dt, 3.0, 7.0)
-        assert _same(speed_dp_tables._speed_terms_compiled(*args), speed_dp_tables.speed_terms_reference(*args))
 
 
 @pytest.mark.parametrize("seed", [0, 1])

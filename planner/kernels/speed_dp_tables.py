@@ -16,15 +16,14 @@ zone       True everywhere when ``zone_all``; else per zone j: gap[j, k-1] - s f
 node       speed + obstacle costs (regions in order); inside the zone the speed term is swapped
            for the decelerate one: node - speed + (w_ref_dec (v - vref)^2 dt + (over_cd + hard)).
 
-Both versions do the same float operations in the same order (bit-identical results,
-tests/test_kernels.py).
+These are the numpy definitions; the planner runs them through `planner.kernels.speed_dp_build`,
+whose compiled loop forms them (with the reference speeds and the acceleration tables) in one pass
+and does the same float operations in the same order (bit-identical, tests/test_kernels_dp_build.py).
 """
 
 from __future__ import annotations
 
 import numpy as np
-
-from planner import kernels
 
 BIG = 1e6  # the same "infinite" costs as planner.speed_dp (which imports them from here)
 BIG_D2 = 1e5
@@ -76,90 +75,6 @@ def tables_reference(vg, sg, vref, over_c, over_cd, hard, w_ref, w_ref_dec, dt, 
     return node, zone
 
 
-@kernels.jit
-def _tables_compiled(vg, sg, vref, over_c, over_cd, hard, w_ref, w_ref_dec, dt, w_obs, rc_bound, rc_hi, rc_d1,
-                     rc_d2, rc_closing, rc_need, rc_mode, rc_terminal, zone_all, zn_gap, zn_d1,
-                     zn_vmask):  # pragma: no cover - compiled; checked against the reference
-    K1, R = vref.shape
-    V = vg.shape[0]
-    K = K1 - 1
-    node = np.empty((K1, R, V))
-    zone = np.zeros((K1, R, V), np.bool_)
-    for k in range(K1):
-        for r in range(R):
-            for v in range(V):
-                dv = vg[v] - vref[k, r]
-                node[k, r, v] = w_ref * (dv * dv) * dt + (over_c[r, v] + hard[r, v])
-    for i in range(rc_mode.shape[0]):
-        mode = rc_mode[i]
-        for k in range(K):
-            b = rc_bound[i, k]
-            hi = rc_hi[i, k]
-            for r in range(R):
-                s = sg[r]
-                d = b - s
-                dd = d if np.isfinite(d) else np.inf
-                inside = s >= b and s <= hi
-                depth = min(s - b, hi - s) if inside else 0.0
-                for v in range(V):
-                    d1 = rc_d1[i, v]
-                    d2 = rc_d2[i, v]
-                    closing = rc_closing[i, v]
-                    c = 0.0
-                    if dd >= d2 and dd < d1 and closing:
-                        x = dd - d2 + 1.0
-                        c = w_obs * (1.0 / (x if not x < 1.0 else 1.0) - 1.0 / (d1 - d2 + 1.0))
-                    c = c + (BIG_D2 * (1.0 + d2 - dd) if (dd < d2 and dd >= 0 and closing) else 0.0)
-                    if mode == 2:
-                        c = 0.0
-                    if mode != 0:
-                        c = c + (BIG * (1.0 + depth) if inside else 0.0)
-                        if s > hi:
-                            c = 0.0
-                    else:
-                        c = c + (BIG * (1.0 - dd) if dd < 0 else 0.0)
-                    if k == K - 1 and rc_terminal[i]:
-                        need = rc_need[i, v]
-                        c = c + (BIG_D2 * (1.0 + need - dd) if (dd >= 0 and need > dd) else 0.0)
-                    node[k + 1, r, v] += c
-    any_zone = False
-    if zone_all:
-        zone[:] = True
-        any_zone = True
-    for j in range(zn_gap.shape[0]):
-        for k in range(K):
-            for r in range(R):
-                g = zn_gap[j, k] - sg[r]
-                if not np.isfinite(g):
-                    continue
-                for v in range(V):
-                    if g <= zn_d1[j, v] and zn_vmask[j, v]:
-                        zone[k + 1, r, v] = True
-                        any_zone = True
-    if any_zone:
-        for k in range(K1):
-            for r in range(R):
-                for v in range(V):
-                    if zone[k, r, v]:
-                        dv = vg[v] - vref[k, r]
-                        dv2 = dv * dv
-                        sp = w_ref * dv2 * dt + (over_c[r, v] + hard[r, v])
-                        sd = w_ref_dec * dv2 * dt + (over_cd[r, v] + hard[r, v])
-                        node[k, r, v] = node[k, r, v] - sp + sd
-    return node, zone
-
-
-def tables(vg, sg, vref, over_c, over_cd, hard, w_ref, w_ref_dec, dt, w_obs, rc_bound, rc_hi, rc_d1, rc_d2,
-           rc_closing, rc_need, rc_mode, rc_terminal, zone_all, zn_gap, zn_d1, zn_vmask):
-    """The tables (compiled when `planner.kernels.enabled`, else the reference); see the module
-    docstring and `tables_reference` for the arguments."""
-    args = (vg, sg, vref, over_c, over_cd, hard, float(w_ref), float(w_ref_dec), float(dt), float(w_obs), rc_bound,
-            rc_hi, rc_d1, rc_d2, rc_closing, rc_need, rc_mode, rc_terminal, bool(zone_all), zn_gap, zn_d1, zn_vmask)
-    if not kernels.enabled():
-        return tables_reference(*args)
-    return _tables_compiled(*args)
-
-
 def speed_terms_reference(lim: np.ndarray, pred: np.ndarray, vg: np.ndarray, v0: float, ds: float, dt: float,
                           w_over: float, w_over_dec: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The over-limit terms of the tables (R, V), in numpy (the definition): an edge into row n at
@@ -173,36 +88,3 @@ def speed_terms_reference(lim: np.ndarray, pred: np.ndarray, vg: np.ndarray, v0:
     over2 = over ** 2
     hard = np.where(over > tol, BIG * (1.0 + over), 0.0)
     return w_over * over2 * dt, w_over_dec * over2 * dt, hard
-
-
-@kernels.jit
-def _speed_terms_compiled(lim, pred, vg, v0, ds, dt, w_over, w_over_dec):  # pragma: no cover - compiled
-    R, V = pred.shape
-    over_c = np.empty((R, V))
-    over_cd = np.empty((R, V))
-    hard = np.empty((R, V))
-    step = ds / dt
-    for n in range(R):
-        for v in range(V):
-            a, b = lim[n], lim[pred[n, v]]
-            le = a if (a <= b or a != a) else b  # np.minimum
-            x = vg[v] - le
-            over = x if (x >= 0.0 or x != x) else 0.0  # np.maximum(., 0)
-            y = v0 - le
-            tol = step + (y if (y >= 0.0 or y != y) else 0.0)
-            o2 = over * over
-            over_c[n, v] = w_over * o2 * dt
-            over_cd[n, v] = w_over_dec * o2 * dt
-            hard[n, v] = BIG * (1.0 + over) if over > tol else 0.0
-    return over_c, over_cd, hard
-
-
-def speed_terms(lim: np.ndarray, pred: np.ndarray, vg: np.ndarray, v0: float, ds: float, dt: float,
-                w_over: float, w_over_dec: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """`speed_terms_reference` (compiled when `planner.kernels.enabled`)."""
-    args = (np.ascontiguousarray(lim, dtype=np.float64), np.ascontiguousarray(pred, dtype=np.int64),
-            np.ascontiguousarray(vg, dtype=np.float64), float(v0), float(ds), float(dt), float(w_over),
-            float(w_over_dec))
-    if not kernels.enabled():
-        return speed_terms_reference(*args)
-    return _speed_terms_compiled(*args)
