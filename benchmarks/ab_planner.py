@@ -3,9 +3,10 @@
 cycle and, per planner and stage, the median over the rounds of each run's median and p99.
 
     git worktree add ../ehmpp-old <revision>
-    python benchmarks/ab_planner.py ../ehmpp-old . [--rounds 6] [--solver pj_ipm]
+    python benchmarks/ab_planner.py ../ehmpp-old . [--rounds 6] [--solver pj_ipm|piqp|default]
 
-Each checkout runs with its own code on PYTHONPATH (the installed package is not used). Compare
+Each checkout runs with its own code on PYTHONPATH (the installed package is not used), with the
+QP backend ``--solver`` (default ``default``: each checkout's own default backend). Compare
 the ratios; on a machine shared with other work the absolute times move by 20 % or more from
 minute to minute (the README's benchmark section says how its numbers were taken).
 """
@@ -26,9 +27,10 @@ STAGES = ("reference_line", "obstacles", "path_dp", "path_qp", "st_graph", "spee
 
 
 def run_once(code: Path, solver: str, repeat: int) -> dict[tuple[str, str], tuple[float, float]]:
-    """One `bench_planner.py --cpu` run in checkout ``code``: {(planner, stage): (median, p99)}."""
-    out = subprocess.run([sys.executable, "benchmarks/bench_planner.py", "--repeat", str(repeat), "--cpu", "--solver",
-                          solver], cwd=code, env=dict(os.environ, PYTHONPATH=str(code)), capture_output=True,
+    """One `bench_planner.py --cpu` run in checkout ``code`` with QP backend ``solver`` ("default":
+    the checkout's own): {(planner, stage): (median, p99)}."""
+    flags = [] if solver == "default" else ["--solver", solver]
+    out = subprocess.run([sys.executable, "benchmarks/bench_planner.py", "--repeat", str(repeat), "--cpu", *flags], cwd=code, env=dict(os.environ, PYTHONPATH=str(code)), capture_output=True,
                          text=True, check=True).stdout
     row: dict[tuple[str, str], tuple[float, float]] = {}
     for block in re.split(r"\n(?=ehmpp  |baseline  )", out):
@@ -47,7 +49,7 @@ def main() -> None:
     ap.add_argument("a", type=Path, help="checkout A (e.g. the old revision)")
     ap.add_argument("b", type=Path, help="checkout B (e.g. this one)")
     ap.add_argument("--rounds", type=int, default=6)
-    ap.add_argument("--solver", default="pj_ipm")
+    ap.add_argument("--solver", default="default", help="QP backend of both checkouts, or \"default\" (each its own)")
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
     runs: dict[str, list] = {"A": [], "B": []}
