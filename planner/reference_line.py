@@ -134,7 +134,10 @@ class _Geometry:
 
 
 def _curvature(d1: np.ndarray, d2: np.ndarray, d3: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Signed curvature and its derivative w.r.t. arc length for a parametric curve."""
+    """Signed curvature and its derivative w.r.t. arc length for a parametric curve (compiled,
+    `planner.kernels.spline_eval.curvature`, when kernels are enabled; this is its reference)."""
+    if kernels.enabled():
+        return spline_eval.curvature(d1, d2, d3)
     cross = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
     sp2 = d1[:, 0] ** 2 + d1[:, 1] ** 2
     sp = np.sqrt(sp2)

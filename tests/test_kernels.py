@@ -566,3 +566,28 @@ def test_reference_cap_kernel_equals_reference(seed):
     got = rc.envelope_cap(np.array([[50.0, 50.0, 50.0, np.inf]]), np.zeros(1), np.zeros(1), np.zeros(1),
                           np.zeros(0), np.array([18.0, 50.0, 60.0, 0.0]), True, False, tb, V_TAB, V_TAB)
     assert got[:, 0].tolist() == [np.sqrt(tb * 32.0), 0.0, 0.0, np.inf]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_curvature_kernel_equals_reference(seed):
+    """Curvature and its arc-length derivative: compiled == numpy reference, also where the
+    first derivative vanishes (0 / 0 gives NaN like numpy, never an exception: the kernels
+    compile with numpy's error model)."""
+    from planner import reference_line
+    from planner.kernels import spline_eval
+
+    rng = np.random.default_rng(seed)
+    d1, d2, d3 = (rng.normal(0, 1, (300, 2)) for _ in range(3))
+    d1[:5] = 0.0  # |d1| = 0: kappa = 0 / 0
+    got = spline_eval.curvature(d1, d2, d3)
+    prev = kernels.set_enabled(False)
+    try:
+        with np.errstate(all="ignore"):
+            ref = reference_line._curvature(d1, d2, d3)
+    finally:
+        kernels.set_enabled(prev)
+    assert _same(got, ref)
+    assert np.isnan(got[0][:5]).all() and np.isnan(got[1][:5]).all() and np.isfinite(got[0][5:]).all()
+    # hand-computed: a circle of radius 4 traversed at unit speed, d1 = (0, 1), d2 = (-1/4, 0)
+    k, dk = spline_eval.curvature(np.array([[0.0, 1.0]]), np.array([[-0.25, 0.0]]), np.array([[0.0, -1 / 16]]))
+    assert k[0] == 0.25 and dk[0] == 0.0

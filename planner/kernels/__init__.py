@@ -12,7 +12,8 @@ Kernels are on by default. ``EHMPP_KERNELS=0`` in the environment, or `set_enabl
 switches every dispatcher to the numpy reference (benchmarks time both in one run; tests compare
 them). numba is imported on the first kernel call, not when the planner is imported, so a CLI
 command that never plans does not pay for it; compiled code is cached on disk (``cache=True``),
-so only the first process after an install compiles.
+so only the first process after an install compiles. Kernels use numpy's error model: a float
+division by zero gives inf or NaN, as in the references, never an exception.
 """
 
 from __future__ import annotations
@@ -50,7 +51,10 @@ class _LazyJit:
         if self._compiled is None:
             import numba  # deferred: importing numba costs ~0.5 s of CLI start-up
 
-            self._compiled = numba.njit(cache=True, nogil=True)(self.py_func)
+            # error_model="numpy": a float division by zero gives inf / NaN as in the numpy
+            # references, instead of numba's default ZeroDivisionError (which would crash a
+            # planning cycle where the reference degrades to NaN and the fallback ladder acts).
+            self._compiled = numba.njit(cache=True, nogil=True, error_model="numpy")(self.py_func)
         return self._compiled(*args)
 
 

@@ -7,7 +7,9 @@ the window [s0, s1]; beyond it the line continues straight along the end tangent
 overshoot along the unit tangent, derivatives: the unit tangent, 0, 0).
 
 The numpy reference is `ReferenceLine._eval` (with `_Geometry.eval_spline`); the kernel does the
-same float operations in the same order (bit-identical results, tests/test_kernels.py).
+same float operations in the same order (bit-identical results, tests/test_kernels.py). The
+curvature kernel (signed curvature and its arc-length derivative from those derivatives) has
+`planner.reference_line._curvature` as its reference.
 """
 
 from __future__ import annotations
@@ -67,3 +69,29 @@ def evaluate(gs: np.ndarray, coef: np.ndarray, s0: float, s1: float, s: np.ndarr
     `ReferenceLine._eval`, holds the numpy reference and calls this only when
     `planner.kernels.enabled`)."""
     return _evaluate_compiled(gs, coef, float(s0), float(s1), np.ascontiguousarray(s, dtype=np.float64))
+
+
+@kernels.jit
+def _curvature_compiled(d1, d2, d3):  # pragma: no cover - compiled; checked against the reference
+    m = d1.shape[0]
+    kappa = np.empty(m)
+    dkappa = np.empty(m)
+    for q in range(m):
+        ax, ay = d1[q, 0], d1[q, 1]
+        cross = ax * d2[q, 1] - ay * d2[q, 0]
+        sp2 = ax * ax + ay * ay  # numpy's x ** 2 is x * x
+        sp = np.sqrt(sp2)
+        kappa[q] = cross / (sp2 * sp)
+        dcross = ax * d3[q, 1] - ay * d3[q, 0]
+        dot = ax * d2[q, 0] + ay * d2[q, 1]
+        dkappa_dt = (dcross * sp2 - 3.0 * cross * dot) / (sp2 * sp2 * sp)
+        dkappa[q] = dkappa_dt / sp
+    return kappa, dkappa
+
+
+def curvature(d1: np.ndarray, d2: np.ndarray, d3: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Signed curvature and its derivative w.r.t. arc length from the first three derivatives
+    (M, 2) of a parametric curve, compiled (the caller, `planner.reference_line._curvature`,
+    holds the numpy reference and calls this only when `planner.kernels.enabled`)."""
+    return _curvature_compiled(np.ascontiguousarray(d1, dtype=np.float64), np.ascontiguousarray(d2, dtype=np.float64),
+                               np.ascontiguousarray(d3, dtype=np.float64))
