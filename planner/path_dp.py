@@ -286,7 +286,7 @@ def plan_path_dp(start: tuple[float, float, float, float], v: float, route: Rout
     l_d = np.empty_like(knots)
     dl_d = np.zeros_like(knots)
     ddl_d = np.zeros_like(knots)
-    seg = np.clip(np.floor((knots - s0) / step).astype(int), 0, K)  # K = tail
+    seg = np.minimum(np.maximum(np.floor((knots - s0) / step).astype(int), 0), K)  # np.clip; K = tail
     for k in range(K + 1):
         m = seg == k
         if not m.any():

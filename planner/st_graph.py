@@ -181,7 +181,7 @@ class StGraph:
         position, so a cap is never interpolated away at the edge of its stretch)."""
         if self.cap_v is None:
             return np.full(np.shape(d), np.inf)
-        i = np.clip(np.searchsorted(self.limit_d, d), 1, len(self.limit_d) - 1)
+        i = np.minimum(np.maximum(np.searchsorted(self.limit_d, d), 1), len(self.limit_d) - 1)  # np.clip
         return np.minimum(self.cap_v[i - 1], self.cap_v[i])
 
     def target_at(self, d: np.ndarray) -> np.ndarray:
@@ -240,7 +240,7 @@ def _obstacle_region(o: Obstacle, geom: PathGeom, t: np.ndarray, vehicle: Vehicl
     if np.sqrt(dmin) > reach + span + 2.0:
         return None
     d_c, l_c = project_points(geom, cx, cy)
-    j = np.clip(np.searchsorted(geom.d, d_c), 0, len(geom.d) - 1)
+    j = np.minimum(np.maximum(np.searchsorted(geom.d, d_c), 0), len(geom.d) - 1)  # np.clip
     rel = o.yaw - geom.yaw[j]
     c, s = np.abs(np.cos(rel)), np.abs(np.sin(rel))
     lon_half = 0.5 * o.length * c + 0.5 * o.width * s
