@@ -318,3 +318,26 @@ def test_validate_unreadable_raises(tmp_path):
 def test_sample_frames_are_float64(raw_log):
     d = read_drive(raw_log())
     assert all(dt == np.float64 for dt in (d.ego["x"].to_numpy().dtype, d.obstacles["x"].to_numpy().dtype))
+
+
+@pytest.mark.parametrize("sig", [
+    {"id": "s1", "s_m": 10.0, "state": "red"},
+    {"id": "s1", "s_m": 0, "state": "green", "min_end_s": 0.0, "likely_end_s": 3},
+    {"id": "s1", "s_m": -1.0, "state": "red"},
+    {"id": "s1", "s_m": float("nan"), "state": "red"},
+    {"id": "s1", "s_m": 5.0, "state": "blue"},
+    {"id": 7, "s_m": 5.0, "state": "red"},
+    {"id": "s1", "s_m": True, "state": "red"},
+    {"id": "s1", "s_m": 5.0, "state": "red", "min_end_s": None},
+    {"id": "s1", "s_m": 5.0, "state": "red", "likely_end_s": -2.0},
+    {"id": "s1", "s_m": 5.0, "state": "red", "min_end_s": float("inf")},
+    {"id": "s1", "s_m": 5.0},
+    "not an object",
+])
+def test_signal_fast_check_agrees_with_the_schema(sig):
+    """The signals decoder's fast path accepts exactly what SIGNALS_JSON_SCHEMA accepts (it only
+    skips the full checker for valid entries; the checker words every rejection)."""
+    from replay.logs import decoders
+
+    valid = not lf.schema_errors(lf.SIGNALS_JSON_SCHEMA, {"signals": [sig]})
+    assert decoders._signal_ok(sig) == valid

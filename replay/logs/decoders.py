@@ -241,8 +241,31 @@ def _decode_obstacles(msg: Any, log_time_ns: int) -> list[dict[str, Any]]:
              "width": float(o["width"])} for o in msg["objects"]]
 
 
+_STATES = frozenset(lf.SIGNAL_STATES)
+
+
+def _signal_ok(sig: Any) -> bool:
+    """Fast check of one well-formed signal entry (the full checker explains failures): what
+    `SIGNALS_JSON_SCHEMA` asks, a snapshot of 22 signals checked in ~10 us instead of ~0.5 ms."""
+    try:
+        s_m = sig["s_m"]
+        if not (type(sig["id"]) is str and sig["state"] in _STATES and type(s_m) in _NUMT
+                and math.isfinite(s_m) and s_m >= 0):
+            return False
+        for key in lf.SPAT_FIELDS:
+            if key in sig:
+                val = sig[key]
+                if not (type(val) in _NUMT and math.isfinite(val) and val >= 0):
+                    return False
+        return True
+    except (KeyError, TypeError, OverflowError):
+        return False
+
+
 def _decode_signals(msg: Any, log_time_ns: int) -> list[dict[str, Any]]:
-    _checked(lf.SIGNALS_JSON_SCHEMA, msg)
+    signals = msg.get("signals") if isinstance(msg, dict) else None
+    if not (type(signals) is list and all(_signal_ok(s) for s in signals)):
+        _checked(lf.SIGNALS_JSON_SCHEMA, msg)
     return [lf.spat_fields({"id": s["id"], "s_m": float(s["s_m"]), "state": s["state"]}, s) for s in msg["signals"]]
 
 
