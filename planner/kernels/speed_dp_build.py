@@ -73,9 +73,8 @@ def _problem_tables_compiled(vg, sg, vt, cap, lim, pred, vi, a_step, v_row, tgt,
     if K > 0:
         vref[0, :] = vref[1, :]
     # over-limit terms (speed_terms_reference)
-    over_c = np.empty((R, V))
-    over_cd = np.empty((R, V))
-    hard = np.empty((R, V))
+    base = np.empty((R, V))
+    base_d = np.empty((R, V))
     step = ds / dt
     for n in range(R):
         for v in range(V):
@@ -86,17 +85,18 @@ def _problem_tables_compiled(vg, sg, vt, cap, lim, pred, vi, a_step, v_row, tgt,
             y = v0 - le
             tol = step + (y if (y >= 0.0 or y != y) else 0.0)
             o2 = over * over
-            over_c[n, v] = w_over * o2 * dt
-            over_cd[n, v] = w_over_dec * o2 * dt
-            hard[n, v] = BIG * (1.0 + over) if over > tol else 0.0
+            h = BIG * (1.0 + over) if over > tol else 0.0
+            base[n, v] = w_over * o2 * dt + h  # over_c + hard
+            base_d[n, v] = w_over_dec * o2 * dt + h  # over_cd + hard
     # node and zone tables (tables_reference)
     node = np.empty((K1, R, V))
     zone = np.zeros((K1, R, V), np.bool_)
     for k in range(K1):
         for r in range(R):
+            vr = vref[k, r]
             for v in range(V):
-                dv = vg[v] - vref[k, r]
-                node[k, r, v] = w_ref * (dv * dv) * dt + (over_c[r, v] + hard[r, v])
+                dv = vg[v] - vr
+                node[k, r, v] = w_ref * (dv * dv) * dt + base[r, v]
     for i in range(rc_i.shape[0]):
         mode = rc_i[i, 0]
         terminal = rc_i[i, 1] != 0
@@ -147,12 +147,13 @@ def _problem_tables_compiled(vg, sg, vt, cap, lim, pred, vi, a_step, v_row, tgt,
     if any_zone:
         for k in range(K1):
             for r in range(R):
+                vr = vref[k, r]
                 for v in range(V):
                     if zone[k, r, v]:
-                        dv = vg[v] - vref[k, r]
+                        dv = vg[v] - vr
                         dv2 = dv * dv
-                        sp = w_ref * dv2 * dt + (over_c[r, v] + hard[r, v])
-                        sd = w_ref_dec * dv2 * dt + (over_cd[r, v] + hard[r, v])
+                        sp = w_ref * dv2 * dt + base[r, v]
+                        sd = w_ref_dec * dv2 * dt + base_d[r, v]
                         node[k, r, v] = node[k, r, v] - sp + sd
     # acceleration terms
     A = a_step.shape[0]
