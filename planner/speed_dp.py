@@ -243,11 +243,11 @@ def build_dp_problem(graph: StGraph, phase: PhaseDecision, v0: float, a0: float,
     v_eval[V] = v0
     vt_eval = np.full(V + 1, vt[0])
     gr = np.full(V + 1, grade0)
-    tgt = np.array(accel_targets(base_phase, v_eval, vt_eval, gr, vehicle, cfg)
-                   + accel_targets(Phase.DECELERATE, v_eval, vt_eval, gr, vehicle, cfg, v_final=vfin), float)
+    tb, mb = accel_targets(base_phase, v_eval, vt_eval, gr, vehicle, cfg)
+    td, md = accel_targets(Phase.DECELERATE, v_eval, vt_eval, gr, vehicle, cfg, v_final=vfin)
     sc = np.array([v0, ds, dt, w.w_over, wdec.w_over, w.w_ref, wdec.w_ref, w.w_obs, w.w_acc, wdec.w_acc], float)
     node, zone, acc_base, acc_dec, acc1_base, acc1_dec, top = speed_dp_build.problem_tables(
-        vg, sg, vt, cap, lim, gi["pred"], gi["vi"], gd.a_step, gd.v_row, tgt, sc, over_speed, *rc, *zn)
+        vg, sg, vt, cap, lim, gi["pred"], gi["vi"], da, gd.row_v, tb, mb, td, md, sc, over_speed, *rc, *zn)
     return SpeedDpProblem(dt, ds, K, R, V, da, v0, float(a0), g.a_min_mps2, g.a_max_mps2, node, zone,
                           acc_base, acc_dec, acc1_base, acc1_dec, max(w.w_jerk, wdec.w_jerk), top)
 
@@ -348,8 +348,7 @@ class _Grid(NamedTuple):
     vg: np.ndarray  # grid speeds (V,)
     t_idx: np.ndarray  # fine-knot index of each column 1..K
     index: dict[str, np.ndarray]  # `_grid_index`
-    a_step: np.ndarray  # (A,) accelerations of the steps
-    v_row: np.ndarray  # (R,) speed of the first step to each row (clipped to the grid)
+    row_v: np.ndarray  # (R,) speed index of the first step to each row (clipped to the grid)
 
 
 def _grid(R: int, V: int, ds: float, dt: float, K: int, dt_fine: float, a_min: float, a_max: float) -> _Grid:
@@ -358,8 +357,7 @@ def _grid(R: int, V: int, ds: float, dt: float, K: int, dt_fine: float, a_min: f
     depend on ds itself (ds varies continuously with the ego speed) come from a cache."""
     lo, hi = math.ceil(a_min * dt * dt / ds - 1e-9), math.floor(a_max * dt * dt / ds + 1e-9)
     da, ar_r, ar_v, t_idx, gi, row_v = _grid_steps(R, V, K, lo, hi, dt, dt_fine)
-    vg = ar_v * ds / dt
-    return _Grid(da, ar_r * ds, vg, t_idx, gi, da * ds / (dt * dt), vg[row_v])
+    return _Grid(da, ar_r * ds, ar_v * ds / dt, t_idx, gi, row_v)
 
 
 @lru_cache(maxsize=256)

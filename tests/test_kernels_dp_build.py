@@ -38,8 +38,8 @@ def _random_args(seed: int, m: int | None = None, z: int | None = None):
     cap[rng.uniform(size=cap.shape) < 0.05] = np.nan
     lim = np.repeat(rng.uniform(5, 30, R // 3 + 1), 3)[:R]
     pred = np.clip(np.arange(R)[:, None] - np.arange(V)[None, :], 0, R - 1)
-    tgt = np.vstack([rng.uniform(-2, 2, V + 1), rng.choice([0.3, 1.0], V + 1),
-                     rng.uniform(-2, 0, V + 1), rng.choice([0.3, 1.0], V + 1)])
+    tgt = (rng.uniform(-2, 2, V + 1), rng.choice([0.3, 1.0], V + 1), rng.uniform(-2, 0, V + 1),
+           rng.choice([0.3, 1.0], V + 1))
     sc = np.array([rng.uniform(0, 20), ds, dt, 3.0, 7.0, 2.0, 0.3, 40.0, 1.5, 4.0])
     m = int(rng.integers(0, 4)) if m is None else m
     rc_k = np.empty((m, 2, K))
@@ -59,8 +59,7 @@ def _random_args(seed: int, m: int | None = None, z: int | None = None):
     zn_v = np.empty((z, 2, V))
     zn_v[:, 0] = rng.uniform(0, 30, (z, V))
     zn_v[:, 1] = rng.uniform(size=(z, V)) < 0.7
-    return (vg, sg, vt, cap, lim, pred, vi_tab_for(da, V), da * ds / (dt * dt), vg[np.minimum(np.arange(R), V - 1)],
-            tgt, sc, bool(rng.uniform() < 0.2), rc_k, rc_v, rc_i, zn_k, zn_v)
+    return (vg, sg, vt, cap, lim, pred, vi_tab_for(da, V), da, np.minimum(np.arange(R), V - 1), *tgt, sc, bool(rng.uniform() < 0.2), rc_k, rc_v, rc_i, zn_k, zn_v)
 
 
 @pytest.mark.parametrize("seed", range(40))
@@ -79,10 +78,10 @@ def test_problem_tables_without_regions_or_zones(m, z):
 def test_problem_tables_detect_a_changed_operation():
     """The comparison can fail: a last-bit change of one weight changes the tables."""
     args = list(_random_args(7, 2, 1))
-    sc = args[10].copy()
+    sc = args[13].copy()
     sc[8] = np.nextafter(sc[8], np.inf)
     ref = speed_dp_build.problem_tables_reference(*args)
-    args[10] = sc
+    args[13] = sc
     assert not _same(ref, speed_dp_build._problem_tables_compiled(*args))
 
 
@@ -95,12 +94,12 @@ def test_problem_tables_hand_computed(compiled):
     lim = np.array([10.0, 1.0])
     pred = np.clip(np.arange(2)[:, None] - np.arange(2)[None, :], 0, 1)
     da = np.array([-1, 0, 1])
-    tgt = np.array([[0.0, -1.0, 0.5], [1.0, 1.0, 1.0], [0.0, -0.5, -0.5], [0.3, 1.0, 1.0]])
+    tgt = np.array([[0.0, -1.0, 0.5], [1.0, 1.0, 1.0], [0.0, -0.5, -0.5], [0.3, 1.0, 1.0]])  # tb, mb, td, md
     sc = np.array([1.0, 2.0, 1.0, 3.0, 7.0, 2.0, 0.5, 10.0, 1.5, 4.0])
     rc_k = np.array([[[1.0], [np.nan]]])
     rc_v = np.array([[[3.0, 3.0], [0.5, 0.5], [1.0, 1.0], [0.0, 5.0]]])
     rc_i = np.array([[0, 1]], np.int64)
-    args = (vg, sg, vt, cap, lim, pred, vi_tab_for(da, 2), da * 2.0, vg[[0, 1]], tgt, sc, False, rc_k, rc_v, rc_i,
+    args = (vg, sg, vt, cap, lim, pred, vi_tab_for(da, 2), da, np.array([0, 1]), *tgt, sc, False, rc_k, rc_v, rc_i,
             np.zeros((0, 1)), np.zeros((0, 2, 2)))
     fn = speed_dp_build._problem_tables_compiled if compiled else speed_dp_build.problem_tables_reference
     node, zone, acc_b, acc_d, acc1_b, acc1_d, top = fn(*args)

@@ -11,8 +11,8 @@ forms every table of the `planner.speed_dp.SpeedDpProblem`:
   (R,): the same for the first step from v0 to row n (targets at v0, the last entry);
 - ``top`` (V,): ``w_ref (v - v_target(s_end))^2 dt``.
 
-Packed inputs (few arguments: a numba call costs per argument): ``tgt`` (4, V + 1) rows
-[t_base, m_base, t_dec, m_dec] at the grid speeds then v0; ``sc`` [v0, ds, dt, w_over,
+Inputs: the phase targets and masks ``tb, mb`` (base phase) and ``td, md`` (decelerate), each
+(V + 1,) at the grid speeds then v0; packed (a numba call costs per argument): ``sc`` [v0, ds, dt, w_over,
 w_over_dec, w_ref, w_ref_dec, w_obs, w_acc, w_acc_dec]; per region ``rc_k`` (m, 2, K) [bound,
 hi], ``rc_v`` (m, 4, V) [d1, d2, closing (1/0), need], ``rc_i`` (m, 2) [mode, terminal]; per zone
 ``zn_k`` (z, K) the gap bound and ``zn_v`` (z, 2, V) [d1, closing (1/0)].
@@ -32,10 +32,10 @@ from planner.kernels.speed_dp_tables import BIG, BIG_D2, speed_terms_reference, 
 __all__ = ["problem_tables", "problem_tables_reference"]
 
 
-def problem_tables_reference(vg, sg, vt, cap, lim, pred, vi, a_step, v_row, tgt, sc, zone_all, rc_k, rc_v, rc_i,
+def problem_tables_reference(vg, sg, vt, cap, lim, pred, vi, da, row_v, tb, mb, td, md, sc, zone_all, rc_k, rc_v, rc_i,
                              zn_k, zn_v):
-    """The numpy definition (arguments in the module docstring; ``v_row`` (R,) the grid speed of
-    the first step to each row). Returns (node, zone, acc_base, acc_dec, acc1_base, acc1_dec,
+    """The numpy definition (arguments in the module docstring; ``da`` (A,) the integer
+    acceleration steps, ``row_v`` (R,) the speed index of the first step to each row). Returns (node, zone, acc_base, acc_dec, acc1_base, acc1_dec,
     top)."""
     v0, ds, dt, w_over, w_over_dec, w_ref, w_ref_dec, w_obs, w_acc, w_acc_dec = (float(x) for x in sc)
     vref = np.minimum(vt[None, :], cap)
@@ -44,12 +44,11 @@ def problem_tables_reference(vg, sg, vt, cap, lim, pred, vi, a_step, v_row, tgt,
     node, zone = tables_reference(vg, sg, vref, over_c, over_cd, hard, w_ref, w_ref_dec, dt, w_obs, rc_k[:, 0],
                                   rc_k[:, 1], rc_v[:, 0], rc_v[:, 1], rc_v[:, 2] != 0.0, rc_v[:, 3], rc_i[:, 0],
                                   rc_i[:, 1] != 0, bool(zone_all), zn_k, zn_v[:, 0], zn_v[:, 1] != 0.0)
-    tb, mb, td, md = tgt
     V = len(vg)
-    a = a_step[:, None]
+    a = (da * ds / (dt * dt))[:, None]
     acc_base = w_acc * mb[vi] * (a - tb[vi]) ** 2 * dt
     acc_dec = w_acc_dec * md[vi] * (a - td[vi]) ** 2 * dt
-    a1 = (v_row - v0) / dt
+    a1 = (vg[row_v] - v0) / dt
     acc1_base = w_acc * mb[V] * (a1 - tb[V]) ** 2 * dt
     acc1_dec = w_acc_dec * md[V] * (a1 - td[V]) ** 2 * dt
     top = w_ref * (vg - vt[-1]) ** 2 * dt
@@ -57,7 +56,7 @@ def problem_tables_reference(vg, sg, vt, cap, lim, pred, vi, a_step, v_row, tgt,
 
 
 @kernels.jit
-def _problem_tables_compiled(vg, sg, vt, cap, lim, pred, vi, a_step, v_row, tgt, sc, zone_all, rc_k, rc_v, rc_i,
+def _problem_tables_compiled(vg, sg, vt, cap, lim, pred, vi, da, row_v, tb, mb, td, md, sc, zone_all, rc_k, rc_v, rc_i,
                              zn_k, zn_v):  # pragma: no cover - compiled; checked against the reference
     v0, ds, dt, w_over, w_over_dec, w_ref, w_ref_dec, w_obs, w_acc, w_acc_dec = (
         sc[0], sc[1], sc[2], sc[3], sc[4], sc[5], sc[6], sc[7], sc[8], sc[9])
@@ -156,24 +155,26 @@ def _problem_tables_compiled(vg, sg, vt, cap, lim, pred, vi, a_step, v_row, tgt,
                         sd = w_ref_dec * dv2 * dt + base_d[r, v]
                         node[k, r, v] = node[k, r, v] - sp + sd
     # acceleration terms
-    A = a_step.shape[0]
+    A = da.shape[0]
+    dt2 = dt * dt
     acc_base = np.empty((A, V))
     acc_dec = np.empty((A, V))
     for i in range(A):
         for v in range(V):
             j = vi[i, v]
-            x = a_step[i] - tgt[0, j]
-            acc_base[i, v] = w_acc * tgt[1, j] * (x * x) * dt
-            y = a_step[i] - tgt[2, j]
-            acc_dec[i, v] = w_acc_dec * tgt[3, j] * (y * y) * dt
+            a_i = da[i] * ds / dt2
+            x = a_i - tb[j]
+            acc_base[i, v] = w_acc * mb[j] * (x * x) * dt
+            y = a_i - td[j]
+            acc_dec[i, v] = w_acc_dec * md[j] * (y * y) * dt
     acc1_base = np.empty(R)
     acc1_dec = np.empty(R)
-    wb, wd = w_acc * tgt[1, V], w_acc_dec * tgt[3, V]
+    wb, wd = w_acc * mb[V], w_acc_dec * md[V]
     for n in range(R):
-        a1 = (v_row[n] - v0) / dt
-        x = a1 - tgt[0, V]
+        a1 = (vg[row_v[n]] - v0) / dt
+        x = a1 - tb[V]
         acc1_base[n] = wb * (x * x) * dt
-        y = a1 - tgt[2, V]
+        y = a1 - td[V]
         acc1_dec[n] = wd * (y * y) * dt
     top = np.empty(V)
     for v in range(V):
@@ -182,10 +183,10 @@ def _problem_tables_compiled(vg, sg, vt, cap, lim, pred, vi, a_step, v_row, tgt,
     return node, zone, acc_base, acc_dec, acc1_base, acc1_dec, top
 
 
-def problem_tables(vg, sg, vt, cap, lim, pred, vi, a_step, v_row, tgt, sc, zone_all, rc_k, rc_v, rc_i, zn_k, zn_v):
+def problem_tables(vg, sg, vt, cap, lim, pred, vi, da, row_v, tb, mb, td, md, sc, zone_all, rc_k, rc_v, rc_i, zn_k, zn_v):
     """`problem_tables_reference` (compiled when `planner.kernels.enabled`). The arrays must be
-    C-contiguous, float64 (``pred``, ``vi``, ``rc_i`` int64) as `build_dp_problem` makes them."""
-    args = (vg, sg, vt, cap, lim, pred, vi, a_step, v_row, tgt, sc, bool(zone_all), rc_k, rc_v, rc_i, zn_k, zn_v)
+    C-contiguous, float64 (``pred``, ``vi``, ``da``, ``row_v``, ``rc_i`` int64) as `build_dp_problem` makes them."""
+    args = (vg, sg, vt, cap, lim, pred, vi, da, row_v, tb, mb, td, md, sc, bool(zone_all), rc_k, rc_v, rc_i, zn_k, zn_v)
     if not kernels.enabled():
         return problem_tables_reference(*args)
     return _problem_tables_compiled(*args)
