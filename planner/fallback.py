@@ -117,12 +117,12 @@ def solve_with_fallback(build: Callable[[int], SpeedQpSetup], v0: float, a0: flo
             info["speed_qp" + ("_relaxed" if relax else "")] = {"status": "bound_conflict", "iterations": 0,
                                                                "conflicts": conflicts[:5]}
             continue
-        sol = solve_piecewise_jerk(setup.problem, solver=solver)
+        sol = solve_piecewise_jerk(setup.problem, solver=solver, checked=True)  # checked just above
         info["speed_qp" + ("_relaxed" if relax else "")] = _sol_info(sol)
         if not sol.ok and sol.status != "bound_conflict":
             # PIQP sometimes reports a scaled problem infeasible when the pinned initial state
             # sits on a bound; the unscaled problem then solves. Same problem, same rung.
-            sol_u = solve_piecewise_jerk(setup.problem, solver=solver, scale=False)
+            sol_u = solve_piecewise_jerk(setup.problem, solver=solver, scale=False, checked=True)
             info["speed_qp" + ("_relaxed" if relax else "") + "_unscaled"] = _sol_info(sol_u)
             if sol_u.ok:
                 sol = sol_u

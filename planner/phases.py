@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner.kernels import ev_targets
+from planner.kernels import ev_targets, speed_qp_build
 from planner.kernels.reference_cap import envelope_cap
 from planner.config import PlannerConfig
 from planner.speed_targets import GRADE_STEP, V_TAB, dist_tables, stop_distances_fast, v_target
@@ -145,12 +145,11 @@ def accel_targets(phase: PhaseDecision | Phase, v: np.ndarray, v_tar: np.ndarray
     v below v_target - 0.3; decelerate: v above v_final + 0.3); elsewhere the target is 0 (hold
     the reached speed). The baseline's target is 0 everywhere (comfort)."""
     v = np.asarray(v, float)
-    zero = np.zeros_like(v)
     ph = phase.phase if isinstance(phase, PhaseDecision) else phase
     if v_final is None:
         v_final = phase.v_final if isinstance(phase, PhaseDecision) else 0.0
     if not cfg.strategy.energy_aware or ph == Phase.CRUISE:
-        return zero, np.ones_like(v)
+        return np.zeros_like(v), np.ones_like(v)
     if ph == Phase.ACCELERATE:
         active = v < np.asarray(v_tar) - 0.3
         a = ev_targets.a_acc_opt(v, vehicle, grade)
@@ -167,23 +166,22 @@ def knot_decel_zone(graph: StGraph, t_idx: np.ndarray, s: np.ndarray, v: np.ndar
     from v to its final speed), and the final speed of the tightest such constraint (inf where
     none). Applying the phase rule along the profile lets one horizon cruise first and then
     decelerate from d1, as the paper's phases do over a drive."""
-    zone = np.zeros(np.shape(s), bool)
-    vfin = np.full(np.shape(s), np.inf)
-    grade0 = float(graph.grade_at(0.0))
+    s = np.asarray(s, float)
+    v = np.asarray(v, float)
+    lo, gaps, vfs = [], [], []
     for reg in graph.regions:
-        if not reg.holds_ego:
-            continue
-        lo = reg.lo[t_idx]
-        ok = np.isfinite(lo)
-        if not np.any(ok):
-            continue
-        v_f = reg.final_speed()
-        gap = np.where(ok, lo - reg.hard_gap(cfg), np.inf) - s
-        d1 = trigger_distance(v, np.full(np.shape(v), v_f), grade0, vehicle, cfg)
-        z = ok & (gap <= d1) & (v > v_f + 0.2)
-        zone |= z
-        vfin = np.where(z, np.minimum(vfin, v_f), vfin)
-    return zone, vfin
+        if reg.holds_ego:
+            lo.append(reg.lo[t_idx])
+            gaps.append(reg.hard_gap(cfg))
+            vfs.append(reg.final_speed())
+    if not lo:
+        return np.zeros(np.shape(s), bool), np.full(np.shape(s), np.inf)
+    grade0 = float(graph.grade_at(0.0))
+    energy = bool(cfg.strategy.energy_aware)
+    # trigger_distance's d1, table for the energy-aware one (`stop_distances_fast`'s)
+    d1t = dist_tables(vehicle, int(round(grade0 / GRADE_STEP)))[0] if energy else V_TAB
+    return speed_qp_build.decel_zone(np.array(lo), np.array(gaps, float), np.array(vfs, float), s, v, energy,
+                                     d1t, V_TAB, 2.0 * cfg.phase.trigger_decel_mps2)
 
 
 def envelope_speed(gap: np.ndarray, v_final: float, grade: float, vehicle: Vehicle,

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from planner import pj_backends
+from planner.kernels import pj_cost
 from planner.pj_backends import piqp_direct
 from planner.pj_backends.data import PjData
 
@@ -156,23 +157,14 @@ def _cost_terms(problem: PiecewiseJerkProblem) -> tuple[np.ndarray, np.ndarray, 
     """Diagonal (3n,), jerk coupling weight, linear term (3n,) and constant of the cost
     ``z' diag z + w_j sum (dz'')^2 + lin' z + const`` (no 1/2 factor)."""
     n = problem.n
-    diag = np.empty(3 * n)
-    lin = np.zeros(3 * n)
-    const = 0.0
-    diag[:n] = problem.w_x
-    diag[n:2 * n] = problem.w_dx
-    diag[2 * n:] = problem.w_ddx
-    for k, (ref, w) in enumerate(((problem.x_ref, problem.w_x_ref), (problem.dx_ref, problem.w_dx_ref),
-                                  (problem.ddx_ref, problem.w_ddx_ref))):
-        if ref is None:
-            continue
+    refs_w = ((problem.x_ref, problem.w_x_ref), (problem.dx_ref, problem.w_dx_ref),
+              (problem.ddx_ref, problem.w_ddx_ref))
+    args = []
+    for ref, w in refs_w:
         wv = _weights(w, n)
-        if not wv.any():
-            continue
-        r = _as_knots(ref, n)
-        diag[k * n:(k + 1) * n] += wv
-        lin[k * n:(k + 1) * n] -= 2.0 * wv * r
-        const += float((wv * r * r).sum())
+        args += [wv if ref is None else _as_knots(ref, n), wv]
+    diag, lin, const = pj_cost.cost_terms(np.array([problem.w_x, problem.w_dx, problem.w_ddx], float), *args,
+                                          np.array([ref is not None for ref, _ in refs_w]))
     if problem.end_state_ref is not None:
         for k in range(3):
             w = float(problem.w_end_state[k])
@@ -222,14 +214,15 @@ def backend_data(problem: PiecewiseJerkProblem) -> tuple[PjData, float]:
 
 
 def solve_piecewise_jerk(problem: PiecewiseJerkProblem, *, solver: str = pj_backends.DEFAULT,
-                         scale: bool = True) -> PiecewiseJerkSolution:
+                         scale: bool = True, checked: bool = False) -> PiecewiseJerkSolution:
     """Solve a piecewise-jerk QP. Never raises for a bad or infeasible problem: returns ok=False.
 
     If :func:`bound_conflicts` finds anything the QP is not attempted (status ``"bound_conflict"``,
     the list in ``conflicts``). ``scale`` turns the per-block variable scaling on/off (sparse
     backends). ``solver`` is a `planner.pj_backends` name: ``"pj_ipm"`` (structured IPM, the
     default), ``"piqp"`` (direct PIQP fast path) or any other qpsolvers backend name; iterations are reported for
-    PIQP and pj_ipm (-1 for others).
+    PIQP and pj_ipm (-1 for others). ``checked=True``: the caller has just found no
+    `bound_conflicts` in this very problem, so the check is not repeated.
     """
     t0 = time.perf_counter()
     n = int(problem.n)
@@ -237,7 +230,7 @@ def solve_piecewise_jerk(problem: PiecewiseJerkProblem, *, solver: str = pj_back
     if n < 2 or not np.isfinite(step) or step <= 0:
         return _nan_solution(max(n, 0), False, f"error: need n >= 2 and step > 0 (n={n}, step={step})",
                              0, 0.0, (time.perf_counter() - t0) * 1e3)
-    conflicts = bound_conflicts(problem)
+    conflicts = [] if checked else bound_conflicts(problem)
     if conflicts:
         return _nan_solution(n, False, "bound_conflict", 0, 0.0, (time.perf_counter() - t0) * 1e3, conflicts)
 

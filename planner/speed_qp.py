@@ -32,6 +32,7 @@ from planner import coasting
 from planner.config import PlannerConfig
 from planner.emergency import braking_floor
 from planner.kernels.slowdown import slowdown
+from planner.kernels.speed_qp_build import extend_zone, progress_reference
 from planner.energy import resist_force
 from planner.phases import PhaseDecision, accel_targets, knot_decel_zone, reference_cap
 from planner.types import Phase
@@ -140,7 +141,7 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
     # positive a0 right at the limit): the cap is lifted onto it, shed without friction brakes.
     ramp = 0.5 * (vehicle.regen_min_decel_mps2 + vehicle.regen_max_decel_mps2)
     v_path = slowdown(v0c, a0, t, cfg.dt_s, ramp, jlo0)[1]
-    if np.any(v_path > lim + 1e-9):
+    if (v_path > lim + 1e-9).any():
         notes.append(f"v0 {v0c:.2f} / a0 {a0:.2f} cannot stay under the limit {lim[0]:.2f}: cap lifted onto the "
                      f"jerk-limited slowdown")
         lim = np.maximum(lim, v_path + 0.02)
@@ -183,17 +184,12 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
     base_phase = Phase.CRUISE if phase.phase == Phase.DECELERATE else phase.phase
     wb = wd if over_speed else cfg.qp_weights[base_phase.value]
     zone, vfin = knot_decel_zone(graph, np.arange(n), s_dp, v_dp, vehicle, cfg)
-    zone = np.maximum.accumulate(zone)
-    vfin = np.minimum.accumulate(vfin)
-    vfin = np.where(np.isfinite(vfin), vfin, 0.0)
     v_ref0 = graph.target_at(s_dp)
-    low_ahead = np.minimum.accumulate(v_ref0[::-1])[::-1]  # lowest target still ahead
-    # Decelerate knots also where the profile is above the (drop-anticipating) target, or on the
-    # slope of its envelope ahead of a drop (a lower limit, a curve, a lower V_OPT): toward the
-    # lowest target ahead, so the slowdown is one in-band deceleration, not a creeping bell.
-    above = (v_dp > v_ref0 + 0.3) | (v_ref0 < v_raw - 0.05) | (over_speed & (v_dp > phase.v_final + 0.3))
-    vfin = np.where(above & ~zone, np.minimum(low_ahead, phase.v_final if over_speed else np.inf), vfin)
-    zone = zone | above
+    # The zone holds from its first knot on (final speed: the running minimum). Decelerate knots
+    # also where the profile is above the (drop-anticipating) target, or on the slope of its
+    # envelope ahead of a drop (a lower limit, a curve, a lower V_OPT): toward the lowest target
+    # ahead, so the slowdown is one in-band deceleration, not a creeping bell.
+    zone, vfin = extend_zone(zone, vfin, v_dp, v_ref0, v_raw, over_speed, phase.v_final)
     v_tar = np.minimum(v_ref0, reference_cap(graph, np.arange(n), s_dp, vehicle, cfg))
     tb, mb = accel_targets(base_phase, v_dp, v_tar, grade, vehicle, cfg)
     if zone.any():
@@ -213,7 +209,7 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
         x_bounds=(s_lo, s_hi), dx_bounds=(np.zeros(n), v_hi), ddx_bounds=(a_lo, a_hi),
         dddx_bounds=(jlo, jhi), w_dddx=w_jerk,
         dx_ref=v_tar, w_dx_ref=w_ref, ddx_ref=a_tar, w_ddx_ref=w_acc,
-        x_ref=np.minimum(s_hi, np.cumsum(np.concatenate([[0.0], v_tar[:-1]])) * cfg.dt_s),
+        x_ref=progress_reference(s_hi, v_tar, cfg.dt_s),
         w_x_ref=np.where(zone, wd.w_progress, wb.w_progress))
     return SpeedQpSetup(prob, t, s_dp, v_dp, np.minimum(lim, v_hi), notes, stop_bounds)
 

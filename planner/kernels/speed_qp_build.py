@@ -1,0 +1,230 @@
+"""The speed QP's per-knot assembly loops (`planner.speed_qp.build_speed_qp`): the decelerate
+zone along the DP profile (`planner.phases.knot_decel_zone`), the zone's extension where the
+profile is above its target, and the progress reference s_ref(t).
+
+- `decel_zone`: per constraint ``i`` (stop / follow / yield) and knot ``k``, the knot is in the
+  constraint's zone when its bound exists (``lo[i, k]`` finite), the gap ``lo - hard_gap - s``
+  is at most d1 (from the knot's speed v down to the constraint's final speed vf) and
+  v > vf + 0.2; ``vfin`` is the lowest such vf (inf where none). d1 is `planner.phases`'
+  `trigger_distance`: energy aware max(D1(max(v, 0)) - D1(max(vf, 0)), 0) with D1 the cached
+  regen stop-distance table, else max(v^2 - vf^2, 0) / (2 b).
+- `extend_zone`: the zone held from its first knot on, its final speed the running minimum
+  (0 where none), then also every knot above the (drop-anticipating) target, which aims at the
+  lowest target ahead (`planner.speed_qp`'s docstring).
+- `progress_reference`: min(s_hi, dt x cumsum([0, v_tar[:-1]])).
+
+Each reference is the numpy code the planner ran; the compiled loops do the same float
+operations per element in the same order (a cumulative sum is numpy's sequential order,
+np.minimum / np.maximum keep their NaN rule, the table lookup is numpy's interp written out as in
+`planner.kernels.reference_cap`), so both give the same numbers bit for bit
+(tests/test_kernels_qp_build.py).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planner import kernels
+
+__all__ = ["decel_zone", "decel_zone_reference", "extend_zone", "extend_zone_reference",
+           "progress_reference", "progress_reference_reference"]
+
+
+def decel_zone_reference(lo: np.ndarray, hard_gap: np.ndarray, vf: np.ndarray, s: np.ndarray, v: np.ndarray,
+                         energy: bool, d1t: np.ndarray, vtab: np.ndarray, two_b: float
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """The numpy definition: ``lo`` (R, K) bounds of the R constraints at the K knots,
+    ``hard_gap`` / ``vf`` (R,) their gaps and final speeds, ``s`` / ``v`` (K,) the profile,
+    ``d1t`` the D1 table over ``vtab`` (energy aware), ``two_b`` = 2 x the trigger deceleration."""
+    from planner.interp1d import interp
+
+    zone = np.zeros(np.shape(s), bool)
+    vfin = np.full(np.shape(s), np.inf)
+    vp = np.maximum(np.asarray(v, float), 0.0)
+    for i in range(lo.shape[0]):
+        ok = np.isfinite(lo[i])
+        if not np.any(ok):
+            continue
+        v_f = float(vf[i])
+        gap = np.where(ok, lo[i] - hard_gap[i], np.inf) - s
+        vfp = np.maximum(np.full(np.shape(v), v_f), 0.0)
+        if energy:
+            d1 = np.maximum(interp(vp, vtab, d1t) - interp(vfp, vtab, d1t), 0.0)
+        else:
+            d1 = np.maximum(vp * vp - vfp * vfp, 0.0) / two_b
+        z = ok & (gap <= d1) & (v > v_f + 0.2)
+        zone |= z
+        vfin = np.where(z, np.minimum(vfin, v_f), vfin)
+    return zone, vfin
+
+
+@kernels.jit
+def _decel_zone_compiled(lo, hard_gap, vf, s, v, energy, d1t, vtab, two_b):  # pragma: no cover - compiled
+    n_reg, K = lo.shape
+    zone = np.zeros(K, np.bool_)
+    vfin = np.full(K, np.inf)
+    # The table lookups: D1 at max(v_k, 0) for every knot, then at max(vf_i, 0) per constraint.
+    xq = np.empty(K + n_reg)
+    for k in range(K):
+        x = v[k]
+        xq[k] = x if (x >= 0.0 or x != x) else 0.0  # np.maximum(x, 0.0)
+    for i in range(n_reg):
+        x = vf[i]
+        xq[K + i] = x if (x >= 0.0 or x != x) else 0.0
+    d = np.empty(K + n_reg)
+    if energy:
+        n = vtab.shape[0]
+        for q in range(K + n_reg):
+            x = xq[q]
+            # numpy's interp(x, vtab, d1t) (compiled_base.c: arr_interp)
+            if np.isnan(x):
+                y = x
+            elif x < vtab[0]:
+                y = d1t[0]
+            elif x > vtab[n - 1]:
+                y = d1t[n - 1]
+            else:
+                a, b = 0, n  # last j with vtab[j] <= x
+                while b - a > 1:
+                    mid = (a + b) // 2
+                    if vtab[mid] <= x:
+                        a = mid
+                    else:
+                        b = mid
+                j = a
+                if j == n - 1 or vtab[j] == x:
+                    y = d1t[j]
+                else:
+                    slope = (d1t[j + 1] - d1t[j]) / (vtab[j + 1] - vtab[j])
+                    y = slope * (x - vtab[j]) + d1t[j]
+                    if np.isnan(y):
+                        y = slope * (x - vtab[j + 1]) + d1t[j + 1]
+                        if np.isnan(y) and d1t[j] == d1t[j + 1]:
+                            y = d1t[j]
+            d[q] = y
+    for i in range(n_reg):
+        any_ok = False
+        for k in range(K):
+            if np.isfinite(lo[i, k]):
+                any_ok = True
+                break
+        if not any_ok:
+            continue
+        v_f = vf[i]
+        for k in range(K):
+            bk = lo[i, k]
+            if not np.isfinite(bk):
+                continue
+            gap = (bk - hard_gap[i]) - s[k]
+            if energy:
+                diff = d[k] - d[K + i]
+            else:
+                diff = xq[k] * xq[k] - xq[K + i] * xq[K + i]
+            d1 = diff if (diff >= 0.0 or diff != diff) else 0.0
+            if not energy:
+                d1 = d1 / two_b
+            if gap <= d1 and v[k] > v_f + 0.2:
+                zone[k] = True
+                cur = vfin[k]
+                vfin[k] = cur if (cur <= v_f or cur != cur) else v_f  # np.minimum(vfin, v_f)
+    return zone, vfin
+
+
+def decel_zone(lo: np.ndarray, hard_gap: np.ndarray, vf: np.ndarray, s: np.ndarray, v: np.ndarray,
+               energy: bool, d1t: np.ndarray, vtab: np.ndarray, two_b: float) -> tuple[np.ndarray, np.ndarray]:
+    """(zone (K,) bool, vfin (K,)): compiled when `planner.kernels.enabled`, else the reference."""
+    args = (np.ascontiguousarray(lo, dtype=np.float64), np.ascontiguousarray(hard_gap, dtype=np.float64),
+            np.ascontiguousarray(vf, dtype=np.float64), np.ascontiguousarray(s, dtype=np.float64),
+            np.ascontiguousarray(v, dtype=np.float64), bool(energy), np.ascontiguousarray(d1t, dtype=np.float64),
+            np.ascontiguousarray(vtab, dtype=np.float64), float(two_b))
+    if not kernels.enabled() or args[0].ndim != 2 or args[3].shape != (args[0].shape[1],) or args[4].shape != args[3].shape:
+        return decel_zone_reference(*args)
+    return _decel_zone_compiled(*args)
+
+
+def extend_zone_reference(zone: np.ndarray, vfin: np.ndarray, v_dp: np.ndarray, v_ref0: np.ndarray,
+                          v_raw: np.ndarray, over_speed: bool, v_final: float) -> tuple[np.ndarray, np.ndarray]:
+    """The numpy definition (`planner.speed_qp`): the zone from its first knot on with the
+    running-minimum final speed (0 where none), extended to the knots above the target
+    (v_dp > v_ref0 + 0.3, v_ref0 < v_raw - 0.05, or an over-speed above v_final + 0.3), where
+    the final speed is the lowest target ahead (at most v_final in an over-speed)."""
+    zone = np.maximum.accumulate(zone)
+    vfin = np.minimum.accumulate(vfin)
+    vfin = np.where(np.isfinite(vfin), vfin, 0.0)
+    low_ahead = np.minimum.accumulate(v_ref0[::-1])[::-1]  # lowest target still ahead
+    above = (v_dp > v_ref0 + 0.3) | (v_ref0 < v_raw - 0.05) | (over_speed & (v_dp > v_final + 0.3))
+    vfin = np.where(above & ~zone, np.minimum(low_ahead, v_final if over_speed else np.inf), vfin)
+    return zone | above, vfin
+
+
+@kernels.jit
+def _extend_zone_compiled(zone, vfin, v_dp, v_ref0, v_raw, over_speed, v_final):  # pragma: no cover - compiled
+    K = zone.shape[0]
+    z_out = np.empty(K, np.bool_)
+    f_out = np.empty(K)
+    low = np.empty(K)
+    for k in range(K - 1, -1, -1):  # np.minimum.accumulate from the end
+        x = v_ref0[k]
+        if k == K - 1:
+            low[k] = x
+        else:
+            m = low[k + 1]
+            low[k] = m if (m <= x or m != m) else x
+    cap = v_final if over_speed else np.inf
+    held = False
+    run = np.inf
+    for k in range(K):
+        held = held or zone[k]
+        x = vfin[k]
+        if k == 0:
+            run = x
+        else:
+            run = run if (run <= x or run != run) else x
+        f = run if np.isfinite(run) else 0.0
+        above = (v_dp[k] > v_ref0[k] + 0.3) or (v_ref0[k] < v_raw[k] - 0.05) or (
+            over_speed and (v_dp[k] > v_final + 0.3))
+        if above and not held:
+            m = low[k]
+            f = m if (m <= cap or m != m) else cap
+        z_out[k] = held or above
+        f_out[k] = f
+    return z_out, f_out
+
+
+def extend_zone(zone: np.ndarray, vfin: np.ndarray, v_dp: np.ndarray, v_ref0: np.ndarray, v_raw: np.ndarray,
+                over_speed: bool, v_final: float) -> tuple[np.ndarray, np.ndarray]:
+    """(zone, vfin) extended (`extend_zone_reference`; compiled when kernels are enabled)."""
+    args = (np.ascontiguousarray(zone, dtype=np.bool_), np.ascontiguousarray(vfin, dtype=np.float64),
+            np.ascontiguousarray(v_dp, dtype=np.float64), np.ascontiguousarray(v_ref0, dtype=np.float64),
+            np.ascontiguousarray(v_raw, dtype=np.float64), bool(over_speed), float(v_final))
+    if not kernels.enabled() or args[0].shape[0] == 0:
+        return extend_zone_reference(*args)
+    return _extend_zone_compiled(*args)
+
+
+def progress_reference_reference(s_hi: np.ndarray, v_tar: np.ndarray, dt: float) -> np.ndarray:
+    """The numpy definition: s_ref = min(s_hi, dt x cumsum([0, v_tar[0], ..., v_tar[-2]]))."""
+    return np.minimum(s_hi, np.cumsum(np.concatenate([[0.0], v_tar[:-1]])) * dt)
+
+
+@kernels.jit
+def _progress_compiled(s_hi, v_tar, dt):  # pragma: no cover - compiled
+    K = s_hi.shape[0]
+    out = np.empty(K)
+    acc = 0.0
+    for k in range(K):
+        if k > 0:
+            acc = acc + v_tar[k - 1]  # np.cumsum: sequential
+        x = acc * dt
+        h = s_hi[k]
+        out[k] = h if (h <= x or h != h) else x  # np.minimum(s_hi, x)
+    return out
+
+
+def progress_reference(s_hi: np.ndarray, v_tar: np.ndarray, dt: float) -> np.ndarray:
+    """The QP's progress reference s_ref (compiled when kernels are enabled, else numpy)."""
+    s_hi = np.ascontiguousarray(s_hi, dtype=np.float64)
+    v_tar = np.ascontiguousarray(v_tar, dtype=np.float64)
+    if not kernels.enabled() or s_hi.shape[0] == 0 or s_hi.shape != v_tar.shape:
+        return progress_reference_reference(s_hi, v_tar, float(dt))
+    return _progress_compiled(s_hi, v_tar, float(dt))
