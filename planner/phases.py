@@ -149,7 +149,7 @@ def accel_targets(phase: PhaseDecision | Phase, v: np.ndarray, v_tar: np.ndarray
     if v_final is None:
         v_final = phase.v_final if isinstance(phase, PhaseDecision) else 0.0
     if not cfg.strategy.energy_aware or ph == Phase.CRUISE:
-        return np.zeros_like(v), np.ones_like(v)
+        return np.zeros(v.shape), np.ones(v.shape)  # (zeros_like's values, without its overhead)
     if ph == Phase.ACCELERATE:
         active = v < np.asarray(v_tar) - 0.3
         a = ev_targets.a_acc_opt(v, vehicle, grade)
@@ -208,6 +208,9 @@ def reference_cap(graph: StGraph, t_idx: np.ndarray, s: np.ndarray, vehicle: Veh
     every time ((R,) -> (T, R)). One pass over the constraints gathers their bounds; the caps are
     computed by `planner.kernels.reference_cap` (its reference is this module's numpy code)."""
     s = np.asarray(s, float)
+    n_t = len(t_idx)
+    if not any(reg.holds_ego for reg in graph.regions):  # nothing caps (most cruising cycles)
+        return np.full((n_t, len(s)) if grid else s.shape, np.inf)
     grade0 = float(graph.grade_at(0.0))
     energy = bool(cfg.strategy.energy_aware)
     d1t = dist_tables(vehicle, int(round(grade0 / GRADE_STEP)))[0] if energy else V_TAB
@@ -223,7 +226,6 @@ def reference_cap(graph: StGraph, t_idx: np.ndarray, s: np.ndarray, vehicle: Veh
         vf0.append(vf)
         vf0sq.append(vf ** 2)
         base.append(_interp(vf, V_TAB, d1t) if energy else 0.0)
-    n_t = len(t_idx)
     if not bounds:
         return np.full((n_t, len(s)) if grid else s.shape, np.inf)
     cap = envelope_cap(np.array(bounds), np.array(vf0), np.array(vf0sq), np.array(base), s if grid else s[:0],

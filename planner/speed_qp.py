@@ -32,8 +32,7 @@ from planner import coasting
 from planner.config import PlannerConfig
 from planner.emergency import braking_floor
 from planner.kernels.slowdown import slowdown
-from planner.kernels.speed_qp_build import extend_zone, progress_reference
-from planner.energy import resist_force
+from planner.kernels.speed_qp_build import dp_profile, extend_zone, progress_reference, traction_cap
 from planner.phases import PhaseDecision, accel_targets, knot_decel_zone, reference_cap
 from planner.types import Phase
 from planner.piecewise_jerk import PiecewiseJerkProblem
@@ -42,7 +41,6 @@ from planner.cruise import parse_cruise
 from planner.speed_targets import v_target
 from planner.st_graph import StGraph
 from planner.vehicle import Vehicle
-from planner.interp1d import interp as _interp
 
 
 @dataclass
@@ -60,10 +58,7 @@ class SpeedQpSetup:
 
 def dp_profile_at(dp: SpeedDpResult, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """DP s(t) (piecewise linear) and v(t) (edge speeds placed at edge midpoints) on ``t``."""
-    s = _interp(t, dp.t, dp.s)
-    mid = np.concatenate([[0.0], 0.5 * (dp.t[1:] + dp.t[:-1])])
-    v_edges = np.concatenate([[dp.v[0]], (dp.s[1:] - dp.s[:-1]) / (dp.t[1:] - dp.t[:-1])])
-    return s, _interp(t, mid, v_edges)
+    return dp_profile(t, dp.t, dp.s, dp.v[0])
 
 
 def finalize_decisions(graph: StGraph, s_dp: np.ndarray) -> None:
@@ -151,13 +146,11 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
         lim = np.minimum(lim, np.maximum(cap, v_full + 0.02))
     v_hi = lim.copy()
     v_hi[0] = max(v_hi[0], v0c)
-    vv = np.maximum(v_dp, 1.0)
-    p_wheel = vehicle.peak_wheel_power_w
     # The planning limit (Apollo: 2 m/s^2, as in the DP) below the vehicle's own capability; the
-    # traction power limit P_max / (m v) linearised along the DP profile.
+    # traction power limit (P_max / max(v, 1) - F_resist) / m_i linearised along the DP profile,
+    # at least 0.1.
     a_cap = min(vehicle.max_accel_mps2, cfg.st_grid.a_max_mps2)
-    a_hi = np.minimum(a_cap, (p_wheel / vv - resist_force(vv, grade, vehicle)) / vehicle.inertial_mass_kg)
-    a_hi = np.maximum(a_hi, 0.1)
+    a_hi = traction_cap(v_dp, grade, vehicle, a_cap)
     # Braking beyond the regen band (friction) only where a hard s bound (stop, lead, yield) may
     # need it; shedding an over-speed or tracking a target never does. Relaxed: full braking.
     needs_brakes = relax > 0 or any(r.slows_ego for r in graph.regions) or graph.cap_v is not None

@@ -12,6 +12,9 @@ profile is above its target, and the progress reference s_ref(t).
   (0 where none), then also every knot above the (drop-anticipating) target, which aims at the
   lowest target ahead (`planner.speed_qp`'s docstring).
 - `progress_reference`: min(s_hi, dt x cumsum([0, v_tar[:-1]])).
+- `traction_cap`: the acceleration bound max(min(a_cap, (P / vv - F_resist(vv)) / m_i), 0.1),
+  vv = max(v, 1), along the DP profile.
+- `dp_profile`: the DP's s(t) and edge speeds (placed at the edge midpoints) at the QP knots.
 
 Each reference is the numpy code the planner ran; the compiled loops do the same float
 operations per element in the same order (a cumulative sum is numpy's sequential order,
@@ -25,9 +28,13 @@ from __future__ import annotations
 import numpy as np
 
 from planner import kernels
+from planner.energy import resist_force
+from planner.kernels.ev_targets import vehicle_constants
+from planner.vehicle import Vehicle
 
-__all__ = ["decel_zone", "decel_zone_reference", "extend_zone", "extend_zone_reference",
-           "progress_reference", "progress_reference_reference"]
+__all__ = ["decel_zone", "decel_zone_reference", "dp_profile", "dp_profile_reference", "extend_zone",
+           "extend_zone_reference", "progress_reference", "progress_reference_reference", "traction_cap",
+           "traction_cap_reference"]
 
 
 def decel_zone_reference(lo: np.ndarray, hard_gap: np.ndarray, vf: np.ndarray, s: np.ndarray, v: np.ndarray,
@@ -228,3 +235,118 @@ def progress_reference(s_hi: np.ndarray, v_tar: np.ndarray, dt: float) -> np.nda
     if not kernels.enabled() or s_hi.shape[0] == 0 or s_hi.shape != v_tar.shape:
         return progress_reference_reference(s_hi, v_tar, float(dt))
     return _progress_compiled(s_hi, v_tar, float(dt))
+
+
+def traction_cap_reference(v_dp: np.ndarray, grade: np.ndarray, vehicle: Vehicle, a_cap: float) -> np.ndarray:
+    """The numpy definition of the QP's acceleration upper bound along the DP profile:
+    max(min(a_cap, (P / vv - F_resist(vv)) / m_i), 0.1) with vv = max(v_dp, 1), P the peak
+    wheel power and F_resist `planner.energy.resist_force`."""
+    vv = np.maximum(v_dp, 1.0)
+    a_hi = np.minimum(a_cap, (vehicle.peak_wheel_power_w / vv - resist_force(vv, grade, vehicle))
+                      / vehicle.inertial_mass_kg)
+    return np.maximum(a_hi, 0.1)
+
+
+@kernels.jit
+def _traction_cap_compiled(v_dp, cos_t, sin_t, k, p_wheel, a_cap):  # pragma: no cover - compiled
+    K = v_dp.shape[0]
+    out = np.empty(K)
+    for i in range(K):
+        x = v_dp[i]
+        vv = x if (x >= 1.0 or x != x) else 1.0
+        f = vv if (vv >= 0.0 or vv != vv) else 0.0
+        f = k[0] * f * f + k[1] * cos_t[i] + k[2] * sin_t[i]
+        a = (p_wheel / vv - f) / k[3]
+        a = a_cap if (a_cap <= a or a_cap != a_cap) else a
+        out[i] = a if (a >= 0.1 or a != a) else 0.1
+    return out
+
+
+def traction_cap(v_dp: np.ndarray, grade: np.ndarray, vehicle: Vehicle, a_cap: float) -> np.ndarray:
+    """`traction_cap_reference` (compiled when kernels are enabled; the grade's arctan, cos and
+    sin stay numpy's, whose last bits libm's need not match; the road-load constants are
+    `planner.kernels.ev_targets.vehicle_constants`, the same products as `planner.energy`'s)."""
+    v_dp = np.ascontiguousarray(v_dp, dtype=np.float64)
+    grade = np.asarray(grade, dtype=np.float64)
+    if not kernels.enabled() or v_dp.ndim != 1 or grade.shape != v_dp.shape:
+        return traction_cap_reference(v_dp, grade, vehicle, float(a_cap))
+    theta = np.arctan(grade)
+    return _traction_cap_compiled(v_dp, np.cos(theta), np.sin(theta), vehicle_constants(vehicle),
+                                  float(vehicle.peak_wheel_power_w), float(a_cap))
+
+
+def dp_profile_reference(t: np.ndarray, dp_t: np.ndarray, dp_s: np.ndarray, dp_v0: float
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """The numpy definition (`planner.speed_qp.dp_profile_at`): the DP's s(t) interpolated at
+    ``t``, and its edge speeds (v0 at t = 0) placed at the edge midpoints and interpolated."""
+    from planner.interp1d import interp
+
+    s = interp(t, dp_t, dp_s)
+    mid = np.concatenate([[0.0], 0.5 * (dp_t[1:] + dp_t[:-1])])
+    v_edges = np.concatenate([[dp_v0], (dp_s[1:] - dp_s[:-1]) / (dp_t[1:] - dp_t[:-1])])
+    return s, interp(t, mid, v_edges)
+
+
+@kernels.jit
+def _dp_profile_compiled(t, dp_t, dp_s, dp_v0):  # pragma: no cover - compiled
+    m = dp_t.shape[0]
+    K = t.shape[0]
+    s_out = np.empty(K)
+    v_out = np.empty(K)
+    if m < 2 or not dp_t[0] >= 0.0:
+        return s_out, v_out, False
+    for j in range(1, m):
+        if not dp_t[j] > dp_t[j - 1]:  # numpy's index search and this one agree on increasing knots
+            return s_out, v_out, False
+    mid = np.empty(m)
+    v_edges = np.empty(m)
+    mid[0] = 0.0
+    v_edges[0] = dp_v0
+    for j in range(1, m):
+        mid[j] = 0.5 * (dp_t[j] + dp_t[j - 1])
+        v_edges[j] = (dp_s[j] - dp_s[j - 1]) / (dp_t[j] - dp_t[j - 1])
+    for task in range(2):
+        if task == 0:
+            xp, fp, out = dp_t, dp_s, s_out
+        else:
+            xp, fp, out = mid, v_edges, v_out
+        for q in range(K):
+            x = t[q]
+            # numpy's interp(x, xp, fp) (compiled_base.c: arr_interp)
+            if np.isnan(x):
+                y = x
+            elif x < xp[0]:
+                y = fp[0]
+            elif x > xp[m - 1]:
+                y = fp[m - 1]
+            else:
+                a, b = 0, m  # last j with xp[j] <= x
+                while b - a > 1:
+                    h = (a + b) // 2
+                    if xp[h] <= x:
+                        a = h
+                    else:
+                        b = h
+                j = a
+                if j == m - 1 or xp[j] == x:
+                    y = fp[j]
+                else:
+                    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+                    y = slope * (x - xp[j]) + fp[j]
+                    if np.isnan(y):
+                        y = slope * (x - xp[j + 1]) + fp[j + 1]
+                        if np.isnan(y) and fp[j] == fp[j + 1]:
+                            y = fp[j]
+            out[q] = y
+    return s_out, v_out, True
+
+
+def dp_profile(t: np.ndarray, dp_t: np.ndarray, dp_s: np.ndarray, dp_v0: float) -> tuple[np.ndarray, np.ndarray]:
+    """`dp_profile_reference` (compiled when kernels are enabled and the DP's times are >= 0
+    and strictly increasing, where numpy's index search and the loop's agree; else numpy)."""
+    args = (np.ascontiguousarray(t, dtype=np.float64), np.ascontiguousarray(dp_t, dtype=np.float64),
+            np.ascontiguousarray(dp_s, dtype=np.float64), float(dp_v0))
+    if not kernels.enabled() or args[0].ndim != 1 or args[1].ndim != 1 or args[1].shape != args[2].shape:
+        return dp_profile_reference(*args)
+    s, v, ok = _dp_profile_compiled(*args)
+    return (s, v) if ok else dp_profile_reference(*args)
