@@ -144,7 +144,8 @@ def decel_zone(lo: np.ndarray, hard_gap: np.ndarray, vf: np.ndarray, s: np.ndarr
             np.ascontiguousarray(vf, dtype=np.float64), np.ascontiguousarray(s, dtype=np.float64),
             np.ascontiguousarray(v, dtype=np.float64), bool(energy), np.ascontiguousarray(d1t, dtype=np.float64),
             np.ascontiguousarray(vtab, dtype=np.float64), float(two_b))
-    if not kernels.enabled() or args[0].ndim != 2 or args[3].shape != (args[0].shape[1],) or args[4].shape != args[3].shape:
+    lo, s, v = args[0], args[3], args[4]
+    if not kernels.enabled() or lo.ndim != 2 or s.shape != (lo.shape[1],) or v.shape != s.shape:
         return decel_zone_reference(*args)
     return _decel_zone_compiled(*args)
 
