@@ -32,7 +32,7 @@ from planner import coasting
 from planner.config import PlannerConfig
 from planner.emergency import braking_floor
 from planner.kernels.slowdown import slowdown
-from planner.kernels.speed_qp_build import dp_profile, extend_zone, progress_reference, traction_cap
+from planner.kernels.speed_qp_build import dp_profile, extend_zone, knot_weights, progress_reference, traction_cap
 from planner.phases import PhaseDecision, accel_targets, knot_decel_zone, reference_cap
 from planner.types import Phase
 from planner.piecewise_jerk import PiecewiseJerkProblem
@@ -185,25 +185,22 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
     zone, vfin = extend_zone(zone, vfin, v_dp, v_ref0, v_raw, over_speed, phase.v_final)
     v_tar = np.minimum(v_ref0, reference_cap(graph, np.arange(n), s_dp, vehicle, cfg))
     tb, mb = accel_targets(base_phase, v_dp, v_tar, grade, vehicle, cfg)
-    if zone.any():
-        td, md = accel_targets(Phase.DECELERATE, v_dp, v_tar, grade, vehicle, cfg, v_final=vfin)
-        a_tar = np.where(zone, td, tb)
-        w_acc = np.where(zone, wd.w_acc * md, wb.w_acc * mb)
-    else:  # no decelerate knot: the decelerate targets would not be used (most cruising cycles)
-        a_tar = np.array(tb, float)
-        w_acc = wb.w_acc * np.asarray(mb, float)
+    any_zone = bool(zone.any())
+    # (no decelerate knot: the decelerate targets would not be used, most cruising cycles)
+    td, md = accel_targets(Phase.DECELERATE, v_dp, v_tar, grade, vehicle, cfg, v_final=vfin) if any_zone else (tb, mb)
+    a_tar, w_acc, w_ref, w_progress = knot_weights(zone, td, md, tb, mb, np.array(
+        [wd.w_acc, wb.w_acc, wd.w_ref, wb.w_ref, wd.w_progress, wb.w_progress], float))
     if cfg.strategy.coast:  # coast where SPaT says so (`planner.coasting`)
         a_tar, w_acc = coasting.qp_targets(a_tar, w_acc, s_dp, v_dp, grade, graph.coast_until_d,
                                            cfg.spat.w_coast, vehicle)
-    w_ref = np.where(zone, wd.w_ref, wb.w_ref)
-    w_jerk = max(wb.w_jerk, wd.w_jerk) if zone.any() else wb.w_jerk
+    w_jerk = max(wb.w_jerk, wd.w_jerk) if any_zone else wb.w_jerk
     prob = PiecewiseJerkProblem(
         n=n, step=cfg.dt_s, x_init=(0.0, v0c, a0c),
         x_bounds=(s_lo, s_hi), dx_bounds=(np.zeros(n), v_hi), ddx_bounds=(a_lo, a_hi),
         dddx_bounds=(jlo, jhi), w_dddx=w_jerk,
         dx_ref=v_tar, w_dx_ref=w_ref, ddx_ref=a_tar, w_ddx_ref=w_acc,
         x_ref=progress_reference(s_hi, v_tar, cfg.dt_s),
-        w_x_ref=np.where(zone, wd.w_progress, wb.w_progress))
+        w_x_ref=w_progress)
     return SpeedQpSetup(prob, t, s_dp, v_dp, np.minimum(lim, v_hi), notes, stop_bounds)
 
 

@@ -243,3 +243,26 @@ def test_unchecked_solve_still_reports_conflicts():
                                 dddx_bounds=(-4.0, 2.0))
     sol = solve_piecewise_jerk(prob)
     assert not sol.ok and sol.status == "bound_conflict" and sol.conflicts
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_knot_weights_equal_reference(seed):
+    rng = np.random.default_rng(seed)
+    for K in (81, 1, 0):
+        zone = rng.random(K) < 0.4
+        td, md, tb, mb = (rng.uniform(-2.0, 2.0, K) for _ in range(4))
+        if K > 3:
+            td[2] = np.nan
+        w = rng.uniform(0.0, 5.0, 6)
+        ref, out = _both(speed_qp_build, "knot_weights", zone, td, md, tb, mb, w)
+        assert _same(ref, out), K
+    zone = np.array([True, False])
+    prev = kernels.set_enabled(True)
+    try:
+        a, wa, wr, wp = speed_qp_build.knot_weights(zone, np.array([-1.0, -1.0]), np.array([1.0, 0.3]),
+                                                    np.array([0.5, 0.5]), np.array([0.3, 1.0]),
+                                                    np.array([2.0, 4.0, 1.0, 3.0, 0.1, 0.2]))
+    finally:
+        kernels.set_enabled(prev)
+    assert a.tolist() == [-1.0, 0.5] and wa.tolist() == [2.0, 4.0]
+    assert wr.tolist() == [1.0, 3.0] and wp.tolist() == [0.1, 0.2]

@@ -15,6 +15,7 @@ profile is above its target, and the progress reference s_ref(t).
 - `traction_cap`: the acceleration bound max(min(a_cap, (P / vv - F_resist(vv)) / m_i), 0.1),
   vv = max(v, 1), along the DP profile.
 - `dp_profile`: the DP's s(t) and edge speeds (placed at the edge midpoints) at the QP knots.
+- `knot_weights`: per knot the decelerate or the base phase's acceleration target and weights.
 
 Each reference is the numpy code the planner ran; the compiled loops do the same float
 operations per element in the same order (a cumulative sum is numpy's sequential order,
@@ -33,8 +34,8 @@ from planner.kernels.ev_targets import vehicle_constants
 from planner.vehicle import Vehicle
 
 __all__ = ["decel_zone", "decel_zone_reference", "dp_profile", "dp_profile_reference", "extend_zone",
-           "extend_zone_reference", "progress_reference", "progress_reference_reference", "traction_cap",
-           "traction_cap_reference"]
+           "extend_zone_reference", "progress_reference", "progress_reference_reference",
+           "knot_weights", "knot_weights_reference", "traction_cap", "traction_cap_reference"]
 
 
 def decel_zone_reference(lo: np.ndarray, hard_gap: np.ndarray, vf: np.ndarray, s: np.ndarray, v: np.ndarray,
@@ -351,3 +352,39 @@ def dp_profile(t: np.ndarray, dp_t: np.ndarray, dp_s: np.ndarray, dp_v0: float) 
         return dp_profile_reference(*args)
     s, v, ok = _dp_profile_compiled(*args)
     return (s, v) if ok else dp_profile_reference(*args)
+
+
+def knot_weights_reference(zone: np.ndarray, td: np.ndarray, md: np.ndarray, tb: np.ndarray, mb: np.ndarray,
+                           w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The numpy definition: per knot the decelerate phase's (target ``td``, mask ``md``) inside
+    the zone, the base phase's (``tb``, ``mb``) outside, and the weights of either phase's
+    `SpeedWeights`, ``w`` = [decelerate w_acc, base w_acc, decelerate w_ref, base w_ref,
+    decelerate w_progress, base w_progress]: (a_target, w_acc m, w_ref, w_progress)."""
+    return (np.where(zone, td, tb), np.where(zone, w[0] * md, w[1] * mb), np.where(zone, w[2], w[3]),
+            np.where(zone, w[4], w[5]))
+
+
+@kernels.jit
+def _knot_weights_compiled(zone, td, md, tb, mb, w):  # pragma: no cover - compiled
+    K = zone.shape[0]
+    a = np.empty(K)
+    wa = np.empty(K)
+    wr = np.empty(K)
+    wp = np.empty(K)
+    for k in range(K):
+        if zone[k]:
+            a[k], wa[k], wr[k], wp[k] = td[k], w[0] * md[k], w[2], w[4]
+        else:
+            a[k], wa[k], wr[k], wp[k] = tb[k], w[1] * mb[k], w[3], w[5]
+    return a, wa, wr, wp
+
+
+def knot_weights(zone: np.ndarray, td: np.ndarray, md: np.ndarray, tb: np.ndarray, mb: np.ndarray,
+                 w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """`knot_weights_reference` (compiled when kernels are enabled)."""
+    c = np.ascontiguousarray
+    args = (c(zone, dtype=np.bool_), c(td, dtype=np.float64), c(md, dtype=np.float64), c(tb, dtype=np.float64),
+            c(mb, dtype=np.float64), c(w, dtype=np.float64))
+    if not kernels.enabled() or any(x.shape != args[0].shape for x in args[1:5]) or args[0].ndim != 1:
+        return knot_weights_reference(*args)
+    return _knot_weights_compiled(*args)
