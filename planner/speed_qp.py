@@ -32,7 +32,7 @@ from planner import coasting
 from planner.config import PlannerConfig
 from planner.emergency import braking_floor
 from planner.kernels.slowdown import slowdown
-from planner.energy import resist_force
+from planner.kernels.speed_qp_build import dp_profile, extend_zone, knot_weights, progress_reference, traction_cap
 from planner.phases import PhaseDecision, accel_targets, knot_decel_zone, reference_cap
 from planner.types import Phase
 from planner.piecewise_jerk import PiecewiseJerkProblem
@@ -41,7 +41,6 @@ from planner.cruise import parse_cruise
 from planner.speed_targets import v_target
 from planner.st_graph import StGraph
 from planner.vehicle import Vehicle
-from planner.interp1d import interp as _interp
 
 
 @dataclass
@@ -59,10 +58,7 @@ class SpeedQpSetup:
 
 def dp_profile_at(dp: SpeedDpResult, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """DP s(t) (piecewise linear) and v(t) (edge speeds placed at edge midpoints) on ``t``."""
-    s = _interp(t, dp.t, dp.s)
-    mid = np.concatenate([[0.0], 0.5 * (dp.t[1:] + dp.t[:-1])])
-    v_edges = np.concatenate([[dp.v[0]], (dp.s[1:] - dp.s[:-1]) / (dp.t[1:] - dp.t[:-1])])
-    return s, _interp(t, mid, v_edges)
+    return dp_profile(t, dp.t, dp.s, dp.v[0])
 
 
 def finalize_decisions(graph: StGraph, s_dp: np.ndarray) -> None:
@@ -140,7 +136,7 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
     # positive a0 right at the limit): the cap is lifted onto it, shed without friction brakes.
     ramp = 0.5 * (vehicle.regen_min_decel_mps2 + vehicle.regen_max_decel_mps2)
     v_path = slowdown(v0c, a0, t, cfg.dt_s, ramp, jlo0)[1]
-    if np.any(v_path > lim + 1e-9):
+    if (v_path > lim + 1e-9).any():
         notes.append(f"v0 {v0c:.2f} / a0 {a0:.2f} cannot stay under the limit {lim[0]:.2f}: cap lifted onto the "
                      f"jerk-limited slowdown")
         lim = np.maximum(lim, v_path + 0.02)
@@ -150,13 +146,11 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
         lim = np.minimum(lim, np.maximum(cap, v_full + 0.02))
     v_hi = lim.copy()
     v_hi[0] = max(v_hi[0], v0c)
-    vv = np.maximum(v_dp, 1.0)
-    p_wheel = vehicle.peak_wheel_power_w
     # The planning limit (Apollo: 2 m/s^2, as in the DP) below the vehicle's own capability; the
-    # traction power limit P_max / (m v) linearised along the DP profile.
+    # traction power limit (P_max / max(v, 1) - F_resist) / m_i linearised along the DP profile,
+    # at least 0.1.
     a_cap = min(vehicle.max_accel_mps2, cfg.st_grid.a_max_mps2)
-    a_hi = np.minimum(a_cap, (p_wheel / vv - resist_force(vv, grade, vehicle)) / vehicle.inertial_mass_kg)
-    a_hi = np.maximum(a_hi, 0.1)
+    a_hi = traction_cap(v_dp, grade, vehicle, a_cap)
     # Braking beyond the regen band (friction) only where a hard s bound (stop, lead, yield) may
     # need it; shedding an over-speed or tracking a target never does. Relaxed: full braking.
     needs_brakes = relax > 0 or any(r.slows_ego for r in graph.regions) or graph.cap_v is not None
@@ -183,38 +177,30 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
     base_phase = Phase.CRUISE if phase.phase == Phase.DECELERATE else phase.phase
     wb = wd if over_speed else cfg.qp_weights[base_phase.value]
     zone, vfin = knot_decel_zone(graph, np.arange(n), s_dp, v_dp, vehicle, cfg)
-    zone = np.maximum.accumulate(zone)
-    vfin = np.minimum.accumulate(vfin)
-    vfin = np.where(np.isfinite(vfin), vfin, 0.0)
     v_ref0 = graph.target_at(s_dp)
-    low_ahead = np.minimum.accumulate(v_ref0[::-1])[::-1]  # lowest target still ahead
-    # Decelerate knots also where the profile is above the (drop-anticipating) target, or on the
-    # slope of its envelope ahead of a drop (a lower limit, a curve, a lower V_OPT): toward the
-    # lowest target ahead, so the slowdown is one in-band deceleration, not a creeping bell.
-    above = (v_dp > v_ref0 + 0.3) | (v_ref0 < v_raw - 0.05) | (over_speed & (v_dp > phase.v_final + 0.3))
-    vfin = np.where(above & ~zone, np.minimum(low_ahead, phase.v_final if over_speed else np.inf), vfin)
-    zone = zone | above
+    # The zone holds from its first knot on (final speed: the running minimum). Decelerate knots
+    # also where the profile is above the (drop-anticipating) target, or on the slope of its
+    # envelope ahead of a drop (a lower limit, a curve, a lower V_OPT): toward the lowest target
+    # ahead, so the slowdown is one in-band deceleration, not a creeping bell.
+    zone, vfin = extend_zone(zone, vfin, v_dp, v_ref0, v_raw, over_speed, phase.v_final)
     v_tar = np.minimum(v_ref0, reference_cap(graph, np.arange(n), s_dp, vehicle, cfg))
     tb, mb = accel_targets(base_phase, v_dp, v_tar, grade, vehicle, cfg)
-    if zone.any():
-        td, md = accel_targets(Phase.DECELERATE, v_dp, v_tar, grade, vehicle, cfg, v_final=vfin)
-        a_tar = np.where(zone, td, tb)
-        w_acc = np.where(zone, wd.w_acc * md, wb.w_acc * mb)
-    else:  # no decelerate knot: the decelerate targets would not be used (most cruising cycles)
-        a_tar = np.array(tb, float)
-        w_acc = wb.w_acc * np.asarray(mb, float)
+    any_zone = bool(zone.any())
+    # (no decelerate knot: the decelerate targets would not be used, most cruising cycles)
+    td, md = accel_targets(Phase.DECELERATE, v_dp, v_tar, grade, vehicle, cfg, v_final=vfin) if any_zone else (tb, mb)
+    a_tar, w_acc, w_ref, w_progress = knot_weights(zone, td, md, tb, mb, np.array(
+        [wd.w_acc, wb.w_acc, wd.w_ref, wb.w_ref, wd.w_progress, wb.w_progress], float))
     if cfg.strategy.coast:  # coast where SPaT says so (`planner.coasting`)
         a_tar, w_acc = coasting.qp_targets(a_tar, w_acc, s_dp, v_dp, grade, graph.coast_until_d,
                                            cfg.spat.w_coast, vehicle)
-    w_ref = np.where(zone, wd.w_ref, wb.w_ref)
-    w_jerk = max(wb.w_jerk, wd.w_jerk) if zone.any() else wb.w_jerk
+    w_jerk = max(wb.w_jerk, wd.w_jerk) if any_zone else wb.w_jerk
     prob = PiecewiseJerkProblem(
         n=n, step=cfg.dt_s, x_init=(0.0, v0c, a0c),
         x_bounds=(s_lo, s_hi), dx_bounds=(np.zeros(n), v_hi), ddx_bounds=(a_lo, a_hi),
         dddx_bounds=(jlo, jhi), w_dddx=w_jerk,
         dx_ref=v_tar, w_dx_ref=w_ref, ddx_ref=a_tar, w_ddx_ref=w_acc,
-        x_ref=np.minimum(s_hi, np.cumsum(np.concatenate([[0.0], v_tar[:-1]])) * cfg.dt_s),
-        w_x_ref=np.where(zone, wd.w_progress, wb.w_progress))
+        x_ref=progress_reference(s_hi, v_tar, cfg.dt_s),
+        w_x_ref=w_progress)
     return SpeedQpSetup(prob, t, s_dp, v_dp, np.minimum(lim, v_hi), notes, stop_bounds)
 
 
