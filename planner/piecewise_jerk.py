@@ -220,9 +220,9 @@ def solve_piecewise_jerk(problem: PiecewiseJerkProblem, *, solver: str = pj_back
     If :func:`bound_conflicts` finds anything the QP is not attempted (status ``"bound_conflict"``,
     the list in ``conflicts``). ``scale`` turns the per-block variable scaling on/off (sparse
     backends). ``solver`` is a `planner.pj_backends` name: ``"pj_ipm"`` (structured IPM, the
-    default), ``"piqp"`` (direct PIQP fast path) or any other qpsolvers backend name; iterations are reported for
-    PIQP and pj_ipm (-1 for others). ``checked=True``: the caller has just found no
-    `bound_conflicts` in this very problem, so the check is not repeated.
+    default), ``"piqp"`` (direct PIQP fast path) or any other qpsolvers backend name; iterations
+    are reported for PIQP and pj_ipm (-1 for others). ``checked=True``: the caller has just found
+    no `bound_conflicts` in this very problem, so the check is not repeated.
     """
     t0 = time.perf_counter()
     n = int(problem.n)

@@ -49,7 +49,8 @@ def envelope_cap_reference(bounds: np.ndarray, vf0: np.ndarray, vf0sq: np.ndarra
 
 
 @kernels.jit
-def _envelope_cap_compiled(bounds, vf0, vf0sq, base, s_row, s_col, per_time, energy, two_b, d1t, vtab):  # pragma: no cover
+def _envelope_cap_compiled(bounds, vf0, vf0sq, base, s_row, s_col, per_time, energy, two_b, d1t,  # pragma: no cover
+                           vtab):
     n_reg, K = bounds.shape
     R = 1 if per_time else s_row.shape[0]
     cap = np.full((K, R), np.inf)

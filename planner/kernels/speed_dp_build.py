@@ -35,8 +35,8 @@ __all__ = ["problem_tables", "problem_tables_reference"]
 def problem_tables_reference(vg, sg, vt, cap, lim, pred, vi, da, row_v, tb, mb, td, md, sc, zone_all, rc_k, rc_v, rc_i,
                              zn_k, zn_v):
     """The numpy definition (arguments in the module docstring; ``da`` (A,) the integer
-    acceleration steps, ``row_v`` (R,) the speed index of the first step to each row). Returns (node, zone, acc_base, acc_dec, acc1_base, acc1_dec,
-    top)."""
+    acceleration steps, ``row_v`` (R,) the speed index of the first step to each row). Returns
+    (node, zone, acc_base, acc_dec, acc1_base, acc1_dec, top)."""
     v0, ds, dt, w_over, w_over_dec, w_ref, w_ref_dec, w_obs, w_acc, w_acc_dec = (float(x) for x in sc)
     vref = np.minimum(vt[None, :], cap)
     vref = np.concatenate([vref[:1], vref])  # (K + 1, R)
@@ -183,9 +183,11 @@ def _problem_tables_compiled(vg, sg, vt, cap, lim, pred, vi, da, row_v, tb, mb, 
     return node, zone, acc_base, acc_dec, acc1_base, acc1_dec, top
 
 
-def problem_tables(vg, sg, vt, cap, lim, pred, vi, da, row_v, tb, mb, td, md, sc, zone_all, rc_k, rc_v, rc_i, zn_k, zn_v):
+def problem_tables(vg, sg, vt, cap, lim, pred, vi, da, row_v, tb, mb, td, md, sc, zone_all, rc_k, rc_v, rc_i,
+                   zn_k, zn_v):
     """`problem_tables_reference` (compiled when `planner.kernels.enabled`). The arrays must be
-    C-contiguous, float64 (``pred``, ``vi``, ``da``, ``row_v``, ``rc_i`` int64) as `build_dp_problem` makes them."""
+    C-contiguous, float64 (``pred``, ``vi``, ``da``, ``row_v``, ``rc_i`` int64) as
+    `build_dp_problem` makes them."""
     args = (vg, sg, vt, cap, lim, pred, vi, da, row_v, tb, mb, td, md, sc, bool(zone_all), rc_k, rc_v, rc_i, zn_k, zn_v)
     if not kernels.enabled():
         return problem_tables_reference(*args)
