@@ -285,3 +285,39 @@ def test_planner_with_the_ipm_matches_piqp_on_a_red_light():
     assert a.diagnostics.st_decisions == b.diagnostics.st_decisions
     assert np.max(np.abs(a.s - b.s)) < 1e-2 and np.max(np.abs(a.v - b.v)) < 1e-2
     assert b.v[-1] < 0.5  # stops for the red light
+
+
+@pytest.mark.parametrize("stalled", ["numerics", "max_iter_reached"])
+def test_a_stalled_ipm_hands_the_problem_to_piqp(monkeypatch, stalled):
+    """Where the IPM stops without an answer for a reason other than infeasibility, the backend
+    returns PIQP's answer to the same problem (the urban log had 4 such speed QPs, each a relaxed
+    fallback without this); an infeasible verdict is returned as it is, without PIQP."""
+    from planner.pj_backends import ipm, piqp_direct
+
+    p = _speed_problem(12.0, 0.3, 14.0, 60.0, 40, 15.0, 1.0)
+    data = _data(p)
+    real = pj_ipm.solve
+    piqp_calls = []
+    orig_piqp = piqp_direct.solve
+
+    def counting_piqp(d, scale):
+        piqp_calls.append(scale)
+        return orig_piqp(d, scale)
+
+    monkeypatch.setattr(ipm.piqp_direct, "solve", counting_piqp)
+    monkeypatch.setattr(ipm.pj_ipm, "solve", lambda *a, **k: {**real(*a, **k), "status": stalled})
+    piqp_direct.clear_cache()  # a fresh PIQP set-up for both (a reused one differs by ~1e-10)
+    res = ipm.solve(data, True)
+    piqp_direct.clear_cache()
+    ref = orig_piqp(data, True)
+    assert piqp_calls == [True] and res.status == "solved"
+    assert np.array_equal(res.z, ref.z)
+    # the planner-level solve accepts it and the solution satisfies the problem's constraints
+    sol = solve_piecewise_jerk(p, solver="pj_ipm")
+    assert sol.ok
+    _residuals_ok(p, sol.x, sol.dx, sol.ddx)
+
+    monkeypatch.setattr(ipm.pj_ipm, "solve", lambda *a, **k: {**real(*a, **k), "status": "primal_infeasible"})
+    piqp_calls.clear()
+    res = ipm.solve(data, True)
+    assert res.status == "primal_infeasible" and res.z is None and piqp_calls == []
