@@ -8,7 +8,7 @@ there is pinned and checked against them by the caller).
 When the IPM stops without an answer for a reason other than infeasibility (``"numerics"``: its
 step stalls; ``"max_iter_reached"``), the same problem goes to PIQP (`piqp_direct`) and PIQP's
 answer is returned. On the bundled urban_udds log (EHMPP) this happens in 6 of >10,000 speed QPs; in 4
-of them PIQP solves it, and without the retry those cycles fell back to the relaxed rung. An
+of them PIQP solves it; without the retry 3 cycles fell back to the relaxed rung, with it none. An
 infeasible verdict is not retried: the fallback ladder acts on it.
 """
 
