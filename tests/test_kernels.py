@@ -549,3 +549,20 @@ def test_curvature_kernel_equals_reference(seed):
     # hand-computed: a circle of radius 4 traversed at unit speed, d1 = (0, 1), d2 = (-1/4, 0)
     k, dk = spline_eval.curvature(np.array([[0.0, 1.0]]), np.array([[-0.25, 0.0]]), np.array([[0.0, -1 / 16]]))
     assert k[0] == 0.25 and dk[0] == 0.0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_interp_at_equals_numpy_interp(seed):
+    """The compiled one-point interpolation the kernels share gives np.interp's numbers bit for
+    bit: inside, on knots, outside both ends, NaN, repeated knots and an infinite slope."""
+    from planner.kernels.interp_at import interp_at
+
+    rng = np.random.default_rng(seed)
+    xp = np.sort(rng.uniform(-5, 5, 30))
+    xp[10] = xp[11]  # repeated knot
+    fp = rng.normal(0, 3, 30)
+    fp[20:22] = np.inf  # inf values: the NaN rule
+    x = np.concatenate([rng.uniform(-7, 7, 200), xp, [np.nan, -np.inf, np.inf]])
+    got = np.array([interp_at(float(v), xp, fp) for v in x])
+    with np.errstate(all="ignore"):
+        assert _same(got, np.interp(x, xp, fp))

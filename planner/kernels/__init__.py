@@ -47,15 +47,27 @@ class _LazyJit:
         self.__doc__ = fn.__doc__
         self.__name__ = fn.__name__
 
-    def __call__(self, *args: Any) -> Any:
+    def compiled(self) -> Callable[..., Any]:
+        """The numba dispatcher (compiled, or loaded from the cache, on the first request)."""
         if self._compiled is None:
             import numba  # deferred: importing numba costs ~0.5 s of CLI start-up
 
+            # A kernel may call another kernel (e.g. `interp_at`): numba only calls its own
+            # dispatchers, so each such global of the calling module is bound to the callee's
+            # dispatcher before the caller compiles (and stays bound: only compiled code uses it).
+            scope = self.py_func.__globals__
+            for name in self.py_func.__code__.co_names:
+                callee = scope.get(name)
+                if isinstance(callee, _LazyJit):
+                    scope[name] = callee.compiled()
             # error_model="numpy": a float division by zero gives inf / NaN as in the numpy
             # references, instead of numba's default ZeroDivisionError (which would crash a
             # planning cycle where the reference degrades to NaN and the fallback ladder acts).
             self._compiled = numba.njit(cache=True, nogil=True, error_model="numpy")(self.py_func)
-        return self._compiled(*args)
+        return self._compiled
+
+    def __call__(self, *args: Any) -> Any:
+        return (self._compiled or self.compiled())(*args)
 
 
 def jit(fn: Callable[..., Any]) -> _LazyJit:

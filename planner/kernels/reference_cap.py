@@ -13,7 +13,7 @@ profile (one position per time: output (K, 1)). The envelope is
 
 and non-finite gaps cap nothing. The reference is the numpy code of `planner.phases` (one pass
 of about a dozen (K, R) array operations per constraint); the compiled loop computes each
-element once with the same operations in the same order, and ``_interp`` is numpy's
+element once with the same operations in the same order, and `interp_at` is numpy's
 interpolation routine written out (its index search, its exact-knot and NaN rules), so both give
 the same numbers bit for bit (tests/test_kernels.py).
 """
@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from planner import kernels
+from planner.kernels.interp_at import interp_at
 
 __all__ = ["envelope_cap", "envelope_cap_reference"]
 
@@ -54,7 +55,6 @@ def _envelope_cap_compiled(bounds, vf0, vf0sq, base, s_row, s_col, per_time, ene
     n_reg, K = bounds.shape
     R = 1 if per_time else s_row.shape[0]
     cap = np.full((K, R), np.inf)
-    n = d1t.shape[0]
     for i in range(n_reg):
         for k in range(K):
             b = bounds[i, k]
@@ -65,31 +65,7 @@ def _envelope_cap_compiled(bounds, vf0, vf0sq, base, s_row, s_col, per_time, ene
                 if energy:
                     if gap > 0:
                         x = gap + base[i]
-                        # numpy's interp(x, d1t, vtab) (compiled_base.c: arr_interp)
-                        if np.isnan(x):
-                            env = x
-                        elif x < d1t[0]:
-                            env = vtab[0]
-                        elif x > d1t[n - 1]:
-                            env = vtab[n - 1]
-                        else:
-                            lo, hi = 0, n  # last j with d1t[j] <= x
-                            while hi - lo > 1:
-                                mid = (lo + hi) // 2
-                                if d1t[mid] <= x:
-                                    lo = mid
-                                else:
-                                    hi = mid
-                            j = lo
-                            if j == n - 1 or d1t[j] == x:
-                                env = vtab[j]
-                            else:
-                                slope = (vtab[j + 1] - vtab[j]) / (d1t[j + 1] - d1t[j])
-                                env = slope * (x - d1t[j]) + vtab[j]
-                                if np.isnan(env):
-                                    env = slope * (x - d1t[j + 1]) + vtab[j + 1]
-                                    if np.isnan(env) and vtab[j] == vtab[j + 1]:
-                                        env = vtab[j]
+                        env = interp_at(x, d1t, vtab)  # numpy's interp
                     elif gap >= 0:
                         env = vf0[i]
                     else:

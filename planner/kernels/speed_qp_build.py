@@ -29,6 +29,7 @@ from __future__ import annotations
 import numpy as np
 
 from planner import kernels
+from planner.kernels.interp_at import interp_at
 from planner.energy import resist_force
 from planner.kernels.ev_targets import vehicle_constants
 from planner.vehicle import Vehicle
@@ -81,35 +82,8 @@ def _decel_zone_compiled(lo, hard_gap, vf, s, v, energy, d1t, vtab, two_b):  # p
         xq[K + i] = x if (x >= 0.0 or x != x) else 0.0
     d = np.empty(K + n_reg)
     if energy:
-        n = vtab.shape[0]
         for q in range(K + n_reg):
-            x = xq[q]
-            # numpy's interp(x, vtab, d1t) (compiled_base.c: arr_interp)
-            if np.isnan(x):
-                y = x
-            elif x < vtab[0]:
-                y = d1t[0]
-            elif x > vtab[n - 1]:
-                y = d1t[n - 1]
-            else:
-                a, b = 0, n  # last j with vtab[j] <= x
-                while b - a > 1:
-                    mid = (a + b) // 2
-                    if vtab[mid] <= x:
-                        a = mid
-                    else:
-                        b = mid
-                j = a
-                if j == n - 1 or vtab[j] == x:
-                    y = d1t[j]
-                else:
-                    slope = (d1t[j + 1] - d1t[j]) / (vtab[j + 1] - vtab[j])
-                    y = slope * (x - vtab[j]) + d1t[j]
-                    if np.isnan(y):
-                        y = slope * (x - vtab[j + 1]) + d1t[j + 1]
-                        if np.isnan(y) and d1t[j] == d1t[j + 1]:
-                            y = d1t[j]
-            d[q] = y
+            d[q] = interp_at(xq[q], vtab, d1t)  # numpy's interp
     for i in range(n_reg):
         any_ok = False
         for k in range(K):
@@ -307,39 +281,9 @@ def _dp_profile_compiled(t, dp_t, dp_s, dp_v0):  # pragma: no cover - compiled
     for j in range(1, m):
         mid[j] = 0.5 * (dp_t[j] + dp_t[j - 1])
         v_edges[j] = (dp_s[j] - dp_s[j - 1]) / (dp_t[j] - dp_t[j - 1])
-    for task in range(2):
-        if task == 0:
-            xp, fp, out = dp_t, dp_s, s_out
-        else:
-            xp, fp, out = mid, v_edges, v_out
-        for q in range(K):
-            x = t[q]
-            # numpy's interp(x, xp, fp) (compiled_base.c: arr_interp)
-            if np.isnan(x):
-                y = x
-            elif x < xp[0]:
-                y = fp[0]
-            elif x > xp[m - 1]:
-                y = fp[m - 1]
-            else:
-                a, b = 0, m  # last j with xp[j] <= x
-                while b - a > 1:
-                    h = (a + b) // 2
-                    if xp[h] <= x:
-                        a = h
-                    else:
-                        b = h
-                j = a
-                if j == m - 1 or xp[j] == x:
-                    y = fp[j]
-                else:
-                    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
-                    y = slope * (x - xp[j]) + fp[j]
-                    if np.isnan(y):
-                        y = slope * (x - xp[j + 1]) + fp[j + 1]
-                        if np.isnan(y) and fp[j] == fp[j + 1]:
-                            y = fp[j]
-            out[q] = y
+    for q in range(K):  # numpy's interp
+        s_out[q] = interp_at(t[q], dp_t, dp_s)
+        v_out[q] = interp_at(t[q], mid, v_edges)
     return s_out, v_out, True
 
 
