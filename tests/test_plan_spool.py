@@ -45,6 +45,26 @@ def test_spool_is_a_sequence_and_pickles_as_a_reference(tmp_path):
     assert not (tmp_path / "w" / "plans.pkl").exists()
 
 
+def test_a_snapshot_pickles_its_trajectory_as_one_block():
+    s = PlanSnapshot(t0=1.5, t=np.arange(4, dtype=np.float32), s=np.full(4, 2, np.float32),
+                     l=np.zeros(4, np.float32), x=np.ones(4, np.float32), y=np.full(4, 3, np.float32),
+                     yaw=np.full(4, 0.5, np.float32), v=np.full(4, 7, np.float32), a=np.full(4, -1, np.float32),
+                     phase="decelerate", fallback_rung=2, fallback_reason="why", decisions={"o1": "yield"})
+    back = pickle.loads(pickle.dumps(s, protocol=pickle.HIGHEST_PROTOCOL))
+    for name in ("t", "s", "l", "x", "y", "yaw", "v", "a"):
+        got, want = getattr(back, name), getattr(s, name)
+        assert got.dtype == np.float32 and got.flags.c_contiguous
+        np.testing.assert_array_equal(got, want)
+    assert back.t.base is not None and back.t.base is back.a.base  # rows of one rebuilt array
+    assert (back.t0, back.phase, back.fallback_rung, back.fallback_reason, back.decisions) == \
+        (1.5, "decelerate", 2, "why", {"o1": "yield"})
+    # arrays of different lengths (a user's planner) still round-trip, one by one
+    odd = PlanSnapshot(t0=0.0, t=np.arange(3, dtype=np.float32), s=np.arange(2, dtype=np.float32), l=s.l, x=s.x,
+                       y=s.y, yaw=s.yaw, v=s.v, a=s.a, phase="cruise", fallback_rung=0)
+    back = pickle.loads(pickle.dumps(odd))
+    assert back.t.shape == (3,) and back.s.shape == (2,) and back.v[0] == 7
+
+
 def test_recording_from_a_spool_in_small_windows_equals_the_list(tmp_path, monkeypatch):
     drive = read_drive(write_log(tmp_path / "d.mcap", duration=12.0, red=(60.0, 6.0), parked=150.0))
     res = replay_drive(drive, VEH, ReplayOptions(planner_factory="test_closed_loop:make_double", workers=1))

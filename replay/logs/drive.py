@@ -87,10 +87,10 @@ class Drive:
         cache = self.__dict__.get("_obs_cache")
         if cache is None:
             cache = {}
-            for row in self.obstacles.iter_rows(named=True):
-                cache.setdefault(float(row["t"]), []).append(Obstacle(
-                    id=str(row["id"]), kind=row["kind"], x=row["x"], y=row["y"], yaw=row["yaw"],
-                    v=row["v"], length=row["length"], width=row["width"]))
+            # Column lists zipped, not iter_rows(named=True): a dict per row cost ~0.7 s a log.
+            cols = [self.obstacles[c].to_list() for c in ("t", "id", "kind", "x", "y", "yaw", "v", "length", "width")]
+            for t, oid, kind, x, y, yaw, v, length, width in zip(*cols):
+                cache.setdefault(float(t), []).append(Obstacle(str(oid), kind, x, y, yaw, v, length, width))
             self.__dict__["_obs_cache"] = cache
         return cache
 
@@ -98,10 +98,12 @@ class Drive:
         cache = self.__dict__.get("_sig_cache")
         if cache is None:
             cache = {}
-            for row in self.signals.iter_rows(named=True):
-                cache.setdefault(float(row["t"]), []).append(
-                    Signal(id=str(row["id"]), s_m=row["s_m"], state=row["state"],
-                           min_end_s=row.get("min_end_s"), likely_end_s=row.get("likely_end_s")))
+            sig = self.signals
+            n = sig.height
+            cols = [sig[c].to_list() if c in sig.columns else [None] * n
+                    for c in ("t", "id", "s_m", "state", "min_end_s", "likely_end_s")]
+            for t, sid, s_m, state, min_end, likely_end in zip(*cols):
+                cache.setdefault(float(t), []).append(Signal(str(sid), s_m, state, min_end, likely_end))
             self.__dict__["_sig_cache"] = cache
         return cache
 

@@ -102,10 +102,18 @@ def index_world(drive: Drive) -> WorldIndex:
     obs = Snapshots.of(drive.obstacles, drive.obstacle_times)
     s = l = np.zeros(0)
     if obs.rows.height:
-        from planner.reference_line import ReferenceLine  # planner is below replay: allowed
+        from planner import kernels  # planner is below replay: allowed
+        from planner.reference_line import ReferenceLine
+
         xy = np.column_stack([obs.rows["x"].to_numpy(), obs.rows["y"].to_numpy()]).astype(float)
         uniq, inv = np.unique(xy, axis=0, return_inverse=True)
-        us, ul = ReferenceLine.for_route(drive.route).to_frenet(uniq[:, 0], uniq[:, 1])
+        # With the numpy references (bitwise the kernels' results): one projection per recording
+        # is not worth importing numba and loading its kernels into the writing process (~0.5 s).
+        previous = kernels.set_enabled(False)
+        try:
+            us, ul = ReferenceLine.for_route(drive.route).to_frenet(uniq[:, 0], uniq[:, 1])
+        finally:
+            kernels.set_enabled(previous)
         inv = np.ravel(inv)
         s, l = np.asarray(us)[inv], np.asarray(ul)[inv]
     sig = Snapshots.of(drive.signals, drive.signal_times)

@@ -106,6 +106,28 @@ class PlanSnapshot:
     # profiles) on every `DETAIL_EVERY`-th tick and every fallback tick; None on the others.
     diagnostics: Diagnostics | None = None
 
+    def __reduce__(self) -> tuple:
+        # Pickled (to a plan spool, between processes) with the eight trajectory arrays as one
+        # (8, n) block: numpy rebuilds one array instead of eight, which is most of the cost of
+        # reading a replay's ~10^4 plans back for the recording. Same values, same dtype.
+        rows = [getattr(self, name) for name in _SNAPSHOT_ROWS]
+        if len({r.shape for r in rows}) != 1 or any(r.dtype != np.float32 or r.ndim != 1 for r in rows):
+            return (PlanSnapshot, (self.t0, *rows, self.phase, self.fallback_rung, self.fallback_reason,
+                                   self.decisions, self.diagnostics))
+        return (_snapshot_from_block, (self.t0, np.stack(rows), self.phase, self.fallback_rung,
+                                       self.fallback_reason, self.decisions, self.diagnostics))
+
+
+_SNAPSHOT_ROWS = ("t", "s", "l", "x", "y", "yaw", "v", "a")
+
+
+def _snapshot_from_block(t0: float, block: np.ndarray, phase: str, fallback_rung: int,
+                         fallback_reason: str | None, decisions: dict[str, str],
+                         diagnostics: Diagnostics | None) -> PlanSnapshot:
+    """`PlanSnapshot.__reduce__`'s inverse: the arrays are rows (contiguous views) of ``block``."""
+    return PlanSnapshot(t0, *block, phase=phase, fallback_rung=fallback_rung, fallback_reason=fallback_reason,
+                        decisions=decisions, diagnostics=diagnostics)
+
 
 # Ticks between plans kept with their full diagnostics (the Rerun recording shows the latest).
 # Every tick would cost ~6 KB x 27k plans for the default log; every 5th (0.5 s) is ~30 MB.
@@ -158,9 +180,13 @@ def snapshot(traj: Any, t0: float, rung: int, *, detail: bool = False) -> PlanSn
     diagnostics (`compact_diagnostics`)."""
     diag = traj.diagnostics
     tt = np.asarray(traj.t, dtype=float)
-    return PlanSnapshot(t0=t0, t=_f32(tt - tt[0]), s=_f32(traj.s), l=_f32(traj.l), x=_f32(traj.x),
-                        y=_f32(traj.y), yaw=_f32(traj.yaw), v=_f32(traj.v), a=_f32(traj.a),
-                        phase=phase_str(traj.phase), fallback_rung=int(rung),
+    rows = (tt - tt[0], traj.s, traj.l, traj.x, traj.y, traj.yaw, traj.v, traj.a)
+    try:  # one float32 conversion for the eight arrays (rows of one block), not eight
+        block = np.array(rows, dtype=np.float32)
+    except ValueError:  # ragged (a user's planner): one array each
+        block = None
+    arrays = list(block) if block is not None and block.ndim == 2 else [_f32(r) for r in rows]
+    return PlanSnapshot(t0, *arrays, phase=phase_str(traj.phase), fallback_rung=int(rung),
                         fallback_reason=getattr(diag, "fallback_reason", None),
                         decisions=dict(getattr(diag, "st_decisions", {}) or {}),
                         diagnostics=compact_diagnostics(diag) if detail and diag is not None else None)
