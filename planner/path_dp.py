@@ -28,8 +28,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from planner.kernels import path_dp_levels
-from planner.kernels.path_dp_levels import obstacle_cost_arrays
+from planner.kernels import path_dp_levels, path_obstacle_cost, path_quintic
 from planner.path_config import PathConfig
 from planner.route import Route
 from planner.sl_obstacles import SLBoxes
@@ -69,25 +68,29 @@ class PathDPResult:
 def quintic_coeffs(l0: np.ndarray, dl0: np.ndarray, ddl0: np.ndarray, l1: np.ndarray,
                    length: float) -> np.ndarray:
     """Coefficients a0..a5 (last axis) of l(u), u in [0, length], from (l0, l0', l0'') to (l1, 0, 0)."""
-    l0, dl0, ddl0, l1 = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (l0, dl0, ddl0, l1)))
-    t = float(length)
-    h = l1 - l0
-    a3 = (20 * h - 12 * dl0 * t - 3 * ddl0 * t * t) / (2 * t ** 3)
-    a4 = (-30 * h + 16 * dl0 * t + 3 * ddl0 * t * t) / (2 * t ** 4)
-    a5 = (12 * h - 6 * dl0 * t - ddl0 * t * t) / (2 * t ** 5)
-    return np.stack([l0, dl0, 0.5 * ddl0, a3, a4, a5], axis=-1)
+    return path_quintic.quintic_reference(l0, dl0, ddl0, l1, length)
 
 
-def eval_quintic(c: np.ndarray, u: np.ndarray, deriv: int = 0) -> np.ndarray:
-    """d^deriv l / du^deriv at u for coefficients c (..., 6): result (..., len(u))."""
-    u = np.asarray(u, dtype=float)
+@lru_cache(maxsize=16)
+def _power_basis(deriv: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(mask, factor, power) columns (6, 1) of d^deriv u^k / du^deriv, k = 0..5."""
     k = np.arange(6)
     fac = np.ones(6)
     for j in range(deriv):
         fac = fac * np.maximum(k - j, 0)
     pw = np.maximum(k - deriv, 0)
-    basis = np.where(k[:, None] >= deriv, fac[:, None] * u[None, :] ** pw[:, None], 0.0)  # (6, U)
-    return c @ basis
+    return k[:, None] >= deriv, fac[:, None], pw[:, None]
+
+
+def _basis_matrix(u: np.ndarray, deriv: int) -> np.ndarray:
+    """(6, len(u)) matrix B with c @ B = d^deriv l / du^deriv at u."""
+    mask, fac, pw = _power_basis(deriv)
+    return np.where(mask, fac * u[None, :] ** pw, 0.0)
+
+
+def eval_quintic(c: np.ndarray, u: np.ndarray, deriv: int = 0) -> np.ndarray:
+    """d^deriv l / du^deriv at u for coefficients c (..., 6): result (..., len(u))."""
+    return c @ _basis_matrix(np.asarray(u, dtype=float), deriv)
 
 
 def lattice_stations(v: float, config: PathConfig) -> tuple[float, float]:
@@ -99,12 +102,21 @@ def lattice_stations(v: float, config: PathConfig) -> tuple[float, float]:
 
 def lateral_samples(route: Route, half_width: float, config: PathConfig) -> np.ndarray:
     """Sorted lateral samples: ``n_lateral`` uniform across the usable road plus lane centres."""
-    lo = route.right_bound_m + half_width + config.road_margin_m
-    hi = route.left_bound_m - half_width - config.road_margin_m
+    return _lateral_samples(route.right_bound_m, route.left_bound_m, route.lane_width_m, route.lanes_left,
+                            route.lanes_right, half_width, config.road_margin_m, config.n_lateral).copy()
+
+
+@lru_cache(maxsize=64)
+def _lateral_samples(right_bound: float, left_bound: float, lane_width: float, lanes_left: int, lanes_right: int,
+                     half_width: float, road_margin: float, n_lateral: int) -> np.ndarray:
+    """`lateral_samples` of a road (its bounds and lanes) and an ego width: the same every cycle,
+    so cached on exactly those inputs. Callers must not modify the array."""
+    lo = right_bound + half_width + road_margin
+    hi = left_bound - half_width - road_margin
     if hi < lo:  # road narrower than the car + margins: only the middle of it
         return np.array([0.5 * (lo + hi)])
-    uni = np.linspace(lo, hi, max(config.n_lateral, 1)) if config.n_lateral > 1 else np.array([0.5 * (lo + hi)])
-    centres = route.lane_width_m * np.arange(-route.lanes_right, route.lanes_left + 1)
+    uni = np.linspace(lo, hi, max(n_lateral, 1)) if n_lateral > 1 else np.array([0.5 * (lo + hi)])
+    centres = lane_width * np.arange(-lanes_right, lanes_left + 1)
     centres = centres[(centres >= lo - 1e-9) & (centres <= hi + 1e-9)]
     # A uniform sample within 5 cm of a lane centre is replaced by the centre.
     keep = np.all(np.abs(uni[:, None] - centres[None, :]) > 0.05, axis=1) if centres.size else np.ones(uni.size, bool)
@@ -140,25 +152,75 @@ def obstacle_cost(s: np.ndarray, l: np.ndarray, boxes: SLBoxes, *, d1: float, d2
     obstacle: physically wrong (it rewards getting closer). We use costs that are 0 beyond d1,
     rise as the gap shrinks, and are infinite (a collision, handled lexicographically) below d2.
     """
-    return obstacle_cost_arrays(np.asarray(s, dtype=float), np.asarray(l, dtype=float), boxes.s_min, boxes.s_max,
-                                boxes.l_min, boxes.l_max, d1, d2, half_width, length, config.lon_buffer_m,
-                                config.lat_d1_m, config.lat_d2_m, config.obs_cost_cap, config.w_obs_lon)
+    return path_obstacle_cost.cost(s, l, boxes.s_min, boxes.s_max, boxes.l_min, boxes.l_max, d1, d2, half_width,
+                                   length, config.lon_buffer_m, config.lat_d1_m, config.lat_d2_m, config.obs_cost_cap,
+                                   config.w_obs_lon)
 
 
-def _basis(u: np.ndarray, deriv: int) -> np.ndarray:
-    """(6, len(u)) matrix B with c @ B = d^deriv l / du^deriv at u (see eval_quintic)."""
-    return _basis_cached(tuple(np.round(np.asarray(u, dtype=float), 12)), deriv)
+@dataclass(frozen=True)
+class _EdgeGrid:
+    """Samples along an edge of length ``step``: trapezoid samples ``u`` (obstacles, off-road)
+    and Gauss-Legendre nodes ``ug`` (the exact smoothness / reference integrals), with weights
+    and the bases of l (``bu``: derivatives 0, 2, 3 at u; ``bg``: derivatives 0..3 at ug)."""
+
+    u: np.ndarray
+    w_u: np.ndarray
+    ug: np.ndarray
+    wg: np.ndarray
+    bu: tuple[np.ndarray, ...]
+    bg: tuple[np.ndarray, ...]
 
 
-@lru_cache(maxsize=256)
-def _basis_cached(u: tuple[float, ...], deriv: int) -> np.ndarray:
-    uu = np.asarray(u)
-    k = np.arange(6)
-    fac = np.ones(6)
-    for j in range(deriv):
-        fac = fac * np.maximum(k - j, 0)
-    pw = np.maximum(k - deriv, 0)
-    return np.where(k[:, None] >= deriv, fac[:, None] * uu[None, :] ** pw[:, None], 0.0)
+@lru_cache(maxsize=64)
+def _edge_grid(step: float, n_u: int) -> _EdgeGrid:
+    """The grid of an edge: a function of the station spacing and the sample count only (the
+    bases are those of the samples rounded to 1e-12 m). Callers must not modify the arrays."""
+    u = np.linspace(0.0, step, n_u)
+    ug = 0.5 * step * (_GL_X + 1.0)
+    u_r, ug_r = np.round(u, 12), np.round(ug, 12)
+    return _EdgeGrid(u, _trapz_weights(n_u, step / (n_u - 1)), ug, 0.5 * step * _GL_W,
+                     tuple(_basis_matrix(u_r, d) for d in (0, 2, 3)), tuple(_basis_matrix(ug_r, d) for d in range(4)))
+
+
+def _edge_terms(c: np.ndarray, grid: _EdgeGrid, half_width: float, road_lo: float, road_hi: float,
+                config: PathConfig, kin_check: bool):
+    """Position-independent parts of edges c (..., 6): l at the samples, smoothness + reference
+    cost, off-road flags per sample, and (if ``kin_check``, else None) the absolute second and
+    third derivatives of l at the samples."""
+    bu, bg, wg = grid.bu, grid.bg, grid.wg
+    l_s = c @ bu[0]
+    c_sm = ((config.w_dl * (c @ bg[1]) ** 2 + config.w_ddl * (c @ bg[2]) ** 2
+             + config.w_dddl * (c @ bg[3]) ** 2) * wg).sum(-1)
+    c_re = ((c @ bg[0]) ** 2 * wg).sum(-1)
+    off = (l_s - half_width < road_lo) | (l_s + half_width > road_hi)
+    a_ddl = np.abs(c @ bu[1]) if kin_check else None
+    a_dddl = np.abs(c @ bu[2]) if kin_check else None
+    return l_s, config.w_sm * c_sm + config.w_re * c_re, off, a_ddl, a_dddl
+
+
+def _kinematic_counts(a_ddl: np.ndarray | None, a_dddl: np.ndarray | None, shape: tuple[int, ...], kmax: float,
+                      jerk_max: float) -> np.ndarray:
+    """Samples per edge with |l''| or |l'''| beyond the DP's kinematic thresholds (0 unchecked)."""
+    if a_ddl is None:
+        return np.zeros(shape, dtype=np.int64)
+    return ((a_ddl > kmax + 1e-9) | (a_dddl > jerk_max * (1 + 1e-9))).sum(-1)
+
+
+@lru_cache(maxsize=64)
+def _between_edges(lat_bytes: bytes, step: float, n_u: int, half_width: float, road_lo: float, road_hi: float,
+                   w_sm: float, w_re: float, w_dl: float, w_ddl: float, w_dddl: float, kin_check: bool):
+    """The edges between consecutive stations, the same at every level: coefficients (M, M, 6)
+    and their `_edge_terms` plus the count of edges with an off-road sample. They depend only on
+    the lateral samples (``lat_bytes``), the station spacing and sample count, the ego width,
+    the road bounds and the smoothness/reference weights, so are cached on exactly those (the
+    kinematic thresholds, which vary with speed, are applied per call). Callers must not modify
+    the arrays."""
+    lat = np.frombuffer(lat_bytes, dtype=float).copy()
+    c = path_quintic.between(lat, step)
+    weights = PathConfig(w_sm=w_sm, w_re=w_re, w_dl=w_dl, w_ddl=w_ddl, w_dddl=w_dddl)
+    l_b, cost_b, off_b, a_ddl, a_dddl = _edge_terms(c, _edge_grid(step, n_u), half_width, road_lo, road_hi,
+                                                    weights, kin_check)
+    return c, l_b, cost_b, off_b, int(off_b.any(-1).sum()), a_ddl, a_dddl
 
 
 def _trapz_weights(n: int, step: float) -> np.ndarray:
@@ -188,7 +250,8 @@ def plan_path_dp(start: tuple[float, float, float, float], v: float, route: Rout
     statics = boxes.select(boxes.static | (np.abs(boxes.v) < config.static_speed_mps)) if len(boxes) else boxes
     step, path_len = lattice_stations(v, config)
     K = max(int(config.n_levels), 1)
-    lat = lateral_samples(route, half_width, config)
+    lat = _lateral_samples(route.right_bound_m, route.left_bound_m, route.lane_width_m, route.lanes_left,
+                           route.lanes_right, half_width, config.road_margin_m, config.n_lateral)
     M = lat.size
     stations = s0 + step * np.arange(1, K + 1)
     road_lo, road_hi = route.right_bound_m, route.left_bound_m
@@ -202,29 +265,12 @@ def plan_path_dp(start: tuple[float, float, float, float], v: float, route: Rout
         return statics.select((statics.s_max >= s_lo - reach) & (statics.s_min <= s_hi + reach))
 
     n_u = max(int(np.ceil(step / config.dp_sample_ds)) + 1, 2)
-    u = np.linspace(0.0, step, n_u)
-    w_u = _trapz_weights(n_u, step / (n_u - 1))
-    ug = 0.5 * step * (_GL_X + 1.0)
-    wg = 0.5 * step * _GL_W
-    bu = [_basis(u, d) for d in (0, 2, 3)]
-    bg = [_basis(ug, d) for d in range(4)]
+    grid = _edge_grid(step, n_u)
+    u, w_u = grid.u, grid.w_u
     kin_check = max_curvature is not None and wheelbase is not None
     # The QP smooths the lattice path, so only edges well beyond its bounds are flagged.
     jerk_max = config.dddl_bound(v, wheelbase) * config.dp_kinematic_slack if kin_check else np.inf
     kmax = float(max_curvature) * config.dp_kinematic_slack if kin_check else np.inf
-
-    def static_terms(c: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Position-independent parts of edges c (..., 6): l at samples, smoothness + reference
-        cost, off-road sample count and any-flag, kinematic violation count."""
-        l_s = c @ bu[0]
-        c_sm = ((config.w_dl * (c @ bg[1]) ** 2 + config.w_ddl * (c @ bg[2]) ** 2
-                 + config.w_dddl * (c @ bg[3]) ** 2) * wg).sum(-1)
-        c_re = ((c @ bg[0]) ** 2 * wg).sum(-1)
-        off = (l_s - half_width < road_lo) | (l_s + half_width > road_hi)
-        kin = np.zeros(l_s.shape[:-1], dtype=np.int64)
-        if kin_check:
-            kin = ((np.abs(c @ bu[1]) > kmax + 1e-9) | (np.abs(c @ bu[2]) > jerk_max * (1 + 1e-9))).sum(-1)
-        return l_s, config.w_sm * c_sm + config.w_re * c_re, off, off.any(-1), kin
 
     def moving_terms(l_s: np.ndarray, off: np.ndarray, s_from: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Obstacle cost, violation count (collision | off-road samples), any-collision flag."""
@@ -235,14 +281,17 @@ def plan_path_dp(start: tuple[float, float, float, float], v: float, route: Rout
 
     # Lexicographic key of the integer tiers: violations first, kinematic violations second.
     tier = 1_000_000
-    c_first = quintic_coeffs(l0, dl0, ddl0, lat, step)  # (M, 6)
-    l_f, cost_f, off_f, offany_f, kin_f = static_terms(c_first)
+    c_first = path_quintic.first(l0, dl0, ddl0, lat, step)  # (M, 6)
+    l_f, cost_f, off_f, a_ddl, a_dddl = _edge_terms(c_first, grid, half_width, road_lo, road_hi, config, kin_check)
+    kin_f = _kinematic_counts(a_ddl, a_dddl, (M,), kmax, jerk_max)
     obs_f, viol_f, coll_f = moving_terms(l_f, off_f, s0)
     acc_c = cost_f + obs_f
     acc_v = viol_f.astype(np.int64) * tier + kin_f
-    n_edges, n_coll, n_off, n_kin = M, int(coll_f.sum()), int(offany_f.sum()), int((kin_f > 0).sum())
-    c_between = quintic_coeffs(lat[:, None], 0.0, 0.0, lat[None, :], step)  # (M, M, 6), same every level
-    l_b, cost_b, off_b, offany_b, kin_b = static_terms(c_between)
+    n_edges, n_coll, n_off, n_kin = M, int(coll_f.sum()), int(off_f.any(-1).sum()), int((kin_f > 0).sum())
+    c_between, l_b, cost_b, off_b, n_off_b, a_ddl, a_dddl = _between_edges(
+        lat.tobytes(), step, n_u, half_width, road_lo, road_hi, config.w_sm, config.w_re, config.w_dl, config.w_ddl,
+        config.w_dddl, kin_check)  # (M, M, 6), same every level
+    kin_b = _kinematic_counts(a_ddl, a_dddl, (M, M), kmax, jerk_max)
     # Levels 1..K-1 (`planner.kernels.path_dp_levels`: compiled, same numbers as numpy).
     if len(statics):
         s_lo = stations[:-1, None]
@@ -255,7 +304,7 @@ def plan_path_dp(start: tuple[float, float, float, float], v: float, route: Rout
         config.lat_d2_m, config.obs_cost_cap, config.w_obs_lon, config.w_obs, tier)
     n_edges += (K - 1) * M * M
     n_coll += n_coll_b
-    n_off += (K - 1) * int(offany_b.sum())
+    n_off += (K - 1) * n_off_b
     n_kin += (K - 1) * int((kin_b > 0).sum())
     # Tail at constant l from the last station to the end of the horizon.
     tail_len = s0 + path_len - stations[-1]
