@@ -178,7 +178,9 @@ def _nearest_segment(px: np.ndarray, py: np.ndarray, vx: np.ndarray, vy: np.ndar
     return k, t[rows, k], d2[rows, k]
 
 
-_CACHE: "weakref.WeakKeyDictionary[Route, dict[ReferenceLineParams, _Geometry]]" = weakref.WeakKeyDictionary()
+# Per route, the whole-route line per params (None: the default params); it is shared, a view
+# nobody mutates (its lazily built k-d tree is then built once per route).
+_CACHE: "weakref.WeakKeyDictionary[Route, dict[ReferenceLineParams | None, ReferenceLine]]" = weakref.WeakKeyDictionary()
 
 
 class ReferenceLine:
@@ -205,13 +207,21 @@ class ReferenceLine:
     # ----- construction -------------------------------------------------------------------
     @classmethod
     def for_route(cls, route: Route, params: ReferenceLineParams | None = None) -> "ReferenceLine":
-        """The whole route's reference line, smoothed once per (route, params) and cached."""
-        params = params or ReferenceLineParams()
-        per_route = _CACHE.setdefault(route, {})
-        geom = per_route.get(params)
-        if geom is None:
-            geom = per_route[params] = _Geometry(route, params)
-        return cls(geom, 0, len(geom.s) - 1)
+        """The whole route's reference line, smoothed once per (route, params): the same object
+        each call (cached; read it, do not modify it)."""
+        per_route = _CACHE.get(route)
+        if per_route is None:
+            per_route = _CACHE[route] = {}
+        line = per_route.get(params)  # params None (the default, asked for every cycle): one lookup
+        if line is None:
+            key = params or ReferenceLineParams()
+            line = per_route.get(key)
+            if line is None:
+                geom = _Geometry(route, key)
+                line = per_route[key] = cls(geom, 0, len(geom.s) - 1)
+            if params is None:
+                per_route[None] = line
+        return line
 
     def window(self, s_center: float, behind_m: float = 30.0, ahead_m: float = 200.0) -> "ReferenceLine":
         """A view covering [s_center - behind_m, s_center + ahead_m], clipped to the route."""
@@ -297,6 +307,9 @@ class ReferenceLine:
         (if that part exists in this window): use it on routes that come back near themselves.
         Without a (restricting) hint the search uses a k-d tree of the window's samples (fast for
         thousands of points)."""
+        if (type(x) is np.ndarray and type(y) is np.ndarray and x.shape == y.shape == (1,)
+                and x.dtype == y.dtype == np.float64 and (s_hint is None or isinstance(s_hint, (float, int)))):
+            return self._frenet_one(x, y, s_hint, hint_radius_m)  # one point (the ego): same steps, less overhead
         x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
         shape = x.shape
         px, py = x.ravel(), y.ravel()
@@ -319,6 +332,26 @@ class ReferenceLine:
                 return s_sub.reshape(shape), l_sub.reshape(shape)
         s_out, l_out = self._project(px, py, True, True, hint, hint_radius_m)
         return s_out.reshape(shape), l_out.reshape(shape)
+
+    def _frenet_one(self, px: np.ndarray, py: np.ndarray, s_hint: float | None,
+                    hint_radius_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """`to_frenet` of one point (arrays of shape (1,)) with a scalar hint or none: the same
+        branches and arithmetic, without the broadcasting of the general case."""
+        if s_hint is None:
+            return self._project(px, py, True, True, None, hint_radius_m)
+        h = float(s_hint)
+        if h - hint_radius_m <= self._s0 and h + hint_radius_m >= self._s1:
+            return self._project(px, py, True, True, None, hint_radius_m)  # the hint admits the whole window
+        if h - h == 0.0:  # np.ptp of the one hint is 0 (not for a NaN or infinite hint)
+            n = len(self.s)
+            a = int(np.searchsorted(self.s, h - hint_radius_m, side="right")) - 1
+            b = int(np.searchsorted(self.s, h + hint_radius_m, side="left"))
+            a, b = max(a, 0), min(b, n - 1)
+            if b - a >= 1 and (a > 0 or b < n - 1):
+                sub = ReferenceLine(self._g, self._i0 + a, self._i0 + b)
+                sub._s0, sub._s1 = self._s0, self._s1
+                return sub._project(px, py, a == 0, b == n - 1)
+        return self._project(px, py, True, True, np.array([h]), hint_radius_m)
 
     def _project(self, px: np.ndarray, py: np.ndarray, extend_first: bool, extend_last: bool,
                  hint: np.ndarray | None = None, hint_radius_m: float = 50.0) -> tuple[np.ndarray, np.ndarray]:

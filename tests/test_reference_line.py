@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from planner.frenet import cartesian_to_frenet_state, frenet_to_cartesian_state
-from planner.reference_line import ReferenceLine
+from planner.reference_line import ReferenceLine, ReferenceLineParams
 from planner.route import Route
 
 
@@ -51,7 +51,34 @@ def test_for_route_is_cached_per_route():
     a = ReferenceLine.for_route(route)
     b = ReferenceLine.for_route(route)
     assert a._g is b._g
+    assert a is b  # the whole-route line itself (and its k-d tree) is shared, not rebuilt per call
+    assert ReferenceLine.for_route(route, ReferenceLineParams()) is a  # explicit default params: same line
     assert ReferenceLine.for_route(_sine_route())._g is not a._g
+    other = ReferenceLine.for_route(route, ReferenceLineParams(ds=1.0))
+    assert other is not a and other._g is not a._g and other.s[1] - other.s[0] == pytest.approx(1.0, rel=1e-3)
+
+
+@pytest.mark.filterwarnings("ignore:invalid value encountered in subtract")  # np.ptp of an infinite hint
+@pytest.mark.parametrize("make", [_sine_route, _corner_route, _circle_route])
+def test_one_point_projection_equals_the_general_one(make):
+    """`to_frenet` of one point with a scalar hint (its fast path) gives the general path's exact
+    numbers (forced there by the hint given as an array), for hints near, far, none, NaN, inf."""
+    rng = np.random.default_rng(7)
+    full = ReferenceLine.for_route(make())
+    lines = [full, full.window(120.0, 30.0, 90.0)]
+    for ref in lines:
+        for _ in range(60):
+            s = rng.uniform(ref.s_start - 20.0, ref.s_end + 20.0)
+            x, y = ref.to_cartesian(s, rng.uniform(-4.0, 4.0))
+            px, py = np.array([float(x)]), np.array([float(y)])
+            for hint in (s + rng.normal(0.0, 5.0), s + 200.0, None, float("nan"), float("inf"), 3):
+                for radius in (50.0, 1e4, 0.2):
+                    got = ref.to_frenet(px, py, s_hint=hint, hint_radius_m=radius)
+                    want = ref.to_frenet(px, py, s_hint=None if hint is None else np.array([float(hint)]),
+                                         hint_radius_m=radius)
+                    np.testing.assert_array_equal(got[0], want[0])
+                    np.testing.assert_array_equal(got[1], want[1])
+                    assert got[0].shape == (1,)
 
 
 @pytest.mark.parametrize("make", [_sine_route, _corner_route])
