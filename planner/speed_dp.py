@@ -81,6 +81,7 @@ class SpeedDpProblem:
     acc1_dec: np.ndarray  # (R,)
     w_jerk: float
     top_cost: np.ndarray
+    index: dict[str, np.ndarray] | None = None  # `_grid_index` of this grid (None: looked up)
 
     @property
     def speeds(self) -> np.ndarray:
@@ -131,7 +132,7 @@ def solve_speed_dp(p: SpeedDpProblem) -> SpeedDpResult:
     R, V, K, dt, ds = p.R, p.V, p.K, p.dt, p.ds
     da = np.asarray(p.da)
     a_steps = da * ds / (dt * dt)
-    gi = _grid_index(R, V, tuple(np.asarray(da).tolist()))
+    gi = p.index if p.index is not None else _grid_index(R, V, tuple(np.asarray(da).tolist()))
     idx = gi["idx"]
     vg = p.speeds
     # Column 1 from (s = 0, v0): next row n has incoming speed index n.
@@ -249,7 +250,7 @@ def build_dp_problem(graph: StGraph, phase: PhaseDecision, v0: float, a0: float,
     node, zone, acc_base, acc_dec, acc1_base, acc1_dec, top = speed_dp_build.problem_tables(
         vg, sg, vt, cap, lim, gi["pred"], gi["vi"], da, gd.row_v, tb, mb, td, md, sc, over_speed, *rc, *zn)
     return SpeedDpProblem(dt, ds, K, R, V, da, v0, float(a0), g.a_min_mps2, g.a_max_mps2, node, zone,
-                          acc_base, acc_dec, acc1_base, acc1_dec, max(w.w_jerk, wdec.w_jerk), top)
+                          acc_base, acc_dec, acc1_base, acc1_dec, max(w.w_jerk, wdec.w_jerk), top, gi)
 
 
 def vi_tab_for(da: np.ndarray, V: int) -> np.ndarray:

@@ -100,16 +100,17 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
     # time gap makes the time gap unreachable, not the plan infeasible (the DP cost still
     # pushes the ego back to the full gap).
     # In an emergency (`planner.emergency`) the braking is applied at once at emergency_decel.
-    if emergency_decel is None:
-        s_brake = braking_floor(v0, a0, t, cfg.dt_s, vehicle.max_decel_mps2, sf.jerk_min_mps3) + 0.3
-    else:
-        s_brake = braking_floor(v0, a0, t, cfg.dt_s, emergency_decel, None) + 0.3
+    s_brake = None  # computed for the first follow/yield region (most cycles have none)
     for reg in graph.regions:
         ex = reg.exists()
         if reg.slows_ego:
             gap = reg.hard_gap(cfg) * (0.5 if relax else 1.0)
             bound = reg.lo - gap
             if reg.decision != "stop":
+                if s_brake is None:
+                    decel, jerk = ((vehicle.max_decel_mps2, sf.jerk_min_mps3) if emergency_decel is None
+                                   else (emergency_decel, None))
+                    s_brake = braking_floor(v0, a0, t, cfg.dt_s, decel, jerk) + 0.3
                 bound = np.maximum(bound, np.minimum(reg.lo - 1.0, s_brake))
             s_hi = np.where(ex, np.minimum(s_hi, bound), s_hi)
             if (reg.decision == "stop" and ex[-1]) or (reg.decision == "yield" and ex[-1]):

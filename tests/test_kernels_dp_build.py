@@ -163,6 +163,20 @@ def test_build_dp_problem_kernels_on_equals_off(make_cfg, v0):
         assert solve_speed_dp(on).rows == solve_speed_dp(off).rows
 
 
+@pytest.mark.parametrize("v0", [0.0, 14.0])
+def test_the_problem_carries_its_grid_index_and_the_dp_gives_what_a_lookup_gives(v0):
+    """`build_dp_problem` hands its grid's index tables to the DP (no second cache lookup); a
+    problem without them (built by hand) looks them up: the same profile either way."""
+    import dataclasses
+
+    cfg, veh = ehmpp_config(), load_vehicle()
+    g = _graph(cfg, _regions)
+    p = build_dp_problem(g, select_phase(v0, g, veh, cfg), v0, 0.3, veh, cfg)
+    assert p.index is not None and p.index["idx"].shape == (len(p.da), p.R, p.V)
+    a, b = solve_speed_dp(p), solve_speed_dp(dataclasses.replace(p, index=None))
+    assert a.rows == b.rows and a.cost == b.cost and _same(a.s, b.s) and _same(a.v, b.v)
+
+
 def test_batched_region_inputs_equal_per_region_formulas():
     """Each row of the batched distances is what the per-region call gives (bit for bit)."""
     from planner.speed_dp import _region_inputs, _zone_inputs  # the module's own helpers
