@@ -72,31 +72,39 @@ def quintic_coeffs(l0: np.ndarray, dl0: np.ndarray, ddl0: np.ndarray, l1: np.nda
 
 
 @lru_cache(maxsize=16)
-def _power_basis(deriv: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(mask, factor, power) columns (6, 1) of d^deriv u^k / du^deriv, k = 0..5."""
+def _power_basis(derivs: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(mask, factor, power) arrays (len(derivs), 6, 1) of d^deriv u^k / du^deriv, k = 0..5."""
     k = np.arange(6)
-    fac = np.ones(6)
-    for j in range(deriv):
-        fac = fac * np.maximum(k - j, 0)
-    pw = np.maximum(k - deriv, 0)
-    return k[:, None] >= deriv, fac[:, None], pw[:, None]
+    rows = []
+    for deriv in derivs:
+        fac = np.ones(6)
+        for j in range(deriv):
+            fac = fac * np.maximum(k - j, 0)
+        rows.append((k >= deriv, fac, np.maximum(k - deriv, 0)))
+    return tuple(np.stack([r[i] for r in rows])[:, :, None] for i in range(3))
 
 
-def _basis_matrix(u: np.ndarray, deriv: int) -> np.ndarray:
-    """(6, len(u)) matrix B with c @ B = d^deriv l / du^deriv at u."""
-    mask, fac, pw = _power_basis(deriv)
-    return np.where(mask, fac * u[None, :] ** pw, 0.0)
+def _basis_matrices(u: np.ndarray, derivs: tuple[int, ...]) -> np.ndarray:
+    """(len(derivs), 6, len(u)): for each deriv the matrix B with c @ B = d^deriv l / du^deriv at u."""
+    mask, fac, pw = _power_basis(derivs)
+    return np.where(mask, fac * u[None, None, :] ** pw, 0.0)
 
 
 def eval_quintic(c: np.ndarray, u: np.ndarray, deriv: int = 0) -> np.ndarray:
     """d^deriv l / du^deriv at u for coefficients c (..., 6): result (..., len(u))."""
-    return c @ _basis_matrix(np.asarray(u, dtype=float), deriv)
+    return c @ _basis_matrices(np.asarray(u, dtype=float), (deriv,))[0]
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    """``float(np.clip(x, lo, hi))`` of scalars, as numpy's clip loop does it (NaN x stays NaN)."""
+    x = x if (x != x or x >= lo) else lo
+    return float(x if (x != x or x <= hi) else hi)
 
 
 def lattice_stations(v: float, config: PathConfig) -> tuple[float, float]:
     """(station spacing, path length) at ego speed v."""
-    step = float(np.clip(v * config.level_time_s, config.level_min_m, config.level_max_m))
-    length = float(np.clip(v * config.horizon_time_s, config.path_min_length_m, config.path_max_length_m))
+    step = _clip(v * config.level_time_s, config.level_min_m, config.level_max_m)
+    length = _clip(v * config.horizon_time_s, config.path_min_length_m, config.path_max_length_m)
     return step, max(length, step * config.n_levels + config.dp_sample_ds)
 
 
@@ -179,7 +187,7 @@ def _edge_grid(step: float, n_u: int) -> _EdgeGrid:
     ug = 0.5 * step * (_GL_X + 1.0)
     u_r, ug_r = np.round(u, 12), np.round(ug, 12)
     return _EdgeGrid(u, _trapz_weights(n_u, step / (n_u - 1)), ug, 0.5 * step * _GL_W,
-                     tuple(_basis_matrix(u_r, d) for d in (0, 2, 3)), tuple(_basis_matrix(ug_r, d) for d in range(4)))
+                     tuple(_basis_matrices(u_r, (0, 2, 3))), tuple(_basis_matrices(ug_r, (0, 1, 2, 3))))
 
 
 def _edge_terms(c: np.ndarray, grid: _EdgeGrid, half_width: float, road_lo: float, road_hi: float,
@@ -188,13 +196,18 @@ def _edge_terms(c: np.ndarray, grid: _EdgeGrid, half_width: float, road_lo: floa
     cost, off-road flags per sample, and (if ``kin_check``, else None) the absolute second and
     third derivatives of l at the samples."""
     bu, bg, wg = grid.bu, grid.bg, grid.wg
-    l_s = c @ bu[0]
-    c_sm = ((config.w_dl * (c @ bg[1]) ** 2 + config.w_ddl * (c @ bg[2]) ** 2
-             + config.w_dddl * (c @ bg[3]) ** 2) * wg).sum(-1)
-    c_re = ((c @ bg[0]) ** 2 * wg).sum(-1)
+    rows = c.reshape(-1, 6)  # one (rows, 6) @ (6, U) product, not one per leading index (same numbers)
+
+    def at(basis: np.ndarray) -> np.ndarray:
+        return (rows @ basis).reshape(c.shape[:-1] + basis.shape[-1:])
+
+    l_s = at(bu[0])
+    c_sm = ((config.w_dl * at(bg[1]) ** 2 + config.w_ddl * at(bg[2]) ** 2
+             + config.w_dddl * at(bg[3]) ** 2) * wg).sum(-1)
+    c_re = (at(bg[0]) ** 2 * wg).sum(-1)
     off = (l_s - half_width < road_lo) | (l_s + half_width > road_hi)
-    a_ddl = np.abs(c @ bu[1]) if kin_check else None
-    a_dddl = np.abs(c @ bu[2]) if kin_check else None
+    a_ddl = np.abs(at(bu[1])) if kin_check else None
+    a_dddl = np.abs(at(bu[2])) if kin_check else None
     return l_s, config.w_sm * c_sm + config.w_re * c_re, off, a_ddl, a_dddl
 
 
@@ -245,9 +258,12 @@ def plan_path_dp(start: tuple[float, float, float, float], v: float, route: Rout
     """
     t0 = time.perf_counter()
     s0, l0, dl0, ddl0 = (float(x) for x in start)
-    dl0 = float(np.clip(dl0, -config.max_dl, config.max_dl))
-    ddl0 = float(np.clip(ddl0, -1.0, 1.0))
-    statics = boxes.select(boxes.static | (np.abs(boxes.v) < config.static_speed_mps)) if len(boxes) else boxes
+    dl0 = _clip(dl0, -config.max_dl, config.max_dl)
+    ddl0 = _clip(ddl0, -1.0, 1.0)
+    statics = boxes
+    if len(boxes):
+        keep = boxes.static | (np.abs(boxes.v) < config.static_speed_mps)
+        statics = boxes if keep.all() else boxes.select(keep)
     step, path_len = lattice_stations(v, config)
     K = max(int(config.n_levels), 1)
     lat = _lateral_samples(route.right_bound_m, route.left_bound_m, route.lane_width_m, route.lanes_left,
@@ -336,18 +352,17 @@ def plan_path_dp(start: tuple[float, float, float, float], v: float, route: Rout
     dl_d = np.zeros_like(knots)
     ddl_d = np.zeros_like(knots)
     seg = np.minimum(np.maximum(np.floor((knots - s0) / step).astype(int), 0), K)  # np.clip; K = tail
+    # The knots increase, so seg does not decrease: segment k is the run bounds[k]:bounds[k + 1].
+    bounds = [0] + np.cumsum(np.bincount(seg, minlength=K + 1)).tolist()
     for k in range(K + 1):
-        m = seg == k
-        if not m.any():
+        a, b = bounds[k], bounds[k + 1]
+        if a == b:
             continue
         if k == K:
-            l_d[m] = lat[nodes[-1]]
+            l_d[a:b] = lat[nodes[-1]]
             continue
         c = c_first[nodes[0]] if k == 0 else c_between[nodes[k - 1], nodes[k]]
-        uu = knots[m] - (s0 + k * step)
-        l_d[m] = eval_quintic(c, uu)
-        dl_d[m] = eval_quintic(c, uu, 1)
-        ddl_d[m] = eval_quintic(c, uu, 2)
+        l_d[a:b], dl_d[a:b], ddl_d[a:b] = c @ _basis_matrices(knots[a:b] - (s0 + k * step), (0, 1, 2))
     # Obstacles the chosen path runs into (for the QP corridor and the speed planner).
     _, coll = obstacle_cost(knots, l_d, statics, **kw)
     blocking = [statics.ids[i] for i in np.flatnonzero(coll.any(axis=0))] if coll.shape[-1] else []

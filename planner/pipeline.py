@@ -253,9 +253,13 @@ def _static_near_path(ref: ReferenceLine, req: PlanningRequest, s_ego: float, cf
     ox = np.array([o.x for o in stat])
     oy = np.array([o.y for o in stat])
     s, l = ref.to_frenet(ox, oy, s_hint=s_ego)
-    half = np.array([0.5 * np.hypot(o.length, o.width) for o in stat])
-    near = (s + half > s_ego - 5.0) & (s - half < s_ego + sk.lookahead_m) & (np.abs(l) - half < sk.lateral_m)
-    return [o for o, k in zip(stat, near) if k]
+    lo, hi, lat = s_ego - 5.0, s_ego + sk.lookahead_m, sk.lateral_m
+    near = []
+    for o, si, li in zip(stat, s.tolist(), l.tolist()):  # a few obstacles: scalar tests, no arrays
+        half = 0.5 * np.hypot(o.length, o.width)
+        if si + half > lo and si - half < hi and abs(li) - half < lat:
+            near.append(o)
+    return near
 
 
 def _standing(obstacles, cfg: PlannerConfig) -> list:

@@ -5,6 +5,7 @@ caches (lateral samples, edge grid, between-level edges) giving fresh results fo
 from __future__ import annotations
 
 import dataclasses
+import itertools
 
 import numpy as np
 import pytest
@@ -194,3 +195,24 @@ def test_lateral_samples_cached_copy_is_private():
     assert b[0] == pytest.approx(route.right_bound_m + 0.9 + cfg.road_margin_m)
     assert b[-1] == pytest.approx(route.left_bound_m - 0.9 - cfg.road_margin_m)
     assert 0.0 in b and route.lane_width_m in b  # the lane centres
+
+
+def test_scalar_clip_is_numpy_clip_bit_for_bit():
+    vals = [0.0, -0.0, 1.0, -1.0, 2.5, -2.5, 1e-300, np.nan, np.inf, -np.inf]
+    for x, lo, hi in itertools.product(vals, repeat=3):
+        with np.errstate(invalid="ignore"):
+            want = np.float64(np.clip(x, lo, hi))
+        assert want.tobytes() == np.float64(path_dp._clip(x, lo, hi)).tobytes(), (x, lo, hi)
+
+
+def test_stacked_bases_equal_single_derivative_bases():
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        u = rng.uniform(0.0, 25.0, int(rng.integers(1, 30)))
+        c = rng.normal(0.0, 1.0, 6) * 10.0 ** rng.integers(-6, 2, 6)
+        stacked = c @ path_dp._basis_matrices(u, (0, 1, 2))
+        for d in range(3):
+            assert _same(stacked[d], path_dp.eval_quintic(c, u, d))
+    # hand value: l = 1 + 2u + 3u^2 at u = 2: 17, l' = 14, l'' = 6
+    c = np.array([1.0, 2.0, 3.0, 0.0, 0.0, 0.0])
+    np.testing.assert_array_equal(c @ path_dp._basis_matrices(np.array([2.0]), (0, 1, 2)), [[17.0], [14.0], [6.0]])
