@@ -273,6 +273,9 @@ def run_planner(drive: Drive, vehicle: Vehicle, name: str, options: ReplayOption
         trace, errors, plans = run_open_loop(drive, planner, vehicle, name, logged, hz=options.hz,
                                              keep_plans=options.keep_plans, progress=progress,
                                              plans=plans)
+    # which QP backend made these numbers (run.json): the default changed in 0.2.0
+    solver = getattr(getattr(planner, "config", None), "qp_solver", None)
+    trace.qp_solver = solver if isinstance(solver, str) else None
     return trace, plans, errors, time.perf_counter() - t0
 
 
@@ -455,8 +458,9 @@ def assemble_result(drive: Drive, vehicle: Vehicle, options: ReplayOptions, logg
     table = build_table(traces, drive, vehicle, logged=logged)
     timing["table_s"] = time.perf_counter() - t1
     errors = [outs[n][2] for n in names if outs[n][2] is not None]
-    drivers = {tr.driver: {"completed": tr.completed, "behind_m": tr.behind_m,
-                           "end_reason": tr.end_reason, "ticks": len(tr)} for tr in traces}
+    drivers = {tr.driver: {"completed": tr.completed, "behind_m": tr.behind_m, "end_reason": tr.end_reason,
+                           "ticks": len(tr), **({"qp_solver": tr.qp_solver} if tr.qp_solver else {})}
+               for tr in traces}
     return ReplayResult(table=table, drivers=drivers, mode=options.mode, dt=1.0 / options.hz,
                         plans={n: outs[n][1] for n in names},
                         open_loop=pl.concat(errors) if errors else (

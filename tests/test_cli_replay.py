@@ -56,6 +56,9 @@ def test_outputs_exist_and_parse(two_logs):
         assert set(t["driver"].unique()) == {"ehmpp", "baseline", "logged"}
         assert "## Comparison" in (d / "report.md").read_text()
         assert not list(out.glob(".*.tmp"))  # no temp folders left behind
+        run = json.loads((d / "run.json").read_text())  # which QP backend made each planner's numbers
+        assert run["drivers"]["ehmpp"]["qp_solver"] == run["drivers"]["baseline"]["qp_solver"] == "pj_ipm"
+        assert "qp_solver" not in run["drivers"]["logged"]
     s = json.loads((out / "summary.json").read_text())
     assert len(s["logs"]) == 2 and (out / "summary.md").is_file()
     assert "fleet Wh/km" in r.stdout and "EHMPP vs baseline" in r.stdout and "trip time (s)" in r.stdout

@@ -80,6 +80,7 @@ class DriverTrace:
     completed: bool = True
     behind_m: float = 0.0
     end_reason: str = "log_end"  # route_end | log_end
+    qp_solver: str | None = None  # the planner's QP backend (`planner.pj_backends`); None: none / not a planner
 
     def __len__(self) -> int:
         return int(self.t.size)
