@@ -74,15 +74,17 @@ def pass_speed_caps(d: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray
     before the ego's front is alongside). None if no cap."""
     if not obstacles or len(d) < 2:
         return None
-    cap = np.full(len(d), np.inf)
     # Which path points each obstacle is near, for all obstacles at once (one (n_obs, n_pts)
     # matrix, the same element-wise hypot as one obstacle at a time); the footprint distances
     # only for the obstacles near some point.
-    ox = np.array([o.x for o in obstacles], float)
-    oy = np.array([o.y for o in obstacles], float)
-    reach = 0.5 * (ego_length + np.hypot([o.length for o in obstacles], [o.width for o in obstacles])) + reach_m
+    ox, oy, ol, ow = np.array([(o.x, o.y, o.length, o.width) for o in obstacles], float).T.copy()
+    reach = 0.5 * (ego_length + np.hypot(ol, ow)) + reach_m
     near_all = clearance_caps.near_matrix(x, y, ox, oy, reach)
-    for k in np.flatnonzero(near_all.any(axis=1)):
+    rows = np.flatnonzero(near_all.any(axis=1))
+    if rows.size == 0:
+        return None  # no obstacle near any point: no cap (what `reach_caps_back` gives for all inf)
+    cap = np.full(len(d), np.inf)
+    for k in rows:
         o = obstacles[k]
         idx = np.flatnonzero(near_all[k])
         c = box_distance_to_one(x[idx], y[idx], yaw[idx], ego_length, ego_width, o.x, o.y, o.yaw, o.length, o.width)

@@ -34,37 +34,48 @@ class ObstacleTracker:
         self.max_decel_mps2 = max_decel_mps2
         self._hist: dict[str, deque[tuple[float, float]]] = {}
         self._last_xy: dict[str, tuple[float, float, float]] = {}  # id -> (t, x, y) of its last sample
+        # Latest time that added a sample: while any track is kept, the latest sample of all
+        # (a track is only dropped once every later one is), so time went backwards iff t < it.
+        self._t_top = float("-inf")
 
     def update(self, t: float, obstacles: Sequence[Obstacle]) -> dict[str, float]:
         """Record the snapshot at time ``t`` and return {id: acceleration along heading, m/s^2}
         for the obstacles with enough history (a time going backwards restarts every track)."""
         t = float(t)
-        for h in self._hist.values():
-            if h and t < h[-1][0]:
-                self._hist.clear()
-                self._last_xy.clear()
-                break
+        hist, last_xy, top = self._hist, self._last_xy, self._t_top
+        if hist and (t < top if top == top else any(t < h[-1][0] for h in hist.values())):
+            hist.clear()
+            last_xy.clear()
+        fresh = not hist
+        cut = t - self.window_s - 1e-9
+        min_span = self.min_span_s - 1e-9
         out: dict[str, float] = {}
         for o in obstacles:
-            last = self._last_xy.get(o.id)
+            oid = o.id
+            last = last_xy.get(oid)
             if last is not None and t > last[0]:
                 dx, dy = o.x - last[1], o.y - last[2]
                 jump = 10.0 + 2.0 * abs(float(o.v)) * (t - last[0])
                 # hypot <= |dx| + |dy|: well inside the jump (every ordinary tick) needs no hypot
                 if abs(dx) + abs(dy) >= 0.99 * jump and np.hypot(dx, dy) > jump:
-                    self._hist.pop(o.id, None)  # the id was reused by another object: a new track
-            self._last_xy[o.id] = (t, float(o.x), float(o.y))
-            h = self._hist.setdefault(o.id, deque())
-            if h and abs(h[-1][0] - t) < 1e-9:
+                    hist.pop(oid, None)  # the id was reused by another object: a new track
+            last_xy[oid] = (t, float(o.x), float(o.y))
+            h = hist.get(oid)
+            if h is None:
+                h = hist[oid] = deque()
+            elif h and abs(h[-1][0] - t) < 1e-9:
                 h.pop()
             h.append((t, float(o.v)))
-            while h and h[0][0] < t - self.window_s - 1e-9:
+            while h and h[0][0] < cut:
                 h.popleft()
-            if len(h) >= 2 and h[-1][0] - h[0][0] >= self.min_span_s - 1e-9:
-                out[o.id] = max(slope(h), -self.max_decel_mps2)
-        for k in [k for k, h in self._hist.items() if h[-1][0] < t - self.forget_s]:
-            del self._hist[k]
-            self._last_xy.pop(k, None)
+            if len(h) >= 2 and h[-1][0] - h[0][0] >= min_span:
+                out[oid] = max(slope(h), -self.max_decel_mps2)
+        if obstacles and (fresh or top == top):
+            self._t_top = t  # (NaN once a NaN time is kept: then the tracks are scanned instead)
+        forget = t - self.forget_s
+        for k in [k for k, h in hist.items() if h[-1][0] < forget]:
+            del hist[k]
+            last_xy.pop(k, None)
         return out
 
 

@@ -27,7 +27,8 @@ import numpy as np
 
 from planner.config import PlannerConfig
 from planner.interp1d import interp as _interp
-from planner.kernels import polyline_projection, probe_distance
+from planner.kernels import polyline_projection, st_maybe_near, st_path_geom
+from planner.kernels.st_path_geom import unwrap_yaw
 from planner.obstacle_tracks import travel
 from planner.speed_targets import target_profile
 from planner.types import EgoState, Obstacle, Signal
@@ -53,7 +54,7 @@ class PathGeom:
         """Build from station arrays; ``d`` is measured from the ego's projection on the path."""
         x = np.asarray(x, float)
         y = np.asarray(y, float)
-        arc = np.concatenate([[0.0], np.cumsum(np.hypot(x[1:] - x[:-1], y[1:] - y[:-1]))])
+        arc = st_path_geom.arc_length(x, y)
         geom = cls(arc, np.asarray(s, float), np.asarray(l, float), x, y, np.asarray(yaw, float),
                    np.asarray(kappa, float))
         d0, _ = project_points(geom, np.array([ego_xy[0]]), np.array([ego_xy[1]]))
@@ -69,34 +70,23 @@ class PathGeom:
         """Route s, l, x, y, yaw, kappa at path positions ``d`` (linear; extrapolated past the end
         along the last heading)."""
         d = np.asarray(d, float)
-        out = {k: _interp(d, self.d, getattr(self, k)) for k in ("s", "l", "x", "y", "kappa")}
-        yaw_u = unwrap_yaw(self.yaw)
-        out["yaw"] = _interp(d, self.d, yaw_u)
-        beyond = d - self.d[-1]
-        if (beyond > 0).any():
-            b = np.maximum(beyond, 0.0)
+        s, l, x, y, kappa, yaw, beyond_end, before_start = st_path_geom.path_at(
+            d, self.d, self.s, self.l, self.x, self.y, self.kappa, self.yaw)
+        out = {"s": s, "l": l, "x": x, "y": y, "kappa": kappa, "yaw": yaw}
+        if beyond_end:
+            yaw_u = unwrap_yaw(self.yaw)
+            b = np.maximum(d - self.d[-1], 0.0)
             out["x"] = out["x"] + b * np.cos(yaw_u[-1])
             out["y"] = out["y"] + b * np.sin(yaw_u[-1])
             out["s"] = out["s"] + b
-        before = self.d[0] - d
-        if np.any(before > 0):
-            b = np.maximum(before, 0.0)
+        if before_start:
+            yaw_u = unwrap_yaw(self.yaw)
+            b = np.maximum(self.d[0] - d, 0.0)
             out["x"] = out["x"] - b * np.cos(yaw_u[0])
             out["y"] = out["y"] - b * np.sin(yaw_u[0])
             out["s"] = out["s"] - b
         out["yaw"] = (out["yaw"] + np.pi) % (2 * np.pi) - np.pi
         return out
-
-
-def unwrap_yaw(yaw: np.ndarray) -> np.ndarray:
-    """``np.unwrap(yaw)`` (bit for bit), without its general-case work when no step reaches pi
-    (the usual path: then it only adds zeros)."""
-    dd = yaw[1:] - yaw[:-1]
-    if not (np.abs(dd) < np.pi).all():
-        return np.unwrap(yaw)
-    up = yaw.copy()
-    up[1:] = yaw[1:] + 0.0  # what np.unwrap adds here (-0.0 becomes 0.0 as there)
-    return up
 
 
 def project_points(geom: PathGeom, qx: np.ndarray, qy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -292,21 +282,12 @@ def _maybe_near(obstacles: Sequence[Obstacle], geom: PathGeom, t: np.ndarray, ve
     n = len(obstacles)
     if n <= 2:  # the per-obstacle test is as cheap as this set-up for one or two obstacles
         return np.ones(n, bool)
-    ox = np.array([o.x for o in obstacles], float)
-    oy = np.array([o.y for o in obstacles], float)
-    v = np.array([o.v for o in obstacles], float)
-    yaw = np.array([o.yaw for o in obstacles], float)
-    moving = (np.abs(v) >= cfg.safety.static_speed_mps) & np.array([o.kind != "static" for o in obstacles])
-    reach = (0.5 * np.hypot([o.length for o in obstacles], [o.width for o in obstacles])
-             + 0.5 * vehicle.width_m + margin)
-    vx = np.where(moving, v * np.cos(yaw), 0.0)
-    vy = np.where(moving, v * np.sin(yaw), 0.0)
-    tp = np.array([t[0], t[len(t) // 2], t[-1]])
-    px = ox[:, None] + vx[:, None] * tp[None, :]  # (n, 3) probes: start, middle, end of the motion
-    py = oy[:, None] + vy[:, None] * tp[None, :]
-    span = 0.5 * np.hypot(px[:, 2] - px[:, 0], py[:, 2] - py[:, 0])
-    dmin = probe_distance.min_sq_distance(px.reshape(-1), py.reshape(-1), geom.x, geom.y).reshape(n, 3).min(axis=1)
-    return ~(np.sqrt(dmin) > reach + span + 2.0 + 1e-6)
+    obs = np.array([(o.x, o.y, o.v, o.yaw, o.length, o.width) for o in obstacles], float)
+    yaw = np.ascontiguousarray(obs[:, 3])  # numpy's cos/sin on a contiguous array, as always
+    not_static = np.array([o.kind != "static" for o in obstacles])
+    tp = np.array([t[0], t[len(t) // 2], t[-1]])  # probes: start, middle, end of the motion
+    return st_maybe_near.maybe_near(obs, np.cos(yaw), np.sin(yaw), not_static, cfg.safety.static_speed_mps, tp,
+                                    0.5 * vehicle.width_m, margin, geom.x, geom.y)
 
 
 def _stop_line_region(sig: Signal, geom: PathGeom, ego: EgoState, s_ego: float, t: np.ndarray,

@@ -14,7 +14,7 @@ import numpy as np
 
 from planner import kernels
 
-__all__ = ["min_sq_distance", "min_sq_distance_reference"]
+__all__ = ["min_sq_distance", "min_sq_distance_reference", "min_sq_distance_to"]
 
 
 def min_sq_distance_reference(px: np.ndarray, py: np.ndarray, gx: np.ndarray, gy: np.ndarray) -> np.ndarray:
@@ -24,21 +24,28 @@ def min_sq_distance_reference(px: np.ndarray, py: np.ndarray, gx: np.ndarray, gy
 
 
 @kernels.jit
+def min_sq_distance_to(px, py, gx, gy):  # pragma: no cover - compiled
+    """One probe's smallest squared distance to the points (gx, gy) (NaN if any is NaN, as
+    numpy's min), for kernels to call."""
+    best = np.inf
+    nan = False
+    for j in range(gx.shape[0]):
+        dx = gx[j] - px
+        dy = gy[j] - py
+        d = dx * dx + dy * dy
+        if d < best:
+            best = d
+        elif np.isnan(d):
+            nan = True
+    return np.nan if nan else best
+
+
+@kernels.jit
 def _min_sq_distance_compiled(px, py, gx, gy):  # pragma: no cover - compiled
     m = px.shape[0]
     out = np.empty(m)
     for i in range(m):
-        best = np.inf
-        nan = False
-        for j in range(gx.shape[0]):
-            dx = gx[j] - px[i]
-            dy = gy[j] - py[i]
-            d = dx * dx + dy * dy
-            if d < best:
-                best = d
-            elif np.isnan(d):
-                nan = True
-        out[i] = np.nan if nan else best  # numpy's min propagates NaN
+        out[i] = min_sq_distance_to(px[i], py[i], gx, gy)
     return out
 
 
