@@ -97,7 +97,7 @@ def test_obstacle_cost_compiled_equals_reference(seed):
     if n_obs and seed % 2:
         for arr in (s_min, l_max):
             arr[rng.integers(0, n_obs)] = [np.nan, np.inf, -np.inf][seed % 3]
-    u = int(rng.integers(1, 30))
+    u = int(rng.integers(0, 30)) if seed else 0  # no samples at all on seed 0
     s = np.sort(rng.uniform(-5.0, 70.0, u))
     shapes = [(u,), (int(rng.integers(0, 5)), u), (3, 4, u)]
     params = dict(_PARAMS)

@@ -85,7 +85,8 @@ def cost(s: np.ndarray, l: np.ndarray, s_min: np.ndarray, s_max: np.ndarray, l_m
     n_obs = len(s_min)
     s = np.asarray(s, dtype=float)
     l = np.asarray(l, dtype=float)
-    if not kernels.enabled() or n_obs == 0 or n_obs >= _MAX_COMPILED_BOXES or l.shape[-1:] != s.shape:
+    if (not kernels.enabled() or n_obs == 0 or n_obs >= _MAX_COMPILED_BOXES or s.size == 0
+            or l.shape[-1:] != s.shape):
         return obstacle_cost_arrays(s, l, s_min, s_max, l_min, l_max, d1, d2, half_width, length, lon_buffer,
                                     lat_d1, lat_d2, cap, w_obs_lon)
     f = np.ascontiguousarray
