@@ -70,18 +70,18 @@ class PathGeom:
         """Route s, l, x, y, yaw, kappa at path positions ``d`` (linear; extrapolated past the end
         along the last heading)."""
         d = np.asarray(d, float)
-        s, l, x, y, kappa, yaw, beyond_end, before_start = st_path_geom.path_at(
-            d, self.d, self.s, self.l, self.x, self.y, self.kappa, self.yaw)
-        out = {"s": s, "l": l, "x": x, "y": y, "kappa": kappa, "yaw": yaw}
-        if beyond_end:
-            yaw_u = unwrap_yaw(self.yaw)
-            b = np.maximum(d - self.d[-1], 0.0)
+        out = {k: _interp(d, self.d, getattr(self, k)) for k in ("s", "l", "x", "y", "kappa")}
+        yaw_u = unwrap_yaw(self.yaw)
+        out["yaw"] = _interp(d, self.d, yaw_u)
+        beyond = d - self.d[-1]
+        if (beyond > 0).any():
+            b = np.maximum(beyond, 0.0)
             out["x"] = out["x"] + b * np.cos(yaw_u[-1])
             out["y"] = out["y"] + b * np.sin(yaw_u[-1])
             out["s"] = out["s"] + b
-        if before_start:
-            yaw_u = unwrap_yaw(self.yaw)
-            b = np.maximum(self.d[0] - d, 0.0)
+        before = self.d[0] - d
+        if np.any(before > 0):
+            b = np.maximum(before, 0.0)
             out["x"] = out["x"] - b * np.cos(yaw_u[0])
             out["y"] = out["y"] - b * np.sin(yaw_u[0])
             out["s"] = out["s"] - b

@@ -2,8 +2,8 @@
 
 - `planner.kernels.st_maybe_near` (the cheap obstacle reject for all obstacles at once), also
   against the numpy code `planner.st_graph._maybe_near` ran before it was compiled;
-- `planner.kernels.st_path_geom` (the path's arc length and its stations at path positions),
-  and `PathGeom.interp` with the kernels on and off;
+- `planner.kernels.st_path_geom.arc_length` (the path's arc length), and `PathGeom` built and
+  interpolated with the kernels on and off;
 - `planner.obstacle_tracks.ObstacleTracker.update` (time-backwards check from the latest sample
   time instead of a scan of every track) against the scan it replaced, written out here.
 """
@@ -147,34 +147,6 @@ def _random_path(rng, m, wrap=False):
         yaw[m // 2] = yaw[m // 2 - 1] + 3.5
     x, y = np.cumsum(np.cos(yaw) * step), np.cumsum(np.sin(yaw) * step)
     return gd, 100.0 + gd, rng.normal(0, 0.5, m), x, y, rng.normal(0, 0.02, m), yaw
-
-
-@pytest.mark.parametrize("seed", range(6))
-def test_path_at_compiled_equals_reference(seed, kernels_on):
-    rng = np.random.default_rng(seed)
-    gd, s, l, x, y, kappa, yaw = _random_path(rng, int(rng.integers(2, 300)), wrap=seed == 5)
-    if seed == 4 and len(gd) > 3:
-        gd[2] = gd[1]  # a repeated knot
-        kappa[len(gd) // 2] = np.inf
-    for d in (np.array([]), np.linspace(gd[0] - 5, gd[-1] + 5, 81), np.linspace(0.0, gd[-1], 81),
-              gd.copy(), rng.permutation(np.linspace(gd[0] - 1, gd[-1] + 1, 50)),
-              np.array([np.nan, gd[0], gd[-1], np.inf, -np.inf, 0.5 * (gd[0] + gd[-1])])):
-        ref = st_path_geom.path_at_reference(d, gd, s, l, x, y, kappa, yaw)
-        assert _same(st_path_geom.path_at(d, gd, s, l, x, y, kappa, yaw), ref)
-        ok, out, beyond, before = st_path_geom._path_at_compiled(d, gd, np.array([s, l, x, y, kappa]), yaw)
-        if seed == 5:
-            assert not ok  # a step over pi: the general unwrap, by the reference
-        else:
-            assert ok and _same(tuple(out) + (beyond, before), ref)
-
-
-def test_path_at_hand_computed(kernels_on):
-    gd = np.array([-1.0, 0.0, 2.0])
-    yaw = np.array([0.0, 0.1, 0.3])
-    s, l, x, y, kappa, yaw_at, beyond, before = st_path_geom.path_at(
-        np.array([-0.5, 1.0, 3.0]), gd, gd + 10.0, np.zeros(3), gd, np.zeros(3), np.ones(3), yaw)
-    assert s.tolist() == [9.5, 11.0, 12.0] and x.tolist() == [-0.5, 1.0, 2.0]
-    assert yaw_at.tolist() == [0.05, 0.2, 0.3] and beyond and not before
 
 
 @pytest.mark.parametrize("seed", range(4))

@@ -12,35 +12,7 @@ from __future__ import annotations
 
 from planner import kernels
 
-__all__ = ["interp_at", "interp_knot", "interp_on"]
-
-
-@kernels.jit
-def interp_knot(x, xp):  # pragma: no cover - compiled
-    """The last knot j with xp[j] <= x, for x in [xp[0], xp[-1]] (binary search)."""
-    a, b = 0, xp.shape[0]
-    while b - a > 1:
-        h = (a + b) // 2
-        if xp[h] <= x:
-            a = h
-        else:
-            b = h
-    return a
-
-
-@kernels.jit
-def interp_on(x, xp, fp, j):  # pragma: no cover - compiled
-    """np.interp's value at x in [xp[0], xp[-1]], given j = `interp_knot` (x, xp); a kernel
-    interpolating several columns on the same knots searches once."""
-    if j == xp.shape[0] - 1 or xp[j] == x:
-        return fp[j]
-    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
-    y = slope * (x - xp[j]) + fp[j]
-    if y != y:
-        y = slope * (x - xp[j + 1]) + fp[j + 1]
-        if y != y and fp[j] == fp[j + 1]:
-            y = fp[j]
-    return y
+__all__ = ["interp_at"]
 
 
 @kernels.jit
@@ -52,4 +24,20 @@ def interp_at(x, xp, fp):  # pragma: no cover - compiled
         return fp[0]
     if x > xp[n - 1]:
         return fp[n - 1]
-    return interp_on(x, xp, fp, interp_knot(x, xp))
+    a, b = 0, n  # last j with xp[j] <= x
+    while b - a > 1:
+        h = (a + b) // 2
+        if xp[h] <= x:
+            a = h
+        else:
+            b = h
+    j = a
+    if j == n - 1 or xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    y = slope * (x - xp[j]) + fp[j]
+    if y != y:
+        y = slope * (x - xp[j + 1]) + fp[j + 1]
+        if y != y and fp[j] == fp[j + 1]:
+            y = fp[j]
+    return y
