@@ -307,9 +307,11 @@ class ReferenceLine:
         (if that part exists in this window): use it on routes that come back near themselves.
         Without a (restricting) hint the search uses a k-d tree of the window's samples (fast for
         thousands of points)."""
-        if (type(x) is np.ndarray and type(y) is np.ndarray and x.shape == y.shape == (1,)
+        if (type(x) is np.ndarray and type(y) is np.ndarray and x.shape == y.shape and x.size
                 and x.dtype == y.dtype == np.float64 and (s_hint is None or isinstance(s_hint, (float, int)))):
-            return self._frenet_one(x, y, s_hint, hint_radius_m)  # one point (the ego): same steps, less overhead
+            # the usual call (the ego, a few obstacles; one hint): the same steps, less overhead
+            s_out, l_out = self._frenet_scalar_hint(x.ravel(), y.ravel(), s_hint, hint_radius_m)
+            return s_out.reshape(x.shape), l_out.reshape(x.shape)
         x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
         shape = x.shape
         px, py = x.ravel(), y.ravel()
@@ -333,9 +335,9 @@ class ReferenceLine:
         s_out, l_out = self._project(px, py, True, True, hint, hint_radius_m)
         return s_out.reshape(shape), l_out.reshape(shape)
 
-    def _frenet_one(self, px: np.ndarray, py: np.ndarray, s_hint: float | None,
-                    hint_radius_m: float) -> tuple[np.ndarray, np.ndarray]:
-        """`to_frenet` of one point (arrays of shape (1,)) with a scalar hint or none: the same
+    def _frenet_scalar_hint(self, px: np.ndarray, py: np.ndarray, s_hint: float | None,
+                            hint_radius_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """`to_frenet` of flat points (at least one) with one scalar hint or none: the same
         branches and arithmetic, without the broadcasting of the general case."""
         if s_hint is None:
             return self._project(px, py, True, True, None, hint_radius_m)
@@ -351,7 +353,7 @@ class ReferenceLine:
                 sub = ReferenceLine(self._g, self._i0 + a, self._i0 + b)
                 sub._s0, sub._s1 = self._s0, self._s1
                 return sub._project(px, py, a == 0, b == n - 1)
-        return self._project(px, py, True, True, np.array([h]), hint_radius_m)
+        return self._project(px, py, True, True, np.broadcast_to(np.array([h]), px.shape), hint_radius_m)
 
     def _project(self, px: np.ndarray, py: np.ndarray, extend_first: bool, extend_last: bool,
                  hint: np.ndarray | None = None, hint_radius_m: float = 50.0) -> tuple[np.ndarray, np.ndarray]:

@@ -62,7 +62,8 @@ def test_for_route_is_cached_per_route():
 @pytest.mark.parametrize("make", [_sine_route, _corner_route, _circle_route])
 def test_one_point_projection_equals_the_general_one(make):
     """`to_frenet` of one point with a scalar hint (its fast path) gives the general path's exact
-    numbers (forced there by the hint given as an array), for hints near, far, none, NaN, inf."""
+    numbers (forced there by the hint given as an array), for hints near, far, none, NaN, inf;
+    and so do several points (1-D and 2-D, up to the k-d tree's 32-point switch and beyond)."""
     rng = np.random.default_rng(7)
     full = ReferenceLine.for_route(make())
     lines = [full, full.window(120.0, 30.0, 90.0)]
@@ -79,6 +80,16 @@ def test_one_point_projection_equals_the_general_one(make):
                     np.testing.assert_array_equal(got[0], want[0])
                     np.testing.assert_array_equal(got[1], want[1])
                     assert got[0].shape == (1,)
+        for n, shape in ((3, (3,)), (8, (2, 4)), (40, (40,)), (36, (9, 4))):
+            s = rng.uniform(ref.s_start - 20.0, ref.s_end + 20.0, n)
+            x, y = ref.to_cartesian(s, rng.uniform(-4.0, 4.0, n))
+            x, y = x.reshape(shape), y.reshape(shape)
+            for hint in (float(s[0]), None, float("nan"), float(s[0]) + 500.0):
+                got = ref.to_frenet(x, y, s_hint=hint)
+                want = ref.to_frenet(x, y, s_hint=None if hint is None else np.full(shape, hint))
+                np.testing.assert_array_equal(got[0], want[0])
+                np.testing.assert_array_equal(got[1], want[1])
+                assert got[0].shape == shape
 
 
 @pytest.mark.parametrize("make", [_sine_route, _corner_route])
