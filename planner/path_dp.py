@@ -118,17 +118,26 @@ def lateral_samples(route: Route, half_width: float, config: PathConfig) -> np.n
 def _lateral_samples(right_bound: float, left_bound: float, lane_width: float, lanes_left: int, lanes_right: int,
                      half_width: float, road_margin: float, n_lateral: int) -> np.ndarray:
     """`lateral_samples` of a road (its bounds and lanes) and an ego width: the same every cycle,
-    so cached on exactly those inputs. Callers must not modify the array."""
+    so cached on exactly those inputs (read-only)."""
     lo = right_bound + half_width + road_margin
     hi = left_bound - half_width - road_margin
     if hi < lo:  # road narrower than the car + margins: only the middle of it
-        return np.array([0.5 * (lo + hi)])
+        return _read_only(np.array([0.5 * (lo + hi)]))
     uni = np.linspace(lo, hi, max(n_lateral, 1)) if n_lateral > 1 else np.array([0.5 * (lo + hi)])
     centres = lane_width * np.arange(-lanes_right, lanes_left + 1)
     centres = centres[(centres >= lo - 1e-9) & (centres <= hi + 1e-9)]
     # A uniform sample within 5 cm of a lane centre is replaced by the centre.
     keep = np.all(np.abs(uni[:, None] - centres[None, :]) > 0.05, axis=1) if centres.size else np.ones(uni.size, bool)
-    return np.unique(np.concatenate([uni[keep], centres]))
+    return _read_only(np.unique(np.concatenate([uni[keep], centres])))
+
+
+def _read_only(*arrays: np.ndarray | None) -> np.ndarray | None:
+    """Mark the cached arrays read-only (a caller writing into one raises instead of corrupting
+    the cache); returns the first."""
+    for a in arrays:
+        if a is not None:
+            a.setflags(write=False)
+    return arrays[0]
 
 
 def path_knots(s0: float, length: float, config: PathConfig) -> np.ndarray:
@@ -182,12 +191,14 @@ class _EdgeGrid:
 @lru_cache(maxsize=64)
 def _edge_grid(step: float, n_u: int) -> _EdgeGrid:
     """The grid of an edge: a function of the station spacing and the sample count only (the
-    bases are those of the samples rounded to 1e-12 m). Callers must not modify the arrays."""
+    bases are those of the samples rounded to 1e-12 m). The arrays are read-only."""
     u = np.linspace(0.0, step, n_u)
     ug = 0.5 * step * (_GL_X + 1.0)
     u_r, ug_r = np.round(u, 12), np.round(ug, 12)
-    return _EdgeGrid(u, _trapz_weights(n_u, step / (n_u - 1)), ug, 0.5 * step * _GL_W,
+    grid = _EdgeGrid(u, _trapz_weights(n_u, step / (n_u - 1)), ug, 0.5 * step * _GL_W,
                      tuple(_basis_matrices(u_r, (0, 2, 3))), tuple(_basis_matrices(ug_r, (0, 1, 2, 3))))
+    _read_only(grid.u, grid.w_u, grid.ug, grid.wg, *grid.bu, *grid.bg)
+    return grid
 
 
 def _edge_terms(c: np.ndarray, grid: _EdgeGrid, half_width: float, road_lo: float, road_hi: float,
@@ -226,13 +237,14 @@ def _between_edges(lat_bytes: bytes, step: float, n_u: int, half_width: float, r
     and their `_edge_terms` plus the count of edges with an off-road sample. They depend only on
     the lateral samples (``lat_bytes``), the station spacing and sample count, the ego width,
     the road bounds and the smoothness/reference weights, so are cached on exactly those (the
-    kinematic thresholds, which vary with speed, are applied per call). Callers must not modify
-    the arrays."""
+    kinematic thresholds, which vary with speed, are applied per call). The arrays are
+    read-only."""
     lat = np.frombuffer(lat_bytes, dtype=float).copy()
     c = path_quintic.between(lat, step)
     weights = PathConfig(w_sm=w_sm, w_re=w_re, w_dl=w_dl, w_ddl=w_ddl, w_dddl=w_dddl)
     l_b, cost_b, off_b, a_ddl, a_dddl = _edge_terms(c, _edge_grid(step, n_u), half_width, road_lo, road_hi,
                                                     weights, kin_check)
+    _read_only(c, l_b, cost_b, off_b, a_ddl, a_dddl)
     return c, l_b, cost_b, off_b, int(off_b.any(-1).sum()), a_ddl, a_dddl
 
 

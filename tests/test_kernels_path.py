@@ -195,6 +195,13 @@ def test_lateral_samples_cached_copy_is_private():
     assert b[0] == pytest.approx(route.right_bound_m + 0.9 + cfg.road_margin_m)
     assert b[-1] == pytest.approx(route.left_bound_m - 0.9 - cfg.road_margin_m)
     assert 0.0 in b and route.lane_width_m in b  # the lane centres
+    # the cached arrays themselves are read-only: writing into one raises, the cache stays right
+    cached = path_dp._lateral_samples(route.right_bound_m, route.left_bound_m, route.lane_width_m, route.lanes_left,
+                                      route.lanes_right, 0.9, cfg.road_margin_m, cfg.n_lateral)
+    grid = path_dp._edge_grid(10.0, 11)
+    for arr in (cached, grid.u, grid.w_u, grid.bu[0], grid.bg[3]):
+        with pytest.raises(ValueError):
+            arr[0] = 1.0
 
 
 def test_scalar_clip_is_numpy_clip_bit_for_bit():
