@@ -63,6 +63,9 @@ def test_a_snapshot_pickles_its_trajectory_as_one_block():
                        y=s.y, yaw=s.yaw, v=s.v, a=s.a, phase="cruise", fallback_rung=0)
     back = pickle.loads(pickle.dumps(odd))
     assert back.t.shape == (3,) and back.s.shape == (2,) and back.v[0] == 7
+    listed = PlanSnapshot(t0=0.0, t=[0.0, 0.1], s=[1.0, 2.0], l=[0.0, 0.0], x=[1.0, 2.0], y=[0.0, 0.0],
+                          yaw=[0.0, 0.0], v=[3.0, 3.0], a=[0.0, 0.0], phase="cruise", fallback_rung=0)
+    assert pickle.loads(pickle.dumps(listed)).s == [1.0, 2.0]  # not arrays at all: kept as given
 
 
 def test_recording_from_a_spool_in_small_windows_equals_the_list(tmp_path, monkeypatch):

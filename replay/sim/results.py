@@ -112,7 +112,8 @@ class PlanSnapshot:
         # (8, n) block: numpy rebuilds one array instead of eight, which is most of the cost of
         # reading a replay's ~10^4 plans back for the recording. Same values, same dtype.
         rows = [getattr(self, name) for name in _SNAPSHOT_ROWS]
-        if len({r.shape for r in rows}) != 1 or any(r.dtype != np.float32 or r.ndim != 1 for r in rows):
+        blockable = all(isinstance(r, np.ndarray) and r.dtype == np.float32 and r.ndim == 1 for r in rows)
+        if not blockable or len({r.shape for r in rows}) != 1:
             return (PlanSnapshot, (self.t0, *rows, self.phase, self.fallback_rung, self.fallback_reason,
                                    self.decisions, self.diagnostics))
         return (_snapshot_from_block, (self.t0, np.stack(rows), self.phase, self.fallback_rung,
