@@ -566,3 +566,16 @@ def test_interp_at_equals_numpy_interp(seed):
     got = np.array([interp_at(float(v), xp, fp) for v in x])
     with np.errstate(all="ignore"):
         assert _same(got, np.interp(x, xp, fp))
+
+
+def test_np_minmax_kernels_are_numpys_maximum_and_minimum():
+    """The kernels' scalar maximum / minimum give numpy's result for every pair of special and
+    ordinary values, NaN on either side included. (Of two zeros they return the first, where
+    numpy may return the other sign: equal values, as in the numpy references they replace.)"""
+    from planner.kernels.np_minmax import np_maximum, np_minimum
+
+    vals = [np.nan, -np.inf, -1.5, -0.0, 0.0, 2.0, np.inf]
+    for a in vals:
+        for b in vals:
+            for mine, ref in ((np_maximum(a, b), np.maximum(a, b)), (np_minimum(a, b), np.minimum(a, b))):
+                assert _same(np.float64(mine), np.float64(ref)), (a, b)

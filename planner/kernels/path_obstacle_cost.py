@@ -4,7 +4,7 @@ The definition is `planner.kernels.path_dp_levels.obstacle_cost_arrays` (numpy, 
 per sample (s, l) and box, the longitudinal gap decides whether the ego is alongside (lateral
 cost, collision) or the box is ahead and in line (longitudinal stop-distance cost); the costs of
 all boxes are summed per sample. `cost` runs the same operations element by element, compiled:
-numpy's maximum / minimum (NaN-propagating) written out, the sum over boxes in numpy's order
+numpy's maximum / minimum (NaN-propagating, `planner.kernels.np_minmax`), the sum over boxes in numpy's order
 (pairwise summation, which for fewer than 8 terms adds them in order from 0; more boxes take the
 reference). Bit-identical results (tests/test_kernels_path.py).
 """
@@ -14,21 +14,12 @@ from __future__ import annotations
 import numpy as np
 
 from planner import kernels
+from planner.kernels.np_minmax import np_maximum, np_minimum
 from planner.kernels.path_dp_levels import obstacle_cost_arrays
 
 __all__ = ["cost"]
 
 _MAX_COMPILED_BOXES = 8  # numpy's pairwise sum adds fewer than 8 terms in order
-
-
-@kernels.jit
-def _npmax(a, b):  # pragma: no cover - compiled
-    return a if (a >= b or a != a) else b  # np.maximum: NaN propagates
-
-
-@kernels.jit
-def _npmin(a, b):  # pragma: no cover - compiled
-    return a if (a <= b or a != a) else b  # np.minimum
 
 
 @kernels.jit
@@ -47,7 +38,7 @@ def _cost_compiled(s, l, s_min, s_max, l_min, l_max, d1, d2, half_width, length,
         st = s[t]
         for o in range(n_obs):
             a = s_min[o] - (st + half_len)
-            gs = _npmax(_npmax(a, (st - half_len) - s_max[o]), 0.0)
+            gs = np_maximum(np_maximum(a, (st - half_len) - s_max[o]), 0.0)
             along[t, o] = gs <= lon_buffer
             ahead[t, o] = a
     for r in range(n_rows):
@@ -56,21 +47,21 @@ def _cost_compiled(s, l, s_min, s_max, l_min, l_max, d1, d2, half_width, length,
             lat_sum = 0.0
             lon_sum = 0.0
             for o in range(n_obs):
-                gl = _npmax(_npmax(l_min[o] - (lv + half_width), (lv - half_width) - l_max[o]), 0.0)
+                gl = np_maximum(np_maximum(l_min[o] - (lv + half_width), (lv - half_width) - l_max[o]), 0.0)
                 close = gl < lat_d2
                 al = along[t, o]
                 if al and close:
                     collide[r, t, o] = True
                 c_lat = 0.0
                 if al and not close and gl < lat_d1:
-                    c_lat = _npmin((lat_d1 - gl) / _npmax(gl - lat_d2, 1e-9), cap)
+                    c_lat = np_minimum((lat_d1 - gl) / np_maximum(gl - lat_d2, 1e-9), cap)
                 lat_sum += c_lat
                 if lon_on:
                     g = ahead[t, o]
                     c_lon = 0.0
                     if close and g > lon_buffer and g < d1:
                         x = (d1 - g) / span
-                        c_lon = _npmin(x * x, cap)
+                        c_lon = np_minimum(x * x, cap)
                     lon_sum += c_lon
             out[r, t] = lat_sum + w_obs_lon * lon_sum if lon_on else lat_sum
     return out, collide

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from planner import kernels
+from planner.kernels.np_minmax import np_maximum
 
 __all__ = ["slowdown", "slowdown_reference"]
 
@@ -35,14 +36,14 @@ def _slowdown_compiled(v0, a0, t, dt, decel, jerk, at_once):  # pragma: no cover
     lo = -decel
     for i in range(n):
         x = a0 + jerk * t[i]
-        a[i] = lo if at_once else (x if (x >= lo or x != x) else lo)  # np.maximum's choice
+        a[i] = lo if at_once else np_maximum(x, lo)
     acc = 0.0
     for i in range(n):
         if i > 0:
             e = 0.5 * (a[i] + a[i - 1]) * dt
             acc = e if i == 1 else acc + e
         vi = v0 + (acc if i > 0 else 0.0)
-        v[i] = vi if (vi >= 0.0 or vi != vi) else 0.0  # np.maximum(., 0): NaN stays NaN
+        v[i] = np_maximum(vi, 0.0)
     acc = 0.0
     s[0] = 0.0
     for i in range(1, n):

@@ -27,6 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from planner import kernels
+from planner.kernels.np_minmax import np_maximum, np_minimum
 from planner.kernels.speed_dp_tables import BIG, BIG_D2, speed_terms_reference, tables_reference
 
 __all__ = ["problem_tables", "problem_tables_reference"]
@@ -68,7 +69,7 @@ def _problem_tables_compiled(vg, sg, vt, cap, lim, pred, vi, da, row_v, tb, mb, 
     for k in range(K):
         for r in range(R):
             a, b = vt[r], cap[k, r]
-            vref[k + 1, r] = a if (a <= b or a != a) else b
+            vref[k + 1, r] = np_minimum(a, b)
     if K > 0:
         vref[0, :] = vref[1, :]
     # over-limit terms (speed_terms_reference)
@@ -78,11 +79,11 @@ def _problem_tables_compiled(vg, sg, vt, cap, lim, pred, vi, da, row_v, tb, mb, 
     for n in range(R):
         for v in range(V):
             a, b = lim[n], lim[pred[n, v]]
-            le = a if (a <= b or a != a) else b  # np.minimum
+            le = np_minimum(a, b)
             x = vg[v] - le
-            over = x if (x >= 0.0 or x != x) else 0.0  # np.maximum(., 0)
+            over = np_maximum(x, 0.0)
             y = v0 - le
-            tol = step + (y if (y >= 0.0 or y != y) else 0.0)
+            tol = step + np_maximum(y, 0.0)
             o2 = over * over
             h = BIG * (1.0 + over) if over > tol else 0.0
             base[n, v] = w_over * o2 * dt + h  # over_c + hard

@@ -30,6 +30,7 @@ import numpy as np
 
 from planner import kernels
 from planner.kernels.interp_at import interp_at
+from planner.kernels.np_minmax import np_maximum, np_minimum
 from planner.energy import resist_force
 from planner.kernels.ev_targets import vehicle_constants
 from planner.vehicle import Vehicle
@@ -76,10 +77,10 @@ def _decel_zone_compiled(lo, hard_gap, vf, s, v, energy, d1t, vtab, two_b):  # p
     xq = np.empty(K + n_reg)
     for k in range(K):
         x = v[k]
-        xq[k] = x if (x >= 0.0 or x != x) else 0.0  # np.maximum(x, 0.0)
+        xq[k] = np_maximum(x, 0.0)
     for i in range(n_reg):
         x = vf[i]
-        xq[K + i] = x if (x >= 0.0 or x != x) else 0.0
+        xq[K + i] = np_maximum(x, 0.0)
     d = np.empty(K + n_reg)
     if energy:
         for q in range(K + n_reg):
@@ -102,13 +103,13 @@ def _decel_zone_compiled(lo, hard_gap, vf, s, v, energy, d1t, vtab, two_b):  # p
                 diff = d[k] - d[K + i]
             else:
                 diff = xq[k] * xq[k] - xq[K + i] * xq[K + i]
-            d1 = diff if (diff >= 0.0 or diff != diff) else 0.0
+            d1 = np_maximum(diff, 0.0)
             if not energy:
                 d1 = d1 / two_b
             if gap <= d1 and v[k] > v_f + 0.2:
                 zone[k] = True
                 cur = vfin[k]
-                vfin[k] = cur if (cur <= v_f or cur != cur) else v_f  # np.minimum(vfin, v_f)
+                vfin[k] = np_minimum(cur, v_f)
     return zone, vfin
 
 
@@ -152,7 +153,7 @@ def _extend_zone_compiled(zone, vfin, v_dp, v_ref0, v_raw, over_speed, v_final):
             low[k] = x
         else:
             m = low[k + 1]
-            low[k] = m if (m <= x or m != m) else x
+            low[k] = np_minimum(m, x)
     cap = v_final if over_speed else np.inf
     held = False
     run = np.inf
@@ -162,13 +163,13 @@ def _extend_zone_compiled(zone, vfin, v_dp, v_ref0, v_raw, over_speed, v_final):
         if k == 0:
             run = x
         else:
-            run = run if (run <= x or run != run) else x
+            run = np_minimum(run, x)
         f = run if np.isfinite(run) else 0.0
         above = (v_dp[k] > v_ref0[k] + 0.3) or (v_ref0[k] < v_raw[k] - 0.05) or (
             over_speed and (v_dp[k] > v_final + 0.3))
         if above and not held:
             m = low[k]
-            f = m if (m <= cap or m != m) else cap
+            f = np_minimum(m, cap)
         z_out[k] = held or above
         f_out[k] = f
     return z_out, f_out
@@ -200,7 +201,7 @@ def _progress_compiled(s_hi, v_tar, dt):  # pragma: no cover - compiled
             acc = acc + v_tar[k - 1]  # np.cumsum: sequential
         x = acc * dt
         h = s_hi[k]
-        out[k] = h if (h <= x or h != h) else x  # np.minimum(s_hi, x)
+        out[k] = np_minimum(h, x)
     return out
 
 
@@ -229,12 +230,12 @@ def _traction_cap_compiled(v_dp, cos_t, sin_t, k, p_wheel, a_cap):  # pragma: no
     out = np.empty(K)
     for i in range(K):
         x = v_dp[i]
-        vv = x if (x >= 1.0 or x != x) else 1.0
-        f = vv if (vv >= 0.0 or vv != vv) else 0.0
+        vv = np_maximum(x, 1.0)
+        f = np_maximum(vv, 0.0)
         f = k[0] * f * f + k[1] * cos_t[i] + k[2] * sin_t[i]
         a = (p_wheel / vv - f) / k[3]
-        a = a_cap if (a_cap <= a or a_cap != a_cap) else a
-        out[i] = a if (a >= 0.1 or a != a) else 0.1
+        a = np_minimum(a_cap, a)
+        out[i] = np_maximum(a, 0.1)
     return out
 
 
