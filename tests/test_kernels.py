@@ -353,10 +353,13 @@ def test_min_sq_distance_equals_reference(seed):
     rng = np.random.default_rng(seed)
     gx, gy = np.cumsum(rng.normal(1, 0.3, 300)), np.cumsum(rng.normal(0, 0.3, 300))
     px, py = rng.uniform(-20, 320, 45), rng.uniform(-50, 50, 45)
-    assert _same(probe_distance._min_sq_distance_compiled(px, py, gx, gy),
-                 probe_distance.min_sq_distance_reference(px, py, gx, gy))
-    got = probe_distance.min_sq_distance(np.array([0.0, 10.0]), np.array([3.0, 0.0]),
-                                         np.array([0.0, 4.0, 8.0]), np.array([0.0, 0.0, 0.0]))
+    def compiled(px, py, gx, gy):  # the kernel, probe by probe
+        return np.array([probe_distance.min_sq_distance_to(a, b, gx, gy) for a, b in zip(px, py)])
+
+    assert _same(compiled(px, py, gx, gy), probe_distance.min_sq_distance_reference(px, py, gx, gy))
+    gx[7] = np.nan  # a NaN point: every probe's minimum is NaN, as numpy's
+    assert _same(compiled(px, py, gx, gy), probe_distance.min_sq_distance_reference(px, py, gx, gy))
+    got = compiled(np.array([0.0, 10.0]), np.array([3.0, 0.0]), np.array([0.0, 4.0, 8.0]), np.array([0.0, 0.0, 0.0]))
     assert _same(got, np.array([9.0, 4.0]))
 
 

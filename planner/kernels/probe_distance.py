@@ -4,8 +4,9 @@ and end of its predicted motion, against every path point).
 
 The reference builds the (probes, points) matrix of squared distances and reduces it; with 20
 obstacles and 400 path points that is 24,000 elements and ~60 us of numpy per cycle, where the
-compiled loop needs no matrix. Both compute each element as (gx - px)^2 + (gy - py)^2 in the
-same order and take the exact minimum, so the results are bit-identical (tests/test_kernels.py).
+compiled loop (`min_sq_distance_to`, one probe; `planner.kernels.st_maybe_near` calls it per
+probe) needs no matrix. Both compute each element as (gx - px)^2 + (gy - py)^2 in the same order
+and take the exact minimum, so the results are bit-identical (tests/test_kernels.py).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import numpy as np
 
 from planner import kernels
 
-__all__ = ["min_sq_distance", "min_sq_distance_reference", "min_sq_distance_to"]
+__all__ = ["min_sq_distance_reference", "min_sq_distance_to"]
 
 
 def min_sq_distance_reference(px: np.ndarray, py: np.ndarray, gx: np.ndarray, gy: np.ndarray) -> np.ndarray:
@@ -38,21 +39,3 @@ def min_sq_distance_to(px, py, gx, gy):  # pragma: no cover - compiled
         elif np.isnan(d):
             nan = True
     return np.nan if nan else best
-
-
-@kernels.jit
-def _min_sq_distance_compiled(px, py, gx, gy):  # pragma: no cover - compiled
-    m = px.shape[0]
-    out = np.empty(m)
-    for i in range(m):
-        out[i] = min_sq_distance_to(px[i], py[i], gx, gy)
-    return out
-
-
-def min_sq_distance(px: np.ndarray, py: np.ndarray, gx: np.ndarray, gy: np.ndarray) -> np.ndarray:
-    """(m,) smallest squared distance of each probe (px, py) to the points (gx, gy) (compiled
-    when `planner.kernels.enabled`, else the reference)."""
-    args = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in (px, py, gx, gy))
-    if not kernels.enabled():
-        return min_sq_distance_reference(*args)
-    return _min_sq_distance_compiled(*args)
