@@ -201,25 +201,30 @@ def _edge_grid(step: float, n_u: int) -> _EdgeGrid:
     return grid
 
 
+def _edge_weights(config: PathConfig) -> tuple[float, float, float, float, float]:
+    """(w_sm, w_re, w_dl, w_ddl, w_dddl): the weights `_edge_terms` uses."""
+    return config.w_sm, config.w_re, config.w_dl, config.w_ddl, config.w_dddl
+
+
 def _edge_terms(c: np.ndarray, grid: _EdgeGrid, half_width: float, road_lo: float, road_hi: float,
-                config: PathConfig, kin_check: bool):
+                weights: tuple[float, float, float, float, float], kin_check: bool):
     """Position-independent parts of edges c (..., 6): l at the samples, smoothness + reference
     cost, off-road flags per sample, and (if ``kin_check``, else None) the absolute second and
     third derivatives of l at the samples."""
     bu, bg, wg = grid.bu, grid.bg, grid.wg
+    w_sm, w_re, w_dl, w_ddl, w_dddl = weights
     rows = c.reshape(-1, 6)  # one (rows, 6) @ (6, U) product, not one per leading index (same numbers)
 
     def at(basis: np.ndarray) -> np.ndarray:
         return (rows @ basis).reshape(c.shape[:-1] + basis.shape[-1:])
 
     l_s = at(bu[0])
-    c_sm = ((config.w_dl * at(bg[1]) ** 2 + config.w_ddl * at(bg[2]) ** 2
-             + config.w_dddl * at(bg[3]) ** 2) * wg).sum(-1)
+    c_sm = ((w_dl * at(bg[1]) ** 2 + w_ddl * at(bg[2]) ** 2 + w_dddl * at(bg[3]) ** 2) * wg).sum(-1)
     c_re = (at(bg[0]) ** 2 * wg).sum(-1)
     off = (l_s - half_width < road_lo) | (l_s + half_width > road_hi)
     a_ddl = np.abs(at(bu[1])) if kin_check else None
     a_dddl = np.abs(at(bu[2])) if kin_check else None
-    return l_s, config.w_sm * c_sm + config.w_re * c_re, off, a_ddl, a_dddl
+    return l_s, w_sm * c_sm + w_re * c_re, off, a_ddl, a_dddl
 
 
 def _kinematic_counts(a_ddl: np.ndarray | None, a_dddl: np.ndarray | None, shape: tuple[int, ...], kmax: float,
@@ -232,7 +237,7 @@ def _kinematic_counts(a_ddl: np.ndarray | None, a_dddl: np.ndarray | None, shape
 
 @lru_cache(maxsize=64)
 def _between_edges(lat_bytes: bytes, step: float, n_u: int, half_width: float, road_lo: float, road_hi: float,
-                   w_sm: float, w_re: float, w_dl: float, w_ddl: float, w_dddl: float, kin_check: bool):
+                   weights: tuple[float, float, float, float, float], kin_check: bool):
     """The edges between consecutive stations, the same at every level: coefficients (M, M, 6)
     and their `_edge_terms` plus the count of edges with an off-road sample. They depend only on
     the lateral samples (``lat_bytes``), the station spacing and sample count, the ego width,
@@ -241,7 +246,6 @@ def _between_edges(lat_bytes: bytes, step: float, n_u: int, half_width: float, r
     read-only."""
     lat = np.frombuffer(lat_bytes, dtype=float).copy()
     c = path_quintic.between(lat, step)
-    weights = PathConfig(w_sm=w_sm, w_re=w_re, w_dl=w_dl, w_ddl=w_ddl, w_dddl=w_dddl)
     l_b, cost_b, off_b, a_ddl, a_dddl = _edge_terms(c, _edge_grid(step, n_u), half_width, road_lo, road_hi,
                                                     weights, kin_check)
     _read_only(c, l_b, cost_b, off_b, a_ddl, a_dddl)
@@ -310,15 +314,15 @@ def plan_path_dp(start: tuple[float, float, float, float], v: float, route: Rout
     # Lexicographic key of the integer tiers: violations first, kinematic violations second.
     tier = 1_000_000
     c_first = path_quintic.first(l0, dl0, ddl0, lat, step)  # (M, 6)
-    l_f, cost_f, off_f, a_ddl, a_dddl = _edge_terms(c_first, grid, half_width, road_lo, road_hi, config, kin_check)
+    l_f, cost_f, off_f, a_ddl, a_dddl = _edge_terms(c_first, grid, half_width, road_lo, road_hi, _edge_weights(config),
+                                                    kin_check)
     kin_f = _kinematic_counts(a_ddl, a_dddl, (M,), kmax, jerk_max)
     obs_f, viol_f, coll_f = moving_terms(l_f, off_f, s0)
     acc_c = cost_f + obs_f
     acc_v = viol_f.astype(np.int64) * tier + kin_f
     n_edges, n_coll, n_off, n_kin = M, int(coll_f.sum()), int(off_f.any(-1).sum()), int((kin_f > 0).sum())
-    c_between, l_b, cost_b, off_b, n_off_b, a_ddl, a_dddl = _between_edges(
-        lat.tobytes(), step, n_u, half_width, road_lo, road_hi, config.w_sm, config.w_re, config.w_dl, config.w_ddl,
-        config.w_dddl, kin_check)  # (M, M, 6), same every level
+    c_between, l_b, cost_b, off_b, n_off_b, a_ddl, a_dddl = _between_edges(  # (M, M, 6), same every level
+        lat.tobytes(), step, n_u, half_width, road_lo, road_hi, _edge_weights(config), kin_check)
     kin_b = _kinematic_counts(a_ddl, a_dddl, (M, M), kmax, jerk_max)
     # Levels 1..K-1 (`planner.kernels.path_dp_levels`: compiled, same numbers as numpy).
     if len(statics):
