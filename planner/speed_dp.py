@@ -37,7 +37,7 @@ from typing import NamedTuple
 import numpy as np
 
 from planner.config import PlannerConfig, SpeedWeights
-from planner.kernels import speed_dp_backtrack, speed_dp_build, speed_dp_forward
+from planner.kernels import speed_dp_build, speed_dp_solve
 from planner.kernels.window_stats import window_stats
 from planner.kernels.speed_dp_tables import BIG, BIG_D2
 from planner.phases import PhaseDecision, accel_targets, reference_cap, slow_distances, trigger_distance
@@ -128,38 +128,18 @@ def _grid_index(R: int, V: int, da: tuple[int, ...]) -> dict[str, np.ndarray]:
 
 
 def solve_speed_dp(p: SpeedDpProblem) -> SpeedDpResult:
-    """Run the DP of the module docstring; returns the best profile (always, see BIG)."""
-    R, V, K, dt, ds = p.R, p.V, p.K, p.dt, p.ds
-    da = np.asarray(p.da)
-    a_steps = da * ds / (dt * dt)
-    gi = p.index if p.index is not None else _grid_index(R, V, tuple(np.asarray(da).tolist()))
-    idx = gi["idx"]
-    vg = p.speeds
-    # Column 1 from (s = 0, v0): next row n has incoming speed index n.
-    C, Aacc = speed_dp_forward.column1(vg, p.v0, p.a0, dt, p.a_min, p.a_max, p.zone[1], p.acc1_dec, p.acc1_base,
-                                       p.node_cost[1], p.w_jerk, R, V)
-    a_ok = ((a_steps >= p.a_min - 1e-9) & (a_steps <= p.a_max + 1e-9))[:, None]
-    acc_base = np.where(a_ok, p.acc_base, np.inf)
-    acc_dec = np.where(a_ok, p.acc_dec, np.inf)
-    top_flat = gi["top_flat"]
-    C, best_da, top_c, top_s = speed_dp_forward.forward(C, Aacc, idx, acc_base, acc_dec, p.zone, p.node_cost,
-                                                        a_steps, p.w_jerk / dt, top_flat,
-                                                        p.top_cost[gi["top_v"]], K)
-    # The cheapest end (a top exit or the last column) and the rows back to column 1.
-    cost, k_end, rows_arr = speed_dp_backtrack.end_and_rows(C, top_c, top_s, bool(top_flat.size), best_da, da, K)
-    if not np.isfinite(cost):
+    """Run the DP of the module docstring; returns the best profile (always, see BIG). The whole
+    solve (column 1, forward pass, end choice, backtrack, profile) is one kernel call
+    (`planner.kernels.speed_dp_solve`)."""
+    R, V, K = p.R, p.V, p.K
+    gi = p.index if p.index is not None else _grid_index(R, V, tuple(np.asarray(p.da).tolist()))
+    cost, k_end, rows_arr, prof = speed_dp_solve.solve(
+        p.v0, p.a0, p.dt, p.ds, p.a_min, p.a_max, p.w_jerk, R, V, K, p.da, p.zone, p.node_cost, p.acc_base,
+        p.acc_dec, p.acc1_base, p.acc1_dec, p.top_cost, gi["idx"], gi["top_flat"], gi["top_v"])
+    if not math.isfinite(cost):
         raise RuntimeError("speed DP: no reachable state")  # cannot happen: column 1 always has one
-    rows = rows_arr.tolist()
-    s_nodes = np.concatenate([[0.0], rows_arr.astype(float) * ds])
-    v_nodes = np.concatenate([[p.v0], (s_nodes[1:] - s_nodes[:-1]) / dt])
-    if k_end < K:  # continue at constant speed
-        extra = np.arange(1, K - k_end + 1)
-        s_nodes = np.concatenate([s_nodes, s_nodes[-1] + v_nodes[-1] * dt * extra])
-        v_nodes = np.concatenate([v_nodes, np.full(len(extra), v_nodes[-1])])
-    a_nodes = np.concatenate([[p.a0], (v_nodes[1:] - v_nodes[:-1]) / dt])
-    t = np.arange(K + 1) * dt
-    return SpeedDpResult(t, s_nodes, v_nodes, a_nodes, cost, rows, cost < BIG_D2,
-                         {"ds": ds, "rows": R, "speeds": V, "cols": K})
+    return SpeedDpResult(prof[0], prof[1], prof[2], prof[3], cost, rows_arr.tolist(), cost < BIG_D2,
+                         {"ds": p.ds, "rows": R, "speeds": V, "cols": K})
 
 
 def profile_cost(p: SpeedDpProblem, rows: list[int]) -> float:

@@ -13,6 +13,7 @@ from functools import lru_cache
 import numpy as np
 
 from planner import targets
+from planner.kernels import st_target
 from planner.interp1d import interp as _interp
 from planner.config import PlannerConfig
 from planner.cruise import parse_cruise
@@ -38,6 +39,11 @@ _G_TAB = np.linspace(-0.4, 0.4, 801)  # grade grid of the V_OPT table (0.1 % ste
 def _v_opt_table(vehicle: Vehicle) -> np.ndarray:
     """V_OPT over `_G_TAB` (one vectorised `targets.v_opt` call per vehicle)."""
     return np.asarray(targets.v_opt(vehicle, _G_TAB), float)
+
+
+def v_opt_table(vehicle: Vehicle) -> tuple[np.ndarray, np.ndarray, float]:
+    """The V_OPT table of `v_opt_fast` for compiled kernels: (grade grid, V_OPT, flat-road V_OPT)."""
+    return _G_TAB, _v_opt_table(vehicle), float(_v_opt_flat(vehicle))
 
 
 def v_opt_fast(vehicle: Vehicle, grade: np.ndarray | float) -> np.ndarray:
@@ -97,14 +103,12 @@ def target_profile(d: np.ndarray, v_limit: np.ndarray, grade: np.ndarray, vehicl
     """
     d = np.asarray(d, float)
     vt = v_target(v_limit, grade, vehicle, cfg)
-    if cfg.strategy.energy_aware:
-        d1t, _ = dist_tables(vehicle, int(round(float(np.mean(grade[: max(len(grade) // 4, 1)])) / GRADE_STEP)))
-        D = _interp(vt, V_TAB, d1t)
-        U = np.minimum.accumulate((D + d)[::-1])[::-1] - d
-        env = _interp(U, d1t, V_TAB)
-    else:
-        b = cfg.phase.trigger_decel_mps2
-        D = vt * vt / (2.0 * b)
-        U = np.minimum.accumulate((D + d)[::-1])[::-1] - d
-        env = np.sqrt(2.0 * b * np.maximum(U, 0.0))
-    return np.minimum(vt, env)
+    d1t = dist_tables(vehicle, profile_grade_key(grade))[0] if cfg.strategy.energy_aware else V_TAB
+    return st_target.envelope(d, vt, d1t, V_TAB, bool(cfg.strategy.energy_aware), cfg.phase.trigger_decel_mps2)
+
+
+def profile_grade_key(grade: np.ndarray) -> int:
+    """The distance-table grade key (`dist_tables`) of `target_profile`: the mean grade over the
+    first quarter of the path (np.mean's own sum and division, without its Python wrapper)."""
+    g = grade[: max(len(grade) // 4, 1)]
+    return int(round(float(np.add.reduce(g)) / len(g) / GRADE_STEP))

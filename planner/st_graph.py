@@ -27,10 +27,13 @@ import numpy as np
 
 from planner.config import PlannerConfig
 from planner.interp1d import interp as _interp
-from planner.kernels import polyline_projection, st_maybe_near, st_path_geom
+from planner import kernels
+from planner.cruise import parse_cruise
+from planner.kernels import polyline_projection, st_maybe_near, st_path_geom, st_target
 from planner.kernels.st_path_geom import unwrap_yaw
 from planner.obstacle_tracks import travel
-from planner.speed_targets import target_profile
+from planner.route import Route
+from planner.speed_targets import V_TAB, dist_tables, profile_grade_key, target_profile, v_opt_table
 from planner.types import EgoState, Obstacle, Signal
 from planner.vehicle import Vehicle
 
@@ -389,10 +392,31 @@ def build_st_graph(geom: PathGeom, route, ego: EgoState, s_ego: float, obstacles
         reg = _stop_line_region(sig, geom, ego, s_ego, t, vehicle, cfg)
         if reg is not None:
             regions.append(reg)
-    ld, lv, lg = _limits(geom, route, cfg)
     cap_v = None
     if caps is not None and np.any(np.isfinite(caps)):
         cap_v = np.asarray(caps, float)
-        lv = np.minimum(lv, cap_v)
-    vt = target_profile(ld, lv, lg, vehicle, cfg)
+    ld, lv, lg, vt = _limits_and_target(geom, route, cap_v, vehicle, cfg)
     return StGraph(t, regions, ld, lv, lg, geom.length_ahead, target_v=vt, cap_v=cap_v)
+
+
+def _limits_and_target(geom: PathGeom, route, cap_v: np.ndarray | None, vehicle: Vehicle, cfg: PlannerConfig
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(d, limit, grade, target profile) along the path: `_limits` capped by the clearance caps
+    ``cap_v`` (None: none) and `planner.speed_targets.target_profile` on them. With kernels on
+    and a `planner.route.Route`, the limit and the profile come from one compiled call
+    (`planner.kernels.st_target`, the same numbers); otherwise from the numpy functions."""
+    if not (kernels.enabled() and type(route) is Route):  # a subclass may override the look-ups
+        ld, lv, lg = _limits(geom, route, cfg)
+        if cap_v is not None:
+            lv = np.minimum(lv, cap_v)
+        return ld, lv, lg, target_profile(ld, lv, lg, vehicle, cfg)
+    lg = route.grade_at(geom.s)
+    v_curve = curvature_speed_limit(geom.kappa, cfg.safety.a_lat_max_mps2)
+    policy = parse_cruise(cfg.strategy.cruise)
+    energy = bool(cfg.strategy.energy_aware)
+    d1t = dist_tables(vehicle, profile_grade_key(lg))[0] if energy else V_TAB
+    lv, vt = st_target.limit_and_target(
+        geom.s, v_curve, route.speed_limit_s, route.speed_limit_mps, cap_v, geom.d, lg, *v_opt_table(vehicle),
+        st_target.POLICY_CODES[policy.kind], policy.value, bool(cfg.strategy.climb_at_flat_v_opt),
+        min(cfg.strategy.v_target_floor_frac, 1.0), d1t, V_TAB, energy, cfg.phase.trigger_decel_mps2)
+    return geom.d, lv, lg, vt

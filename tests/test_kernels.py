@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from planner import kernels
-from planner.kernels import path_dp_levels, polyline_projection, speed_dp_build, speed_dp_forward
+from planner.kernels import (path_dp_levels, polyline_projection, speed_dp_build, speed_dp_forward, speed_dp_solve,
+                             st_target)
 from planner.pipeline import make_planner
 from planner.types import EgoState, PlanningRequest
 from planner.vehicle import load_vehicle
@@ -19,9 +20,11 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # name -> (module, reference function name, compiled function name)
 KERNELS = {
-    "speed_dp_forward": (speed_dp_forward, "forward_reference", "_forward_compiled"),
+    "speed_dp_forward": (speed_dp_forward, "forward_reference", "forward_compiled"),
     "speed_dp_build": (speed_dp_build, "problem_tables_reference", "_problem_tables_compiled"),
     "polyline_projection": (polyline_projection, "project_reference", "_project_compiled"),
+    "speed_dp_solve": (speed_dp_solve, "solve_reference", "_solve_compiled"),
+    "st_target": (st_target, "envelope_reference", "_envelope_compiled"),
 }
 
 
@@ -126,7 +129,7 @@ def _random_dp(seed: int, w_jerk: float):
 @pytest.mark.parametrize("w_jerk", [0.0, 0.35])
 def test_speed_dp_forward_equals_reference_on_random_grids(seed, w_jerk):
     args = _random_dp(seed, w_jerk)
-    assert _same(speed_dp_forward.forward_reference(*args), speed_dp_forward._forward_compiled(*args))
+    assert _same(speed_dp_forward.forward_reference(*args), speed_dp_forward.forward_compiled(*args))
 
 
 @pytest.mark.parametrize("seed", range(30))
@@ -448,7 +451,7 @@ def test_speed_dp_end_and_backtrack_equal_reference(seed):
         flat_valid = np.flatnonzero(valid.ravel())
         top_s = flat_valid[rng.integers(0, len(flat_valid), K)]
         ref = speed_dp_backtrack.end_and_rows_reference(C, top_c, top_s, has_top, best_da, da, K)
-        got = speed_dp_backtrack._end_and_rows_compiled(C, top_c, top_s, has_top, best_da, da, K)
+        got = speed_dp_backtrack.end_and_rows_compiled(C, top_c, top_s, has_top, best_da, da, K)
         assert (ref[0] == got[0] or (np.isnan(ref[0]) and np.isnan(got[0]))) and ref[1] == got[1]
         assert np.array_equal(ref[2], got[2])
     # hand-checked: top exit at column 2 (cost 1.0) beats the last column's 1.5
@@ -474,7 +477,7 @@ def test_speed_dp_column1_equals_reference(seed):
         args = (vg, v0, float(rng.uniform(-2, 1)), dt, a_min, a_max, rng.random((R, V)) < 0.3,
                 rng.uniform(0, 5, R), rng.uniform(0, 5, R), rng.uniform(0, 9, (R, V)), 2.0, R, V)
         fallback += not np.any(((vg[:min(R, V)] - v0) / dt >= a_min - 1e-9) & ((vg[:min(R, V)] - v0) / dt <= a_max + 1e-9))
-        assert _same(speed_dp_forward._column1_compiled(*args), speed_dp_forward.column1_reference(*args))
+        assert _same(speed_dp_forward.column1_compiled(*args), speed_dp_forward.column1_reference(*args))
     assert fallback > 0  # the nearest-row fallback was exercised
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from planner import kernels
 
-__all__ = ["interp_at"]
+__all__ = ["interp_at", "interp_between"]
 
 
 @kernels.jit
@@ -34,10 +34,17 @@ def interp_at(x, xp, fp):  # pragma: no cover - compiled
     j = a
     if j == n - 1 or xp[j] == x:
         return fp[j]
-    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
-    y = slope * (x - xp[j]) + fp[j]
+    return interp_between(x, xp[j], xp[j + 1], fp[j], fp[j + 1])
+
+
+@kernels.jit
+def interp_between(x, x0, x1, f0, f1):  # pragma: no cover - compiled
+    """np.interp's value at ``x`` strictly between the knots (x0, f0) and (x1, f1), x0 < x < x1
+    (scalars only: a kernel looping over points calls this with no array-argument overhead)."""
+    slope = (f1 - f0) / (x1 - x0)
+    y = slope * (x - x0) + f0
     if y != y:
-        y = slope * (x - xp[j + 1]) + fp[j + 1]
-        if y != y and fp[j] == fp[j + 1]:
-            y = fp[j]
+        y = slope * (x - x1) + f1
+        if y != y and f0 == f1:
+            y = f0
     return y

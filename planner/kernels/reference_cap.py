@@ -13,9 +13,9 @@ profile (one position per time: output (K, 1)). The envelope is
 
 and non-finite gaps cap nothing. The reference is the numpy code of `planner.phases` (one pass
 of about a dozen (K, R) array operations per constraint); the compiled loop computes each
-element once with the same operations in the same order, and `interp_at` is numpy's
-interpolation routine written out (its index search, its exact-knot and NaN rules), so both give
-the same numbers bit for bit (tests/test_kernels.py).
+element once with the same operations in the same order, and `interp_many` is numpy's
+interpolation routine written out (its index search, its exact-knot and NaN rules; one call per
+constraint for all its elements), so both give the same numbers bit for bit (tests/test_kernels.py).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from planner import kernels
-from planner.kernels.interp_at import interp_at
+from planner.kernels.interp_many import interp_many
 
 __all__ = ["envelope_cap", "envelope_cap_reference"]
 
@@ -55,17 +55,26 @@ def _envelope_cap_compiled(bounds, vf0, vf0sq, base, s_row, s_col, per_time, ene
     n_reg, K = bounds.shape
     R = 1 if per_time else s_row.shape[0]
     cap = np.full((K, R), np.inf)
+    gaps = np.empty(K * R)
+    xs = np.empty(K * R)
+    envs = np.empty(K * R)
     for i in range(n_reg):
         for k in range(K):
             b = bounds[i, k]
             for r in range(R):
                 gap = b - (s_col[k] if per_time else s_row[r])
+                gaps[k * R + r] = gap
+                xs[k * R + r] = gap + base[i]
+        if energy:  # numpy's interp of every element in one call (used where gap > 0)
+            interp_many(xs, d1t, vtab, envs)
+        for k in range(K):
+            for r in range(R):
+                gap = gaps[k * R + r]
                 if not np.isfinite(gap):
                     continue
                 if energy:
                     if gap > 0:
-                        x = gap + base[i]
-                        env = interp_at(x, d1t, vtab)  # numpy's interp
+                        env = envs[k * R + r]
                     elif gap >= 0:
                         env = vf0[i]
                     else:

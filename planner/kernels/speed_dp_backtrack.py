@@ -37,7 +37,7 @@ def end_and_rows_reference(C: np.ndarray, top_c: np.ndarray, top_s: np.ndarray, 
 
 
 @kernels.jit
-def _end_and_rows_compiled(C, top_c, top_s, has_top, best_da, da, K):  # pragma: no cover - compiled
+def end_and_rows_compiled(C, top_c, top_s, has_top, best_da, da, K):  # pragma: no cover - compiled
     R, V = C.shape
     # np.argmin over the flat last column: the first NaN, else the first minimum
     j = 0
@@ -79,7 +79,7 @@ def end_and_rows(C: np.ndarray, top_c: np.ndarray, top_s: np.ndarray, has_top: b
     """`end_and_rows_reference` (compiled when `planner.kernels.enabled`)."""
     if not kernels.enabled():
         return end_and_rows_reference(C, top_c, top_s, has_top, best_da, da, K)
-    cost, k_end, rows = _end_and_rows_compiled(np.ascontiguousarray(C, dtype=np.float64), np.ascontiguousarray(top_c),
+    cost, k_end, rows = end_and_rows_compiled(np.ascontiguousarray(C, dtype=np.float64), np.ascontiguousarray(top_c),
                                                np.ascontiguousarray(top_s, dtype=np.int64), bool(has_top),
                                                np.ascontiguousarray(best_da), np.ascontiguousarray(da, dtype=np.int64),
                                                int(K))

@@ -61,7 +61,7 @@ def forward_reference(C: np.ndarray, Aacc: np.ndarray, idx: np.ndarray, acc_base
 
 
 @kernels.jit
-def _forward_compiled(C, Aacc, idx, acc_base, acc_dec, zone, node_cost, a_steps, wj, top_flat,
+def forward_compiled(C, Aacc, idx, acc_base, acc_dec, zone, node_cost, a_steps, wj, top_flat,
                       top_cost_v, K):  # pragma: no cover - compiled; checked against the reference
     n_a, R, V = idx.shape
     RV = R * V
@@ -130,7 +130,7 @@ def forward(C: np.ndarray, Aacc: np.ndarray, idx: np.ndarray, acc_base: np.ndarr
     if not kernels.enabled():
         return forward_reference(C, Aacc, idx, acc_base, acc_dec, zone, node_cost, a_steps, wj, top_flat,
                                  top_cost_v, K)
-    return _forward_compiled(np.ascontiguousarray(C, dtype=np.float64), np.ascontiguousarray(Aacc, dtype=np.float64),
+    return forward_compiled(np.ascontiguousarray(C, dtype=np.float64), np.ascontiguousarray(Aacc, dtype=np.float64),
                              np.ascontiguousarray(idx, dtype=np.int64), np.ascontiguousarray(acc_base, dtype=np.float64),
                              np.ascontiguousarray(acc_dec, dtype=np.float64), np.ascontiguousarray(zone, dtype=np.bool_),
                              np.ascontiguousarray(node_cost, dtype=np.float64), np.ascontiguousarray(a_steps, dtype=np.float64),
@@ -161,7 +161,7 @@ def column1_reference(vg: np.ndarray, v0: float, a0: float, dt: float, a_min: fl
 
 
 @kernels.jit
-def _column1_compiled(vg, v0, a0, dt, a_min, a_max, zone1, acc1_dec, acc1_base, node1, w_jerk, R, V):  # pragma: no cover
+def column1_compiled(vg, v0, a0, dt, a_min, a_max, zone1, acc1_dec, acc1_base, node1, w_jerk, R, V):  # pragma: no cover
     C = np.full((R, V), np.inf)
     Aacc = np.zeros((R, V))
     m = min(R, V)
@@ -201,4 +201,4 @@ def column1(vg, v0, a0, dt, a_min, a_max, zone1, acc1_dec, acc1_base, node1, w_j
             float(w_jerk), int(R), int(V))
     if not kernels.enabled():
         return column1_reference(*args)
-    return _column1_compiled(*args)
+    return column1_compiled(*args)
