@@ -30,7 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner.kernels import ev_targets, speed_qp_build
+from planner import kernels
+from planner.kernels import ev_targets, speed_qp_build, stop_dist
 from planner.kernels.reference_cap import envelope_cap
 from planner.config import PlannerConfig
 from planner.speed_targets import GRADE_STEP, V_TAB, dist_tables, stop_distances_fast, v_target
@@ -63,6 +64,29 @@ def slow_distances(v: float | np.ndarray, v_final: float | np.ndarray, grade: fl
         return stop_distances_fast(v, v_final, float(np.mean(grade)), vehicle)
     shape = np.broadcast(np.asarray(v), np.asarray(v_final)).shape
     return np.full(shape, cfg.safety.fixed_d1_m), np.full(shape, cfg.safety.fixed_d2_m)
+
+
+def slow_distance_rows(v: np.ndarray, v_finals: np.ndarray, grade: float, vehicle: Vehicle,
+                       cfg: PlannerConfig) -> tuple[np.ndarray, np.ndarray]:
+    """`slow_distances` of every final speed ``v_finals`` (m,) at every speed ``v`` (V,): (d1, d2),
+    each (m, V), the same numbers as ``slow_distances(broadcast(v), v_finals[:, None], ...)``
+    (energy aware: one compiled call, `planner.kernels.stop_dist.stop_distance_rows`)."""
+    if cfg.strategy.energy_aware:
+        d1t, d2t = dist_tables(vehicle, int(round(float(grade) / GRADE_STEP)))
+        out = stop_dist.stop_distance_rows(v, v_finals, d1t, d2t, V_TAB)
+        return out[0], out[1]
+    shape = (len(v_finals), len(v))
+    return np.full(shape, cfg.safety.fixed_d1_m), np.full(shape, cfg.safety.fixed_d2_m)
+
+
+def trigger_distance_rows(v: np.ndarray, v_finals: np.ndarray, grade: float, vehicle: Vehicle,
+                          cfg: PlannerConfig) -> np.ndarray:
+    """`trigger_distance` of every final speed ``v_finals`` (m,) at every speed ``v`` (V,), (m, V)."""
+    if cfg.strategy.energy_aware:
+        d1t, d2t = dist_tables(vehicle, int(round(float(grade) / GRADE_STEP)))
+        return stop_dist.stop_distance_rows(v, v_finals, d1t, d2t, V_TAB)[0]
+    return trigger_distance(np.broadcast_to(v, (len(v_finals), len(v))), np.asarray(v_finals)[:, None], grade,
+                            vehicle, cfg)
 
 
 def trigger_distance(v, v_final, grade: float, vehicle: Vehicle, cfg: PlannerConfig):
@@ -157,6 +181,23 @@ def accel_targets(phase: PhaseDecision | Phase, v: np.ndarray, v_tar: np.ndarray
     active = v > np.asarray(v_final, float) + 0.3
     a = -ev_targets.a_dec_opt(v, vehicle, grade)
     return np.where(active, a, 0.0), np.where(active, 1.0, 0.3)
+
+
+def dp_accel_targets(base: Phase, v: np.ndarray, v_tar0: float, grade0: float, v_final: float, vehicle: Vehicle,
+                     cfg: PlannerConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """`accel_targets` of the base phase ``base`` (ACCELERATE or CRUISE) and of DECELERATE toward
+    ``v_final`` at speeds ``v``, all with one v_target ``v_tar0`` and one grade ``grade0`` (the
+    speed DP's): (tb, mb, td, md). With kernels on, one compiled call
+    (`planner.kernels.ev_targets.phase_targets`, the same numbers)."""
+    energy = bool(cfg.strategy.energy_aware)
+    if kernels.enabled():
+        out = ev_targets.phase_targets(v, v_tar0, v_final, grade0, vehicle, energy and base == Phase.ACCELERATE,
+                                         energy)
+        return out[0], out[1], out[2], out[3]
+    vt, gr = np.full(len(v), v_tar0), np.full(len(v), grade0)
+    tb, mb = accel_targets(base, v, vt, gr, vehicle, cfg)
+    td, md = accel_targets(Phase.DECELERATE, v, vt, gr, vehicle, cfg, v_final=v_final)
+    return tb, mb, td, md
 
 
 def knot_decel_zone(graph: StGraph, t_idx: np.ndarray, s: np.ndarray, v: np.ndarray, vehicle: Vehicle,

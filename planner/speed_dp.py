@@ -40,7 +40,7 @@ from planner.config import PlannerConfig, SpeedWeights
 from planner.kernels import speed_dp_build, speed_dp_solve
 from planner.kernels.window_stats import window_stats
 from planner.kernels.speed_dp_tables import BIG, BIG_D2
-from planner.phases import PhaseDecision, accel_targets, reference_cap, slow_distances, trigger_distance
+from planner.phases import PhaseDecision, dp_accel_targets, reference_cap, slow_distance_rows, trigger_distance_rows
 from planner.speed_targets import v_target
 from planner.spat import stop_need
 from planner.st_graph import StGraph, StRegion
@@ -222,10 +222,7 @@ def build_dp_problem(graph: StGraph, phase: PhaseDecision, v0: float, a0: float,
     v_eval = np.empty(V + 1)
     v_eval[:V] = vg
     v_eval[V] = v0
-    vt_eval = np.full(V + 1, vt[0])
-    gr = np.full(V + 1, grade0)
-    tb, mb = accel_targets(base_phase, v_eval, vt_eval, gr, vehicle, cfg)
-    td, md = accel_targets(Phase.DECELERATE, v_eval, vt_eval, gr, vehicle, cfg, v_final=vfin)
+    tb, mb, td, md = dp_accel_targets(base_phase, v_eval, float(vt[0]), grade0, vfin, vehicle, cfg)
     sc = np.array([v0, ds, dt, w.w_over, wdec.w_over, w.w_ref, wdec.w_ref, w.w_obs, w.w_acc, wdec.w_acc], float)
     node, zone, acc_base, acc_dec, acc1_base, acc1_dec, top = speed_dp_build.problem_tables(
         vg, sg, vt, cap, lim, gi["pred"], gi["vi"], da, gd.row_v, tb, mb, td, md, sc, over_speed, *rc, *zn)
@@ -263,7 +260,7 @@ def _zone_inputs(regions: list[StRegion], vg: np.ndarray, t_idx: np.ndarray, gra
         return _empty((0, len(t_idx))), _empty((0, 2, V))
     vf = np.array(v_fs)[:, None]
     zn_v = np.empty((len(v_fs), 2, V))
-    zn_v[:, 0] = trigger_distance(np.broadcast_to(vg, (len(v_fs), V)), vf, grade0, vehicle, cfg)
+    zn_v[:, 0] = trigger_distance_rows(vg, vf[:, 0], grade0, vehicle, cfg)
     zn_v[:, 1] = vg[None, :] > vf + 0.2
     return np.array(gaps), zn_v
 
@@ -302,7 +299,7 @@ def _region_inputs(regions: list[StRegion], vg: np.ndarray, t_idx: np.ndarray, h
     rc_k[:, 0] = bounds
     rc_k[:, 1] = his
     rc_v = np.empty((m, 4, V))
-    rc_v[:, 0], rc_v[:, 1] = slow_distances(np.broadcast_to(vg, (m, V)), vf, grade0, vehicle, cfg)
+    rc_v[:, 0], rc_v[:, 1] = slow_distance_rows(vg, vf[:, 0], grade0, vehicle, cfg)
     w = np.array(spat)
     if w.any():
         # A SPaT window (`planner.spat`): until it opens the ego must stay able to stop at the safe

@@ -13,7 +13,7 @@ from functools import lru_cache
 import numpy as np
 
 from planner import targets
-from planner.kernels import st_target
+from planner.kernels import st_target, stop_dist
 from planner.interp1d import interp as _interp
 from planner.config import PlannerConfig
 from planner.cruise import parse_cruise
@@ -67,11 +67,7 @@ def stop_distances_fast(v: np.ndarray | float, v_final: np.ndarray | float, grad
         d1 = _interp(v, V_TAB, d1t) - _interp(v_final, V_TAB, d1t)
         d2 = _interp(v, V_TAB, d2t) - _interp(v_final, V_TAB, d2t)
         return np.maximum(d1, 0.0), np.maximum(d2, 0.0)
-    v = np.maximum(np.asarray(v, float), 0.0)
-    vf = np.maximum(np.asarray(v_final, float), 0.0)
-    d1 = _interp(v, V_TAB, d1t) - _interp(vf, V_TAB, d1t)
-    d2 = _interp(v, V_TAB, d2t) - _interp(vf, V_TAB, d2t)
-    return np.maximum(d1, 0.0), np.maximum(d2, 0.0)
+    return stop_dist.stop_distances_reference(v, v_final, d1t, d2t, V_TAB)
 
 
 def v_target(v_limit: np.ndarray, grade: np.ndarray, vehicle: Vehicle, cfg: PlannerConfig) -> np.ndarray:

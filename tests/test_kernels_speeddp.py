@@ -329,3 +329,79 @@ def test_solve_speed_dp_on_equals_off_on_built_problems(make_cfg, v0):
             assert _same(getattr(on, name), getattr(off, name)), name
         if regs:
             assert on.s[-1] <= 60.0  # stays behind the stop line's region
+
+
+# ---- the speed DP's phase targets in one call ------------------------------------------------
+
+@pytest.mark.parametrize("make_cfg", [ehmpp_config, baseline_config])
+@pytest.mark.parametrize("base", ["accelerate", "cruise"])
+@pytest.mark.parametrize("seed", range(6))
+def test_dp_accel_targets_compiled_equals_accel_targets(make_cfg, base, seed):
+    from planner.phases import accel_targets, dp_accel_targets
+    from planner.types import Phase
+
+    rng = np.random.default_rng(seed)
+    cfg, veh = make_cfg(), load_vehicle()
+    n = int(rng.integers(1, 50))
+    v = np.sort(rng.uniform(0, 35, n))
+    vt0, vf, g = float(rng.uniform(5, 25)), float(rng.choice([0.0, rng.uniform(0, 10)])), float(rng.uniform(-0.1, 0.1))
+    v[0] = vt0 - 0.3  # exactly on the accelerate threshold
+    if n > 1:
+        v[1] = vf + 0.3  # exactly on the decelerate threshold
+    ph = Phase(base)
+    got = dp_accel_targets(ph, v, vt0, g, vf, veh, cfg)
+    tb, mb = accel_targets(ph, v, np.full(n, vt0), np.full(n, g), veh, cfg)
+    td, md = accel_targets(Phase.DECELERATE, v, np.full(n, vt0), np.full(n, g), veh, cfg, v_final=vf)
+    with _KernelsOff():
+        off = dp_accel_targets(ph, v, vt0, g, vf, veh, cfg)
+        ref = (*accel_targets(ph, v, np.full(n, vt0), np.full(n, g), veh, cfg),
+               *accel_targets(Phase.DECELERATE, v, np.full(n, vt0), np.full(n, g), veh, cfg, v_final=vf))
+    assert _same(tuple(got), (tb, mb, td, md)) and _same(tuple(off), ref) and _same(tuple(got), tuple(off))
+    if cfg.strategy.energy_aware and ph == Phase.ACCELERATE:
+        assert np.all(got[0][v < vt0 - 0.3] > 0) and np.all(got[1][v >= vt0 - 0.3] == 0.3)
+    if cfg.strategy.energy_aware:
+        assert np.all(got[2][v > vf + 0.3] < 0) and np.all(got[2][v <= vf + 0.3] == 0.0)
+    else:
+        assert np.all(got[0] == 0.0) and np.all(got[2] == 0.0) and np.all(got[3] == 1.0)
+
+
+# ---- stop distances for the DP's rows ---------------------------------------------------------
+
+@pytest.mark.parametrize("make_cfg", [ehmpp_config, baseline_config])
+@pytest.mark.parametrize("seed", range(6))
+def test_slow_and_trigger_distance_rows_equal_broadcast_calls(make_cfg, seed):
+    from planner.phases import slow_distance_rows, slow_distances, trigger_distance, trigger_distance_rows
+
+    rng = np.random.default_rng(seed)
+    cfg, veh = make_cfg(), load_vehicle()
+    V, m = int(rng.integers(1, 40)), int(rng.integers(1, 5))
+    vg = np.arange(V) * float(rng.uniform(0.5, 2.0))
+    vf = rng.uniform(0, 15, m)
+    vf[0] = 0.0
+    g = float(rng.uniform(-0.08, 0.08))
+    for on in (True, False):
+        prev = kernels.set_enabled(on)
+        try:
+            d1, d2 = slow_distance_rows(vg, vf, g, veh, cfg)
+            tr = trigger_distance_rows(vg, vf, g, veh, cfg)
+            r1, r2 = slow_distances(np.broadcast_to(vg, (m, V)), vf[:, None], g, veh, cfg)
+            rt = trigger_distance(np.broadcast_to(vg, (m, V)), vf[:, None], g, veh, cfg)
+        finally:
+            kernels.set_enabled(prev)
+        assert _same(d1, r1) and _same(d2, r2) and _same(tr, rt)
+    if cfg.strategy.energy_aware:  # slower than the final speed: nothing to brake; faster: d1 >= d2 > 0
+        assert np.all(d1[vg[None, :] <= vf[:, None]] == 0.0)
+        fast = vg[None, :] > vf[:, None] + 1.0
+        assert np.all(d2[fast] > 0) and np.all(d1[fast] >= d2[fast])
+
+
+def test_stop_distance_rows_equal_reference_with_nan_and_negative():
+    from planner.kernels import stop_dist
+
+    d1t, d2t = dist_tables(load_vehicle(), 0)
+    v = np.array([-1.0, 0.0, 3.0, np.nan, 70.0, np.inf])
+    vf = np.array([0.0, -2.0, 5.0, np.nan])
+    got = stop_dist.stop_distance_rows(v, vf, d1t, d2t, V_TAB)
+    ref = np.stack(stop_dist.stop_distances_reference(np.broadcast_to(v, (4, 6)), vf[:, None], d1t, d2t, V_TAB))
+    assert _same(got, ref)
+    assert got[0, 0, 2] == d1t[12]  # 3 m/s is V_TAB[12] (0.25 m/s steps): D1(3) - D1(0)

@@ -19,7 +19,7 @@ import numpy as np
 from planner import kernels, targets
 from planner.vehicle import G, Vehicle
 
-__all__ = ["a_acc_opt", "a_dec_opt", "vehicle_constants"]
+__all__ = ["a_acc_opt", "a_dec_opt", "phase_targets", "vehicle_constants"]
 
 
 @lru_cache(maxsize=32)
@@ -89,3 +89,41 @@ def a_dec_opt(v: np.ndarray, vehicle: Vehicle, grade=0.0) -> np.ndarray:
     if not kernels.enabled() or v.ndim != 1:
         return np.asarray(targets.a_dec_opt(v, vehicle, grade), float)
     return _dec_compiled(v, *_trig(v, grade), vehicle_constants(vehicle))
+
+
+@kernels.jit
+def _phase_targets_compiled(v, v_tar0, v_final, cos1, sin1, k, base_code, energy):  # pragma: no cover - compiled
+    n = v.shape[0]
+    out = np.empty((4, n))
+    c, s = np.full(n, cos1), np.full(n, sin1)
+    a_acc = _acc_compiled(v, c, s, k) if base_code == 1 else np.empty(0)
+    a_dec = _dec_compiled(v, c, s, k) if energy else np.empty(0)
+    for i in range(n):
+        if base_code == 1:  # accelerate: a_acc_opt while below v_target - 0.3
+            active = v[i] < v_tar0 - 0.3
+            out[0, i] = a_acc[i] if active else 0.0
+            out[1, i] = 1.0 if active else 0.3
+        else:
+            out[0, i] = 0.0
+            out[1, i] = 1.0
+        if energy:  # decelerate: -a_dec_opt while above v_final + 0.3
+            active = v[i] > v_final + 0.3
+            out[2, i] = -a_dec[i] if active else 0.0
+            out[3, i] = 1.0 if active else 0.3
+        else:
+            out[2, i] = 0.0
+            out[3, i] = 1.0
+    return out
+
+
+def phase_targets(v: np.ndarray, v_tar0: float, v_final: float, grade: float, vehicle: Vehicle, accelerate: bool,
+                  energy: bool) -> np.ndarray:
+    """Compiled only (`planner.phases.dp_accel_targets` runs `planner.phases.accel_targets` when
+    kernels are off): `accel_targets` of the base phase (ACCELERATE when ``accelerate``, else
+    CRUISE) and of DECELERATE toward ``v_final``, at speeds ``v`` with one v_target ``v_tar0`` and
+    one ``grade``, as a (4, n) array [target, mask, decelerate target, decelerate mask]. The grade's
+    cos / sin are numpy's (as `_trig` computes them; element-wise, so one value serves all)."""
+    c, s = _trig(np.empty(1), grade)
+    return _phase_targets_compiled(np.ascontiguousarray(v, dtype=np.float64), float(v_tar0), float(v_final),
+                                   float(c[0]), float(s[0]), vehicle_constants(vehicle), 1 if accelerate else 0,
+                                   bool(energy))
