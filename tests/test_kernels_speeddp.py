@@ -405,3 +405,51 @@ def test_stop_distance_rows_equal_reference_with_nan_and_negative():
     ref = np.stack(stop_dist.stop_distances_reference(np.broadcast_to(v, (4, 6)), vf[:, None], d1t, d2t, V_TAB))
     assert _same(got, ref)
     assert got[0, 0, 2] == d1t[12]  # 3 m/s is V_TAB[12] (0.25 m/s steps): D1(3) - D1(0)
+
+
+def test_grade_trig_cache_gives_numpy_values_and_a_fresh_result_per_grade():
+    """The cached cos/sin of the grade angle: numpy's array values; another grade (also -0.0
+    after 0.0) gives its own numbers, and the DP's targets follow the grade."""
+    from planner.kernels import ev_targets
+    from planner.phases import accel_targets, dp_accel_targets
+    from planner.types import Phase
+
+    cfg, veh = ehmpp_config(), load_vehicle()
+    v = np.linspace(0, 30, 31)
+    for g in (0.0, -0.0, 0.05, 0.06, 0.05, -0.03):
+        th = np.arctan(np.full(3, g))
+        c, s = ev_targets._grade_trig(g, np.copysign(1.0, g))
+        assert c == np.cos(th)[0] and s == np.sin(th)[0] and np.signbit(s) == np.signbit(g)
+        got = dp_accel_targets(Phase.ACCELERATE, v, 25.0, g, 0.0, veh, cfg)
+        want = accel_targets(Phase.ACCELERATE, v, np.full(31, 25.0), np.full(31, g), veh, cfg)
+        assert _same(got[0], want[0])
+    up = dp_accel_targets(Phase.ACCELERATE, v, 25.0, 0.06, 0.0, veh, cfg)[0]
+    flat = dp_accel_targets(Phase.ACCELERATE, v, 25.0, 0.0, 0.0, veh, cfg)[0]
+    assert np.all(up[5:20] < flat[5:20])  # climbing: less acceleration
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_near_matrix_with_its_axis_reject_equals_reference(seed):
+    """Points right at the reach (on an axis and diagonally), far along one axis only, NaN / inf
+    offsets and reaches, an empty path."""
+    from planner.kernels import clearance_caps
+
+    rng = np.random.default_rng(seed)
+    n, m = int(rng.integers(0, 50)), int(rng.integers(1, 6))
+    ox, oy, reach = rng.uniform(-20, 20, m), rng.uniform(-20, 20, m), rng.uniform(0.5, 8, m)
+    x, y = rng.uniform(-30, 30, n), rng.uniform(-30, 30, n)
+    if n > 6:
+        x[0], y[0] = ox[0] + reach[0], oy[0]  # exactly at the reach along x
+        x[1], y[1] = ox[0], oy[0] - 0.999 * reach[0]  # just inside along y
+        x[2], y[2] = ox[0] + reach[0] / np.sqrt(2), oy[0] + reach[0] / np.sqrt(2)  # diagonal
+        x[3], y[3] = np.nan, oy[0]
+        x[4], y[4] = np.inf, np.nan
+        x[5], y[5] = ox[0] + 0.1, oy[0] + 100.0  # near along x, far along y
+    if seed == 3:
+        reach[0] = np.inf
+    if seed == 4:
+        reach[0] = np.nan
+    got = clearance_caps.near_matrix(x, y, ox, oy, reach)
+    assert _same(got, clearance_caps.near_matrix_reference(x, y, ox, oy, reach))
+    if n > 6 and seed not in (3, 4):
+        assert not got[0, 0] and got[0, 1] and not got[0, 5]

@@ -30,8 +30,14 @@ def near_matrix_reference(x: np.ndarray, y: np.ndarray, ox: np.ndarray, oy: np.n
 def _near_matrix_compiled(x, y, ox, oy, reach):  # pragma: no cover - compiled
     out = np.zeros((ox.shape[0], x.shape[0]), np.bool_)
     for k in range(ox.shape[0]):
+        # hypot(dx, dy) >= max(|dx|, |dy|) (to within an ulp): a point farther than the reach
+        # (plus a relative 1e-12) along either axis is not near, without its hypot
+        box = reach[k] * (1.0 + 1e-12) + 1e-12
         for j in range(x.shape[0]):
-            out[k, j] = np.hypot(x[j] - ox[k], y[j] - oy[k]) < reach[k]
+            dx, dy = x[j] - ox[k], y[j] - oy[k]
+            if abs(dx) > box or abs(dy) > box:
+                continue
+            out[k, j] = np.hypot(dx, dy) < reach[k]
     return out
 
 

@@ -12,6 +12,7 @@ One call replaces about 40 small numpy operations (~18 us -> ~2 us for a_dec_opt
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import numpy as np
@@ -122,8 +123,17 @@ def phase_targets(v: np.ndarray, v_tar0: float, v_final: float, grade: float, ve
     kernels are off): `accel_targets` of the base phase (ACCELERATE when ``accelerate``, else
     CRUISE) and of DECELERATE toward ``v_final``, at speeds ``v`` with one v_target ``v_tar0`` and
     one ``grade``, as a (4, n) array [target, mask, decelerate target, decelerate mask]. The grade's
-    cos / sin are numpy's (as `_trig` computes them; element-wise, so one value serves all)."""
-    c, s = _trig(np.empty(1), grade)
-    return _phase_targets_compiled(np.ascontiguousarray(v, dtype=np.float64), float(v_tar0), float(v_final),
-                                   float(c[0]), float(s[0]), vehicle_constants(vehicle), 1 if accelerate else 0,
-                                   bool(energy))
+    cos / sin are numpy's (`_grade_trig`, cached; element-wise, so one value serves all)."""
+    g = float(grade)
+    c, s = _grade_trig(g, math.copysign(1.0, g))
+    return _phase_targets_compiled(np.ascontiguousarray(v, dtype=np.float64), float(v_tar0), float(v_final), c, s,
+                                   vehicle_constants(vehicle), 1 if accelerate else 0, bool(energy))
+
+
+@lru_cache(maxsize=1024)
+def _grade_trig(grade: float, sign: float) -> tuple[float, float]:
+    """numpy's cos and sin of arctan(grade) (as `_trig`; numpy's scalar loops give its array
+    loops' numbers), cached: the grade at the ego repeats along a road. ``sign`` keys -0.0 apart
+    from 0.0 (equal as keys, different sines)."""
+    theta = np.arctan(np.float64(grade))
+    return float(np.cos(theta)), float(np.sin(theta))
