@@ -71,25 +71,16 @@ class PathGeom:
 
     def interp(self, d: np.ndarray) -> dict[str, np.ndarray]:
         """Route s, l, x, y, yaw, kappa at path positions ``d`` (linear; extrapolated past the end
-        along the last heading)."""
+        along the last heading). One kernel call (`planner.kernels.st_path_geom.stations`)."""
         d = np.asarray(d, float)
-        out = {k: _interp(d, self.d, getattr(self, k)) for k in ("s", "l", "x", "y", "kappa")}
         yaw_u = unwrap_yaw(self.yaw)
-        out["yaw"] = _interp(d, self.d, yaw_u)
-        beyond = d - self.d[-1]
-        if (beyond > 0).any():
-            b = np.maximum(beyond, 0.0)
-            out["x"] = out["x"] + b * np.cos(yaw_u[-1])
-            out["y"] = out["y"] + b * np.sin(yaw_u[-1])
-            out["s"] = out["s"] + b
-        before = self.d[0] - d
-        if np.any(before > 0):
-            b = np.maximum(before, 0.0)
-            out["x"] = out["x"] - b * np.cos(yaw_u[0])
-            out["y"] = out["y"] - b * np.sin(yaw_u[0])
-            out["s"] = out["s"] - b
-        out["yaw"] = (out["yaw"] + np.pi) % (2 * np.pi) - np.pi
-        return out
+        ends = yaw_u[[0, 0, -1, -1]]  # numpy's cos / sin of the end headings (numpy scalars before)
+        ends[0::2] = np.cos(ends[0::2])
+        ends[1::2] = np.sin(ends[1::2])
+        tab = np.stack([self.s, self.l, self.x, self.y, self.kappa, yaw_u])
+        out = st_path_geom.stations(d, self.d, tab, ends)
+        yaw = (out[5] + np.pi) % (2 * np.pi) - np.pi
+        return {"s": out[0], "l": out[1], "x": out[2], "y": out[3], "kappa": out[4], "yaw": yaw}
 
 
 def project_points(geom: PathGeom, qx: np.ndarray, qy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -453,3 +453,64 @@ def test_near_matrix_with_its_axis_reject_equals_reference(seed):
     assert _same(got, clearance_caps.near_matrix_reference(x, y, ox, oy, reach))
     if n > 6 and seed not in (3, 4):
         assert not got[0, 0] and got[0, 1] and not got[0, 5]
+
+
+# ---- PathGeom.interp in one call ------------------------------------------------------------------
+
+def _interp_numpy(geom, d):
+    """PathGeom.interp as it was written in numpy (six np.interp, extrapolation, yaw wrap)."""
+    from planner.kernels.st_path_geom import unwrap_yaw
+
+    d = np.asarray(d, float)
+    out = {k: np.interp(d, geom.d, getattr(geom, k)) for k in ("s", "l", "x", "y", "kappa")}
+    yaw_u = unwrap_yaw(geom.yaw)
+    out["yaw"] = np.interp(d, geom.d, yaw_u)
+    beyond = d - geom.d[-1]
+    if (beyond > 0).any():
+        b = np.maximum(beyond, 0.0)
+        out["x"] = out["x"] + b * np.cos(yaw_u[-1])
+        out["y"] = out["y"] + b * np.sin(yaw_u[-1])
+        out["s"] = out["s"] + b
+    before = geom.d[0] - d
+    if np.any(before > 0):
+        b = np.maximum(before, 0.0)
+        out["x"] = out["x"] - b * np.cos(yaw_u[0])
+        out["y"] = out["y"] - b * np.sin(yaw_u[0])
+        out["s"] = out["s"] - b
+    out["yaw"] = (out["yaw"] + np.pi) % (2 * np.pi) - np.pi
+    return out
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_path_geom_interp_equals_numpy(seed):
+    rng = np.random.default_rng(seed)
+    m = int(rng.integers(2, 300))
+    yaw = np.cumsum(rng.normal(0, 0.05, m)) + rng.uniform(-3, 3)
+    step = rng.uniform(0.3, 1.5, m)
+    x, y = np.cumsum(step * np.cos(yaw)), np.cumsum(step * np.sin(yaw))
+    s = 100.0 + np.cumsum(step)
+    geom = PathGeom.from_arrays(s, rng.normal(0, 0.5, m), x, y, (yaw + np.pi) % (2 * np.pi) - np.pi,
+                                rng.normal(0, 0.02, m), (float(x[m // 4]), float(y[m // 4])))
+    n = int(rng.integers(0, 100))
+    d = {0: np.sort(rng.uniform(geom.d[0] - 20, geom.d[-1] + 30, n)), 1: rng.uniform(-50, 400, n),
+         2: np.full(n, geom.d[-1])}[seed % 3]
+    if n > 3 and seed % 2:
+        d[0], d[1] = np.nan, np.inf
+    for on in (True, False):
+        prev = kernels.set_enabled(on)
+        try:
+            got = geom.interp(d)
+        finally:
+            kernels.set_enabled(prev)
+        want = _interp_numpy(geom, d)
+        assert set(got) == set(want) and all(_same(got[k], want[k]) for k in want)
+
+
+def test_path_geom_interp_hand_values():
+    """A straight path along +x from x = 0 to 10 (s = 50..60): halfway is x = 5, s = 55; 2 m past
+    the end continues along the heading."""
+    x = np.linspace(0.0, 10.0, 11)
+    geom = PathGeom.from_arrays(50.0 + x, np.zeros(11), x, np.zeros(11), np.zeros(11), np.zeros(11), (0.0, 0.0))
+    p = geom.interp(np.array([5.0, 12.0, -1.0]))
+    assert np.array_equal(p["x"], [5.0, 12.0, -1.0]) and np.array_equal(p["s"], [55.0, 62.0, 49.0])
+    assert np.array_equal(p["y"], [0.0, 0.0, 0.0]) and np.array_equal(p["yaw"], [0.0, 0.0, 0.0])

@@ -4,9 +4,11 @@ of the vertex steps), as the reference ``concatenate([[0], cumsum(hypot(dx, dy))
 cumulative sum adds in index order, so the compiled loop's sums are the same, bit for bit
 (tests/test_kernels_st.py). Also `unwrap_yaw`, the path's heading unwrapped (numpy).
 
-(The path's stations at the trajectory's positions, `PathGeom.interp`, stay six np.interp
-calls: compiled with one knot search per position they took as long, ~17 us for 81 positions
-on 300 vertices, as numpy's C loops plus their call overhead.)
+Also `stations`: the path's stations at the trajectory's positions (`PathGeom.interp`): six
+np.interp on the vertices (`interp_many`, whose knot search starts from the previous point's
+knot, as numpy's C loop guesses) and the extrapolation along the end headings past either end,
+in one call; its reference `stations_reference` is the numpy code. The end headings' cos / sin
+are numpy's, computed by the caller (numba's libm differs in the last bit for some angles).
 """
 
 from __future__ import annotations
@@ -14,8 +16,11 @@ from __future__ import annotations
 import numpy as np
 
 from planner import kernels
+from planner.interp1d import interp
+from planner.kernels.interp_many import interp_many
+from planner.kernels.np_minmax import np_maximum
 
-__all__ = ["arc_length", "arc_length_reference", "unwrap_yaw"]
+__all__ = ["arc_length", "arc_length_reference", "stations", "stations_reference", "unwrap_yaw"]
 
 
 def unwrap_yaw(yaw: np.ndarray) -> np.ndarray:
@@ -54,3 +59,61 @@ def arc_length(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     if not kernels.enabled():
         return arc_length_reference(x, y)
     return _arc_length_compiled(x, y)
+
+
+def stations_reference(d: np.ndarray, gd: np.ndarray, tab: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """(6, n) [s, l, x, y, kappa, yaw] at positions ``d`` on the path's vertices ``gd`` with the
+    vertex values ``tab`` (6, m) (yaw unwrapped) and ``ends`` [cos, sin] of the first and the last
+    unwrapped heading: linear inside, extrapolated along the end headings past either end (s
+    grows by the distance), yaw not yet wrapped to [-pi, pi)."""
+    out = np.stack([interp(d, gd, tab[r]) for r in range(6)])
+    beyond = d - gd[-1]
+    if (beyond > 0).any():
+        b = np.maximum(beyond, 0.0)
+        out[2] = out[2] + b * ends[2]
+        out[3] = out[3] + b * ends[3]
+        out[0] = out[0] + b
+    before = gd[0] - d
+    if np.any(before > 0):
+        b = np.maximum(before, 0.0)
+        out[2] = out[2] - b * ends[0]
+        out[3] = out[3] - b * ends[1]
+        out[0] = out[0] - b
+    return out
+
+
+@kernels.jit
+def _stations_compiled(d, gd, tab, ends):  # pragma: no cover - compiled
+    n = d.shape[0]
+    out = np.empty((6, n))
+    for r in range(6):
+        interp_many(d, gd, tab[r], out[r])
+    d_end, d_start = gd[gd.shape[0] - 1], gd[0]
+    past = False
+    for i in range(n):
+        past = past or d[i] - d_end > 0
+    if past:
+        for i in range(n):
+            b = np_maximum(d[i] - d_end, 0.0)
+            out[2, i] = out[2, i] + b * ends[2]
+            out[3, i] = out[3, i] + b * ends[3]
+            out[0, i] = out[0, i] + b
+    ahead = False
+    for i in range(n):
+        ahead = ahead or d_start - d[i] > 0
+    if ahead:
+        for i in range(n):
+            b = np_maximum(d_start - d[i], 0.0)
+            out[2, i] = out[2, i] - b * ends[0]
+            out[3, i] = out[3, i] - b * ends[1]
+            out[0, i] = out[0, i] - b
+    return out
+
+
+def stations(d: np.ndarray, gd: np.ndarray, tab: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """`stations_reference`, compiled when `planner.kernels.enabled`."""
+    d = np.ascontiguousarray(d, dtype=np.float64)
+    if not kernels.enabled():
+        return stations_reference(d, gd, tab, ends)
+    return _stations_compiled(d, np.ascontiguousarray(gd, dtype=np.float64), np.ascontiguousarray(tab, dtype=np.float64),
+                              np.ascontiguousarray(ends, dtype=np.float64))
