@@ -4,6 +4,7 @@ and (optionally) the Rerun recording, with the time split by stage (target: urba
 
     python benchmarks/bench_replay.py [LOG] [--end S] [--workers N] [--no-rrd] [--compare-workers]
                                       [--compare-kernels [--rounds N]] [--solver NAME] [--compare-solvers A,B]
+                                      [--cli [--rounds N]]
 
 Prints read / planners (per planner: inside plan() vs the engine around it) / table / metrics /
 report+figures / recording / total, and per planner the median / p99 wall time of a cycle and of
@@ -13,7 +14,9 @@ replay with the planner's compiled kernels off (numpy references, ``EHMPP_KERNEL
 alternating for ``--rounds`` rounds, and prints each run, the medians and the ratios (planner
 time inside plan() per planner, real time per planner = drive duration / that time).
 ``--solver pj_ipm`` replays with that QP backend (`planner.pj_backends`); ``--compare-solvers
-piqp,pj_ipm`` runs the replay with each, one after the other.
+piqp,pj_ipm`` runs the replay with each, one after the other. ``--cli`` times ``ehmpp replay LOG``
+itself, as a subprocess (the batch path users run: a pool of planner processes, the outputs
+written by the parent), and prints each run's wall and its metrics.json stages.
 """
 
 from __future__ import annotations
@@ -131,6 +134,34 @@ def compare_kernels(log: Path, end: float | None, workers: int | None, rrd: bool
                   f"off {duration / off:6.1f}x  on {duration / on:6.1f}x")
 
 
+def cli(log: Path, end: float | None, rrd: bool, rounds: int) -> None:
+    """``ehmpp replay LOG`` as a user runs it (a subprocess: its own imports, the batch's pool,
+    the outputs written), ``rounds`` times: each run's wall and load, the stages of its
+    metrics.json (``health.wall_s``), then the median and spread of the walls."""
+    import json
+    import subprocess
+
+    walls = []
+    for r in range(rounds):
+        with tempfile.TemporaryDirectory() as tmp:
+            cmd = [sys.executable, "-m", "ehmpp_cli", "replay", str(log), "--out", tmp]
+            cmd += ["--end", f"{end:g}"] if end is not None else []
+            cmd += [] if rrd else ["--no-rrd"]
+            t0 = time.perf_counter()
+            done = subprocess.run(cmd, capture_output=True, text=True)
+            wall = time.perf_counter() - t0
+            if done.returncode != 0:
+                raise SystemExit(f"ehmpp replay failed: {done.stderr.strip().splitlines()[-1:]}")
+            stages = json.loads((Path(tmp) / log.stem / "metrics.json").read_text())["health"]["wall_s"]
+        walls.append(wall)
+        print(f"== ehmpp replay {log.name} end={end} (run {r + 1}, load average {os.getloadavg()[0]:.1f}): "
+              f"{wall:.2f} s wall")
+        for k, v in stages.items():
+            print(f"   {k:28s} {v:8.2f} s")
+    print(f"== ehmpp replay {log.name}: median {np.median(walls):.2f} s wall over {rounds} runs "
+          f"(min {min(walls):.2f}, max {max(walls):.2f})")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("log", nargs="?", default=str(ROOT / "sample_logs" / "urban_udds.mcap"))
@@ -140,12 +171,17 @@ def main() -> None:
     ap.add_argument("--compare-workers", action="store_true")
     ap.add_argument("--compare-kernels", action="store_true",
                     help="compiled kernels off / on, alternating (see --rounds)")
-    ap.add_argument("--rounds", type=int, default=2, help="rounds of --compare-kernels (default 2)")
+    ap.add_argument("--rounds", type=int, default=2, help="rounds of --compare-kernels or --cli (default 2)")
     ap.add_argument("--solver", default=None, help="QP backend of both planners (planner.pj_backends)")
     ap.add_argument("--compare-solvers", metavar="A,B",
                     help="the replay with QP backend A, then B (e.g. piqp,pj_ipm), one after the other")
+    ap.add_argument("--cli", action="store_true",
+                    help="time `ehmpp replay LOG` as a subprocess instead (see --rounds), as users run it")
     args = ap.parse_args()
     log = Path(args.log)
+    if args.cli:
+        cli(log, args.end, not args.no_rrd, args.rounds)
+        return
     if args.compare_solvers:
         for solver in (x.strip() for x in args.compare_solvers.split(",")):
             timing = one(log, args.end, args.workers, not args.no_rrd, solver)

@@ -34,8 +34,10 @@ from jobs.backends import get_backend, make_executor
 from jobs.output_check import check_rrd_path, check_target, prepare_output_root, remove_if_empty
 from jobs.output_lock import output_lock
 from jobs.resume import Hashes, file_sha256, folder_state, options_sha256
-from jobs.task_progress import read_task, task_file
-from jobs.tasks import FINISH_TASK, LogJob, LogOutcome, PlannerOutput, error_line, finish_log, plan_log
+from jobs.prefetch import Prefetch
+from jobs.task_progress import TaskProgress, read_task, task_file
+from jobs.tasks import (FINISH_TASK, LogJob, LogOutcome, PlannerOutput, error_line, finish_log, plan_log,
+                        read_job_log)
 from planner.errors import UserError
 from planner.vehicle import load_vehicle
 from jobs.replay_job import ReplayOptions
@@ -167,6 +169,12 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
     # and only the logs in flight have planner results held here, however large the fleet.
     queue = deque((job, name) for job in jobs for name in planners)
     capacity = max(1, int(getattr(executor, "capacity", n_jobs)))
+    # One log on this machine's pool: its finishing task runs here, in this process, which only
+    # waits while the planners run and imports the outputs' modules meanwhile. In the pool it
+    # would first wait ~1.5 s for a fresh worker (one task per worker) to spawn and import.
+    # A fleet keeps it in the pool, where it overlaps the next logs' planners.
+    finish_here = len(jobs) == 1 and getattr(executor, "runs_here", False)
+    prefetch: Prefetch | None = None
 
     def fill() -> None:
         while queue and sum(1 for k, _, _ in pending.values() if k == "plan") < capacity:
@@ -174,7 +182,11 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
             pending[executor.submit(plan_log, job, name)] = ("plan", job, name)
 
     try:
+        if finish_here:
+            _read_ahead(jobs[0])
         fill()
+        if finish_here:
+            prefetch = Prefetch(freeze=True).start()
         while pending:
             polled = list(pending.values())
             done, _ = wait(list(pending), timeout=POLL_S, return_when=FIRST_COMPLETED)
@@ -196,8 +208,12 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
                         credit += FINISH_WEIGHT
                     else:
                         results = {p: got[p].result for p in planners}
-                        pending[executor.submit(finish_log, job, results)] = ("finish", job, None)
-                        continue
+                        if prefetch is None:
+                            pending[executor.submit(finish_log, job, results)] = ("finish", job, None)
+                            continue
+                        prefetch.join()
+                        credit += FINISH_WEIGHT
+                        outcomes[job.name] = finish_log(job, results, stages=_ReportedStages(job, reporter))
                 else:
                     credit += FINISH_WEIGHT
                     outcomes[job.name] = fut.result() if err is None else _failed(
@@ -213,6 +229,29 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
         raise
     executor.shutdown(wait=True)
     return outcomes
+
+
+def _read_ahead(job: LogJob) -> None:
+    """Read the log of a single-log batch into its work folder's drive cache
+    (`jobs.tasks.read_job_log`) before the planner workers start, so that each loads the cache
+    (~0.05 s) instead of both reading the log at once (~1 s each, on the same cores). A failure
+    is not reported here: the planner tasks meet it again and report it."""
+    with contextlib.suppress(Exception):
+        read_job_log(job)
+
+
+class _ReportedStages(TaskProgress):
+    """The progress of a finishing task run in the batch's own process: its file as usual, and
+    each stage straight to the reporter (the loop that polls the files is busy running it)."""
+
+    def __init__(self, job: LogJob, reporter: Reporter | None) -> None:
+        super().__init__(task_file(job.work_dir, FINISH_TASK))
+        self.log_name, self.reporter = job.name, reporter
+
+    def _write(self) -> None:
+        super()._write()
+        if self.reporter is not None and hasattr(self.reporter, "tasks"):
+            self.reporter.tasks({self.log_name: {FINISH_TASK: dict(self.state)}})
 
 
 def _task_states(running: Any, planners: tuple[str, ...]) -> dict[str, dict[str, Any]]:

@@ -177,12 +177,15 @@ def plan_log(job: LogJob, planner: str) -> PlannerOutput:
                              wall_s=time.perf_counter() - t0)
 
 
-def finish_log(job: LogJob, outputs: dict[str, SavedOutput | tuple]) -> LogOutcome:
+def finish_log(job: LogJob, outputs: dict[str, SavedOutput | tuple],
+               stages: TaskProgress | None = None) -> LogOutcome:
     """Assemble the planners' ``outputs`` (`SavedOutput` files or `run_planner` tuples) with the
     logged driver, compute the metrics and write the log's folder atomically (run.json carries
-    ``job.hashes``)."""
+    ``job.hashes``). ``stages``: where the stages are reported (default: the task's progress
+    file, which the parent polls)."""
     t0 = time.perf_counter()
-    stages = TaskProgress(task_file(job.work_dir, FINISH_TASK))  # read by the parent (jobs.fleet)
+    if stages is None:
+        stages = TaskProgress(task_file(job.work_dir, FINISH_TASK))  # read by the parent (jobs.fleet)
     try:
         timing: dict[str, float] = {}
         stages.stage("assembling the results table")

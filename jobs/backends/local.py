@@ -33,6 +33,7 @@ class LocalExecutor(ProcessPoolExecutor):
         super().__init__(max_workers=jobs, mp_context=mp.get_context("spawn"), initializer=_ignore_sigint,
                          max_tasks_per_child=1)
         self.capacity = jobs
+        self.runs_here = True  # its workers share this machine (and disk) with the caller
 
     def terminate(self) -> None:
         """Kill the workers (running tasks are lost) and shut the pool down."""

@@ -106,7 +106,10 @@ def index_world(drive: Drive) -> WorldIndex:
         from planner.reference_line import ReferenceLine
 
         xy = np.column_stack([obs.rows["x"].to_numpy(), obs.rows["y"].to_numpy()]).astype(float)
-        uniq, inv = np.unique(xy, axis=0, return_inverse=True)
+        # Distinct positions as complex numbers (x + iy, the same 16 bytes a row): a 1-D unique,
+        # ~10x faster than unique(axis=0) on 10^5 rows and the same rows in the same order.
+        uniq_c, inv = np.unique(xy.view(np.complex128).ravel(), return_inverse=True)
+        uniq = uniq_c.view(np.float64).reshape(-1, 2)
         # With the numpy references (bitwise the kernels' results): one projection per recording
         # is not worth importing numba and loading its kernels into the writing process (~0.5 s).
         previous = kernels.set_enabled(False)

@@ -1,0 +1,70 @@
+"""Import, in a background thread, the modules a process will need later, while it would
+otherwise only wait.
+
+A single-log batch's parent process waits for its planner workers for the whole replay and then
+writes the log's outputs itself (`jobs.fleet`). Writing them first imports Rerun, matplotlib,
+pandas (through pyarrow, for the recording's blueprint) and the report modules: about 1.5 s of
+CPU that is on the critical path if it is done after the planners, and free while they run.
+
+Importing in a thread is safe (each module has its own import lock); a module that fails to
+import here is simply not imported: the code that needs it imports it again and reports the
+error there. Call `Prefetch.join` before the modules are used, so that a half-done import in the
+thread is never raced by the same import in the caller.
+"""
+
+from __future__ import annotations
+
+import gc
+import importlib
+import threading
+from typing import Iterable
+
+# What `jobs.tasks.finish_log` imports that the batch's parent has not: the metrics and report,
+# the figures (matplotlib), the recording (Rerun) and its world index (the reference line, with
+# scipy); pandas is what Rerun's blueprint pulls in through pyarrow the first time it converts a
+# list.
+OUTPUT_MODULES: tuple[str, ...] = (
+    "metrics.summary",
+    "metrics.figures",
+    "metrics.report",
+    "metrics.sweep_summary",
+    "replay.sim.recording",
+    "planner.reference_line",  # scipy.interpolate / spatial: the recording's world index
+    "pandas",
+)
+
+
+class Prefetch:
+    """A daemon thread importing ``modules`` in order (`start` begins it). With ``freeze`` it
+    then collects the garbage and freezes what is left (`gc.freeze`): the modules' objects live
+    as long as the process, and once out of the collector's generations every later full
+    collection (`jobs.memory.release_memory`, between the finishing stages) scans only what
+    was made since: ~0.1 s a collection instead of ~0.13 s x 4 with Rerun, matplotlib and
+    the planner stack loaded. Reference counting still frees frozen objects; only cyclic
+    garbage among them would be kept."""
+
+    def __init__(self, modules: Iterable[str] = OUTPUT_MODULES, *, freeze: bool = False) -> None:
+        self.modules = tuple(modules)
+        self.freeze = freeze
+        self.failed: list[str] = []
+        self._thread = threading.Thread(target=self._run, name="ehmpp-prefetch", daemon=True)
+
+    def start(self) -> "Prefetch":
+        """Begin importing; returns self."""
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        for name in self.modules:
+            try:
+                importlib.import_module(name)
+            except Exception:  # noqa: BLE001 - the real import, later, reports it
+                self.failed.append(name)
+        if self.freeze:
+            gc.collect()
+            gc.freeze()
+
+    def join(self) -> None:
+        """Wait until every import is done (at once if it never started)."""
+        if self._thread.is_alive():
+            self._thread.join()

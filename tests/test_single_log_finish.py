@@ -1,0 +1,134 @@
+"""A single-log batch on the local pool: the log is read once, before the planner workers start
+(they load the drive cache), and the finishing task runs in the batch's own process, which has
+imported the outputs' modules while the planners ran (`jobs.prefetch`). A fleet keeps its
+finishing tasks in the pool."""
+
+from __future__ import annotations
+
+import gc
+import os
+import sys
+
+import pytest
+
+import jobs.fleet as fleet
+import jobs.tasks as tasks
+from jobs.fleet import run_batch
+from jobs.prefetch import OUTPUT_MODULES, Prefetch
+from jobs.replay_job import ReplayOptions
+from jobs.resume import Hashes
+from jobs.tasks import FINISH_TASK, LogJob, read_job_log
+from test_closed_loop import write_log
+
+
+class Stages:
+    """A batch reporter that keeps the finishing task's stages it is told about."""
+
+    def __init__(self) -> None:
+        self.finish_stages: list[str] = []
+
+    def start(self, total, to_run, skipped): ...
+    def log_done(self, outcome, done, total): ...
+    def tick(self, done, total, fraction): ...
+    def close(self): ...
+
+    def tasks(self, states):
+        for per_task in states.values():
+            st = per_task.get(FINISH_TASK) or {}
+            if st.get("stage") and st["stage"] not in self.finish_stages:
+                self.finish_stages.append(st["stage"])
+
+
+_FINISH_PIDS: list[int] = []
+
+
+def _spy_finish(*args, **kwargs):
+    """`finish_log`, noting the pid it runs in (module-level: a pool worker unpickles it by
+    name and notes its own pid in its own copy of the list)."""
+    _FINISH_PIDS.append(os.getpid())
+    return tasks.finish_log(*args, **kwargs)
+
+
+@pytest.fixture
+def finishes(monkeypatch):
+    """The pids of this process that `jobs.fleet` called `finish_log` in."""
+    _FINISH_PIDS.clear()
+    monkeypatch.setattr(fleet, "finish_log", _spy_finish)
+    yield _FINISH_PIDS
+    gc.unfreeze()  # a single-log batch froze this (pytest's) process's objects: not the next tests'
+
+
+def test_prefetch_with_freeze_takes_the_objects_out_of_the_collector():
+    gc.unfreeze()
+    try:
+        Prefetch(["json"], freeze=True).start().join()
+        assert gc.get_freeze_count() > 0
+    finally:
+        gc.unfreeze()
+    Prefetch(["json"]).start().join()
+    assert gc.get_freeze_count() == 0
+
+
+def test_prefetch_imports_in_a_thread_and_keeps_going_past_a_failure():
+    name = "json.tool"
+    sys.modules.pop(name, None)
+    p = Prefetch(["no_such_module_for_ehmpp", name]).start()
+    p.join()
+    assert p.failed == ["no_such_module_for_ehmpp"]
+    assert name in sys.modules
+    Prefetch([]).join()  # never started: returns at once
+
+
+def test_output_modules_are_importable():
+    p = Prefetch(OUTPUT_MODULES).start()
+    p.join()
+    assert p.failed == []
+
+
+def test_single_log_batch_finishes_in_this_process_and_reports_its_stages(tmp_path, finishes):
+    log = tmp_path / "drive.mcap"
+    write_log(log, duration=6.0)
+    stages = Stages()
+    res = run_batch([log], tmp_path / "out", ReplayOptions(), rrd=False, jobs=2, reporter=stages)
+    assert [o.status for o in res.outcomes] == ["done"], res.outcomes
+    assert finishes == [os.getpid()]
+    assert (tmp_path / "out" / "drive" / "metrics.json").is_file()
+    assert "writing figures and report.md" in stages.finish_stages
+
+
+def test_a_fleet_finishes_its_logs_in_the_pool(tmp_path, finishes):
+    logs = []
+    for name in ("a", "b"):
+        logs.append(tmp_path / f"{name}.mcap")
+        write_log(logs[-1], duration=6.0)
+    res = run_batch(logs, tmp_path / "out", ReplayOptions(), rrd=False, jobs=2)
+    assert [o.status for o in res.outcomes] == ["done", "done"], res.outcomes
+    assert finishes == []  # in pool workers (each notes its pid in its own list)
+    for name in ("a", "b"):
+        assert (tmp_path / "out" / name / "metrics.json").is_file()
+
+
+def _job(tmp_path, log):
+    return LogJob(log=str(log), name="drive", out_dir=str(tmp_path / "out" / "drive"),
+                  work_dir=str(tmp_path / "work"), options=ReplayOptions(), hashes=Hashes("a" * 64, "b" * 64))
+
+
+def test_read_ahead_fills_the_drive_cache_the_tasks_load(tmp_path):
+    log = tmp_path / "drive.mcap"
+    write_log(log, duration=6.0)
+    job = _job(tmp_path, log)
+    fleet._read_ahead(job)
+    cached = list((tmp_path / "work").glob("drive-*.pkl"))
+    assert len(cached) == 1
+    log.unlink()  # the tasks now load the cache: the log itself is not read again
+    assert read_job_log(job).ego.height > 2
+
+
+def test_read_ahead_of_a_bad_log_leaves_the_error_to_the_tasks(tmp_path):
+    log = tmp_path / "drive.mcap"
+    log.write_bytes(b"not an mcap" * 20)
+    job = _job(tmp_path, log)
+    fleet._read_ahead(job)  # no exception here
+    assert not list((tmp_path / "work").glob("drive-*.pkl"))
+    res = run_batch([log], tmp_path / "out", ReplayOptions(), rrd=False, jobs=2)
+    assert res.outcomes[0].status == "failed" and "drive.mcap" in res.outcomes[0].error
