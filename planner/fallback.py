@@ -21,7 +21,8 @@ from typing import Callable
 import numpy as np
 
 from planner import pj_backends
-from planner.piecewise_jerk import PiecewiseJerkSolution, bound_conflicts, solve_piecewise_jerk
+from planner.kernels.speed_qp_valid import solution_check
+from planner.piecewise_jerk import PiecewiseJerkSolution, solve_piecewise_jerk
 from planner.speed_qp import SpeedQpSetup, terminal_speed_cap
 from planner.types import FallbackRung
 from planner.vehicle import Vehicle
@@ -46,20 +47,16 @@ def _sol_info(sol: PiecewiseJerkSolution) -> dict:
             "conflicts": sol.conflicts[:5]}
 
 
+# `planner.kernels.speed_qp_valid.solution_check`'s codes as the ladder's reasons.
+_INVALID = (None, "non-finite solution", "solution violates s bounds", "negative speed")
+
+
 def _valid(sol: PiecewiseJerkSolution, setup: SpeedQpSetup, tol: float = 1e-3) -> str | None:
     """Residual check of a 'solved' answer: finite, v >= 0, within the s/v bounds."""
     if not sol.ok:
         return sol.status
-    # (ndarray methods, not np.all / np.any: the same reductions without ~2 us of dispatch each)
-    if not (np.isfinite(sol.x).all() and np.isfinite(sol.dx).all()):
-        return "non-finite solution"
-    p = setup.problem
-    lo, hi = p.x_bounds
-    if (sol.x < np.asarray(lo) - 0.05).any() or (sol.x > np.asarray(hi) + 0.05).any():
-        return "solution violates s bounds"
-    if (sol.dx < -tol - 0.01).any():
-        return "negative speed"
-    return None
+    lo, hi = setup.problem.x_bounds
+    return _INVALID[solution_check(sol.x, sol.dx, lo, hi, 0.05, -tol - 0.01)]
 
 
 def closed_form_stop(v0: float, a0: float, n: int, dt: float, decel: float,
@@ -110,16 +107,17 @@ def solve_with_fallback(build: Callable[[int], SpeedQpSetup], v0: float, a0: flo
     for rung, relax in ((FallbackRung.NOMINAL, 0), (FallbackRung.RELAXED, 1)):
         if relax:
             setup = build(1)
-        conflicts = bound_conflicts(setup.problem)
-        if conflicts:
+        # (the bounds are checked first, `planner.piecewise_jerk.bound_conflicts`: not solved if any)
+        sol = solve_piecewise_jerk(setup.problem, solver=solver)
+        if sol.status == "bound_conflict":
+            conflicts = sol.conflicts
             reasons.append(f"{'relaxed ' if relax else ''}bound conflicts: {'; '.join(conflicts[:3])}"
                            + (f" (+{len(conflicts) - 3})" if len(conflicts) > 3 else ""))
             info["speed_qp" + ("_relaxed" if relax else "")] = {"status": "bound_conflict", "iterations": 0,
                                                                "conflicts": conflicts[:5]}
             continue
-        sol = solve_piecewise_jerk(setup.problem, solver=solver, checked=True)  # checked just above
         info["speed_qp" + ("_relaxed" if relax else "")] = _sol_info(sol)
-        if not sol.ok and sol.status != "bound_conflict":
+        if not sol.ok:
             # PIQP sometimes reports a scaled problem infeasible when the pinned initial state
             # sits on a bound; the unscaled problem then solves. Same problem, same rung.
             sol_u = solve_piecewise_jerk(setup.problem, solver=solver, scale=False, checked=True)
@@ -144,7 +142,8 @@ def solve_with_fallback(build: Callable[[int], SpeedQpSetup], v0: float, a0: flo
                     setup.problem = p
                     setup.notes.append(f"terminal re-solve failed ({sol2.status}): end speed kept")
             a = sol.ddx
-            jerk = np.append(sol.dddx, sol.dddx[-1] if len(sol.dddx) else 0.0)
+            d3 = sol.dddx  # the last knot repeats the last jerk (np.append's values, one call less)
+            jerk = np.concatenate((d3, d3[-1:])) if len(d3) else np.zeros(1)
             reason = "; ".join(reasons + setup.notes) or None
             return SpeedOutcome(sol.x, np.maximum(sol.dx, 0.0), a, jerk, rung, reason, info), setup
         reasons.append(f"{'relaxed ' if relax else ''}QP {why}")

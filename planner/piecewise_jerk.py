@@ -30,9 +30,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from planner import pj_backends
-from planner.kernels import pj_cost
-from planner.pj_backends import piqp_direct
+from planner import kernels, pj_backends
+from planner.kernels import pj_cost, pj_direct, pj_ipm
+from planner.pj_backends import ipm, piqp_direct
 from planner.pj_backends.data import PjData
 
 __all__ = [
@@ -230,10 +230,18 @@ def solve_piecewise_jerk(problem: PiecewiseJerkProblem, *, solver: str = pj_back
     if n < 2 or not np.isfinite(step) or step <= 0:
         return _nan_solution(max(n, 0), False, f"error: need n >= 2 and step > 0 (n={n}, step={step})",
                              0, 0.0, (time.perf_counter() - t0) * 1e3)
+    if solver == "pj_ipm" and kernels.enabled():
+        return _solve_ipm_fused(problem, n, step, scale, checked, t0)
     conflicts = [] if checked else bound_conflicts(problem)
     if conflicts:
         return _nan_solution(n, False, "bound_conflict", 0, 0.0, (time.perf_counter() - t0) * 1e3, conflicts)
 
+    return _solve_via_backend(problem, n, step, solver, scale, t0)
+
+
+def _solve_via_backend(problem: PiecewiseJerkProblem, n: int, step: float, solver: str, scale: bool,
+                       t0: float) -> PiecewiseJerkSolution:
+    """The checked ``problem`` through the `planner.pj_backends` registry (`PjData`)."""
     data, const = backend_data(problem)
     diag, w_j, lin = data.diag, data.w_j, data.lin
     t1 = time.perf_counter()
@@ -249,8 +257,54 @@ def solve_piecewise_jerk(problem: PiecewiseJerkProblem, *, solver: str = pj_back
         if status == "solved":
             status = "not_solved"
         return _nan_solution(n, False, status, res.iterations, res.solve_ms, setup_ms)
+    return _solution(z, n, step, diag, w_j, lin, const, res.iterations, res.solve_ms, setup_ms)
+
+
+def _solution(z: np.ndarray, n: int, step: float, diag: np.ndarray, w_j: float, lin: np.ndarray, const: float,
+              iterations: int, solve_ms: float, setup_ms: float) -> PiecewiseJerkSolution:
+    """The solved `PiecewiseJerkSolution` of the (finite) optimum ``z`` and its objective."""
     x, dx, ddx = z[:n].copy(), z[n:2 * n].copy(), z[2 * n:].copy()
     dddx = ddx[1:] - ddx[:-1]  # np.diff's own arithmetic
     obj = float(z @ (diag * z) + w_j * (dddx ** 2).sum() + lin @ z + const)
-    return PiecewiseJerkSolution(x, dx, ddx, dddx / step, True, "solved", res.iterations, obj,
-                                 res.solve_ms, setup_ms)
+    return PiecewiseJerkSolution(x, dx, ddx, dddx / step, True, "solved", iterations, obj, solve_ms, setup_ms)
+
+
+def _knots64(v: np.ndarray | float, n: int) -> np.ndarray:
+    """``v`` as a contiguous float64 array of shape (n,) (itself when it already is one)."""
+    if type(v) is np.ndarray and v.dtype == np.float64 and v.shape == (n,) and v.flags.c_contiguous:
+        return v
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=float), (n,)))
+
+
+def _solve_ipm_fused(problem: PiecewiseJerkProblem, n: int, step: float, scale: bool, checked: bool,
+                     t0: float) -> PiecewiseJerkSolution:
+    """The ``"pj_ipm"`` backend's answer in one compiled call (`planner.kernels.pj_direct`):
+    the same check, cost fold, solver loop and objective as `bound_conflicts` +
+    `_solve_via_backend`, bit for bit. Where the IPM stops on numerics or iterations the
+    problem goes the unfused way (`planner.pj_backends.ipm` retries it with PIQP)."""
+    p = problem
+    bounds = tuple(_knots64(b, n) for b in (*p.x_bounds, *p.dx_bounds, *p.ddx_bounds))
+    refs: list[np.ndarray] = []
+    for ref, w in ((p.x_ref, p.w_x_ref), (p.dx_ref, p.w_dx_ref), (p.ddx_ref, p.w_ddx_ref)):
+        wv = _knots64(w, n)
+        refs += [wv if ref is None else _knots64(ref, n), wv]
+    has = np.array([p.x_ref is not None, p.dx_ref is not None, p.ddx_ref is not None])
+    end = p.end_state_ref
+    end_ref = np.array(end if end is not None else (0.0, 0.0, 0.0), float)
+    w_j = float(p.w_dddx) / (step * step)
+    x_init = np.array([float(p.x_init[0]), float(p.x_init[1]), float(p.x_init[2])])
+    jerk = (float(p.dddx_bounds[0]), float(p.dddx_bounds[1]))
+    t1 = time.perf_counter()
+    code, iterations, buf, const = pj_direct.solve_direct(
+        step, x_init, bounds, jerk, np.array([p.w_x, p.w_dx, p.w_ddx], float), tuple(refs), has, end_ref,
+        np.array(p.w_end_state, float), end is not None, w_j * step ** 2, not checked, _INIT_TOL)
+    t2 = time.perf_counter()
+    solve_ms, setup_ms = (t2 - t1) * 1e3, (t1 - t0) * 1e3
+    if code == pj_direct.CHECK_FAILED:
+        return _nan_solution(n, False, "bound_conflict", 0, 0.0, (t2 - t0) * 1e3, bound_conflicts(p))
+    status = pj_ipm.STATUS_NAMES[code] if code < len(pj_ipm.STATUS_NAMES) else "not_solved"
+    if status in ipm.RETRY_WITH_PIQP:
+        return _solve_via_backend(p, n, step, "pj_ipm", scale, t0)
+    if code != pj_ipm.SOLVED:
+        return _nan_solution(n, False, status, int(iterations), solve_ms, setup_ms)
+    return _solution(buf[0], n, step, buf[1], w_j, buf[2], float(const), int(iterations), solve_ms, setup_ms)

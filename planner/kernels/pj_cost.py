@@ -17,7 +17,7 @@ import numpy as np
 
 from planner import kernels
 
-__all__ = ["cost_terms", "cost_terms_reference"]
+__all__ = ["cost_terms", "cost_terms_kernel", "cost_terms_reference"]
 
 
 def cost_terms_reference(base: np.ndarray, r0: np.ndarray, w0: np.ndarray, r1: np.ndarray, w1: np.ndarray,
@@ -42,7 +42,8 @@ def cost_terms_reference(base: np.ndarray, r0: np.ndarray, w0: np.ndarray, r1: n
 
 
 @kernels.jit
-def _cost_terms_compiled(base, r0, w0, r1, w1, r2, w2, has):  # pragma: no cover - compiled
+def cost_terms_kernel(base, r0, w0, r1, w1, r2, w2, has):  # pragma: no cover - compiled
+    # The compiled loop, public so that other kernels call it (`planner.kernels.pj_direct`).
     n = r0.shape[0]
     diag = np.empty(3 * n)
     lin = np.zeros(3 * n)
@@ -138,7 +139,7 @@ def cost_terms(base: np.ndarray, r0: np.ndarray, w0: np.ndarray, r1: np.ndarray,
     if not kernels.enabled():
         return cost_terms_reference(base, r0, w0, r1, w1, r2, w2, has)
     c = np.ascontiguousarray
-    diag, lin, const = _cost_terms_compiled(c(base, dtype=np.float64), c(r0, dtype=np.float64),
+    diag, lin, const = cost_terms_kernel(c(base, dtype=np.float64), c(r0, dtype=np.float64),
                                             c(w0, dtype=np.float64), c(r1, dtype=np.float64),
                                             c(w1, dtype=np.float64), c(r2, dtype=np.float64),
                                             c(w2, dtype=np.float64), c(has, dtype=np.bool_))

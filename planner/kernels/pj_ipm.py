@@ -45,7 +45,7 @@ STATUS_NAMES = ("solved", "max_iter_reached", "primal_infeasible", "numerics")
 
 
 @kernels.jit
-def _ipm(h, z0, qd, ql, wj, const, lo, hi, jlo, jhi, eps, eps_d, eps_mu, eps_stall, max_iter, y, lam, p_out):
+def ipm_loop(h, z0, qd, ql, wj, const, lo, hi, jlo, jhi, eps, eps_d, eps_mu, eps_stall, max_iter, y, lam, p_out):
     """The solver loop (numba). Unknowns y (4, n): rows x, x', x'' at the knots and, in row 3,
     the jerk j_i (i < n-1; y[3, n-1] unused). Constraints (side 0: y >= lo, side 1: y <= hi) as
     c (y - b) - s = 0, s >= 0, with c = +1 / -1 and multipliers lam (2, 4, n) >= 0; an absent
@@ -371,7 +371,7 @@ def solve(h: float, z0: np.ndarray, qd: np.ndarray, ql: np.ndarray, wj: float, l
     lam = np.zeros((2, 4, n))
     p = np.zeros((3, n))
     f64 = np.float64
-    status, it = _ipm(float(h), np.ascontiguousarray(z0, dtype=f64), np.ascontiguousarray(qd, dtype=f64),
+    status, it = ipm_loop(float(h), np.ascontiguousarray(z0, dtype=f64), np.ascontiguousarray(qd, dtype=f64),
                       np.ascontiguousarray(ql, dtype=f64), float(wj), float(const), np.ascontiguousarray(lo, dtype=f64),
                       np.ascontiguousarray(hi, dtype=f64), float(jlo), float(jhi), float(eps), float(eps_d),
                       float(eps_mu), float(eps_stall), int(max_iter), y, lam, p)
