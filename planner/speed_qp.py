@@ -31,8 +31,8 @@ import numpy as np
 from planner import coasting
 from planner.config import PlannerConfig
 from planner.emergency import braking_floor
-from planner.kernels.slowdown import slowdown
-from planner.kernels.speed_qp_build import dp_profile, extend_zone, knot_weights, progress_reference, traction_cap
+from planner.kernels.speed_qp_build import dp_profile, extend_zone, knot_weights, progress_reference
+from planner.kernels.speed_qp_caps import speed_caps
 from planner.phases import PhaseDecision, accel_targets, knot_decel_zone, reference_cap
 from planner.types import Phase
 from planner.piecewise_jerk import PiecewiseJerkProblem
@@ -120,13 +120,11 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
     lim_route = graph.speed_limit_at(s_dp)
     grade = graph.grade_at(s_dp)
     v_raw = v_target(lim_route, grade, vehicle, cfg)  # the cruise policy's speed along the DP profile
-    lim = lim_route + (1.0 if relax else 0.0)
-    if parse_cruise(cfg.strategy.cruise).kind in ("speed", "fraction"):
-        # A cruise speed the user set (`strategy.cruise = 60`, "0.9 limit") is a hard cap, not
-        # only the reference: levelling off from an acceleration would otherwise overshoot it
-        # (0.3 m/s with the inertial mass), and a sweep's settings must not drift into each
-        # other. "v_opt" stays the paper's soft cruise target, "limit" is the limit already.
-        lim = np.minimum(lim, v_raw + (1.0 if relax else 0.0))
+    # A cruise speed the user set (`strategy.cruise = 60`, "0.9 limit") is a hard cap, not
+    # only the reference: levelling off from an acceleration would otherwise overshoot it
+    # (0.3 m/s with the inertial mass), and a sweep's settings must not drift into each
+    # other. "v_opt" stays the paper's soft cruise target, "limit" is the limit already.
+    cruise_cap = parse_cruise(cfg.strategy.cruise).kind in ("speed", "fraction")
     v0c = max(float(v0), 0.0)
     jlo0, jhi0 = sf.jerk_min_mps3, sf.jerk_max_mps3
     # Initial-state clipping: at (nearly) standstill a negative a0 would drive v below 0 before
@@ -136,26 +134,22 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
     # (the middle of the regen band). A speed cap below that is unreachable (an over-speed, or a
     # positive a0 right at the limit): the cap is lifted onto it, shed without friction brakes.
     ramp = 0.5 * (vehicle.regen_min_decel_mps2 + vehicle.regen_max_decel_mps2)
-    v_path = slowdown(v0c, a0, t, cfg.dt_s, ramp, jlo0)[1]
-    if (v_path > lim + 1e-9).any():
-        notes.append(f"v0 {v0c:.2f} / a0 {a0:.2f} cannot stay under the limit {lim[0]:.2f}: cap lifted onto the "
-                     f"jerk-limited slowdown")
-        lim = np.maximum(lim, v_path + 0.02)
-    if graph.cap_v is not None:  # clearance caps: only what full braking cannot reach is lifted
-        cap = graph.cap_at(s_dp)
-        v_full = np.maximum(v0c - vehicle.max_decel_mps2 * np.maximum(t - cfg.dt_s, 0.0), 0.0)
-        lim = np.minimum(lim, np.maximum(cap, v_full + 0.02))
-    v_hi = lim.copy()
-    v_hi[0] = max(v_hi[0], v0c)
+    # Clearance caps (graph.cap_v): only what full braking cannot reach is lifted.
+    cap = graph.cap_at(s_dp) if graph.cap_v is not None else None
     # The planning limit (Apollo: 2 m/s^2, as in the DP) below the vehicle's own capability; the
     # traction power limit (P_max / max(v, 1) - F_resist) / m_i linearised along the DP profile,
     # at least 0.1.
     a_cap = min(vehicle.max_accel_mps2, cfg.st_grid.a_max_mps2)
-    a_hi = traction_cap(v_dp, grade, vehicle, a_cap)
     # Braking beyond the regen band (friction) only where a hard s bound (stop, lead, yield) may
     # need it; shedding an over-speed or tracking a target never does. Relaxed: full braking.
     needs_brakes = relax > 0 or any(r.slows_ego for r in graph.regions) or graph.cap_v is not None
-    a_lo = np.full(n, -(vehicle.max_decel_mps2 if needs_brakes else vehicle.regen_max_decel_mps2))
+    v_hi, v_limit, a_lo, a_hi, lifted, lim0 = speed_caps(
+        lim_route, v_raw, 1.0 if relax else 0.0, cruise_cap, v0c, a0, t, cfg.dt_s, ramp, jlo0, cap,
+        vehicle.max_decel_mps2, v_dp, grade, vehicle, a_cap,
+        vehicle.max_decel_mps2 if needs_brakes else vehicle.regen_max_decel_mps2)
+    if lifted:
+        notes.append(f"v0 {v0c:.2f} / a0 {a0:.2f} cannot stay under the limit {lim0:.2f}: cap lifted onto the "
+                     f"jerk-limited slowdown")
     a0c = float(min(max(a0, a_lo[0]), a_hi[0]))  # np.clip's result for a scalar, without its overhead
     if a0c != a0:
         notes.append(f"a0 {a0:.2f} clipped to {a0c:.2f}")
@@ -202,7 +196,7 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
         dx_ref=v_tar, w_dx_ref=w_ref, ddx_ref=a_tar, w_ddx_ref=w_acc,
         x_ref=progress_reference(s_hi, v_tar, cfg.dt_s),
         w_x_ref=w_progress)
-    return SpeedQpSetup(prob, t, s_dp, v_dp, np.minimum(lim, v_hi), notes, stop_bounds)
+    return SpeedQpSetup(prob, t, s_dp, v_dp, v_limit, notes, stop_bounds)
 
 
 def terminal_speed_cap(setup: SpeedQpSetup, s_end: float, b: float) -> float | None:

@@ -15,7 +15,7 @@ import numpy as np
 from planner import kernels
 from planner.kernels.np_minmax import np_maximum
 
-__all__ = ["slowdown", "slowdown_reference"]
+__all__ = ["slowdown", "slowdown_kernel", "slowdown_reference"]
 
 
 def slowdown_reference(v0: float, a0: float, t: np.ndarray, dt: float, decel: float, jerk: float,
@@ -51,6 +51,9 @@ def _slowdown_compiled(v0, a0, t, dt, decel, jerk, at_once):  # pragma: no cover
         acc = e if i == 1 else acc + e
         s[i] = acc
     return a, v, s
+
+
+slowdown_kernel = _slowdown_compiled  # the compiled loop, for other kernels to call (`speed_qp_caps`)
 
 
 def slowdown(v0: float, a0: float, t: np.ndarray, dt: float, decel: float, jerk: float = 0.0,

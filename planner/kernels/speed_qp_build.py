@@ -37,7 +37,7 @@ from planner.vehicle import Vehicle
 
 __all__ = ["decel_zone", "decel_zone_reference", "dp_profile", "dp_profile_reference", "extend_zone",
            "extend_zone_reference", "progress_reference", "progress_reference_reference",
-           "knot_weights", "knot_weights_reference", "traction_cap", "traction_cap_reference"]
+           "knot_weights", "knot_weights_reference", "traction_cap", "traction_cap_kernel", "traction_cap_reference"]
 
 
 def decel_zone_reference(lo: np.ndarray, hard_gap: np.ndarray, vf: np.ndarray, s: np.ndarray, v: np.ndarray,
@@ -239,6 +239,9 @@ def _traction_cap_compiled(v_dp, cos_t, sin_t, k, p_wheel, a_cap):  # pragma: no
     return out
 
 
+traction_cap_kernel = _traction_cap_compiled  # for other kernels to call (`speed_qp_caps`)
+
+
 def traction_cap(v_dp: np.ndarray, grade: np.ndarray, vehicle: Vehicle, a_cap: float) -> np.ndarray:
     """`traction_cap_reference` (compiled when kernels are enabled; the grade's arctan, cos and
     sin stay numpy's, whose last bits libm's need not match; the road-load constants are
@@ -265,6 +268,36 @@ def dp_profile_reference(t: np.ndarray, dp_t: np.ndarray, dp_s: np.ndarray, dp_v
 
 
 @kernels.jit
+def _interp_walk(t, xp, fp, out):  # pragma: no cover - compiled
+    """np.interp(t, xp, fp) into ``out`` for finite nondecreasing ``t`` and strictly increasing
+    ``xp``: the knot index j (the last with xp[j] <= x, as `interp_at`'s bisection finds it)
+    walks forward with t instead of being searched anew (about 4x faster on the QP's 81
+    knots); the value is `interp_at`'s at that j, the same float operations."""
+    n = xp.shape[0]
+    j = 0
+    for q in range(t.shape[0]):
+        x = t[q]
+        if x < xp[0]:
+            out[q] = fp[0]
+            continue
+        if x > xp[n - 1]:
+            out[q] = fp[n - 1]
+            continue
+        while j + 1 < n and xp[j + 1] <= x:
+            j += 1
+        if j == n - 1 or xp[j] == x:
+            out[q] = fp[j]
+            continue
+        slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+        y = slope * (x - xp[j]) + fp[j]
+        if y != y:
+            y = slope * (x - xp[j + 1]) + fp[j + 1]
+            if y != y and fp[j] == fp[j + 1]:
+                y = fp[j]
+        out[q] = y
+
+
+@kernels.jit
 def _dp_profile_compiled(t, dp_t, dp_s, dp_v0):  # pragma: no cover - compiled
     m = dp_t.shape[0]
     K = t.shape[0]
@@ -282,6 +315,20 @@ def _dp_profile_compiled(t, dp_t, dp_s, dp_v0):  # pragma: no cover - compiled
     for j in range(1, m):
         mid[j] = 0.5 * (dp_t[j] + dp_t[j - 1])
         v_edges[j] = (dp_s[j] - dp_s[j - 1]) / (dp_t[j] - dp_t[j - 1])
+    # The walk needs strictly increasing midpoints (rounding could tie two) and finite,
+    # nondecreasing query times.
+    walk = K > 0 and np.isfinite(t[0])
+    for j in range(1, m):
+        if not mid[j] > mid[j - 1]:
+            walk = False
+    for q in range(1, K):
+        if not (np.isfinite(t[q]) and t[q] >= t[q - 1]):
+            walk = False
+            break
+    if walk:  # the QP's knot times: increasing
+        _interp_walk(t, dp_t, dp_s, s_out)
+        _interp_walk(t, mid, v_edges, v_out)
+        return s_out, v_out, True
     for q in range(K):  # numpy's interp
         s_out[q] = interp_at(t[q], dp_t, dp_s)
         v_out[q] = interp_at(t[q], mid, v_edges)
