@@ -30,6 +30,7 @@ import numpy as np
 
 from planner import kernels
 from planner.kernels.interp_at import interp_at
+from planner.kernels.interp_many import interp_many
 from planner.kernels.np_minmax import np_maximum, np_minimum
 from planner.energy import resist_force
 from planner.kernels.ev_targets import vehicle_constants
@@ -268,36 +269,6 @@ def dp_profile_reference(t: np.ndarray, dp_t: np.ndarray, dp_s: np.ndarray, dp_v
 
 
 @kernels.jit
-def _interp_walk(t, xp, fp, out):  # pragma: no cover - compiled
-    """np.interp(t, xp, fp) into ``out`` for finite nondecreasing ``t`` and strictly increasing
-    ``xp``: the knot index j (the last with xp[j] <= x, as `interp_at`'s bisection finds it)
-    walks forward with t instead of being searched anew (about 4x faster on the QP's 81
-    knots); the value is `interp_at`'s at that j, the same float operations."""
-    n = xp.shape[0]
-    j = 0
-    for q in range(t.shape[0]):
-        x = t[q]
-        if x < xp[0]:
-            out[q] = fp[0]
-            continue
-        if x > xp[n - 1]:
-            out[q] = fp[n - 1]
-            continue
-        while j + 1 < n and xp[j + 1] <= x:
-            j += 1
-        if j == n - 1 or xp[j] == x:
-            out[q] = fp[j]
-            continue
-        slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
-        y = slope * (x - xp[j]) + fp[j]
-        if y != y:
-            y = slope * (x - xp[j + 1]) + fp[j + 1]
-            if y != y and fp[j] == fp[j + 1]:
-                y = fp[j]
-        out[q] = y
-
-
-@kernels.jit
 def _dp_profile_compiled(t, dp_t, dp_s, dp_v0):  # pragma: no cover - compiled
     m = dp_t.shape[0]
     K = t.shape[0]
@@ -315,23 +286,8 @@ def _dp_profile_compiled(t, dp_t, dp_s, dp_v0):  # pragma: no cover - compiled
     for j in range(1, m):
         mid[j] = 0.5 * (dp_t[j] + dp_t[j - 1])
         v_edges[j] = (dp_s[j] - dp_s[j - 1]) / (dp_t[j] - dp_t[j - 1])
-    # The walk needs strictly increasing midpoints (rounding could tie two) and finite,
-    # nondecreasing query times.
-    walk = K > 0 and np.isfinite(t[0])
-    for j in range(1, m):
-        if not mid[j] > mid[j - 1]:
-            walk = False
-    for q in range(1, K):
-        if not (np.isfinite(t[q]) and t[q] >= t[q - 1]):
-            walk = False
-            break
-    if walk:  # the QP's knot times: increasing
-        _interp_walk(t, dp_t, dp_s, s_out)
-        _interp_walk(t, mid, v_edges, v_out)
-        return s_out, v_out, True
-    for q in range(K):  # numpy's interp
-        s_out[q] = interp_at(t[q], dp_t, dp_s)
-        v_out[q] = interp_at(t[q], mid, v_edges)
+    interp_many(t, dp_t, dp_s, s_out)  # numpy's interp (the knot search walks along t)
+    interp_many(t, mid, v_edges, v_out)
     return s_out, v_out, True
 
 
