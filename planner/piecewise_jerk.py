@@ -261,9 +261,12 @@ def _solve_via_backend(problem: PiecewiseJerkProblem, n: int, step: float, solve
 
 
 def _solution(z: np.ndarray, n: int, step: float, diag: np.ndarray, w_j: float, lin: np.ndarray, const: float,
-              iterations: int, solve_ms: float, setup_ms: float) -> PiecewiseJerkSolution:
-    """The solved `PiecewiseJerkSolution` of the (finite) optimum ``z`` and its objective."""
-    x, dx, ddx = z[:n].copy(), z[n:2 * n].copy(), z[2 * n:].copy()
+              iterations: int, solve_ms: float, setup_ms: float, copy: bool = True) -> PiecewiseJerkSolution:
+    """The solved `PiecewiseJerkSolution` of the (finite) optimum ``z`` and its objective
+    (``copy``: x, x', x'' copied out of z, which a backend may reuse)."""
+    x, dx, ddx = z[:n], z[n:2 * n], z[2 * n:]
+    if copy:
+        x, dx, ddx = x.copy(), dx.copy(), ddx.copy()
     dddx = ddx[1:] - ddx[:-1]  # np.diff's own arithmetic
     obj = float(z @ (diag * z) + w_j * (dddx ** 2).sum() + lin @ z + const)
     return PiecewiseJerkSolution(x, dx, ddx, dddx / step, True, "solved", iterations, obj, solve_ms, setup_ms)
@@ -283,21 +286,23 @@ def _solve_ipm_fused(problem: PiecewiseJerkProblem, n: int, step: float, scale: 
     `_solve_via_backend`, bit for bit. Where the IPM stops on numerics or iterations the
     problem goes the unfused way (`planner.pj_backends.ipm` retries it with PIQP)."""
     p = problem
-    bounds = tuple(_knots64(b, n) for b in (*p.x_bounds, *p.dx_bounds, *p.ddx_bounds))
-    refs: list[np.ndarray] = []
-    for ref, w in ((p.x_ref, p.w_x_ref), (p.dx_ref, p.w_dx_ref), (p.ddx_ref, p.w_ddx_ref)):
-        wv = _knots64(w, n)
-        refs += [wv if ref is None else _knots64(ref, n), wv]
-    has = np.array([p.x_ref is not None, p.dx_ref is not None, p.ddx_ref is not None])
+    k = _knots64
+    (xlo, xhi), (dlo, dhi), (alo, ahi) = p.x_bounds, p.dx_bounds, p.ddx_bounds
+    w0, w1, w2 = k(p.w_x_ref, n), k(p.w_dx_ref, n), k(p.w_ddx_ref, n)
+    refs = (w0 if p.x_ref is None else k(p.x_ref, n), w0, w1 if p.dx_ref is None else k(p.dx_ref, n), w1,
+            w2 if p.ddx_ref is None else k(p.ddx_ref, n), w2)
     end = p.end_state_ref
-    end_ref = np.array(end if end is not None else (0.0, 0.0, 0.0), float)
+    we = p.w_end_state
     w_j = float(p.w_dddx) / (step * step)
-    x_init = np.array([float(p.x_init[0]), float(p.x_init[1]), float(p.x_init[2])])
-    jerk = (float(p.dddx_bounds[0]), float(p.dddx_bounds[1]))
+    x0 = p.x_init
     t1 = time.perf_counter()
     code, iterations, buf, const = pj_direct.solve_direct(
-        step, x_init, bounds, jerk, np.array([p.w_x, p.w_dx, p.w_ddx], float), tuple(refs), has, end_ref,
-        np.array(p.w_end_state, float), end is not None, w_j * step ** 2, not checked, _INIT_TOL)
+        step, (float(x0[0]), float(x0[1]), float(x0[2])), (k(xlo, n), k(xhi, n), k(dlo, n), k(dhi, n), k(alo, n),
+                                                           k(ahi, n)),
+        (float(p.dddx_bounds[0]), float(p.dddx_bounds[1])), (float(p.w_x), float(p.w_dx), float(p.w_ddx)), refs,
+        (p.x_ref is not None, p.dx_ref is not None, p.ddx_ref is not None),
+        None if end is None else (float(end[0]), float(end[1]), float(end[2])),
+        (float(we[0]), float(we[1]), float(we[2])), w_j * step ** 2, not checked, _INIT_TOL)
     t2 = time.perf_counter()
     solve_ms, setup_ms = (t2 - t1) * 1e3, (t1 - t0) * 1e3
     if code == pj_direct.CHECK_FAILED:
@@ -307,4 +312,6 @@ def _solve_ipm_fused(problem: PiecewiseJerkProblem, n: int, step: float, scale: 
         return _solve_via_backend(p, n, step, "pj_ipm", scale, t0)
     if code != pj_ipm.SOLVED:
         return _nan_solution(n, False, status, int(iterations), solve_ms, setup_ms)
-    return _solution(buf[0], n, step, buf[1], w_j, buf[2], float(const), int(iterations), solve_ms, setup_ms)
+    # (buf is this call's own: the solution's arrays are views of it, not copies)
+    return _solution(buf[0], n, step, buf[1], w_j, buf[2], float(const), int(iterations), solve_ms, setup_ms,
+                     copy=False)

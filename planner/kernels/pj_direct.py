@@ -43,10 +43,16 @@ _EPS, _EPS_D, _EPS_MU, _EPS_STALL, _MAX_ITER = 1e-9, 1e-9, 1e-11, 1e-7, 80
 
 
 @kernels.jit
-def _solve_direct(h, x_init, xlo, xhi, dlo, dhi, alo, ahi, jlo, jhi, base, r0, w0, r1, w1, r2, w2, has,
-                  end_ref, w_end, has_end, wj, check, init_tol, eps, eps_d, eps_mu, eps_stall,
-                  max_iter):  # pragma: no cover - compiled
+def _solve_direct(h, x0, dx0, ddx0, xlo, xhi, dlo, dhi, alo, ahi, jlo, jhi, w_x, w_dx, w_ddx, r0, w0, r1, w1, r2,
+                  w2, has0, has1, has2, e0, e1, e2, we0, we1, we2, has_end, wj, check, init_tol, eps, eps_d,
+                  eps_mu, eps_stall, max_iter):  # pragma: no cover - compiled
+    # (the small vectors come as scalars: a float argument costs less than a 3-array's boxing)
     n = xlo.shape[0]
+    x_init = np.array([x0, dx0, ddx0])
+    base = np.array([w_x, w_dx, w_ddx])
+    has = np.array([has0, has1, has2])
+    end_ref = np.array([e0, e1, e2])
+    w_end = np.array([we0, we1, we2])
     buf = np.zeros((3, 3 * n))
     if check:
         for r in range(3):
@@ -100,17 +106,19 @@ def _solve_direct(h, x_init, xlo, xhi, dlo, dhi, alo, ahi, jlo, jhi, base, r0, w
     return status, it, buf, const
 
 
-def solve_direct(step: float, x_init: np.ndarray, bounds: tuple[np.ndarray, ...], jerk: tuple[float, float],
-                 base: np.ndarray, refs: tuple[np.ndarray, ...], has: np.ndarray, end_ref: np.ndarray,
-                 w_end: np.ndarray, has_end: bool, wj: float, check: bool, init_tol: float
+def solve_direct(step: float, x_init: tuple[float, float, float], bounds: tuple[np.ndarray, ...],
+                 jerk: tuple[float, float], base: tuple[float, float, float], refs: tuple[np.ndarray, ...],
+                 has: tuple[bool, bool, bool], end_ref: tuple[float, float, float] | None,
+                 w_end: tuple[float, float, float], wj: float, check: bool, init_tol: float
                  ) -> tuple[int, int, np.ndarray, float]:
     """(code, iterations, buf (3, 3n): z / diag / lin, const) of the module docstring.
 
     ``bounds``: (x lo, x hi, x' lo, x' hi, x'' lo, x'' hi), each float64 (n,) contiguous;
     ``refs``: (x ref, x weights, x' ref, x' weights, x'' ref, x'' weights), the same; ``base``
-    the plain weights (3,); ``has`` (3,) bool which references are given; ``end_ref`` /
-    ``w_end`` (3,) the end-state terms (used when ``has_end``); ``wj`` the jerk weight as the
-    IPM takes it (``w_j step^2``). Always compiled (the IPM has no numpy version)."""
-    return _solve_direct(float(step), x_init, *bounds, float(jerk[0]), float(jerk[1]), base, *refs, has,
-                         end_ref, w_end, bool(has_end), float(wj), bool(check), float(init_tol),
-                         _EPS, _EPS_D, _EPS_MU, _EPS_STALL, _MAX_ITER)
+    the plain weights w_x, w_dx, w_ddx; ``has`` which references are given; ``end_ref`` /
+    ``w_end`` the end-state terms (None: none); ``wj`` the jerk weight as the IPM takes it
+    (``w_j step^2``). Always compiled (the IPM has no numpy version)."""
+    e = (0.0, 0.0, 0.0) if end_ref is None else end_ref
+    return _solve_direct(step, x_init[0], x_init[1], x_init[2], *bounds, jerk[0], jerk[1], base[0], base[1], base[2],
+                         *refs, has[0], has[1], has[2], e[0], e[1], e[2], w_end[0], w_end[1], w_end[2],
+                         end_ref is not None, wj, check, init_tol, _EPS, _EPS_D, _EPS_MU, _EPS_STALL, _MAX_ITER)
