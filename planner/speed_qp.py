@@ -31,7 +31,7 @@ import numpy as np
 from planner import coasting
 from planner.config import PlannerConfig
 from planner.emergency import braking_floor
-from planner.kernels.speed_qp_build import dp_profile, extend_zone, knot_weights, progress_reference
+from planner.kernels.speed_qp_build import dp_profile, extend_zone, knot_targets
 from planner.kernels.speed_qp_caps import speed_caps
 from planner.phases import PhaseDecision, accel_targets, knot_decel_zone, reference_cap
 from planner.types import Phase
@@ -183,8 +183,8 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
     any_zone = bool(zone.any())
     # (no decelerate knot: the decelerate targets would not be used, most cruising cycles)
     td, md = accel_targets(Phase.DECELERATE, v_dp, v_tar, grade, vehicle, cfg, v_final=vfin) if any_zone else (tb, mb)
-    a_tar, w_acc, w_ref, w_progress = knot_weights(zone, td, md, tb, mb, np.array(
-        [wd.w_acc, wb.w_acc, wd.w_ref, wb.w_ref, wd.w_progress, wb.w_progress], float))
+    a_tar, w_acc, w_ref, w_progress, s_ref = knot_targets(zone, td, md, tb, mb, np.array(
+        [wd.w_acc, wb.w_acc, wd.w_ref, wb.w_ref, wd.w_progress, wb.w_progress], float), s_hi, v_tar, cfg.dt_s)
     if cfg.strategy.coast:  # coast where SPaT says so (`planner.coasting`)
         a_tar, w_acc = coasting.qp_targets(a_tar, w_acc, s_dp, v_dp, grade, graph.coast_until_d,
                                            cfg.spat.w_coast, vehicle)
@@ -194,7 +194,7 @@ def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: 
         x_bounds=(s_lo, s_hi), dx_bounds=(np.zeros(n), v_hi), ddx_bounds=(a_lo, a_hi),
         dddx_bounds=(jlo, jhi), w_dddx=w_jerk,
         dx_ref=v_tar, w_dx_ref=w_ref, ddx_ref=a_tar, w_ddx_ref=w_acc,
-        x_ref=progress_reference(s_hi, v_tar, cfg.dt_s),
+        x_ref=s_ref,
         w_x_ref=w_progress)
     return SpeedQpSetup(prob, t, s_dp, v_dp, v_limit, notes, stop_bounds)
 

@@ -264,3 +264,25 @@ def test_dp_profile_walk_equals_numpy_interp(seed):
     t2 = rng.permutation(t)
     assert _same(speed_qp_build.dp_profile_reference(t2, dp_t, dp_s, 7.0),
                  _with_kernels(True, speed_qp_build.dp_profile, t2, dp_t, dp_s, 7.0))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_knot_targets_equal_the_two_references(seed):
+    """`knot_targets` = `knot_weights` + `progress_reference` (random, NaN, one knot, none)."""
+    rng = np.random.default_rng(seed)
+    for K in (81, 1, 0):
+        zone = rng.random(K) < 0.4
+        td, md, tb, mb = (rng.uniform(-2.0, 2.0, K) for _ in range(4))
+        s_hi, v_tar = rng.uniform(0.0, 100.0, K), rng.uniform(0.0, 20.0, K)
+        if K > 3:
+            td[2], v_tar[1], s_hi[3] = np.nan, np.inf, np.nan
+        w = rng.uniform(0.0, 5.0, 6)
+        ref = (*speed_qp_build.knot_weights_reference(zone, td, md, tb, mb, w),
+               speed_qp_build.progress_reference_reference(s_hi, v_tar, 0.1))
+        out = _with_kernels(True, speed_qp_build.knot_targets, zone, td, md, tb, mb, w, s_hi, v_tar, 0.1)
+        assert _same(tuple(ref), tuple(out)), K
+    # hand-computed: knot 0 in the zone, knot 1 not; s_ref = min(s_hi, 0.1 x [0, v0])
+    out = _with_kernels(True, speed_qp_build.knot_targets, np.array([True, False]), np.array([-1.0, -1.0]),
+                        np.array([1.0, 1.0]), np.array([0.5, 0.5]), np.array([1.0, 0.0]),
+                        np.array([2.0, 3.0, 4.0, 5.0, 6.0, 7.0]), np.array([10.0, 0.5]), np.array([10.0, 8.0]), 0.1)
+    assert [x.tolist() for x in out] == [[-1.0, 0.5], [2.0, 0.0], [4.0, 5.0], [6.0, 7.0], [0.0, 0.5]]

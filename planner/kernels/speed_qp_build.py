@@ -38,7 +38,8 @@ from planner.vehicle import Vehicle
 
 __all__ = ["decel_zone", "decel_zone_reference", "dp_profile", "dp_profile_reference", "extend_zone",
            "extend_zone_reference", "progress_reference", "progress_reference_reference",
-           "knot_weights", "knot_weights_reference", "traction_cap", "traction_cap_kernel", "traction_cap_reference"]
+           "knot_targets", "knot_targets_reference", "knot_weights", "knot_weights_reference", "traction_cap",
+           "traction_cap_kernel", "traction_cap_reference"]
 
 
 def decel_zone_reference(lo: np.ndarray, hard_gap: np.ndarray, vf: np.ndarray, s: np.ndarray, v: np.ndarray,
@@ -336,3 +337,41 @@ def knot_weights(zone: np.ndarray, td: np.ndarray, md: np.ndarray, tb: np.ndarra
     if not kernels.enabled() or any(x.shape != args[0].shape for x in args[1:5]) or args[0].ndim != 1:
         return knot_weights_reference(*args)
     return _knot_weights_compiled(*args)
+
+
+def knot_targets_reference(zone: np.ndarray, td: np.ndarray, md: np.ndarray, tb: np.ndarray, mb: np.ndarray,
+                           w: np.ndarray, s_hi: np.ndarray, v_tar: np.ndarray, dt: float
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """`knot_weights_reference`'s four arrays and `progress_reference_reference`'s s_ref."""
+    return (*knot_weights_reference(zone, td, md, tb, mb, w), progress_reference_reference(s_hi, v_tar, dt))
+
+
+@kernels.jit
+def _knot_targets_compiled(zone, td, md, tb, mb, w, s_hi, v_tar, dt):  # pragma: no cover - compiled
+    K = zone.shape[0]
+    out = np.empty((5, K))  # one array back to Python instead of five
+    a, wa, wr, wp = _knot_weights_compiled(zone, td, md, tb, mb, w)
+    out[0, :] = a
+    out[1, :] = wa
+    out[2, :] = wr
+    out[3, :] = wp
+    out[4, :] = _progress_compiled(s_hi, v_tar, dt)
+    return out
+
+
+def knot_targets(zone: np.ndarray, td: np.ndarray, md: np.ndarray, tb: np.ndarray, mb: np.ndarray, w: np.ndarray,
+                 s_hi: np.ndarray, v_tar: np.ndarray, dt: float
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(a_target, w_acc m, w_ref, w_progress, s_ref): `knot_weights` and `progress_reference`
+    in one call (compiled when kernels are enabled; rows of one array)."""
+    c = np.ascontiguousarray
+    args = (c(zone, dtype=np.bool_), c(td, dtype=np.float64), c(md, dtype=np.float64), c(tb, dtype=np.float64),
+            c(mb, dtype=np.float64), c(w, dtype=np.float64), c(s_hi, dtype=np.float64), c(v_tar, dtype=np.float64),
+            float(dt))
+    zone, td, md, tb, mb, _, s_hi, v_tar, _ = args
+    K = zone.shape[0] if zone.ndim == 1 else -1
+    if not (kernels.enabled() and K > 0 and td.shape == md.shape == tb.shape == mb.shape == s_hi.shape == v_tar.shape
+            == (K,)):
+        return knot_targets_reference(*args)
+    out = _knot_targets_compiled(*args)
+    return out[0], out[1], out[2], out[3], out[4]
