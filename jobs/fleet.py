@@ -36,8 +36,8 @@ from jobs.output_lock import output_lock
 from jobs.resume import Hashes, file_sha256, folder_state, options_sha256
 from jobs.prefetch import Prefetch
 from jobs.task_progress import TaskProgress, read_task, task_file
-from jobs.tasks import (FINISH_TASK, LogJob, LogOutcome, PlannerOutput, error_line, finish_log, plan_log,
-                        read_job_log)
+from jobs.tasks import (FINISH_TASK, LogJob, LogOutcome, PlannerOutput, cache_job_log, drive_cache_lock,
+                        error_line, finish_log, plan_log)
 from planner.errors import UserError
 from planner.vehicle import load_vehicle
 from jobs.replay_job import ReplayOptions
@@ -183,10 +183,12 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
 
     try:
         if finish_here:
-            _read_ahead(jobs[0])
-        fill()
-        if finish_here:
+            with drive_cache_lock(jobs[0], exclusive=True):  # the workers wait for it (read_job_log)
+                fill()
+                _read_ahead(jobs[0])
             prefetch = Prefetch(freeze=True).start()
+        else:
+            fill()
         while pending:
             polled = list(pending.values())
             done, _ = wait(list(pending), timeout=POLL_S, return_when=FIRST_COMPLETED)
@@ -233,11 +235,12 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
 
 def _read_ahead(job: LogJob) -> None:
     """Read the log of a single-log batch into its work folder's drive cache
-    (`jobs.tasks.read_job_log`) before the planner workers start, so that each loads the cache
-    (~0.05 s) instead of both reading the log at once (~1 s each, on the same cores). A failure
-    is not reported here: the planner tasks meet it again and report it."""
+    (`jobs.tasks.cache_job_log`) while its planner workers spawn and import, so that each then
+    loads the cache (~0.05 s) instead of both reading the log at once (~1 s each, on the same
+    cores). The caller holds `drive_cache_lock` meanwhile, which the workers wait for. A
+    failure is not reported here: the planner tasks meet it again and report it."""
     with contextlib.suppress(Exception):
-        read_job_log(job)
+        cache_job_log(job)
 
 
 class _ReportedStages(TaskProgress):

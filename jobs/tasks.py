@@ -20,6 +20,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator
 
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - Windows
+    fcntl = None  # type: ignore[assignment]
+
 from jobs.memory import release_memory
 from jobs.resume import Hashes
 from jobs.task_progress import TaskProgress, task_file
@@ -128,18 +133,48 @@ def _read_settings(job: LogJob) -> Iterator[None]:
         yield
 
 
+def drive_cache_path(job: LogJob) -> Path:
+    """Where `read_job_log` keeps the `Drive` of ``job`` (named by the log's and options' hashes)."""
+    return Path(job.work_dir) / f"drive-{job.hashes.log_sha256[:16]}-{job.hashes.options_sha256[:16]}.pkl"
+
+
+@contextlib.contextmanager
+def drive_cache_lock(job: LogJob, *, exclusive: bool) -> Iterator[None]:
+    """An ``flock`` beside the drive cache of ``job``: the batch's parent holds it exclusively
+    while it reads the log ahead of its planner workers (`jobs.fleet`), and `read_job_log`
+    takes it shared, so a worker that starts meanwhile waits for the cache instead of reading
+    the log as well. Without fcntl (Windows) nothing waits: a worker may read the log itself."""
+    if fcntl is None:
+        yield
+        return
+    path = drive_cache_path(job).with_suffix(".lock")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+        yield
+    finally:
+        os.close(fd)  # drops the lock
+
+
 def read_job_log(job: LogJob) -> Any:
     """The `Drive` of ``job``: read once per batch and kept in the work folder as a pickle (named
     by the log's and the options' hashes), so the log's other tasks load ~10 MB instead of
     reading the log again (a 3-hour log: 5 s, and ~70 MiB the reader's garbage leaves
     resident in each task)."""
-    path = Path(job.work_dir) / f"drive-{job.hashes.log_sha256[:16]}-{job.hashes.options_sha256[:16]}.pkl"
     with contextlib.suppress(OSError, EOFError, pickle.UnpicklingError):
-        with open(path, "rb") as f:
+        with drive_cache_lock(job, exclusive=False), open(drive_cache_path(job), "rb") as f:
             return pickle.load(f)
+    return cache_job_log(job)
+
+
+def cache_job_log(job: LogJob) -> Any:
+    """Read the log of ``job`` and keep its `Drive` in the work folder (atomically: temp, then
+    rename); returns the drive. A cache: if it cannot be written, the next task reads the log."""
     with _read_settings(job):
         drive = read_log(job.log, job.options)
-    with contextlib.suppress(OSError):  # a cache: without it the next task reads the log
+    path = drive_cache_path(job)
+    with contextlib.suppress(OSError):
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
         with open(tmp, "wb") as f:

@@ -8,6 +8,8 @@ from __future__ import annotations
 import gc
 import os
 import sys
+import threading
+import time
 
 import pytest
 
@@ -17,7 +19,7 @@ from jobs.fleet import run_batch
 from jobs.prefetch import OUTPUT_MODULES, Prefetch
 from jobs.replay_job import ReplayOptions
 from jobs.resume import Hashes
-from jobs.tasks import FINISH_TASK, LogJob, read_job_log
+from jobs.tasks import FINISH_TASK, LogJob, cache_job_log, drive_cache_lock, read_job_log
 from test_closed_loop import write_log
 
 
@@ -132,3 +134,20 @@ def test_read_ahead_of_a_bad_log_leaves_the_error_to_the_tasks(tmp_path):
     assert not list((tmp_path / "work").glob("drive-*.pkl"))
     res = run_batch([log], tmp_path / "out", ReplayOptions(), rrd=False, jobs=2)
     assert res.outcomes[0].status == "failed" and "drive.mcap" in res.outcomes[0].error
+
+
+@pytest.mark.skipif(tasks.fcntl is None, reason="no flock: a task does not wait for the read-ahead")
+def test_a_task_waits_for_the_read_ahead_and_loads_its_cache(tmp_path):
+    log = tmp_path / "drive.mcap"
+    write_log(log, duration=6.0)
+    job = _job(tmp_path, log)
+    got = []
+    with drive_cache_lock(job, exclusive=True):  # the batch's parent, reading ahead
+        task = threading.Thread(target=lambda: got.append(read_job_log(job)))
+        task.start()
+        time.sleep(0.5)
+        assert task.is_alive() and not got  # waiting for the parent
+        drive = cache_job_log(job)
+        log.unlink()  # from here on only the cache can give the drive
+    task.join(60)
+    assert got and got[0].ego.height == drive.ego.height
