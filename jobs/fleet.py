@@ -3,7 +3,10 @@
 `expand_logs` turns folders and glob patterns into logs; `run_batch` replays them through a
 backend (`jobs.backends`): each log's planners are separate tasks in one pool (so two planners
 of one log, or planners of different logs, fill the workers alike), and a log's finishing task
-(table, metrics, report, recording) is submitted as soon as its planners are done.
+(table, metrics, report, recording) is submitted as soon as its planners are done. A single log
+on the local pool is read once by this process while the workers start, and finished here
+(`_execute`): nothing else would run on the machine by then, and a fresh worker would first
+spend ~1.5 s starting.
 
 Resumable: a log whose output folder is complete for the same log content and options
 (`jobs.resume`) is skipped as up to date; ``force`` redoes it. Folders are written atomically,
