@@ -3,7 +3,10 @@
 `expand_logs` turns folders and glob patterns into logs; `run_batch` replays them through a
 backend (`jobs.backends`): each log's planners are separate tasks in one pool (so two planners
 of one log, or planners of different logs, fill the workers alike), and a log's finishing task
-(table, metrics, report, recording) is submitted as soon as its planners are done.
+(table, metrics, report, recording) is submitted as soon as its planners are done. A single log
+on the local pool is read once by this process while the workers start, and finished here
+(`_execute`): nothing else would run on the machine by then, and a fresh worker would first
+spend ~1.5 s starting.
 
 Resumable: a log whose output folder is complete for the same log content and options
 (`jobs.resume`) is skipped as up to date; ``force`` redoes it. Folders are written atomically,
@@ -36,8 +39,8 @@ from jobs.output_lock import output_lock
 from jobs.resume import Hashes, file_sha256, folder_state, options_sha256
 from jobs.prefetch import Prefetch
 from jobs.task_progress import TaskProgress, read_task, task_file
-from jobs.tasks import (FINISH_TASK, LogJob, LogOutcome, PlannerOutput, error_line, finish_log, plan_log,
-                        read_job_log)
+from jobs.tasks import (FINISH_TASK, LogJob, LogOutcome, PlannerOutput, cache_job_log, drive_cache_lock,
+                        error_line, finish_log, plan_log)
 from planner.errors import UserError
 from planner.vehicle import load_vehicle
 from jobs.replay_job import ReplayOptions
@@ -183,10 +186,12 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
 
     try:
         if finish_here:
-            _read_ahead(jobs[0])
-        fill()
-        if finish_here:
+            with drive_cache_lock(jobs[0], exclusive=True):  # the workers wait for it (read_job_log)
+                fill()
+                _read_ahead(jobs[0])
             prefetch = Prefetch(freeze=True).start()
+        else:
+            fill()
         while pending:
             polled = list(pending.values())
             done, _ = wait(list(pending), timeout=POLL_S, return_when=FIRST_COMPLETED)
@@ -233,11 +238,12 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
 
 def _read_ahead(job: LogJob) -> None:
     """Read the log of a single-log batch into its work folder's drive cache
-    (`jobs.tasks.read_job_log`) before the planner workers start, so that each loads the cache
-    (~0.05 s) instead of both reading the log at once (~1 s each, on the same cores). A failure
-    is not reported here: the planner tasks meet it again and report it."""
+    (`jobs.tasks.cache_job_log`) while its planner workers spawn and import, so that each then
+    loads the cache (~0.05 s) instead of both reading the log at once (~1 s each, on the same
+    cores). The caller holds `drive_cache_lock` meanwhile, which the workers wait for. A
+    failure is not reported here: the planner tasks meet it again and report it."""
     with contextlib.suppress(Exception):
-        read_job_log(job)
+        cache_job_log(job)
 
 
 class _ReportedStages(TaskProgress):
