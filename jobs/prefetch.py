@@ -39,8 +39,8 @@ class Prefetch:
     then collects the garbage and freezes what is left (`gc.freeze`): the modules' objects live
     as long as the process, and once out of the collector's generations every later full
     collection (`jobs.memory.release_memory`, between the finishing stages) scans only what
-    was made since: ~0.1 s a collection instead of ~0.13 s x 4 with Rerun, matplotlib and
-    the planner stack loaded. Reference counting still frees frozen objects; only cyclic
+    was made since: ~0.01 s a collection instead of ~0.13 s (four of them) with Rerun,
+    matplotlib and the planner stack loaded. Reference counting still frees frozen objects; only cyclic
     garbage among them would be kept."""
 
     def __init__(self, modules: Iterable[str] = OUTPUT_MODULES, *, freeze: bool = False) -> None:

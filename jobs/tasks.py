@@ -143,18 +143,24 @@ def drive_cache_lock(job: LogJob, *, exclusive: bool) -> Iterator[None]:
     """An ``flock`` beside the drive cache of ``job``: the batch's parent holds it exclusively
     while it reads the log ahead of its planner workers (`jobs.fleet`), and `read_job_log`
     takes it shared, so a worker that starts meanwhile waits for the cache instead of reading
-    the log as well. Without fcntl (Windows) nothing waits: a worker may read the log itself."""
-    if fcntl is None:
-        yield
-        return
-    path = drive_cache_path(job).with_suffix(".lock")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    the log as well. Without fcntl (Windows), or where the lock file cannot be made, nothing
+    waits: a worker may read the log itself."""
+    fd = None
+    if fcntl is not None:
+        path = drive_cache_path(job).with_suffix(".lock")
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+            fcntl.flock(fd, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+        except OSError:  # a convenience, not a condition: go on without it
+            if fd is not None:
+                os.close(fd)
+            fd = None
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
         yield
     finally:
-        os.close(fd)  # drops the lock
+        if fd is not None:
+            os.close(fd)  # drops the lock
 
 
 def read_job_log(job: LogJob) -> Any:

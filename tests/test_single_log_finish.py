@@ -151,3 +151,12 @@ def test_a_task_waits_for_the_read_ahead_and_loads_its_cache(tmp_path):
         log.unlink()  # from here on only the cache can give the drive
     task.join(60)
     assert got and got[0].ego.height == drive.ego.height
+
+
+def test_without_a_lock_file_a_task_reads_the_log_itself(tmp_path):
+    log = tmp_path / "drive.mcap"
+    write_log(log, duration=6.0)
+    job = _job(tmp_path, log)
+    (tmp_path / "work").write_text("a file where the work folder should be")
+    with drive_cache_lock(job, exclusive=True):  # cannot lock: goes on without
+        assert read_job_log(job).ego.height > 2  # read from the log, no cache
