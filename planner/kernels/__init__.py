@@ -14,11 +14,20 @@ them). numba is imported on the first kernel call, not when the planner is impor
 command that never plans does not pay for it; compiled code is cached on disk (``cache=True``),
 so only the first process after an install compiles. Kernels use numpy's error model: a float
 division by zero gives inf or NaN, as in the references, never an exception.
+
+numba keys a kernel's cached code on its own source file only, yet a kernel that calls a kernel
+of another module has the callee compiled into it: after that module changes (``git pull`` in
+an editable install), the caller would keep running the callee's old code. So the kernels'
+caches go together: `refresh_stale_caches` clears them all when any kernel module's source
+differs from what they were compiled from.
 """
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import os
+from pathlib import Path
 from typing import Any, Callable
 
 __all__ = ["enabled", "jit", "set_enabled"]
@@ -38,6 +47,67 @@ def set_enabled(flag: bool) -> bool:
     return previous
 
 
+_CACHES_CHECKED = False
+_STAMP = "ehmpp-kernels.sha256"
+
+
+def sources_digest(folder: Path) -> str:
+    """SHA-256 over the names and contents of the ``*.py`` files in ``folder``."""
+    h = hashlib.sha256()
+    for path in sorted(folder.glob("*.py")):
+        h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def cache_folders(folder: Path) -> list[Path]:
+    """Where numba keeps the cached code of the kernels in ``folder``: ``__pycache__`` beside
+    them, and the mirror of their path under ``NUMBA_CACHE_DIR`` when that is set. (A
+    read-only install caches in numba's user-wide folder instead; reinstalling rewrites every
+    source file there, which invalidates every cached kernel anyway.)"""
+    out = [folder / "__pycache__"]
+    root = os.environ.get("NUMBA_CACHE_DIR")
+    if root:
+        out.append(Path(root) / folder.resolve().relative_to(folder.resolve().anchor))
+    return out
+
+
+def refresh_stale_caches(folder: Path, caches: list[Path]) -> bool:
+    """Delete numba's cache files (``*.nbi``, ``*.nbc``) in ``caches`` unless each holds the
+    digest of ``folder``'s current sources (`sources_digest`), then record it; returns whether
+    any folder was cleared. Processes starting together take turns (an ``flock``)."""
+    digest = sources_digest(folder)
+    cleared = False
+    for cache in caches:
+        try:  # made now if missing, so that the code numba caches there next carries the stamp
+            cache.mkdir(parents=True, exist_ok=True)
+        except OSError:  # not writable: numba does not cache there either
+            continue
+        stamp = cache / _STAMP
+        with contextlib.suppress(OSError), open(cache / f"{_STAMP}.lock", "a") as lock:
+            try:
+                import fcntl
+                fcntl.flock(lock, fcntl.LOCK_EX)
+            except ImportError:  # pragma: no cover - Windows: no turns
+                pass
+            if stamp.is_file() and stamp.read_text().strip() == digest:
+                continue
+            for f in [*cache.glob("*.nbi"), *cache.glob("*.nbc")]:
+                f.unlink(missing_ok=True)
+            tmp = cache / f".{_STAMP}.{os.getpid()}.tmp"
+            tmp.write_text(digest + "\n")
+            os.replace(tmp, stamp)
+            cleared = True
+    return cleared
+
+
+def _check_caches_once() -> None:
+    global _CACHES_CHECKED
+    if not _CACHES_CHECKED:
+        _CACHES_CHECKED = True
+        folder = Path(__file__).resolve().parent
+        refresh_stale_caches(folder, cache_folders(folder))
+
+
 class _LazyJit:
     """A Python function compiled with ``numba.njit(cache=True)`` on its first call."""
 
@@ -51,6 +121,8 @@ class _LazyJit:
         """The numba dispatcher (compiled, or loaded from the cache, on the first request)."""
         if self._compiled is None:
             import numba  # deferred: importing numba costs ~0.5 s of CLI start-up
+
+            _check_caches_once()
 
             # A kernel may call another kernel (e.g. `interp_at`): numba only calls its own
             # dispatchers, so each such global of the calling module is bound to the callee's
