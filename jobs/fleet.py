@@ -216,6 +216,11 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
                         if prefetch is None:
                             pending[executor.submit(finish_log, job, results)] = ("finish", job, None)
                             continue
+                        # The pool has no more work: close it first. (It replaces each worker
+                        # that exits after its task; a stop during the finish would otherwise
+                        # kill such an idle replacement inside the task queue's lock, and the
+                        # next one would wait on that lock for ever.)
+                        executor.shutdown(wait=True)
                         prefetch.join()
                         credit += FINISH_WEIGHT
                         outcomes[job.name] = finish_log(job, results, stages=_ReportedStages(job, reporter))

@@ -10,6 +10,7 @@ import os
 import sys
 import threading
 import time
+from pathlib import Path
 
 import pytest
 
@@ -160,3 +161,28 @@ def test_without_a_lock_file_a_task_reads_the_log_itself(tmp_path):
     (tmp_path / "work").write_text("a file where the work folder should be")
     with drive_cache_lock(job, exclusive=True):  # cannot lock: goes on without
         assert read_job_log(job).ego.height > 2  # read from the log, no cache
+
+
+def test_ctrl_c_while_the_parent_finishes_a_log_leaves_nothing(tmp_path):
+    """SIGINT once the finishing step has begun (in the batch's own process): exit 130 with one
+    line, and no output folder, temporary or work file left."""
+    import glob
+    import signal
+    import subprocess
+
+    root = Path(__file__).resolve().parent.parent
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "ehmpp_cli", "replay", str(root / "sample_logs" / "urban_udds.mcap"),
+                             "--out", str(out), "--end", "60"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, cwd=root)
+    deadline = time.monotonic() + 600
+    while not glob.glob(str(out / ".ehmpp-work" / "*" / "progress-finish.json")):
+        assert proc.poll() is None and time.monotonic() < deadline, "the replay ended before its finishing step"
+        time.sleep(0.02)
+    time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    assert err.strip().splitlines()[-1].startswith("ehmpp: interrupted")
+    assert not out.exists() or not any(out.iterdir()), list(out.rglob("*"))
