@@ -3,8 +3,9 @@ otherwise only wait.
 
 A single-log batch's parent process waits for its planner workers for the whole replay and then
 writes the log's outputs itself (`jobs.fleet`). Writing them first imports Rerun, matplotlib,
-pandas (through pyarrow, for the recording's blueprint) and the report modules: about 1.5 s of
-CPU that is on the critical path if it is done after the planners, and free while they run.
+the report modules and, where installed, pandas (through pyarrow, for the recording's
+blueprint): about 1.5 s of CPU that is on the critical path if it is done after the planners,
+and free while they run.
 
 Importing in a thread is safe (each module has its own import lock); a module that fails to
 import here is simply not imported: the code that needs it imports it again and reports the
@@ -19,10 +20,13 @@ import importlib
 import threading
 from typing import Iterable
 
+# Not a dependency of ehmpp, but where it is installed pyarrow imports it (~0.3 s) the first time
+# Rerun's blueprint converts a list: worth importing ahead then, nothing lost where it is absent.
+OPTIONAL_MODULES: tuple[str, ...] = ("pandas",)
+
 # What `jobs.tasks.finish_log` imports that the batch's parent has not: the metrics and report,
 # the figures (matplotlib), the recording (Rerun) and its world index (the reference line, with
-# scipy); pandas is what Rerun's blueprint pulls in through pyarrow the first time it converts a
-# list.
+# scipy), then `OPTIONAL_MODULES`.
 OUTPUT_MODULES: tuple[str, ...] = (
     "metrics.summary",
     "metrics.figures",
@@ -30,7 +34,7 @@ OUTPUT_MODULES: tuple[str, ...] = (
     "metrics.sweep_summary",
     "replay.sim.recording",
     "planner.reference_line",  # scipy.interpolate / spatial: the recording's world index
-    "pandas",
+    *OPTIONAL_MODULES,
 )
 
 

@@ -17,7 +17,7 @@ import pytest
 import jobs.fleet as fleet
 import jobs.tasks as tasks
 from jobs.fleet import run_batch
-from jobs.prefetch import OUTPUT_MODULES, Prefetch
+from jobs.prefetch import OPTIONAL_MODULES, OUTPUT_MODULES, Prefetch
 from jobs.replay_job import ReplayOptions
 from jobs.resume import Hashes
 from jobs.tasks import FINISH_TASK, LogJob, cache_job_log, drive_cache_lock, read_job_log
@@ -83,9 +83,11 @@ def test_prefetch_imports_in_a_thread_and_keeps_going_past_a_failure():
 
 
 def test_output_modules_are_importable():
+    """Every module the finishing step needs imports; only the optional ones (pandas, not a
+    dependency) may be missing."""
     p = Prefetch(OUTPUT_MODULES).start()
     p.join()
-    assert p.failed == []
+    assert set(p.failed) <= set(OPTIONAL_MODULES), p.failed
 
 
 def test_single_log_batch_finishes_in_this_process_and_reports_its_stages(tmp_path, finishes):
