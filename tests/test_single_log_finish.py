@@ -167,24 +167,29 @@ def test_without_a_lock_file_a_task_reads_the_log_itself(tmp_path):
 
 def test_ctrl_c_while_the_parent_finishes_a_log_leaves_nothing(tmp_path):
     """SIGINT once the finishing step has begun (in the batch's own process): exit 130 with one
-    line, and no output folder, temporary or work file left."""
+    line, and no output folder, temporary or work file left. The signal goes as soon as the
+    finishing step's progress file appears (polled every 5 ms): its first stage, with the table,
+    metrics, figures and recording still ahead (~0.5 s at least for a 2-minute window). Should
+    the run still end first (a very busy machine), it is repeated once with a longer window."""
     import glob
     import signal
     import subprocess
 
     root = Path(__file__).resolve().parent.parent
-    out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "ehmpp_cli", "replay", str(root / "sample_logs" / "urban_udds.mcap"),
-                             "--out", str(out), "--end", "60"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, cwd=root)
-    deadline = time.monotonic() + 600
-    while not glob.glob(str(out / ".ehmpp-work" / "*" / "progress-finish.json")):
-        assert proc.poll() is None and time.monotonic() < deadline, "the replay ended before its finishing step"
-        time.sleep(0.02)
-    time.sleep(0.2)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, err
+    for end in ("120", "400"):
+        out = tmp_path / f"out-{end}"
+        proc = subprocess.Popen([sys.executable, "-m", "ehmpp_cli", "replay",
+                                 str(root / "sample_logs" / "urban_udds.mcap"), "--out", str(out), "--end", end],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=root)
+        deadline = time.monotonic() + 600
+        while not glob.glob(str(out / ".ehmpp-work" / "*" / "progress-finish.json")):
+            assert proc.poll() is None and time.monotonic() < deadline, "the replay ended before its finishing step"
+            time.sleep(0.005)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)  # a hang fails here
+        if proc.returncode != 0:
+            break
+    assert proc.returncode == 130, (proc.returncode, err)
     assert "Traceback" not in err
     assert err.strip().splitlines()[-1].startswith("ehmpp: interrupted")
     assert not out.exists() or not any(out.iterdir()), list(out.rglob("*"))
