@@ -165,12 +165,22 @@ def test_without_a_lock_file_a_task_reads_the_log_itself(tmp_path):
         assert read_job_log(job).ego.height > 2  # read from the log, no cache
 
 
-def test_ctrl_c_while_the_parent_finishes_a_log_leaves_nothing(tmp_path):
-    """SIGINT once the finishing step has begun (in the batch's own process): exit 130 with one
-    line, and no output folder, temporary or work file left. The signal goes as soon as the
-    finishing step's progress file appears (polled every 5 ms): its first stage, with the table,
-    metrics, figures and recording still ahead (~0.5 s at least for a 2-minute window). Should
-    the run still end first (a very busy machine), it is repeated once with a longer window."""
+def _signals_delivered() -> None:
+    """In the child before it runs the CLI: SIGTERM not blocked (a child inherits its parent's
+    signal mask)."""
+    import signal
+
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})
+
+
+def test_a_stop_while_the_parent_finishes_a_log_leaves_nothing(tmp_path):
+    """A stop (SIGTERM: the CLI's own handler, the same unwinding as Ctrl-C, and unlike SIGINT
+    not left ignored by whatever ran before in this process) once the finishing step has begun
+    in the batch's own process: exit 143 with one line, no output folder, temporary or work
+    file left, no hang. The signal goes as soon as the finishing step's progress file appears
+    (polled every 5 ms): its first stage, with the table, metrics, figures and recording still
+    ahead (~0.5 s at least for a 2-minute window). Should the run still end first, it is
+    repeated once with a longer window."""
     import glob
     import signal
     import subprocess
@@ -180,16 +190,17 @@ def test_ctrl_c_while_the_parent_finishes_a_log_leaves_nothing(tmp_path):
         out = tmp_path / f"out-{end}"
         proc = subprocess.Popen([sys.executable, "-m", "ehmpp_cli", "replay",
                                  str(root / "sample_logs" / "urban_udds.mcap"), "--out", str(out), "--end", end],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=root)
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=root,
+                                preexec_fn=_signals_delivered)
         deadline = time.monotonic() + 600
         while not glob.glob(str(out / ".ehmpp-work" / "*" / "progress-finish.json")):
             assert proc.poll() is None and time.monotonic() < deadline, "the replay ended before its finishing step"
             time.sleep(0.005)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=120)  # a hang fails here
         if proc.returncode != 0:
             break
-    assert proc.returncode == 130, (proc.returncode, err)
+    assert proc.returncode == 143, (proc.returncode, err)
     assert "Traceback" not in err
-    assert err.strip().splitlines()[-1].startswith("ehmpp: interrupted")
+    assert err.strip().splitlines()[-1].startswith("ehmpp: terminated")
     assert not out.exists() or not any(out.iterdir()), list(out.rglob("*"))
