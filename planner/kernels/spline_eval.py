@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from planner import kernels
+from planner.kernels.searchsorted import searchsorted_right
 
 
 @kernels.jit
@@ -31,18 +32,7 @@ def _evaluate_compiled(gs, coef, s0, s1, s):  # pragma: no cover - compiled; che
         sq = s[q]
         sc = sq if not sq < s0 else s0  # np.minimum(np.maximum(s, s0), s1), NaN propagating
         sc = sc if not sc > s1 else s1
-        if sc != sc:
-            i = ng  # np.searchsorted puts NaN after everything
-        else:
-            lo, hi = 0, ng  # side="right": the first index with gs[index] > sc
-            while lo < hi:
-                mid = (lo + hi) // 2
-                if gs[mid] <= sc:
-                    lo = mid + 1
-                else:
-                    hi = mid
-            i = lo
-        i = i - 1
+        i = searchsorted_right(gs, sc) - 1  # np.searchsorted(side="right"); NaN goes after everything
         i = i if i > 0 else 0
         i = i if i < ng - 2 else ng - 2
         t = sc - gs[i]
