@@ -7,9 +7,11 @@ Exit codes: 0 success, 1 a check failed (``validate`` found problems) or an inte
 
 from __future__ import annotations
 
+import importlib.machinery
 import signal
 import sys
 import traceback
+from pathlib import Path
 from typing import Any
 
 import typer
@@ -132,8 +134,29 @@ def _usage_error(err: Any) -> int:
     return int(getattr(err, "exit_code", 2))
 
 
+# The names pip gives the console script (``ehmpp``; ``ehmpp-script.py`` on some Windows setups).
+_SCRIPT_STEMS = frozenset({"ehmpp", "ehmpp-script"})
+
+
+def _spawned_workers_skip_the_script() -> None:
+    """A spawned worker (`multiprocessing`'s "spawn") first re-runs the parent's main module
+    from its path, so that functions defined there unpickle. For the ``ehmpp`` console script
+    that is only ``from ehmpp_cli.main import run``: every planner worker would import the whole
+    CLI (Typer and every command, ~0.3 s of CPU each) before its task, on the critical path of a
+    replay. Naming the script as a package's ``__main__`` (what ``python -m ehmpp_cli`` gives)
+    makes the workers skip it, as they skip any ``__main__`` module run by name. Only the
+    console script itself is renamed: a user's own script that calls `run` keeps its main."""
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    if main is None or getattr(main, "__spec__", None) is not None or not path:
+        return
+    if Path(path).stem in _SCRIPT_STEMS and getattr(main, "run", None) is run:
+        main.__spec__ = importlib.machinery.ModuleSpec("ehmpp_cli.__main__", None)
+
+
 def run(argv: list[str] | None = None) -> None:
     """Console-script entry: run the app; user errors become one line and exit code 2."""
+    _spawned_workers_skip_the_script()
     args = list(sys.argv[1:] if argv is None else argv)
     cut = args.index("--") if "--" in args else len(args)
     debug = "--debug" in args[:cut]

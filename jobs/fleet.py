@@ -188,6 +188,8 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
         if finish_here:
             with drive_cache_lock(jobs[0], exclusive=True):  # the workers wait for it (read_job_log)
                 fill()
+                if not queue and hasattr(executor, "stop_spawning"):
+                    executor.stop_spawning()  # each planner has its fresh worker: none to replace
                 _read_ahead(jobs[0])
             prefetch = Prefetch(freeze=True).start()
         else:
@@ -216,11 +218,12 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
                         if prefetch is None:
                             pending[executor.submit(finish_log, job, results)] = ("finish", job, None)
                             continue
-                        # The pool has no more work: close it first. (It replaces each worker
-                        # that exits after its task; a stop during the finish would otherwise
-                        # kill such an idle replacement inside the task queue's lock, and the
-                        # next one would wait on that lock for ever.)
-                        executor.shutdown(wait=True)
+                        # The pool has no more work. Unless it stopped spawning (above), close
+                        # it first: it replaces each worker that exits after its task, and a
+                        # stop during the finish would kill such an idle replacement inside the
+                        # task queue's lock, where the next one would wait for ever.
+                        if getattr(executor, "spawning", True):
+                            executor.shutdown(wait=True)
                         prefetch.join()
                         credit += FINISH_WEIGHT
                         outcomes[job.name] = finish_log(job, results, stages=_ReportedStages(job, reporter))

@@ -9,7 +9,9 @@ Each task gets a fresh worker (``max_tasks_per_child=1``): a planner task leaves
 caches, compiled kernels and a fragmented heap behind, and a log's finishing task (table,
 metrics, figures, recording) run on top of that peaked ~170 MiB higher on a 3-hour log than in a
 fresh process. A new worker costs its imports (about 1.5 s of CPU) per task, against tasks of
-tens of seconds to minutes.
+tens of seconds to minutes. The pool replaces each worker as it exits; `stop_spawning` ends that
+once every task of a batch has its worker (a single log's planners), so that the batch does not
+spawn workers only to shut them down.
 """
 
 from __future__ import annotations
@@ -34,6 +36,19 @@ class LocalExecutor(ProcessPoolExecutor):
                          max_tasks_per_child=1)
         self.capacity = jobs
         self.runs_here = True  # its workers share this machine (and disk) with the caller
+        self.spawning = True  # see stop_spawning
+
+    def stop_spawning(self) -> None:
+        """Start no more workers: one that exits after its task is not replaced. Call it only when
+        every task submitted so far got a worker of its own when it was submitted (as many tasks
+        as workers, submitted to a fresh pool), and submit nothing after it."""
+        self.spawning = False
+
+    def _adjust_process_count(self) -> None:
+        # ProcessPoolExecutor calls this on each submit and whenever a worker exits after its
+        # task (max_tasks_per_child): the replacement would be spawned, import, and be shut down.
+        if self.spawning:
+            super()._adjust_process_count()
 
     def terminate(self) -> None:
         """Kill the workers (running tasks are lost) and shut the pool down."""
