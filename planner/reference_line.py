@@ -24,8 +24,7 @@ import weakref
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline
-from scipy.linalg import solveh_banded
+from scipy.linalg import solve_banded, solveh_banded
 from scipy.spatial import cKDTree
 
 from planner.errors import UserError
@@ -97,6 +96,43 @@ def smooth_polyline(points: np.ndarray, ds: float, smooth_length_m: float, max_d
     return out
 
 
+def natural_cubic_coefficients(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Piecewise-polynomial coefficients (4, n-1, d) of the C2 cubic spline through the points
+    ``y`` (n, d) at the strictly increasing ``x`` (n,) with zero second derivative at both ends:
+    on piece i, p(t) = c0 t^3 + c1 t^2 + c2 t + c3 with t = x - x[i].
+
+    The same operations, in the same order, as ``scipy.interpolate.CubicSpline(x, y, axis=0,
+    bc_type="natural").c`` (the tridiagonal system for the slopes, then the Hermite
+    coefficients), so the numbers are scipy's; done here because importing
+    `scipy.interpolate` (which pulls in scipy.optimize and scipy.special) costs each planner
+    process ~0.25 s of start-up. tests/test_reference_line_spline.py compares the two."""
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    n = x.shape[0]
+    dx = np.diff(x)
+    dxr = dx.reshape([dx.shape[0]] + [1] * (y.ndim - 1))
+    slope = np.diff(y, axis=0) / dxr
+    end_d2 = np.zeros(y.shape[1:])  # the natural condition: y'' = 0 at both ends
+    # Banded (1, 1) system for the slopes s at the knots; rows 1..n-2 are C2 continuity.
+    A = np.zeros((3, n))
+    b = np.empty((n,) + y.shape[1:], dtype=y.dtype)
+    A[1, 1:-1] = 2 * (dx[:-1] + dx[1:])
+    A[0, 2:] = dx[:-1]
+    A[-1, :-2] = dx[1:]
+    b[1:-1] = 3 * (dxr[1:] * slope[:-1] + dxr[:-1] * slope[1:])
+    A[1, 0] = 2 * dx[0]
+    A[0, 1] = dx[0]
+    b[0] = -0.5 * end_d2 * dx[0] ** 2 + 3 * (y[1] - y[0])
+    A[1, -1] = 2 * dx[-1]
+    A[-1, -2] = dx[-1]
+    b[-1] = 0.5 * end_d2 * dx[-1] ** 2 + 3 * (y[-1] - y[-2])
+    m = b.shape[0]
+    slopes = solve_banded((1, 1), A, b.reshape(m, -1), overwrite_ab=True, overwrite_b=True,
+                          check_finite=False).reshape(b.shape)
+    t = (slopes[:-1] + slopes[1:] - 2 * slope) / dxr
+    return np.stack((t / dxr, (slope - slopes[:-1]) / dxr - t, slopes[:-1], y[:-1]))
+
+
 class _Geometry:
     """Smoothed full-route geometry: stations, points, and a C2 cubic spline through them."""
 
@@ -109,8 +145,8 @@ class _Geometry:
         # Re-align: resampling used the route polyline's own arc length; Route.s is the same metric.
         self.s = s
         self.params = params
-        spline = CubicSpline(s, pts, axis=0, bc_type="natural")
-        self.coef = spline.c  # (4, K-1, 2): p(t) = c0 t^3 + c1 t^2 + c2 t + c3, t = s - s_i
+        # (4, K-1, 2): p(t) = c0 t^3 + c1 t^2 + c2 t + c3, t = s - s_i
+        self.coef = natural_cubic_coefficients(s, pts)
         self._coef_rows = np.ascontiguousarray(self.coef.transpose(1, 0, 2))  # (K-1, 4, 2)
         self.max_deviation_m = float(np.max(np.hypot(*(pts - raw).T)))
         x, d1, d2, d3 = self.eval_spline(s)
