@@ -16,6 +16,7 @@ fails) and the previous phase decision (hysteresis of the phase rule).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, replace
 from typing import Any
@@ -87,7 +88,8 @@ class Planner:
         ego = req.ego
         diag = Diagnostics()
         ms = diag.stage_ms
-        if not all(np.isfinite([ego.x, ego.y, ego.yaw, ego.v, ego.a])):
+        if not (math.isfinite(ego.x) and math.isfinite(ego.y) and math.isfinite(ego.yaw) and math.isfinite(ego.v)
+                and math.isfinite(ego.a)):
             raise ValueError(f"non-finite ego state {ego}")
         v0 = max(float(ego.v), 0.0)
         # obstacle tracks (acceleration estimates) and perception dropouts held for a moment
@@ -169,11 +171,12 @@ class Planner:
         diag.speed_qp_t, diag.speed_qp_s = tt, out.s
         diag.speed_limit = setup.v_limit
         grade0 = float(graph.grade_at(0.0))
+        a_acc0, a_dec0 = ev_targets.a_opt_pair(np.array([v0]), veh, np.array([grade0]))
         diag.targets = {
             "v_target": phase.v_target,
             "v_opt": float(v_opt_fast(veh, grade0)),
-            "a_acc_opt": float(ev_targets.a_acc_opt(np.array([v0]), veh, np.array([grade0]))[0]),
-            "a_dec_opt": float(ev_targets.a_dec_opt(np.array([v0]), veh, np.array([grade0]))[0]),
+            "a_acc_opt": float(a_acc0[0]),
+            "a_dec_opt": float(a_dec0[0]),
             "d1": float(phase.d1), "d2": float(phase.d2), "v_final": float(phase.v_final),
             "energy_aware": float(cfg.strategy.energy_aware), "dp_cost": float(dp.cost),
             "dp_ds": float(dp.grid["ds"]),

@@ -158,7 +158,7 @@ class _Geometry:
 
     def eval_spline(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Point and first three derivatives w.r.t. s, (M, 2) each, inside [s0, s_end]."""
-        i = np.minimum(np.maximum(np.searchsorted(self.s, s, side="right") - 1, 0), len(self.s) - 2)
+        i = np.minimum(np.maximum(self.s.searchsorted(s, side="right") - 1, 0), len(self.s) - 2)
         t = (s - self.s[i])[:, None]
         c = self._coef_rows[i]  # (M, 4, 2): one gather instead of four
         c0, c1, c2, c3 = c[:, 0], c[:, 1], c[:, 2], c[:, 3]
@@ -261,9 +261,9 @@ class ReferenceLine:
 
     def window(self, s_center: float, behind_m: float = 30.0, ahead_m: float = 200.0) -> "ReferenceLine":
         """A view covering [s_center - behind_m, s_center + ahead_m], clipped to the route."""
-        g = self._g
-        i0 = min(max(int(np.searchsorted(g.s, s_center - behind_m, side="right")) - 1, 0), len(g.s) - 2)
-        i1 = min(max(int(np.searchsorted(g.s, s_center + ahead_m, side="left")), i0 + 1), len(g.s) - 1)
+        g = self._g  # (the ndarray method: np.searchsorted's wrapper costs more than this search)
+        i0 = min(max(int(g.s.searchsorted(s_center - behind_m, side="right")) - 1, 0), len(g.s) - 2)
+        i1 = min(max(int(g.s.searchsorted(s_center + ahead_m, side="left")), i0 + 1), len(g.s) - 1)
         return ReferenceLine(g, i0, i1)
 
     def around(self, x: float, y: float, s_hint: float | None = None, behind_m: float | None = None,
@@ -319,6 +319,10 @@ class ReferenceLine:
 
     def evaluate(self, s: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(x, y, heading, kappa, dkappa) at arc lengths ``s`` (any shape, returned flat)."""
+        if kernels.enabled():  # `_eval` and `_curvature` in one compiled call (the same numbers)
+            p, d1, kappa, dkappa = spline_eval.evaluate_with_curvature(self._g.s, self._g._coef_rows, self._s0, self._s1,
+                                                                       np.asarray(s, dtype=float).ravel())
+            return p[:, 0], p[:, 1], np.arctan2(d1[:, 1], d1[:, 0]), kappa, dkappa
         p, d1, d2, d3 = self._eval(s)
         kappa, dkappa = _curvature(d1, d2, d3)
         return p[:, 0], p[:, 1], np.arctan2(d1[:, 1], d1[:, 0]), kappa, dkappa
@@ -360,8 +364,8 @@ class ReferenceLine:
             # One hint for all points (the usual case): search only that stretch of the line
             # (a sub-window, k-d tree free), instead of masking the whole line.
             h = float(hint[0])
-            a = int(np.searchsorted(self.s, h - hint_radius_m, side="right")) - 1
-            b = int(np.searchsorted(self.s, h + hint_radius_m, side="left"))
+            a = int(self.s.searchsorted(h - hint_radius_m, side="right")) - 1
+            b = int(self.s.searchsorted(h + hint_radius_m, side="left"))
             a, b = max(a, 0), min(b, len(self.s) - 1)
             if b - a >= 1 and (a > 0 or b < len(self.s) - 1):
                 sub = ReferenceLine(self._g, self._i0 + a, self._i0 + b)
@@ -382,10 +386,16 @@ class ReferenceLine:
             return self._project(px, py, True, True, None, hint_radius_m)  # the hint admits the whole window
         if h - h == 0.0:  # np.ptp of the one hint is 0 (not for a NaN or infinite hint)
             n = len(self.s)
-            a = int(np.searchsorted(self.s, h - hint_radius_m, side="right")) - 1
-            b = int(np.searchsorted(self.s, h + hint_radius_m, side="left"))
+            a = int(self.s.searchsorted(h - hint_radius_m, side="right")) - 1
+            b = int(self.s.searchsorted(h + hint_radius_m, side="left"))
             a, b = max(a, 0), min(b, n - 1)
             if b - a >= 1 and (a > 0 or b < n - 1):
+                if kernels.enabled() and px.size <= 32 and b - a < 4000:
+                    # the sub-line's `_project` takes its compiled branch (no hint, no k-d tree):
+                    # the same call on the stretch's arrays, without building the sub-line
+                    return spline_projection.project(px, py, self.s[a:b + 1], self.x[a:b + 1], self.y[a:b + 1],
+                                                     self._g.s, self._g._coef_rows, self._s0, self._s1, a == 0,
+                                                     b == n - 1, _COARSE)
                 sub = ReferenceLine(self._g, self._i0 + a, self._i0 + b)
                 sub._s0, sub._s1 = self._s0, self._s1
                 return sub._project(px, py, a == 0, b == n - 1)

@@ -47,7 +47,7 @@ class Route:
 
     def speed_limit_at(self, s: np.ndarray | float) -> np.ndarray:
         """Speed limit (m/s) in force at arc length ``s`` (piecewise constant from each entry)."""
-        idx = np.searchsorted(self.speed_limit_s, np.asarray(s, dtype=float), side="right") - 1
+        idx = self.speed_limit_s.searchsorted(np.asarray(s, dtype=float), side="right") - 1
         # np.clip without its Python-level overhead (exact for integers)
         return self.speed_limit_mps[np.minimum(np.maximum(idx, 0), len(self.speed_limit_mps) - 1)]
 

@@ -29,8 +29,8 @@ from planner.config import PlannerConfig
 from planner.interp1d import interp as _interp
 from planner import kernels
 from planner.cruise import parse_cruise
-from planner.kernels import polyline_projection, st_maybe_near, st_path_geom, st_target
-from planner.kernels.st_path_geom import unwrap_yaw
+from planner.kernels import path_stations, polyline_projection, st_maybe_near, st_path_geom, st_target
+from planner.kernels.st_path_geom import unwrap_yaw  # noqa: F401 - re-exported (replay.sim.closed_loop)
 from planner.obstacle_tracks import travel
 from planner.route import Route
 from planner.speed_targets import V_TAB, dist_tables, profile_grade_key, target_profile, v_opt_table
@@ -57,12 +57,8 @@ class PathGeom:
         """Build from station arrays; ``d`` is measured from the ego's projection on the path."""
         x = np.asarray(x, float)
         y = np.asarray(y, float)
-        arc = st_path_geom.arc_length(x, y)
-        geom = cls(arc, np.asarray(s, float), np.asarray(l, float), x, y, np.asarray(yaw, float),
-                   np.asarray(kappa, float))
-        d0, _ = project_points(geom, np.array([ego_xy[0]]), np.array([ego_xy[1]]))
-        geom.d = arc - float(d0[0])
-        return geom
+        d = st_path_geom.anchored_arc_length(x, y, ego_xy[0], ego_xy[1])  # arc length less the ego's foot point's
+        return cls(d, np.asarray(s, float), np.asarray(l, float), x, y, np.asarray(yaw, float), np.asarray(kappa, float))
 
     @property
     def length_ahead(self) -> float:
@@ -71,16 +67,10 @@ class PathGeom:
 
     def interp(self, d: np.ndarray) -> dict[str, np.ndarray]:
         """Route s, l, x, y, yaw, kappa at path positions ``d`` (linear; extrapolated past the end
-        along the last heading). One kernel call (`planner.kernels.st_path_geom.stations`)."""
-        d = np.asarray(d, float)
-        yaw_u = unwrap_yaw(self.yaw)
-        ends = yaw_u[[0, 0, -1, -1]]  # numpy's cos / sin of the end headings (numpy scalars before)
-        ends[0::2] = np.cos(ends[0::2])
-        ends[1::2] = np.sin(ends[1::2])
-        tab = np.stack([self.s, self.l, self.x, self.y, self.kappa, yaw_u])
-        out = st_path_geom.stations(d, self.d, tab, ends)
-        yaw = (out[5] + np.pi) % (2 * np.pi) - np.pi
-        return {"s": out[0], "l": out[1], "x": out[2], "y": out[3], "kappa": out[4], "yaw": yaw}
+        along the last heading). One kernel call (`planner.kernels.path_stations`)."""
+        out = path_stations.path_stations(np.asarray(d, float), self.d, self.s, self.l, self.x, self.y, self.kappa,
+                                          self.yaw)
+        return {"s": out[0], "l": out[1], "x": out[2], "y": out[3], "kappa": out[4], "yaw": out[5]}
 
 
 def project_points(geom: PathGeom, qx: np.ndarray, qy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -165,7 +155,7 @@ class StGraph:
         position, so a cap is never interpolated away at the edge of its stretch)."""
         if self.cap_v is None:
             return np.full(np.shape(d), np.inf)
-        i = np.minimum(np.maximum(np.searchsorted(self.limit_d, d), 1), len(self.limit_d) - 1)  # np.clip
+        i = np.minimum(np.maximum(self.limit_d.searchsorted(d), 1), len(self.limit_d) - 1)  # np.clip
         return np.minimum(self.cap_v[i - 1], self.cap_v[i])
 
     def target_at(self, d: np.ndarray) -> np.ndarray:
@@ -224,7 +214,7 @@ def _obstacle_region(o: Obstacle, geom: PathGeom, t: np.ndarray, vehicle: Vehicl
     if np.sqrt(dmin) > reach + span + 2.0:
         return None
     d_c, l_c = project_points(geom, cx, cy)
-    j = np.minimum(np.maximum(np.searchsorted(geom.d, d_c), 0), len(geom.d) - 1)  # np.clip
+    j = np.minimum(np.maximum(geom.d.searchsorted(d_c), 0), len(geom.d) - 1)  # np.clip
     rel = o.yaw - geom.yaw[j]
     c, s = np.abs(np.cos(rel)), np.abs(np.sin(rel))
     lon_half = 0.5 * o.length * c + 0.5 * o.width * s

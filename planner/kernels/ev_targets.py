@@ -20,7 +20,7 @@ import numpy as np
 from planner import kernels, targets
 from planner.vehicle import G, Vehicle
 
-__all__ = ["a_acc_opt", "a_dec_opt", "phase_targets", "vehicle_constants"]
+__all__ = ["a_acc_opt", "a_dec_opt", "a_opt_pair", "phase_targets", "vehicle_constants"]
 
 
 @lru_cache(maxsize=32)
@@ -90,6 +90,17 @@ def a_dec_opt(v: np.ndarray, vehicle: Vehicle, grade=0.0) -> np.ndarray:
     if not kernels.enabled() or v.ndim != 1:
         return np.asarray(targets.a_dec_opt(v, vehicle, grade), float)
     return _dec_compiled(v, *_trig(v, grade), vehicle_constants(vehicle))
+
+
+def a_opt_pair(v: np.ndarray, vehicle: Vehicle, grade=0.0) -> tuple[np.ndarray, np.ndarray]:
+    """(`a_acc_opt`, `a_dec_opt`) of the same speeds and grade, the grade's cos / sin computed
+    once (the pipeline's diagnostics at the ego, every cycle; the same numbers as the two calls)."""
+    v = np.ascontiguousarray(v, dtype=np.float64)
+    if not kernels.enabled() or v.ndim != 1:
+        return a_acc_opt(v, vehicle, grade), a_dec_opt(v, vehicle, grade)
+    cos_t, sin_t = _trig(v, grade)
+    k = vehicle_constants(vehicle)
+    return _acc_compiled(v, cos_t, sin_t, k), _dec_compiled(v, cos_t, sin_t, k)
 
 
 @kernels.jit

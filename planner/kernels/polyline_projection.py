@@ -84,6 +84,9 @@ def _project_compiled(x, y, d, qx, qy):  # pragma: no cover - compiled; checked 
     return along, cross
 
 
+project_kernel = _project_compiled  # for other kernels to call (float64 contiguous arrays, two vertices at least)
+
+
 def project(x: np.ndarray, y: np.ndarray, d: np.ndarray, qx: np.ndarray, qy: np.ndarray
             ) -> tuple[np.ndarray, np.ndarray]:
     """(along, cross) of each query point (compiled when `planner.kernels.enabled`, else the

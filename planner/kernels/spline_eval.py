@@ -9,7 +9,9 @@ overshoot along the unit tangent, derivatives: the unit tangent, 0, 0).
 The numpy reference is `ReferenceLine._eval` (with `_Geometry.eval_spline`); the kernel does the
 same float operations in the same order (bit-identical results, tests/test_kernels.py). The
 curvature kernel (signed curvature and its arc-length derivative from those derivatives) has
-`planner.reference_line._curvature` as its reference.
+`planner.reference_line._curvature` as its reference. `evaluate_with_curvature` is the two in
+one call (`ReferenceLine.evaluate`, every cycle on the reference path): the same kernels, one
+Python-to-kernel crossing instead of two, and no (M, 2) second and third derivatives handed back.
 """
 
 from __future__ import annotations
@@ -85,3 +87,18 @@ def curvature(d1: np.ndarray, d2: np.ndarray, d3: np.ndarray) -> tuple[np.ndarra
     holds the numpy reference and calls this only when `planner.kernels.enabled`)."""
     return _curvature_compiled(np.ascontiguousarray(d1, dtype=np.float64), np.ascontiguousarray(d2, dtype=np.float64),
                                np.ascontiguousarray(d3, dtype=np.float64))
+
+
+@kernels.jit
+def _evaluate_with_curvature_compiled(gs, coef, s0, s1, s):  # pragma: no cover - compiled
+    p, d1, d2, d3 = _evaluate_compiled(gs, coef, s0, s1, s)
+    kappa, dkappa = _curvature_compiled(d1, d2, d3)
+    return p, d1, kappa, dkappa
+
+
+def evaluate_with_curvature(gs: np.ndarray, coef: np.ndarray, s0: float, s1: float, s: np.ndarray
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Point and first derivative (M, 2) and the curvature and its arc-length derivative (M,):
+    `evaluate` then `curvature` in one compiled call (the caller, `ReferenceLine.evaluate`,
+    holds the numpy reference and calls this only when `planner.kernels.enabled`)."""
+    return _evaluate_with_curvature_compiled(gs, coef, float(s0), float(s1), np.ascontiguousarray(s, dtype=np.float64))

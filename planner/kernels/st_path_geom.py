@@ -4,6 +4,10 @@ of the vertex steps), as the reference ``concatenate([[0], cumsum(hypot(dx, dy))
 cumulative sum adds in index order, so the compiled loop's sums are the same, bit for bit
 (tests/test_kernels_st.py). Also `unwrap_yaw`, the path's heading unwrapped (numpy).
 
+`anchored_arc_length` is what `PathGeom.from_arrays` needs of it every cycle: the arc length
+less the arc length of the ego's foot point on the polyline (`polyline_projection`), both
+kernels in one compiled call (the same numbers: the same kernels, then one subtraction).
+
 Also `stations`: the path's stations at the trajectory's positions (`PathGeom.interp`): six
 np.interp on the vertices (`interp_many`, whose knot search starts from the previous point's
 knot, as numpy's C loop guesses) and the extrapolation along the end headings past either end,
@@ -19,8 +23,9 @@ from planner import kernels
 from planner.interp1d import interp
 from planner.kernels.interp_many import interp_many
 from planner.kernels.np_minmax import np_maximum
+from planner.kernels.polyline_projection import project_kernel, project_reference
 
-__all__ = ["arc_length", "arc_length_reference", "stations", "stations_reference", "unwrap_yaw"]
+__all__ = ["anchored_arc_length", "arc_length", "arc_length_reference", "stations", "stations_reference", "unwrap_yaw"]
 
 
 def unwrap_yaw(yaw: np.ndarray) -> np.ndarray:
@@ -59,6 +64,35 @@ def arc_length(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     if not kernels.enabled():
         return arc_length_reference(x, y)
     return _arc_length_compiled(x, y)
+
+
+def anchored_arc_length_reference(x: np.ndarray, y: np.ndarray, qx: float, qy: float) -> np.ndarray:
+    """Arc length at each vertex of the polyline (x, y) less that of the point (qx, qy)'s
+    projection on it (`polyline_projection.project_reference`; at least two vertices)."""
+    arc = arc_length_reference(x, y)
+    along, _ = project_reference(x, y, arc, np.array([qx]), np.array([qy]))
+    return arc - float(along[0])
+
+
+@kernels.jit
+def _anchored_arc_length_compiled(x, y, qx, qy):  # pragma: no cover - compiled
+    arc = _arc_length_compiled(x, y)
+    q_x = np.empty(1)
+    q_y = np.empty(1)
+    q_x[0] = qx
+    q_y[0] = qy
+    along, _ = project_kernel(x, y, arc, q_x, q_y)
+    return arc - along[0]
+
+
+def anchored_arc_length(x: np.ndarray, y: np.ndarray, qx: float, qy: float) -> np.ndarray:
+    """`anchored_arc_length_reference`, compiled when `planner.kernels.enabled` (fewer than two
+    vertices: the reference, which raises as numpy does)."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    y = np.ascontiguousarray(y, dtype=np.float64)
+    if not kernels.enabled() or x.shape[0] < 2 or x.shape != y.shape:
+        return anchored_arc_length_reference(x, y, float(qx), float(qy))
+    return _anchored_arc_length_compiled(x, y, float(qx), float(qy))
 
 
 def stations_reference(d: np.ndarray, gd: np.ndarray, tab: np.ndarray, ends: np.ndarray) -> np.ndarray:
