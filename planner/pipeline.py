@@ -37,7 +37,7 @@ from planner.path_qp import plan_path_qp
 from planner.reference_line import ReferenceLine
 from planner.sl_obstacles import sl_boxes
 from planner.speed_dp import build_dp_problem, solve_speed_dp
-from planner.speed_qp import build_speed_qp, finalize_decisions
+from planner.speed_qp import build_speed_qp, dp_profile_at, finalize_decisions
 from planner.speed_targets import stop_distances_fast, v_opt_fast
 from planner.coasting import coast_into_limits
 from planner.spat import apply_spat
@@ -45,7 +45,6 @@ from planner.st_graph import PathGeom, build_st_graph
 from planner.types import Diagnostics, FallbackRung, Phase, PlanningRequest, Trajectory
 from planner.vehicle import Vehicle
 from planner.kernels import ev_targets
-from planner.interp1d import interp as _interp
 
 
 @dataclass
@@ -129,16 +128,16 @@ class Planner:
         dp_prob = build_dp_problem(graph, phase, v0, float(ego.a), veh, cfg)
         dp = solve_speed_dp(dp_prob)
         tt = graph.t
-        s_dp_knots = _interp(tt, dp.t, dp.s)
-        finalize_decisions(graph, s_dp_knots)
+        dp_knots = dp_profile_at(dp, tt)  # the DP's s(t), v(t) on the QP's knots, for every QP build below
+        finalize_decisions(graph, dp_knots[0])
         ms["speed_dp"] = (time.perf_counter() - tic) * 1e3
         # ---- 6-7. speed QP with the failure ladder ---------------------------------------------
         tic = time.perf_counter()
         def build(relax: int):
             if not emerg.emergency:
-                return build_speed_qp(graph, dp, phase, v0, float(ego.a), veh, cfg, relax=relax)
+                return build_speed_qp(graph, dp, phase, v0, float(ego.a), veh, cfg, relax=relax, profile=dp_knots)
             setup = build_speed_qp(graph, dp, phase, v0, float(ego.a), veh, cfg, relax=relax,
-                                   emergency_decel=emerg.b_use)
+                                   emergency_decel=emerg.b_use, profile=dp_knots)
             setup.problem = emergency_problem(setup.problem, veh.max_decel_mps2, emerg.b_use, v0)
             return setup
 

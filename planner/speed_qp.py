@@ -80,16 +80,18 @@ def finalize_decisions(graph: StGraph, s_dp: np.ndarray) -> None:
 
 def build_speed_qp(graph: StGraph, dp: SpeedDpResult, phase: PhaseDecision, v0: float, a0: float,
                    vehicle: Vehicle, cfg: PlannerConfig, *, relax: int = 0,
-                   emergency_decel: float | None = None) -> SpeedQpSetup:
+                   emergency_decel: float | None = None,
+                   profile: tuple[np.ndarray, np.ndarray] | None = None) -> SpeedQpSetup:
     """Assemble the QP. ``relax=1`` is the fallback's relaxed retry: s bounds widened by half the
     hard gaps, conflicting knots opened, jerk bounds doubled, speed cap +1 m/s.
     ``emergency_decel``: the emergency rung's braking (`planner.emergency`): the floor under the
     follow/yield bounds is braking at that deceleration at once. Clearance speed caps
     (`StGraph.cap_v`) are never lifted by the over-speed rule nor raised by the relaxed retry
-    below what full braking can reach."""
+    below what full braking can reach. ``profile``: ``dp_profile_at(dp, graph.t)`` when the caller
+    has it already (the pipeline: computed once per cycle, not once per build of the ladder)."""
     n = cfg.n_knots
     t = graph.t
-    s_dp, v_dp = dp_profile_at(dp, t)
+    s_dp, v_dp = dp_profile_at(dp, t) if profile is None else profile
     notes: list[str] = []
     sf = cfg.safety
     s_hi = np.full(n, max(graph.path_end_d, 1.0))

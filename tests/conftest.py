@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 from typing import Any, Callable
 
+import numpy as np
 import pytest
 from mcap.writer import CompressionType, Writer
 
@@ -15,6 +16,21 @@ T0_NS = 1_704_067_200_000_000_000  # 2024-01-01T00:00:00Z
 V1_TOPICS = {"/route": "ehmpp.Route", "/ego/state": "ehmpp.EgoState",
              "/obstacles": "ehmpp.Obstacles", "/signals": "ehmpp.Signals"}
 V1_METADATA = {"format": "ehmpp.drive_log", "version": "1"}
+
+
+def same_bits(a: Any, b: Any) -> bool:
+    """Bitwise equality of results (arrays, or tuples / lists / dicts of them): shapes and dtypes
+    equal, floats bit for bit (NaN == NaN, -0.0 != 0.0)."""
+    if isinstance(a, (tuple, list)):
+        return isinstance(b, (tuple, list)) and len(a) == len(b) and all(same_bits(x, y) for x, y in zip(a, b))
+    if isinstance(a, dict):
+        return isinstance(b, dict) and a.keys() == b.keys() and all(same_bits(a[k], b[k]) for k in a)
+    a, b = np.asarray(a), np.asarray(b)
+    if a.shape != b.shape or a.dtype != b.dtype:
+        return False
+    if a.dtype.kind == "f":
+        return bool(np.all((a.view(np.int64) == b.view(np.int64)) | (np.isnan(a) & np.isnan(b))))
+    return bool(np.array_equal(a, b))
 
 
 def good_route(length: float = 500.0) -> dict[str, Any]:

@@ -14,24 +14,13 @@ from collections import deque
 
 import numpy as np
 import pytest
+from conftest import same_bits as _same
 
 from planner import kernels
 from planner.kernels import probe_distance, st_maybe_near, st_path_geom
 from planner.obstacle_tracks import ObstacleTracker, slope
 from planner.st_graph import PathGeom
 from planner.types import Obstacle
-
-
-def _same(a, b) -> bool:
-    """Bitwise equality of nested results (arrays compared with NaN == NaN, signed zeros too)."""
-    if isinstance(a, tuple):
-        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
-    a, b = np.asarray(a), np.asarray(b)
-    if a.shape != b.shape or a.dtype != b.dtype:
-        return False
-    if a.dtype.kind == "f":
-        return bool(np.all((a.view(np.int64) == b.view(np.int64)) | (np.isnan(a) & np.isnan(b))))
-    return bool(np.array_equal(a, b))
 
 
 @pytest.fixture

@@ -15,26 +15,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import same_bits
 
 from planner import kernels
 from planner.kernels import path_stations, st_path_geom
 from planner.reference_line import ReferenceLine
 from planner.route import Route
 from planner.st_graph import PathGeom
-
-
-def _same(a, b) -> bool:
-    """Bitwise equality (NaN == NaN, signed zeros told apart), shapes and dtypes too."""
-    if isinstance(a, (tuple, list)):
-        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
-    if isinstance(a, dict):
-        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
-    a, b = np.asarray(a), np.asarray(b)
-    if a.shape != b.shape or a.dtype != b.dtype:
-        return False
-    if a.dtype.kind == "f":
-        return bool(np.all((a.view(np.int64) == b.view(np.int64)) | (np.isnan(a) & np.isnan(b))))
-    return bool(np.array_equal(a, b))
 
 
 @pytest.fixture
@@ -88,7 +75,7 @@ def test_path_stations_compiled_equals_reference(kernels_on, seed, wrap):
     for d in cases:
         got = path_stations.path_stations(d, gd, s, l, x, y, kappa, yaw)
         ref = path_stations.path_stations_reference(d, gd, s, l, x, y, kappa, yaw)
-        assert _same(got, ref)
+        assert same_bits(got, ref)
 
 
 def test_path_stations_matches_the_steps_it_replaced(kernels_on):
@@ -103,7 +90,7 @@ def test_path_stations_matches_the_steps_it_replaced(kernels_on):
         ends[1::2] = np.sin(ends[1::2])
         before = st_path_geom.stations(d, gd, np.stack([s, l, x, y, kappa, yaw_u]), ends)
         before[5] = (before[5] + np.pi) % (2 * np.pi) - np.pi
-        assert _same(path_stations.path_stations(d, gd, s, l, x, y, kappa, yaw), before)
+        assert same_bits(path_stations.path_stations(d, gd, s, l, x, y, kappa, yaw), before)
 
 
 def test_path_stations_hand_values(kernels_on):
@@ -143,7 +130,7 @@ def test_pathgeom_interp_kernels_on_off():
         gd, s, l, x, y, kappa, yaw = _random_path(rng, 120, wrap)
         ego = (float(x[10]) + 0.2, float(y[10]) - 0.1)
         on, off = _both(lambda: PathGeom.from_arrays(s, l, x, y, yaw, kappa, ego).interp(np.linspace(-2, 200, 81)))
-        assert _same(on, off)
+        assert same_bits(on, off)
 
 
 # ---- anchored_arc_length ----------------------------------------------------------------------
@@ -155,11 +142,11 @@ def test_anchored_arc_length_compiled_equals_reference(kernels_on, seed):
     for q in [(x[m // 2] + 0.3, y[m // 2] - 0.4), (x[0] - 10.0, y[0]), (x[-1] + 7.0, y[-1] + 1.0),
               (np.nan, 0.0), (np.inf, 1.0)]:
         got = st_path_geom.anchored_arc_length(x, y, *q)
-        assert _same(got, st_path_geom.anchored_arc_length_reference(x, y, *q))
+        assert same_bits(got, st_path_geom.anchored_arc_length_reference(x, y, *q))
     xn = x.copy()
     xn[m // 3] = np.nan  # a NaN vertex: NaN segments lose, as numpy's argmin has them win first
     q = (x[m // 2], y[m // 2])
-    assert _same(st_path_geom.anchored_arc_length(xn, y, *q), st_path_geom.anchored_arc_length_reference(xn, y, *q))
+    assert same_bits(st_path_geom.anchored_arc_length(xn, y, *q), st_path_geom.anchored_arc_length_reference(xn, y, *q))
 
 
 def test_anchored_arc_length_hand_value(kernels_on):
@@ -184,7 +171,7 @@ def test_pathgeom_from_arrays_d_is_the_ego_anchored_arc_length():
     gd, s, l, x, y, kappa, yaw = _random_path(rng, 80, False)
     ego = (float(x[20]), float(y[20]))
     on, off = _both(lambda: PathGeom.from_arrays(s, l, x, y, yaw, kappa, ego).d)
-    assert _same(on, off)
+    assert same_bits(on, off)
     assert on[20] == pytest.approx(0.0, abs=1e-9)  # the ego on a vertex: d = 0 there
 
 
@@ -202,7 +189,7 @@ def test_reference_evaluate_kernels_on_off():
         for s in (np.sort(rng.uniform(line.s_start - 20.0, line.s_end + 20.0, 137)),
                   np.array([np.nan, np.inf, -np.inf, line.s_start, line.s_end]), np.array([]), 123.4):
             on, off = _both(line.evaluate, s)
-            assert _same(on, off)
+            assert same_bits(on, off)
 
 
 def test_reference_evaluate_hand_values(kernels_on):
@@ -238,6 +225,43 @@ def test_a_opt_pair_equals_the_two_calls():
                 two = (ev_targets.a_acc_opt(v, veh, g), ev_targets.a_dec_opt(v, veh, g))
             finally:
                 kernels.set_enabled(previous)
-            assert _same(pair, two)
+            assert same_bits(pair, two)
     on, off = _both(ev_targets.a_opt_pair, rng.uniform(0, 35, 40), veh, rng.uniform(-0.08, 0.08, 40))
-    assert _same(on, off)
+    assert same_bits(on, off)
+
+
+# ---- the speed QP's DP profile, computed once per cycle --------------------------------------------
+@pytest.mark.parametrize("name", ["ehmpp", "baseline"])
+def test_speed_qp_build_with_the_pipelines_profile_equals_its_own(monkeypatch, name):
+    """Every QP build of a cycle (each rung of the ladder) gets the pipeline's DP profile; the
+    setup must be the one `build_speed_qp` makes from the DP result itself."""
+    import dataclasses
+
+    import planner.pipeline as pipeline
+    from planner.speed_qp import build_speed_qp
+    from planner.types import EgoState, Obstacle, PlanningRequest, Signal
+    from planner.vehicle import load_vehicle
+
+    calls = []
+
+    def checked(graph, dp, *args, profile=None, **kw):
+        assert profile is not None
+        mine = build_speed_qp(graph, dp, *args, profile=profile, **kw)
+        own = build_speed_qp(graph, dp, *args, **kw)
+        for f in dataclasses.fields(mine.problem):
+            assert same_bits(getattr(mine.problem, f.name), getattr(own.problem, f.name)), f.name
+        assert same_bits((mine.s_dp, mine.v_dp, mine.v_limit), (own.s_dp, own.v_dp, own.v_limit))
+        assert mine.notes == own.notes and mine.stop_bounds == own.stop_bounds
+        calls.append(1)
+        return mine
+
+    monkeypatch.setattr(pipeline, "build_speed_qp", checked)
+    route = Route(centerline=np.column_stack([np.linspace(0, 1500, 151), np.zeros(151)]),
+                  speed_limit_mps=np.array([15.0]))
+    p = pipeline.make_planner(name, load_vehicle())
+    lead = [Obstacle("lead", "vehicle", 45.0, 0.0, 0.0, 6.0, 4.5, 1.8)]
+    red = [Signal("s1", 80.0, "red")]
+    for obstacles, signals, v in (([], [], 10.0), (lead, [], 12.0), ([], red, 14.0)):
+        tr = p.plan(PlanningRequest(EgoState(0.0, 0.0, 0.0, v, 0.0), route, obstacles, signals, 0.0, 0.0))
+        assert np.all(np.isfinite(tr.v))
+    assert len(calls) >= 3

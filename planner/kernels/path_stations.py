@@ -29,8 +29,7 @@ import numpy as np
 
 from planner import kernels
 from planner.kernels.interp_many import interp_many
-from planner.kernels.np_minmax import np_maximum
-from planner.kernels.st_path_geom import stations_reference, unwrap_yaw
+from planner.kernels.st_path_geom import beyond_ends, extrapolate_ends, stations_reference, unwrap_yaw
 
 __all__ = ["path_stations", "path_stations_reference"]
 
@@ -73,12 +72,7 @@ def _path_stations_compiled(d, gd, s, l, x, y, kappa, yaw, unwrapped, ends):  # 
         if not unwrapped and not abs(yaw[i] - yaw[i - 1]) < np.pi:
             return np.empty((6, 0)), _NEED_UNWRAP
         yaw_u[i] = yaw[i] if unwrapped else yaw[i] + 0.0  # unwrap_yaw's fast case adds 0.0 (-0.0 -> 0.0)
-    d_end, d_start = gd[m - 1], gd[0]
-    past = False
-    ahead = False
-    for i in range(n):
-        past = past or d[i] - d_end > 0
-        ahead = ahead or d_start - d[i] > 0
+    past, ahead = beyond_ends(d, gd)
     if (past or ahead) and ends.shape[0] < 4:
         return np.empty((6, 0)), _NEED_ENDS
     out = np.empty((6, n))
@@ -88,18 +82,7 @@ def _path_stations_compiled(d, gd, s, l, x, y, kappa, yaw, unwrapped, ends):  # 
     interp_many(d, gd, y, out[3])
     interp_many(d, gd, kappa, out[4])
     interp_many(d, gd, yaw_u, out[5])
-    if past:  # `stations`: past the end first, then before the start
-        for i in range(n):
-            b = np_maximum(d[i] - d_end, 0.0)
-            out[2, i] = out[2, i] + b * ends[2]
-            out[3, i] = out[3, i] + b * ends[3]
-            out[0, i] = out[0, i] + b
-    if ahead:
-        for i in range(n):
-            b = np_maximum(d_start - d[i], 0.0)
-            out[2, i] = out[2, i] - b * ends[0]
-            out[3, i] = out[3, i] - b * ends[1]
-            out[0, i] = out[0, i] - b
+    extrapolate_ends(out, d, gd, ends, past, ahead)  # `stations`' extrapolation
     two_pi = 2 * np.pi
     for i in range(n):
         out[5, i] = (out[5, i] + np.pi) % two_pi - np.pi

@@ -117,30 +117,45 @@ def stations_reference(d: np.ndarray, gd: np.ndarray, tab: np.ndarray, ends: np.
 
 
 @kernels.jit
+def beyond_ends(d, gd):  # pragma: no cover - compiled
+    """(past, ahead): whether any position ``d`` lies past the last vertex / before the first
+    (the reference's ``(d - gd[-1] > 0).any()`` and ``(gd[0] - d > 0).any()``)."""
+    d_end, d_start = gd[gd.shape[0] - 1], gd[0]
+    past = False
+    ahead = False
+    for i in range(d.shape[0]):
+        past = past or d[i] - d_end > 0
+        ahead = ahead or d_start - d[i] > 0
+    return past, ahead
+
+
+@kernels.jit
+def extrapolate_ends(out, d, gd, ends, past, ahead):  # pragma: no cover - compiled
+    """In place on the interpolated ``out`` (6, n): s, x, y moved on along the end headings
+    (``ends``) by how far each position lies past the last vertex, then before the first."""
+    d_end, d_start = gd[gd.shape[0] - 1], gd[0]
+    if past:
+        for i in range(d.shape[0]):
+            b = np_maximum(d[i] - d_end, 0.0)
+            out[2, i] = out[2, i] + b * ends[2]
+            out[3, i] = out[3, i] + b * ends[3]
+            out[0, i] = out[0, i] + b
+    if ahead:
+        for i in range(d.shape[0]):
+            b = np_maximum(d_start - d[i], 0.0)
+            out[2, i] = out[2, i] - b * ends[0]
+            out[3, i] = out[3, i] - b * ends[1]
+            out[0, i] = out[0, i] - b
+
+
+@kernels.jit
 def _stations_compiled(d, gd, tab, ends):  # pragma: no cover - compiled
     n = d.shape[0]
     out = np.empty((6, n))
     for r in range(6):
         interp_many(d, gd, tab[r], out[r])
-    d_end, d_start = gd[gd.shape[0] - 1], gd[0]
-    past = False
-    for i in range(n):
-        past = past or d[i] - d_end > 0
-    if past:
-        for i in range(n):
-            b = np_maximum(d[i] - d_end, 0.0)
-            out[2, i] = out[2, i] + b * ends[2]
-            out[3, i] = out[3, i] + b * ends[3]
-            out[0, i] = out[0, i] + b
-    ahead = False
-    for i in range(n):
-        ahead = ahead or d_start - d[i] > 0
-    if ahead:
-        for i in range(n):
-            b = np_maximum(d_start - d[i], 0.0)
-            out[2, i] = out[2, i] - b * ends[0]
-            out[3, i] = out[3, i] - b * ends[1]
-            out[0, i] = out[0, i] - b
+    past, ahead = beyond_ends(d, gd)
+    extrapolate_ends(out, d, gd, ends, past, ahead)
     return out
 
 
