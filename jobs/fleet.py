@@ -37,7 +37,8 @@ from jobs.backends import get_backend, make_executor
 from jobs.output_check import check_rrd_path, check_target, prepare_output_root, remove_if_empty
 from jobs.output_lock import output_lock
 from jobs.resume import Hashes, file_sha256, folder_state, options_sha256
-from jobs.prefetch import Prefetch
+from jobs.figure_writer import FigureWriter
+from jobs.prefetch import METRICS_MODULES, OUTPUT_MODULES, RECORDING_MODULES, Prefetch
 from jobs.task_progress import TaskProgress, read_task, task_file
 from jobs.tasks import (FINISH_TASK, LogJob, LogOutcome, PlannerOutput, cache_job_log, drive_cache_lock,
                         error_line, finish_log, plan_log)
@@ -178,6 +179,10 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
     # A fleet keeps it in the pool, where it overlaps the next logs' planners.
     finish_here = len(jobs) == 1 and getattr(executor, "runs_here", False)
     prefetch: Prefetch | None = None
+    # With a recording to write there, its figures and report are drawn by a process of their own
+    # meanwhile (jobs.figure_writer), started as soon as a core is free (the first planner done).
+    figures_aside = finish_here and jobs[0].rrd and not jobs[0].rrd_path
+    figure_writer: FigureWriter | None = None
 
     def fill() -> None:
         while queue and sum(1 for k, _, _ in pending.values() if k == "plan") < capacity:
@@ -191,10 +196,13 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
                 if not queue and hasattr(executor, "stop_spawning"):
                     executor.stop_spawning()  # each planner has its fresh worker: none to replace
                 _read_ahead(jobs[0])
-            prefetch = Prefetch(freeze=True).start()
+            modules = METRICS_MODULES + RECORDING_MODULES if figures_aside else OUTPUT_MODULES
+            prefetch = Prefetch(modules, freeze=True).start()
         else:
             fill()
         while pending:
+            if figures_aside and figure_writer is None and not queue and len(pending) < (os.cpu_count() or 1):
+                figure_writer = FigureWriter().start()  # a core is free: it imports there
             polled = list(pending.values())
             done, _ = wait(list(pending), timeout=POLL_S, return_when=FIRST_COMPLETED)
             if reporter is not None and hasattr(reporter, "tasks"):  # before the logs they finish
@@ -226,7 +234,8 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
                             executor.shutdown(wait=True)
                         prefetch.join()
                         credit += FINISH_WEIGHT
-                        outcomes[job.name] = finish_log(job, results, stages=_ReportedStages(job, reporter))
+                        outcomes[job.name] = finish_log(job, results, stages=_ReportedStages(job, reporter),
+                                                        figure_writer=figure_writer)
                 else:
                     credit += FINISH_WEIGHT
                     outcomes[job.name] = fut.result() if err is None else _failed(
@@ -240,6 +249,9 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
     except BaseException:
         executor.terminate()  # type: ignore[attr-defined] - every backend's executor has it
         raise
+    finally:
+        if figure_writer is not None:
+            figure_writer.close()
     executor.shutdown(wait=True)
     return outcomes
 

@@ -24,18 +24,19 @@ from typing import Iterable
 # Rerun's blueprint converts a list: worth importing ahead then, nothing lost where it is absent.
 OPTIONAL_MODULES: tuple[str, ...] = ("pandas",)
 
-# What `jobs.tasks.finish_log` imports that the batch's parent has not: the metrics and report,
-# the figures (matplotlib), the recording (Rerun) and its world index (the reference line, with
-# scipy), then `OPTIONAL_MODULES`.
-OUTPUT_MODULES: tuple[str, ...] = (
-    "metrics.summary",
-    "metrics.figures",
-    "metrics.report",
-    "metrics.sweep_summary",
+# What `jobs.tasks.finish_log` imports that the batch's parent has not: the metrics, ...
+METRICS_MODULES: tuple[str, ...] = ("metrics.summary", "metrics.sweep_summary")
+# ... the figures (matplotlib) and the report (drawn elsewhere where a
+# `jobs.figure_writer.FigureWriter` does it), ...
+FIGURE_MODULES: tuple[str, ...] = ("metrics.figures", "metrics.report")
+# ... the recording (Rerun) and its world index (the reference line, with scipy), then
+# `OPTIONAL_MODULES`.
+RECORDING_MODULES: tuple[str, ...] = (
     "replay.sim.recording",
-    "planner.reference_line",  # scipy.interpolate / spatial: the recording's world index
+    "planner.reference_line",  # scipy.linalg / spatial: the recording's world index
     *OPTIONAL_MODULES,
 )
+OUTPUT_MODULES: tuple[str, ...] = METRICS_MODULES + FIGURE_MODULES + RECORDING_MODULES
 
 
 class Prefetch:

@@ -561,9 +561,11 @@ def _write_rrd(path: Path, run: "RunOutput") -> None:
 
 def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: bool = True,
                   rrd_path: Path | None = None,
-                  progress: Progress | Callable[[str, int, int], None] | None = None) -> Path:
+                  progress: Progress | Callable[[str, int, int], None] | None = None,
+                  figure_writer: Any = None) -> Path:
     """Write one run's folder atomically (temp dir, then rename); each stage is reported to
-    ``progress``."""
+    ``progress``. ``figure_writer``: a started `jobs.figure_writer.FigureWriter`, which then
+    draws the figures and report.md in its own process while this one writes the recording."""
     from metrics.figures import write_figures
     from metrics.report import render
     from jobs.output_check import KEPT_SUBFOLDERS, check_target
@@ -583,16 +585,29 @@ def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: boo
         (tmp / "run.json").write_text(json.dumps(info, indent=2, allow_nan=False) + "\n")
         t1 = time.perf_counter()
         progress.stage("writing figures and report.md")
-        figs = write_figures(run.result.table, run.metrics, run.vehicle, run.run_info, tmp)
-        (tmp / "report.md").write_text(render(run.metrics, run.run_info, figs, "md",
-                                              sweep_sentence=run.sweep_sentence))
-        run.timing_s["report_figures_s"] = time.perf_counter() - t1
+        if figure_writer is not None:  # drawn there from the same table (read back), metrics, run
+            figure_writer.submit(tmp, tmp / "results.parquet", run.metrics, run.vehicle, run.run_info,
+                                 run.sweep_sentence)
+        else:
+            figs = write_figures(run.result.table, run.metrics, run.vehicle, run.run_info, tmp)
+            (tmp / "report.md").write_text(render(run.metrics, run.run_info, figs, "md",
+                                                  sweep_sentence=run.sweep_sentence))
+            run.timing_s["report_figures_s"] = time.perf_counter() - t1
         if rrd and rrd_path is None:
             release_memory()  # the figures' garbage, before the recording's peak
             t1 = time.perf_counter()
             progress.stage("writing replay.rrd")
-            _write_rrd(tmp / "replay.rrd", run)
+            try:
+                _write_rrd(tmp / "replay.rrd", run)
+            except BaseException:
+                if figure_writer is not None:
+                    figure_writer.close()  # stopped before the temp folder goes: nothing left in it
+                raise
             run.timing_s["recording_s"] = time.perf_counter() - t1
+        if figure_writer is not None:
+            t1 = time.perf_counter()
+            run.timing_s["report_figures_s"] = figure_writer.wait()
+            run.timing_s["report_figures_wait_s"] = time.perf_counter() - t1  # beyond the recording
         for f in tmp.iterdir():  # temp files are private (mkstemp); outputs are for sharing
             os.chmod(f, shared_mode(0o666))
         run.timing_s["write_s"] = time.perf_counter() - t0

@@ -219,11 +219,12 @@ def plan_log(job: LogJob, planner: str) -> PlannerOutput:
 
 
 def finish_log(job: LogJob, outputs: dict[str, SavedOutput | tuple],
-               stages: TaskProgress | None = None) -> LogOutcome:
+               stages: TaskProgress | None = None, figure_writer: Any = None) -> LogOutcome:
     """Assemble the planners' ``outputs`` (`SavedOutput` files or `run_planner` tuples) with the
     logged driver, compute the metrics and write the log's folder atomically (run.json carries
     ``job.hashes``). ``stages``: where the stages are reported (default: the task's progress
-    file, which the parent polls)."""
+    file, which the parent polls). ``figure_writer``: a started `jobs.figure_writer.FigureWriter`,
+    which draws the figures and the report meanwhile (`jobs.replay_job.write_outputs`)."""
     t0 = time.perf_counter()
     if stages is None:
         stages = TaskProgress(task_file(job.work_dir, FINISH_TASK))  # read by the parent (jobs.fleet)
@@ -243,7 +244,8 @@ def finish_log(job: LogJob, outputs: dict[str, SavedOutput | tuple],
         release_memory()
         run.run_info["hashes"] = job.hashes.to_dict()
         write_outputs(run, Path(job.out_dir), force=job.replace, rrd=job.rrd,
-                      rrd_path=Path(job.rrd_path) if job.rrd_path else None, progress=stages)
+                      rrd_path=Path(job.rrd_path) if job.rrd_path else None, progress=stages,
+                      figure_writer=figure_writer)
         return LogOutcome(job.log, job.name, "done", metrics=run.metrics, out_dir=job.out_dir,
                           wall_s=time.perf_counter() - t0, timing_s=dict(run.timing_s))
     except Exception as err:  # noqa: BLE001 - reported as the log's one-line error
