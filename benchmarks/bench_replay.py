@@ -141,10 +141,17 @@ def cli(log: Path, end: float | None, rrd: bool, rounds: int) -> None:
     import json
     import subprocess
 
+    import shutil
+
+    # The console script users run (its spawned workers behave differently from `-m`'s: see
+    # ehmpp_cli.main._spawned_workers_skip_the_script), else the module.
+    script = shutil.which("ehmpp", path=str(Path(sys.executable).parent))
+    entry = [sys.executable, script] if script else [sys.executable, "-m", "ehmpp_cli"]
+    print(f"== command: {' '.join(Path(e).name if i == 0 else e for i, e in enumerate(entry))} replay ...")
     walls = []
     for r in range(rounds):
         with tempfile.TemporaryDirectory() as tmp:
-            cmd = [sys.executable, "-m", "ehmpp_cli", "replay", str(log), "--out", tmp]
+            cmd = [*entry, "replay", str(log), "--out", tmp]
             cmd += ["--end", f"{end:g}"] if end is not None else []
             cmd += [] if rrd else ["--no-rrd"]
             t0 = time.perf_counter()
