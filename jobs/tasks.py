@@ -197,10 +197,20 @@ def _spool(job: LogJob, planner: str) -> PlanSpool | None:
     return spool
 
 
+def _warm_up() -> None:
+    """Import the built-in planners and set the compiled kernels' compiler up (~0.6 s of a
+    worker's start that does not need the drive)."""
+    import planner.pipeline  # noqa: F401 - the import is the point
+    from planner import kernels
+
+    kernels.warm_up()
+
+
 def plan_log(job: LogJob, planner: str) -> PlannerOutput:
     """Replay ``planner`` through the log of ``job`` (read in this worker)."""
     t0 = time.perf_counter()
     try:
+        _warm_up()  # while the batch's parent may still be reading the log (read_job_log waits)
         drive = read_job_log(job)
         vehicle = load_vehicle(job.options.vehicle)
         spool = _spool(job, planner)

@@ -136,3 +136,22 @@ def test_the_console_script_name_is_the_one_pyproject_declares():
     text = (ROOT / "pyproject.toml").read_text()
     assert 'ehmpp = "ehmpp_cli.main:run"' in text
     assert "ehmpp" in cli_main._SCRIPT_STEMS
+
+
+@pytest.mark.parametrize("kernels_on", [True, False])
+def test_the_kernel_warm_up_sets_numba_up_only_with_kernels_on(kernels_on):
+    """`planner.kernels.warm_up` (a planner worker's, before it waits for the drive) imports
+    numba and runs the cache check; with the kernels off it does nothing, and in either case no
+    kernel is compiled or loaded."""
+    code = (
+        "import sys\n"
+        "from planner import kernels\n"
+        "from planner.kernels import interp_at\n"
+        "kernels.warm_up()\n"
+        "print('numba' in sys.modules, kernels._CACHES_CHECKED, interp_at.interp_at._compiled is None)\n"
+    )
+    env = {**os.environ, "EHMPP_KERNELS": "1" if kernels_on else "0",
+           "PYTHONPATH": os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p)}
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ([str(kernels_on)] * 2 + ["True"])

@@ -30,7 +30,7 @@ import os
 from pathlib import Path
 from typing import Any, Callable
 
-__all__ = ["enabled", "jit", "set_enabled"]
+__all__ = ["enabled", "jit", "set_enabled", "warm_up"]
 
 _ENABLED = os.environ.get("EHMPP_KERNELS", "1").strip() not in ("0", "false", "no", "off")
 
@@ -106,6 +106,21 @@ def _check_caches_once() -> None:
         _CACHES_CHECKED = True
         folder = Path(__file__).resolve().parent
         refresh_stale_caches(folder, cache_folders(folder))
+
+
+def warm_up() -> None:
+    """Do now what the first kernel call would: import numba, check the kernel caches
+    (`refresh_stale_caches`) and set numba's CPU target up (~0.4 s). A replay's planner worker
+    calls it while it waits for the drive (`jobs.tasks.plan_log`). Nothing is compiled or
+    loaded here; a failure is left for the first kernel call to meet and report."""
+    if not _ENABLED:
+        return
+    with contextlib.suppress(Exception):
+        import numba  # noqa: F401 - the import is the point
+        from numba.core.registry import cpu_target
+
+        _check_caches_once()
+        cpu_target.target_context.refresh()
 
 
 class _LazyJit:
