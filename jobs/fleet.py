@@ -41,7 +41,7 @@ from jobs.figure_writer import FigureWriter
 from jobs.prefetch import METRICS_MODULES, OUTPUT_MODULES, RECORDING_MODULES, Prefetch
 from jobs.task_progress import TaskProgress, read_task, task_file
 from jobs.tasks import (FINISH_TASK, LogJob, LogOutcome, PlannerOutput, cache_job_log, drive_cache_lock,
-                        error_line, finish_log, plan_log)
+                        error_line, finish_log, logged_table, plan_log)
 from planner.errors import UserError
 from planner.vehicle import load_vehicle
 from jobs.replay_job import ReplayOptions
@@ -183,6 +183,8 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
     # meanwhile (jobs.figure_writer), started as soon as a core is free (the first planner done).
     figures_aside = finish_here and jobs[0].rrd and not jobs[0].rrd_path
     figure_writer: FigureWriter | None = None
+    logged_rows = None  # the logged driver's rows of the table, made while the planners run
+    drive = None
 
     def fill() -> None:
         while queue and sum(1 for k, _, _ in pending.values() if k == "plan") < capacity:
@@ -195,14 +197,17 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
                 fill()
                 if not queue and hasattr(executor, "stop_spawning"):
                     executor.stop_spawning()  # each planner has its fresh worker: none to replace
-                _read_ahead(jobs[0])
+                drive = _read_ahead(jobs[0])
             modules = METRICS_MODULES + RECORDING_MODULES if figures_aside else OUTPUT_MODULES
             prefetch = Prefetch(modules, freeze=True).start()
         else:
             fill()
         while pending:
-            if figures_aside and figure_writer is None and not queue and len(pending) < (os.cpu_count() or 1):
-                figure_writer = FigureWriter().start()  # a core is free: it imports there
+            if finish_here and not queue and len(pending) < (os.cpu_count() or 1):  # a core is free
+                if figures_aside and figure_writer is None:
+                    figure_writer = FigureWriter().start()  # it imports there meanwhile
+                if drive is not None:
+                    logged_rows, drive = logged_table(jobs[0], drive), None
             polled = list(pending.values())
             done, _ = wait(list(pending), timeout=POLL_S, return_when=FIRST_COMPLETED)
             if reporter is not None and hasattr(reporter, "tasks"):  # before the logs they finish
@@ -235,7 +240,7 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
                         prefetch.join()
                         credit += FINISH_WEIGHT
                         outcomes[job.name] = finish_log(job, results, stages=_ReportedStages(job, reporter),
-                                                        figure_writer=figure_writer)
+                                                        figure_writer=figure_writer, logged_rows=logged_rows)
                 else:
                     credit += FINISH_WEIGHT
                     outcomes[job.name] = fut.result() if err is None else _failed(
@@ -256,14 +261,16 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
     return outcomes
 
 
-def _read_ahead(job: LogJob) -> None:
+def _read_ahead(job: LogJob) -> Any:
     """Read the log of a single-log batch into its work folder's drive cache
     (`jobs.tasks.cache_job_log`) while its planner workers spawn and import, so that each then
     loads the cache (~0.05 s) instead of both reading the log at once (~1 s each, on the same
-    cores). The caller holds `drive_cache_lock` meanwhile, which the workers wait for. A
-    failure is not reported here: the planner tasks meet it again and report it."""
+    cores); returns the drive (None if it failed). The caller holds `drive_cache_lock`
+    meanwhile, which the workers wait for. A failure is not reported here: the planner tasks
+    meet it again and report it."""
     with contextlib.suppress(Exception):
-        cache_job_log(job)
+        return cache_job_log(job)
+    return None
 
 
 class _ReportedStages(TaskProgress):

@@ -435,9 +435,11 @@ def replay_drive(drive: Drive, vehicle: Vehicle, options: ReplayOptions,
 
 
 def assemble_result(drive: Drive, vehicle: Vehicle, options: ReplayOptions, logged: DriverTrace,
-                    outs: dict[str, tuple], timing: dict[str, float]) -> ReplayResult:
+                    outs: dict[str, tuple], timing: dict[str, float],
+                    table_parts: dict[str, pl.DataFrame] | None = None) -> ReplayResult:
     """The `ReplayResult` of a replay from each planner's `run_planner` output (``outs``) and
-    the logged trace: the results table, per driver completion, plans, open-loop errors."""
+    the logged trace: the results table, per driver completion, plans, open-loop errors.
+    ``table_parts``: drivers' rows of the table made already (`build_table`'s ``parts``)."""
     names = options.drivers
     for n in names:
         # where a planner's wall time went: inside plan() vs the engine around it
@@ -455,7 +457,7 @@ def assemble_result(drive: Drive, vehicle: Vehicle, options: ReplayOptions, logg
             traces.append(oracle)
         timing["oracle_s"] = time.perf_counter() - t1
     t1 = time.perf_counter()
-    table = build_table(traces, drive, vehicle, logged=logged)
+    table = build_table(traces, drive, vehicle, logged=logged, parts=table_parts)
     timing["table_s"] = time.perf_counter() - t1
     errors = [outs[n][2] for n in names if outs[n][2] is not None]
     drivers = {tr.driver: {"completed": tr.completed, "behind_m": tr.behind_m, "end_reason": tr.end_reason,

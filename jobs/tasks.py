@@ -31,7 +31,7 @@ from jobs.task_progress import TaskProgress, task_file
 from planner.errors import UserError
 from planner.vehicle import load_vehicle
 from jobs.replay_job import ReplayOptions, assemble_result, finish_run, read_log, run_planner, write_outputs
-from replay.sim.results import logged_trace
+from replay.sim.results import driver_table, logged_trace
 from replay.sim.plan_spool import PlanSpool
 
 
@@ -57,32 +57,52 @@ class LogJob:
 @dataclass(frozen=True)
 class SavedOutput:
     """`run_planner`'s tuple for one planner, kept in the file ``path``; its plans stay in their
-    `PlanSpool` file ``spool`` (only the spool's path and offsets are in ``path``)."""
+    `PlanSpool` file ``spool`` (only the spool's path and offsets are in ``path``); its rows of
+    the results table (`replay.sim.results.driver_table`), when made, in the file ``table``."""
 
     path: str
     spool: str | None = None
+    table: str | None = None
 
     @staticmethod
-    def save(path: str | Path, output: tuple) -> "SavedOutput":
-        """Write ``output`` to ``path`` atomically (temp then rename)."""
+    def save(path: str | Path, output: tuple, table_part: Any = None) -> "SavedOutput":
+        """Write ``output`` (and ``table_part``, beside it) to ``path`` atomically (temp then
+        rename)."""
         path = Path(path)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        with open(tmp, "wb") as f:
-            pickle.dump(output, f, protocol=pickle.HIGHEST_PROTOCOL)
-        os.replace(tmp, path)
+        table = None
+        if table_part is not None:
+            table = path.with_name(f"{path.stem}-table.pkl")
+            _dump(table_part, table)
+        _dump(output, path)
         spool = output[1] if isinstance(output[1], PlanSpool) else None
-        return SavedOutput(str(path), str(spool.path) if spool is not None else None)
+        return SavedOutput(str(path), str(spool.path) if spool is not None else None,
+                           str(table) if table is not None else None)
 
     def load(self) -> tuple:
         """The tuple as `run_planner` returned it."""
         with open(self.path, "rb") as f:
             return pickle.load(f)
 
+    def load_table(self) -> Any:
+        """The planner's rows of the results table, or None if they were not made."""
+        if self.table is None:
+            return None
+        with open(self.table, "rb") as f:
+            return pickle.load(f)
+
     def remove(self) -> None:
-        """Delete the file and the plan spool."""
-        for p in (self.path, self.spool):
+        """Delete the files and the plan spool."""
+        for p in (self.path, self.spool, self.table):
             if p is not None:
                 Path(p).unlink(missing_ok=True)
+
+
+def _dump(obj: Any, path: Path) -> None:
+    """Pickle ``obj`` to ``path`` atomically (temp, then rename)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as f:
+        pickle.dump(obj, f, protocol=pickle.HIGHEST_PROTOCOL)
+    os.replace(tmp, path)
 
 
 @dataclass
@@ -221,20 +241,35 @@ def plan_log(job: LogJob, planner: str) -> PlannerOutput:
             spool.close()
         elif job.options.keep_plans != "none":
             out = (out[0], [], out[2], out[3])  # no recording asked for: nothing to carry back
-        saved = SavedOutput.save(Path(job.work_dir) / f"output-{planner}.pkl", out)
+        # This driver's rows of the results table, here in parallel with the other planners,
+        # not one after the other in the log's finishing task.
+        part = driver_table(out[0], drive, vehicle)
+        saved = SavedOutput.save(Path(job.work_dir) / f"output-{planner}.pkl", out, table_part=part)
         return PlannerOutput(planner, result=saved, wall_s=time.perf_counter() - t0)
     except Exception as err:  # noqa: BLE001 - reported as the log's one-line error
         return PlannerOutput(planner, error=error_line(err), user_error=isinstance(err, UserError),
                              wall_s=time.perf_counter() - t0)
 
 
+def logged_table(job: LogJob, drive: Any) -> Any:
+    """The logged driver's rows of the results table of ``job`` from its ``drive`` (what the
+    finishing task would make; the batch makes it while the planners run), or None if that
+    fails (the finishing task then meets the error)."""
+    try:
+        return driver_table(logged_trace(drive), drive, load_vehicle(job.options.vehicle))
+    except Exception:  # noqa: BLE001 - see the docstring
+        return None
+
+
 def finish_log(job: LogJob, outputs: dict[str, SavedOutput | tuple],
-               stages: TaskProgress | None = None, figure_writer: Any = None) -> LogOutcome:
+               stages: TaskProgress | None = None, figure_writer: Any = None,
+               logged_rows: Any = None) -> LogOutcome:
     """Assemble the planners' ``outputs`` (`SavedOutput` files or `run_planner` tuples) with the
     logged driver, compute the metrics and write the log's folder atomically (run.json carries
     ``job.hashes``). ``stages``: where the stages are reported (default: the task's progress
     file, which the parent polls). ``figure_writer``: a started `jobs.figure_writer.FigureWriter`,
-    which draws the figures and the report meanwhile (`jobs.replay_job.write_outputs`)."""
+    which draws the figures and the report meanwhile (`jobs.replay_job.write_outputs`).
+    ``logged_rows``: the logged driver's rows of the table made already (`logged_table`)."""
     t0 = time.perf_counter()
     if stages is None:
         stages = TaskProgress(task_file(job.work_dir, FINISH_TASK))  # read by the parent (jobs.fleet)
@@ -245,8 +280,12 @@ def finish_log(job: LogJob, outputs: dict[str, SavedOutput | tuple],
         timing["read_s"] = time.perf_counter() - t0
         vehicle = load_vehicle(job.options.vehicle)
         loaded = {p: o.load() if isinstance(o, SavedOutput) else o for p, o in outputs.items()}
+        parts = {p: o.load_table() for p, o in outputs.items() if isinstance(o, SavedOutput) and o.table}
+        logged = logged_trace(drive)
+        if logged_rows is not None:
+            parts[logged.driver] = logged_rows
         release_memory()  # the reader's garbage
-        result = assemble_result(drive, vehicle, job.options, logged_trace(drive), loaded, timing)
+        result = assemble_result(drive, vehicle, job.options, logged, loaded, timing, table_parts=parts)
         del loaded  # the traces are in the table now
         release_memory()
         stages.stage("computing metrics")

@@ -12,13 +12,14 @@ import threading
 import time
 from pathlib import Path
 
+import polars as pl
 import pytest
 
 import jobs.fleet as fleet
 import jobs.tasks as tasks
 from jobs.fleet import run_batch
 from jobs.prefetch import OPTIONAL_MODULES, OUTPUT_MODULES, Prefetch
-from jobs.replay_job import ReplayOptions
+from jobs.replay_job import ReplayOptions, run_replay
 from jobs.resume import Hashes
 from jobs.tasks import FINISH_TASK, LogJob, cache_job_log, drive_cache_lock, read_job_log
 from test_closed_loop import write_log
@@ -99,6 +100,32 @@ def test_single_log_batch_finishes_in_this_process_and_reports_its_stages(tmp_pa
     assert finishes == [os.getpid()]
     assert (tmp_path / "out" / "drive" / "metrics.json").is_file()
     assert "writing figures and report.md" in stages.finish_stages
+
+
+def test_the_tables_parts_made_aside_give_the_librarys_table(tmp_path, monkeypatch):
+    """A single-log batch makes each planner's rows of the results table in its worker and the
+    logged driver's while the planners run (`jobs.tasks.logged_table`): the table it writes is
+    the library replay's (`run_replay`), the timing columns aside, and was assembled from those
+    parts, not remade."""
+    log = tmp_path / "drive.mcap"
+    write_log(log, duration=12.0, red=(60.0, 8.0), parked=120.0)
+    made: list[str] = []
+    real = tasks.assemble_result
+
+    def spy(*args, table_parts=None, **kwargs):
+        made.extend(sorted(table_parts or {}))
+        return real(*args, table_parts=table_parts, **kwargs)
+
+    monkeypatch.setattr(tasks, "assemble_result", spy)
+    res = run_batch([log], tmp_path / "out", ReplayOptions(), rrd=False, jobs=2)
+    gc.unfreeze()
+    assert [o.status for o in res.outcomes] == ["done"], res.outcomes
+    assert made == ["baseline", "ehmpp", "logged"]
+    batch = pl.read_parquet(tmp_path / "out" / "drive" / "results.parquet")
+    library = run_replay(log, ReplayOptions(workers=1)).result.table
+    keep = [c for c in batch.columns if not c.endswith("_ms")]
+    assert batch.schema == library.schema
+    assert batch.select(keep).equals(library.select(keep))
 
 
 def test_a_fleet_finishes_its_logs_in_the_pool(tmp_path, finishes):

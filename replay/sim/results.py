@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 import polars as pl
@@ -449,11 +449,15 @@ def logged_trace(drive: Drive) -> DriverTrace:
 
 
 def build_table(traces: list[DriverTrace], drive: Drive, vehicle: Vehicle,
-                logged: DriverTrace | None = None) -> pl.DataFrame:
+                logged: DriverTrace | None = None,
+                parts: Mapping[str, pl.DataFrame] | None = None) -> pl.DataFrame:
     """Results table of several drivers (rows ordered by driver as given, then tick).
-    ``logged`` is accepted for symmetry with the engines and unused."""
-    track = obstacle_track(drive)
-    frames = [driver_table(tr, drive, vehicle, track) for tr in traces]
+    ``parts``: drivers' rows made already (`driver_table` of the same trace, drive and vehicle,
+    e.g. in the process that replayed the driver), used as they are. ``logged`` is accepted for
+    symmetry with the engines and unused."""
+    parts = parts or {}
+    track = obstacle_track(drive) if any(tr.driver not in parts for tr in traces) else None
+    frames = [parts[tr.driver] if tr.driver in parts else driver_table(tr, drive, vehicle, track) for tr in traces]
     return pl.concat(frames, how="vertical") if frames else pl.DataFrame(schema=SCHEMA)
 
 
