@@ -205,7 +205,8 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
         while pending:
             if finish_here and not queue and len(pending) < (os.cpu_count() or 1):  # a core is free
                 if figures_aside and figure_writer is None:
-                    figure_writer = FigureWriter().start()  # it imports there meanwhile
+                    figure_writer = _start_figure_writer()  # it imports there meanwhile
+                    figures_aside = figure_writer is not None
                 if drive is not None:
                     logged_rows, drive = logged_table(jobs[0], drive), None
             polled = list(pending.values())
@@ -259,6 +260,15 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
             figure_writer.close()
     executor.shutdown(wait=True)
     return outcomes
+
+
+def _start_figure_writer() -> FigureWriter | None:
+    """A started `FigureWriter`, or None if no process could be started (the figures are then
+    drawn in this process, as without one)."""
+    try:
+        return FigureWriter().start()
+    except Exception:  # noqa: BLE001 - an optimisation: the finish works without it
+        return None
 
 
 def _read_ahead(job: LogJob) -> Any:

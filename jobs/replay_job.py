@@ -561,6 +561,54 @@ def _write_rrd(path: Path, run: "RunOutput") -> None:
                     regen_band=(run.vehicle.regen_min_decel_mps2, run.vehicle.regen_max_decel_mps2))
 
 
+def _figures_and_recording(run: RunOutput, tmp: Path, rrd: bool, progress: Progress,
+                           figure_writer: Any = None) -> None:
+    """The figures, report.md and (with ``rrd``) replay.rrd of ``run`` in the folder ``tmp``
+    (results.parquet written already). With a ``figure_writer`` the figures are drawn there
+    while the recording is written here; should that process fail or be gone, they are drawn
+    here after all (a bug in them then fails here too)."""
+    from metrics.figures import write_figures
+    from metrics.report import render
+    from jobs.figure_writer import FigureWriterError
+
+    def draw_here() -> None:
+        t1 = time.perf_counter()
+        figs = write_figures(run.result.table, run.metrics, run.vehicle, run.run_info, tmp)
+        (tmp / "report.md").write_text(render(run.metrics, run.run_info, figs, "md",
+                                              sweep_sentence=run.sweep_sentence))
+        run.timing_s["report_figures_s"] = time.perf_counter() - t1
+
+    progress.stage("writing figures and report.md")
+    aside = figure_writer is not None
+    if aside:  # drawn there from the same table (read back), metrics and run
+        try:
+            figure_writer.submit(tmp, tmp / "results.parquet", run.metrics, run.vehicle, run.run_info,
+                                 run.sweep_sentence)
+        except FigureWriterError:
+            aside = False
+    if not aside:
+        draw_here()
+    if rrd:
+        release_memory()  # the figures' garbage, before the recording's peak
+        t1 = time.perf_counter()
+        progress.stage("writing replay.rrd")
+        try:
+            _write_rrd(tmp / "replay.rrd", run)
+        except BaseException:
+            if aside:
+                figure_writer.close()  # stopped before the temp folder goes: nothing left in it
+            raise
+        run.timing_s["recording_s"] = time.perf_counter() - t1
+    if aside:
+        t1 = time.perf_counter()
+        try:
+            run.timing_s["report_figures_s"] = figure_writer.wait()
+            run.timing_s["report_figures_wait_s"] = time.perf_counter() - t1  # beyond the recording
+        except FigureWriterError:
+            figure_writer.close()
+            draw_here()
+
+
 def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: bool = True,
                   rrd_path: Path | None = None,
                   progress: Progress | Callable[[str, int, int], None] | None = None,
@@ -568,8 +616,6 @@ def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: boo
     """Write one run's folder atomically (temp dir, then rename); each stage is reported to
     ``progress``. ``figure_writer``: a started `jobs.figure_writer.FigureWriter`, which then
     draws the figures and report.md in its own process while this one writes the recording."""
-    from metrics.figures import write_figures
-    from metrics.report import render
     from jobs.output_check import KEPT_SUBFOLDERS, check_target
 
     progress = as_progress(progress)
@@ -585,31 +631,7 @@ def write_outputs(run: RunOutput, target: Path, *, force: bool = False, rrd: boo
         info = dict(run.run_info)
         info["timing_s"] = {k: round(v, 4) for k, v in run.timing_s.items()}
         (tmp / "run.json").write_text(json.dumps(info, indent=2, allow_nan=False) + "\n")
-        t1 = time.perf_counter()
-        progress.stage("writing figures and report.md")
-        if figure_writer is not None:  # drawn there from the same table (read back), metrics, run
-            figure_writer.submit(tmp, tmp / "results.parquet", run.metrics, run.vehicle, run.run_info,
-                                 run.sweep_sentence)
-        else:
-            figs = write_figures(run.result.table, run.metrics, run.vehicle, run.run_info, tmp)
-            (tmp / "report.md").write_text(render(run.metrics, run.run_info, figs, "md",
-                                                  sweep_sentence=run.sweep_sentence))
-            run.timing_s["report_figures_s"] = time.perf_counter() - t1
-        if rrd and rrd_path is None:
-            release_memory()  # the figures' garbage, before the recording's peak
-            t1 = time.perf_counter()
-            progress.stage("writing replay.rrd")
-            try:
-                _write_rrd(tmp / "replay.rrd", run)
-            except BaseException:
-                if figure_writer is not None:
-                    figure_writer.close()  # stopped before the temp folder goes: nothing left in it
-                raise
-            run.timing_s["recording_s"] = time.perf_counter() - t1
-        if figure_writer is not None:
-            t1 = time.perf_counter()
-            run.timing_s["report_figures_s"] = figure_writer.wait()
-            run.timing_s["report_figures_wait_s"] = time.perf_counter() - t1  # beyond the recording
+        _figures_and_recording(run, tmp, rrd and rrd_path is None, progress, figure_writer)
         for f in tmp.iterdir():  # temp files are private (mkstemp); outputs are for sharing
             os.chmod(f, shared_mode(0o666))
         run.timing_s["write_s"] = time.perf_counter() - t0

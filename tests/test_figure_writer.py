@@ -158,3 +158,21 @@ def test_a_single_log_replay_draws_its_figures_aside(tmp_path):
     assert no_rrd.returncode == 0, no_rrd.stderr[-2000:]
     wall = json.loads((tmp_path / "o2" / "d" / "metrics.json").read_text())["health"]["wall_s"]
     assert "report_figures_wait_s" not in wall  # nothing to overlap with: drawn in the parent
+
+
+def test_a_dead_figure_process_leaves_the_figures_to_the_parent(run, tmp_path):
+    """`write_outputs` with a figure process that died: the parent draws them itself, and every
+    output is written."""
+    from jobs.replay_job import write_outputs
+
+    writer = FigureWriter().start()
+    os.kill(writer.pid, signal.SIGKILL)
+    time.sleep(0.2)
+    try:
+        target = write_outputs(run, tmp_path / "out", rrd=True, figure_writer=writer)
+    finally:
+        writer.close()
+    names = {p.name for p in target.iterdir()}
+    assert {"fig_accel_histogram.png", "fig_power_energy.png", "fig_speed.png", "report.md", "replay.rrd"} <= names
+    wall = json.loads((target / "metrics.json").read_text())["health"]["wall_s"]
+    assert wall["report_figures_s"] > 0 and "report_figures_wait_s" not in wall
