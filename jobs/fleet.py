@@ -37,10 +37,11 @@ from jobs.backends import get_backend, make_executor
 from jobs.output_check import check_rrd_path, check_target, prepare_output_root, remove_if_empty
 from jobs.output_lock import output_lock
 from jobs.resume import Hashes, file_sha256, folder_state, options_sha256
-from jobs.prefetch import Prefetch
+from jobs.figure_writer import FigureWriter
+from jobs.prefetch import METRICS_MODULES, OUTPUT_MODULES, RECORDING_MODULES, Prefetch
 from jobs.task_progress import TaskProgress, read_task, task_file
 from jobs.tasks import (FINISH_TASK, LogJob, LogOutcome, PlannerOutput, cache_job_log, drive_cache_lock,
-                        error_line, finish_log, plan_log)
+                        error_line, finish_log, logged_table, plan_log)
 from planner.errors import UserError
 from planner.vehicle import load_vehicle
 from jobs.replay_job import ReplayOptions
@@ -178,6 +179,12 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
     # A fleet keeps it in the pool, where it overlaps the next logs' planners.
     finish_here = len(jobs) == 1 and getattr(executor, "runs_here", False)
     prefetch: Prefetch | None = None
+    # With a recording to write there, its figures and report are drawn by a process of their own
+    # meanwhile (jobs.figure_writer), started as soon as a core is free (the first planner done).
+    figures_aside = finish_here and jobs[0].rrd and not jobs[0].rrd_path
+    figure_writer: FigureWriter | None = None
+    logged_rows = None  # the logged driver's rows of the table, made while the planners run
+    drive = None
 
     def fill() -> None:
         while queue and sum(1 for k, _, _ in pending.values() if k == "plan") < capacity:
@@ -190,11 +197,18 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
                 fill()
                 if not queue and hasattr(executor, "stop_spawning"):
                     executor.stop_spawning()  # each planner has its fresh worker: none to replace
-                _read_ahead(jobs[0])
-            prefetch = Prefetch(freeze=True).start()
+                drive = _read_ahead(jobs[0])
+            modules = METRICS_MODULES + RECORDING_MODULES if figures_aside else OUTPUT_MODULES
+            prefetch = Prefetch(modules, freeze=True).start()
         else:
             fill()
         while pending:
+            if finish_here and not queue and len(pending) < (os.cpu_count() or 1):  # a core is free
+                if figures_aside and figure_writer is None:
+                    figure_writer = _start_figure_writer()  # it imports there meanwhile
+                    figures_aside = figure_writer is not None
+                if drive is not None:
+                    logged_rows, drive = logged_table(jobs[0], drive), None
             polled = list(pending.values())
             done, _ = wait(list(pending), timeout=POLL_S, return_when=FIRST_COMPLETED)
             if reporter is not None and hasattr(reporter, "tasks"):  # before the logs they finish
@@ -226,7 +240,8 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
                             executor.shutdown(wait=True)
                         prefetch.join()
                         credit += FINISH_WEIGHT
-                        outcomes[job.name] = finish_log(job, results, stages=_ReportedStages(job, reporter))
+                        outcomes[job.name] = finish_log(job, results, stages=_ReportedStages(job, reporter),
+                                                        figure_writer=figure_writer, logged_rows=logged_rows)
                 else:
                     credit += FINISH_WEIGHT
                     outcomes[job.name] = fut.result() if err is None else _failed(
@@ -240,18 +255,32 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
     except BaseException:
         executor.terminate()  # type: ignore[attr-defined] - every backend's executor has it
         raise
+    finally:
+        if figure_writer is not None:
+            figure_writer.close()
     executor.shutdown(wait=True)
     return outcomes
 
 
-def _read_ahead(job: LogJob) -> None:
+def _start_figure_writer() -> FigureWriter | None:
+    """A started `FigureWriter`, or None if no process could be started (the figures are then
+    drawn in this process, as without one)."""
+    try:
+        return FigureWriter().start()
+    except Exception:  # noqa: BLE001 - an optimisation: the finish works without it
+        return None
+
+
+def _read_ahead(job: LogJob) -> Any:
     """Read the log of a single-log batch into its work folder's drive cache
     (`jobs.tasks.cache_job_log`) while its planner workers spawn and import, so that each then
     loads the cache (~0.05 s) instead of both reading the log at once (~1 s each, on the same
-    cores). The caller holds `drive_cache_lock` meanwhile, which the workers wait for. A
-    failure is not reported here: the planner tasks meet it again and report it."""
+    cores); returns the drive (None if it failed). The caller holds `drive_cache_lock`
+    meanwhile, which the workers wait for. A failure is not reported here: the planner tasks
+    meet it again and report it."""
     with contextlib.suppress(Exception):
-        cache_job_log(job)
+        return cache_job_log(job)
+    return None
 
 
 class _ReportedStages(TaskProgress):
