@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -11,6 +12,9 @@ import polars as pl
 
 from planner.route import Route
 from planner.types import Obstacle, Signal
+from replay.fast_construct import instance, instances, paused_gc, require_plain
+
+require_plain(Obstacle, Signal)
 
 # Column schemas of the per-topic frames (time ``t`` in seconds from the log start).
 EGO_SCHEMA = {"t": pl.Float64, "x": pl.Float64, "y": pl.Float64, "yaw": pl.Float64,
@@ -60,37 +64,53 @@ class Drive:
 
     def obstacles_at(self, t: float) -> list[Obstacle]:
         """Objects of the latest snapshot at or before ``t`` (none before the first snapshot)."""
-        i = int(np.searchsorted(self.obstacle_times, t, side="right")) - 1
-        if i < 0:
+        t_snap = _latest_at_or_before(self.obstacle_times, self._time_list("_obs_times"), t)
+        if t_snap is None:
             return []
-        snap = self._obstacle_groups().get(float(self.obstacle_times[i]))
+        snap = self._obstacle_groups().get(t_snap)
         return [] if snap is None else snap
 
     def signals_at(self, t: float) -> list[Signal]:
         """Signal states of the latest snapshot at or before ``t``. SPaT timing (``min_end_s``,
         ``likely_end_s``) counts down from the snapshot to ``t``, as a SPaT receiver's would, and
         stops at 0 (a state that outlasts its promised end reads 0 until it changes)."""
-        i = int(np.searchsorted(self.signal_times, t, side="right")) - 1
-        if i < 0:
+        t_snap = _latest_at_or_before(self.signal_times, self._time_list("_sig_times"), t)
+        if t_snap is None:
             return []
-        t_snap = float(self.signal_times[i])
         snap = self._signal_groups().get(t_snap, [])
         elapsed = float(t) - t_snap
         if elapsed <= 0.0:
             return snap
-        # The constructor directly, not dataclasses.replace: this runs every tick for every signal.
-        return [s if s.min_end_s is None and s.likely_end_s is None else Signal(
-            s.id, s.s_m, s.state, _count_down(s.min_end_s, elapsed), _count_down(s.likely_end_s, elapsed))
-            for s in snap]
+        timed = self.__dict__.setdefault("_sig_timed", {})
+        prepared = timed.get(t_snap)
+        if prepared is None:
+            prepared = timed[t_snap] = _timing_of(snap)
+        return _counted_down(prepared, elapsed)
+
+    def _time_list(self, key: str) -> list[float] | None:
+        """The snapshot times (``key``: ``_obs_times`` or ``_sig_times``) as a Python list for
+        `bisect`, or None when they are not sorted or hold NaN (then `np.searchsorted` decides,
+        as it always did). Cached in the instance dict under ``key``."""
+        try:
+            return self.__dict__[key]
+        except KeyError:
+            times = np.asarray(self.obstacle_times if key == "_obs_times" else self.signal_times, float)
+            ok = times.ndim == 1 and not np.isnan(times).any() and bool(np.all(times[1:] >= times[:-1]))
+            self.__dict__[key] = times.tolist() if ok else None
+            return self.__dict__[key]
 
     def _obstacle_groups(self) -> dict[float, list[Obstacle]]:
         cache = self.__dict__.get("_obs_cache")
         if cache is None:
             cache = {}
             # Column lists zipped, not iter_rows(named=True): a dict per row cost ~0.7 s a log.
-            cols = [self.obstacles[c].to_list() for c in ("t", "id", "kind", "x", "y", "yaw", "v", "length", "width")]
-            for t, oid, kind, x, y, yaw, v, length, width in zip(*cols):
-                cache.setdefault(float(t), []).append(Obstacle(str(oid), kind, x, y, yaw, v, length, width))
+            cols = [self.obstacles[c].to_list() for c in ("id", "kind", "x", "y", "yaw", "v", "length", "width")]
+            cols[0] = [str(oid) for oid in cols[0]]
+            # ~10^5 objects a drive: built as pickle builds them (`replay.fast_construct`), equal
+            # to Obstacle(...) in half the time
+            with paused_gc():
+                for t, obstacle in zip(self.obstacles["t"].to_list(), instances(Obstacle, zip(*cols))):
+                    cache.setdefault(float(t), []).append(obstacle)
             self.__dict__["_obs_cache"] = cache
         return cache
 
@@ -101,13 +121,57 @@ class Drive:
             sig = self.signals
             n = sig.height
             cols = [sig[c].to_list() if c in sig.columns else [None] * n
-                    for c in ("t", "id", "s_m", "state", "min_end_s", "likely_end_s")]
-            for t, sid, s_m, state, min_end, likely_end in zip(*cols):
-                cache.setdefault(float(t), []).append(Signal(str(sid), s_m, state, min_end, likely_end))
+                    for c in ("id", "s_m", "state", "min_end_s", "likely_end_s")]
+            cols[0] = [str(sid) for sid in cols[0]]
+            with paused_gc():
+                for t, signal in zip(sig["t"].to_list(), instances(Signal, zip(*cols))):
+                    cache.setdefault(float(t), []).append(signal)
             self.__dict__["_sig_cache"] = cache
         return cache
 
 
-def _count_down(remaining: float | None, elapsed: float) -> float | None:
-    """Seconds left of a SPaT countdown ``elapsed`` s after it read ``remaining`` (None stays None)."""
-    return None if remaining is None else max(float(remaining) - elapsed, 0.0)
+def _latest_at_or_before(times: np.ndarray, as_list: list[float] | None, t: float) -> float | None:
+    """The last of the sorted snapshot ``times`` at or before ``t`` (None: none), as a float:
+    ``bisect`` on their list (no numpy call per tick), which finds what
+    ``np.searchsorted(side="right") - 1`` finds for sorted times without NaN; ``as_list`` None:
+    the numpy call itself."""
+    if as_list is None:
+        i = int(np.searchsorted(times, t, side="right")) - 1
+        return float(times[i]) if i >= 0 else None
+    i = bisect_right(as_list, t) - 1
+    return as_list[i] if i >= 0 else None
+
+
+def _timing_of(snap: list[Signal]) -> list[tuple[Signal, dict[str, Any] | None, float | None, float | None]]:
+    """Per signal of a snapshot: (the signal, None) when it has no SPaT timing, else (the signal,
+    its fields, min_end_s and likely_end_s as floats or None), for `_counted_down`."""
+    out = []
+    for s in snap:
+        m, l = s.min_end_s, s.likely_end_s
+        if m is None and l is None:
+            out.append((s, None, None, None))
+        else:
+            out.append((s, dict(s.__dict__), None if m is None else float(m), None if l is None else float(l)))
+    return out
+
+
+def _counted_down(prepared: list[tuple], elapsed: float) -> list[Signal]:
+    """The signals of `_timing_of` with their timing counted down by ``elapsed`` s and stopped
+    at 0: equal to ``Signal(id, s_m, state, max(min_end_s - elapsed, 0.0), max(likely_end_s -
+    elapsed, 0.0))`` (None stays None; ``0.0 if 0.0 > x else x`` is what ``max(x, 0.0)`` does,
+    NaN and -0.0 included), built as `replay.fast_construct.instance` does: this runs every tick
+    for every timed signal."""
+    out = []
+    append = out.append
+    for s, fields, m, l in prepared:
+        if fields is None:
+            append(s)
+            continue
+        if m is not None:
+            m -= elapsed
+            m = 0.0 if 0.0 > m else m
+        if l is not None:
+            l -= elapsed
+            l = 0.0 if 0.0 > l else l
+        append(instance(Signal, {**fields, "min_end_s": m, "likely_end_s": l}))
+    return out

@@ -21,9 +21,12 @@ from planner.interp1d import interp
 from planner.st_graph import unwrap_yaw
 from planner.types import EgoState, PlanningRequest
 from planner.vehicle import Vehicle
+from replay.fast_construct import instance, require_plain
 from replay.logs.drive import Drive
 from replay.sim.longitudinal import command_from_plan, step
 from replay.sim.results import TIMING_COLUMNS, DriverTrace, phase_str, plan_tick, project_path
+
+require_plain(EgoState, PlanningRequest)
 
 ProgressFn = Callable[[int, int, float], None]  # (ticks done, ticks total, share of the drive done)
 
@@ -55,6 +58,15 @@ def _interp_path(plan: Any, s_new: float) -> tuple[float, float, float, float, f
     return f(plan.l), f(plan.x), f(plan.y), float(interp(s_new, ps, yaw)), f(plan.kappa)
 
 
+def _request(x: float, y: float, yaw: float, v: float, a: float, kappa: float, route: Any,
+             obstacles: Any, signals: Any, t: float, s_hint: float) -> PlanningRequest:
+    """``PlanningRequest(ego=EgoState(x, y, yaw, v, a, kappa), route, obstacles, signals, t,
+    s_hint)``, built as `replay.fast_construct.instance` does (once a tick; frozen dataclasses)."""
+    ego = instance(EgoState, {"x": x, "y": y, "yaw": yaw, "v": v, "a": a, "kappa": kappa})
+    return instance(PlanningRequest, {"ego": ego, "route": route, "obstacles": obstacles,
+                                      "signals": signals, "t": t, "s_hint": s_hint})
+
+
 def run_closed_loop(drive: Drive, planner: Any, vehicle: Vehicle, driver: str, *,
                     hz: float = 10.0, logged_s_end: float | None = None,
                     keep_plans: str = "compact", progress: ProgressFn | None = None,
@@ -76,7 +88,8 @@ def run_closed_loop(drive: Drive, planner: Any, vehicle: Vehicle, driver: str, *
     s_arr, l_arr = project_path(route, np.array([x]), np.array([y]))
     s, l = float(s_arr[0]), float(l_arr[0])
 
-    cols = {k: np.full(n_max, np.nan) for k in ("t", "s", "l", "x", "y", "yaw", "v", "a")}
+    # per tick (t, s, l, x, y, yaw, v, a): Python lists, made arrays once at the end
+    rows: list[tuple[float, ...]] = []
     timings = {k: np.full(n_max, np.nan) for k in TIMING_COLUMNS}
     rung = np.zeros(n_max, np.int64)
     phase: list[str] = []
@@ -86,20 +99,15 @@ def run_closed_loop(drive: Drive, planner: Any, vehicle: Vehicle, driver: str, *
     L = route.length_m
     s_start, route_left = s, max(L - ROUTE_END_TOL_M - s, 1.0)  # for the progress display
     n = 0
-    for k in range(n_max):
-        t = float(times[k])
+    for k, t in enumerate(times.tolist()):  # the same floats as float(times[k])
         arrived = s >= L - ROUTE_END_HARD_M or (s >= L - ROUTE_END_TOL_M and v < 0.2)
-        for name, val in (("t", t), ("s", s), ("l", l), ("x", x), ("y", y), ("yaw", yaw), ("v", v)):
-            cols[name][k] = val
         n = k + 1
         if arrived:  # no plan on the arrival tick: the car still has the acceleration it had
-            cols["a"][k] = a
+            rows.append((t, s, l, x, y, yaw, v, a))
             phase.append(last_phase)
             end_reason = "route_end"
             break
-        req = PlanningRequest(ego=EgoState(x=x, y=y, yaw=yaw, v=v, a=a, kappa=kappa),
-                              route=route, obstacles=drive.obstacles_at(t),
-                              signals=drive.signals_at(t), t=t, s_hint=s)
+        req = _request(x, y, yaw, v, a, kappa, route, drive.obstacles_at(t), drive.signals_at(t), t, s)
         plan = plan_tick(planner, req, driver, k, timings, rung, plans, keep_plans)
         last_phase = phase_str(plan.phase)
         phase.append(last_phase)
@@ -107,7 +115,7 @@ def run_closed_loop(drive: Drive, planner: Any, vehicle: Vehicle, driver: str, *
         tau = tau - tau[0]
         st = step(v, command_from_plan(tau, np.asarray(plan.v, float), v, dt), dt,
                   float(route.grade_at(s)), vehicle)
-        cols["a"][k] = st.a
+        rows.append((t, s, l, x, y, yaw, v, st.a))
         if progress is not None:
             # the drive ends at the route's end or the log's, whichever comes first
             progress(k + 1, n_max, min(1.0, max((k + 1) / n_max, (s - s_start) / route_left)))
@@ -118,7 +126,8 @@ def run_closed_loop(drive: Drive, planner: Any, vehicle: Vehicle, driver: str, *
         s, v, a = s_new, st.v, st.a
     if progress is not None:
         progress(n_max, n_max, 1.0)
-    trace_cols = {k: arr[:n] for k, arr in cols.items()}
+    table = np.array(rows, dtype=float).reshape(n, 8)
+    trace_cols = {k: table[:, i].copy() for i, k in enumerate(("t", "s", "l", "x", "y", "yaw", "v", "a"))}
     behind = 0.0
     if end_reason == "log_end" and logged_s_end is not None:
         behind = max(0.0, float(logged_s_end) - float(trace_cols["s"][-1]))

@@ -24,7 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.energy import resist_force
+from planner.interp1d import interp
 from planner.vehicle import Vehicle
+from replay.fast_construct import instance, require_plain
 
 
 @dataclass(frozen=True)
@@ -35,6 +37,14 @@ class Step:
     v: float
     a: float
     limited: bool  # the command was clipped by a vehicle limit
+
+
+require_plain(Step)
+
+
+def _step(ds: float, v: float, a: float, limited: bool) -> Step:
+    """``Step(ds, v, a, limited)``, built as `replay.fast_construct.instance` does (once a tick)."""
+    return instance(Step, {"ds": ds, "v": v, "a": a, "limited": limited})
 
 
 def accel_limits(v: float, grade: float, vehicle: Vehicle) -> tuple[float, float]:
@@ -55,13 +65,13 @@ def step(v: float, a_cmd: float, dt: float, grade: float, vehicle: Vehicle) -> S
     limited = a != a_cmd
     v = max(v, 0.0)
     if v <= 0.0 and a < 0.0:
-        return Step(ds=0.0, v=0.0, a=0.0, limited=limited)
+        return _step(0.0, 0.0, 0.0, limited)
     v_new = v + a * dt
     if v_new < 0.0:
         # stops within the tick: stretch the stop to the full tick (a gentler deceleration)
         a = -v / dt
-        return Step(ds=0.5 * v * dt, v=0.0, a=a, limited=limited)
-    return Step(ds=v * dt + 0.5 * a * dt * dt, v=v_new, a=a, limited=limited)
+        return _step(0.5 * v * dt, 0.0, a, limited)
+    return _step(v * dt + 0.5 * a * dt * dt, v_new, a, limited)
 
 
 def command_from_plan(plan_t: np.ndarray, plan_v: np.ndarray, v: float, dt: float) -> float:
@@ -71,5 +81,5 @@ def command_from_plan(plan_t: np.ndarray, plan_v: np.ndarray, v: float, dt: floa
     (rather than the planned station) keeps the ego from accumulating a speed error when a
     limit clipped an earlier step.
     """
-    v_target = float(np.interp(dt, plan_t, plan_v))
+    v_target = float(interp(dt, plan_t, plan_v))  # np.interp's own C routine (bit for bit)
     return (v_target - v) / dt

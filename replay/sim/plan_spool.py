@@ -17,6 +17,8 @@ from array import array
 from pathlib import Path
 from typing import Any, BinaryIO, Iterator, Sequence
 
+_WRITE_BUFFER = 1 << 20
+
 
 class PlanSpool(Sequence):
     """An append-only sequence of plans in the file ``path`` (created on the first append)."""
@@ -32,7 +34,8 @@ class PlanSpool(Sequence):
         """Write ``plan`` at the end of the file."""
         if self._writer is None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._writer = open(self.path, "ab")
+            # a large buffer: one write call per ~300 plans instead of every 2 or 3
+            self._writer = open(self.path, "ab", buffering=_WRITE_BUFFER)
         self._offsets.append(self._writer.tell())
         pickle.dump(plan, self._writer, protocol=pickle.HIGHEST_PROTOCOL)
 

@@ -15,6 +15,7 @@ world frame with an oriented-box separating-axis test.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -28,6 +29,7 @@ from planner.route import Route
 from planner.types import Diagnostics, Phase
 from planner.vehicle import Vehicle
 from replay.logs.format import MAX_EGO_GAP_S
+from replay.fast_construct import instance
 from replay.logs.drive import Drive
 from replay.sim.responsibility import entry_unavoidable
 from replay.logs.route_geometry import project_path, project_windowed, route_heading  # noqa: F401 - re-exported
@@ -108,27 +110,102 @@ class PlanSnapshot:
     diagnostics: Diagnostics | None = None
 
     def __reduce__(self) -> tuple:
-        # Pickled (to a plan spool, between processes) with the eight trajectory arrays as one
-        # (8, n) block: numpy rebuilds one array instead of eight, which is most of the cost of
-        # reading a replay's ~10^4 plans back for the recording. Same values, same dtype.
-        rows = [getattr(self, name) for name in _SNAPSHOT_ROWS]
-        blockable = all(isinstance(r, np.ndarray) and r.dtype == np.float32 and r.ndim == 1 for r in rows)
-        if not blockable or len({r.shape for r in rows}) != 1:
-            return (PlanSnapshot, (self.t0, *rows, self.phase, self.fallback_rung, self.fallback_reason,
-                                   self.decisions, self.diagnostics))
-        return (_snapshot_from_block, (self.t0, np.stack(rows), self.phase, self.fallback_rung,
-                                       self.fallback_reason, self.decisions, self.diagnostics))
+        # Pickled (to a plan spool, between processes) as one float32 buffer holding the eight
+        # trajectory arrays and the diagnostics' arrays (`_pack_snapshot`): a pickled ndarray
+        # costs several us each way, and a replay writes ~10^4 plans and reads them all back
+        # for the recording. Same values, dtypes and shapes.
+        packed = _pack_snapshot(self)
+        if packed is not None:
+            return packed
+        # ragged or non-float32 arrays (a snapshot built by hand): field by field
+        return (PlanSnapshot, (self.t0, *(getattr(self, name) for name in _SNAPSHOT_ROWS), self.phase,
+                               self.fallback_rung, self.fallback_reason, self.decisions, self.diagnostics))
 
 
 _SNAPSHOT_ROWS = ("t", "s", "l", "x", "y", "yaw", "v", "a")
 
 
-def _snapshot_from_block(t0: float, block: np.ndarray, phase: str, fallback_rung: int,
-                         fallback_reason: str | None, decisions: dict[str, str],
-                         diagnostics: Diagnostics | None) -> PlanSnapshot:
-    """`PlanSnapshot.__reduce__`'s inverse: the arrays are rows (contiguous views) of ``block``."""
-    return PlanSnapshot(t0, *block, phase=phase, fallback_rung=fallback_rung, fallback_reason=fallback_reason,
-                        decisions=decisions, diagnostics=diagnostics)
+_F32 = np.dtype(np.float32)
+
+
+def _is_f32(arr: Any) -> bool:
+    """A plain C-ordered float32 ndarray (what a buffer slice gives back exactly)."""
+    return type(arr) is np.ndarray and arr.dtype is _F32 and arr.flags.c_contiguous
+
+
+def _pack_diagnostics(diag: Any) -> tuple[dict[str, Any], list[tuple], list[tuple], list[np.ndarray]] | None:
+    """(instance dict without its float32 arrays, [(field, shape)], [(region index, key, shape)]
+    of the `Diagnostics.st_obstacles` regions' arrays, the arrays in that order), or None when
+    ``diag`` holds an array of another kind (then it is pickled as it is)."""
+    if type(diag) is not Diagnostics:
+        return None
+    state = dict(diag.__dict__)
+    fields, regions_spec, arrays = [], [], []
+    for name, val in state.items():
+        if isinstance(val, np.ndarray):
+            if not _is_f32(val):
+                return None
+            fields.append((name, val.shape))
+            arrays.append(val)
+    for name, _ in fields:
+        state[name] = None
+    regions = state.get("st_obstacles")
+    if regions:
+        if type(regions) is not list or any(type(r) is not dict for r in regions):
+            return None
+        stripped = []
+        for i, region in enumerate(regions):
+            region = dict(region)
+            for key, val in region.items():
+                if isinstance(val, np.ndarray):
+                    if not _is_f32(val):
+                        return None
+                    regions_spec.append((i, key, val.shape))
+                    arrays.append(val)
+                    region[key] = None
+            stripped.append(region)
+        state["st_obstacles"] = stripped
+    return state, fields, regions_spec, arrays
+
+
+def _pack_snapshot(snap: PlanSnapshot) -> tuple | None:
+    """`PlanSnapshot.__reduce__` with all arrays in one buffer, or None when its trajectory
+    arrays are not float32 vectors of one length."""
+    rows = [getattr(snap, name) for name in _SNAPSHOT_ROWS]
+    shape = getattr(rows[0], "shape", None)
+    # (any strides: the rows are copied into the buffer and come back C-ordered, same values)
+    if shape is None or len(shape) != 1 or any(type(r) is not np.ndarray or r.dtype is not _F32 or r.shape != shape
+                                               for r in rows):
+        return None
+    head = (snap.t0, rows[0].size, snap.phase, snap.fallback_rung, snap.fallback_reason, snap.decisions)
+    packed = _pack_diagnostics(snap.diagnostics)
+    if packed is None:
+        return (_snapshot_from_buffer, (*head, bytearray(np.concatenate(rows)), snap.diagnostics))
+    state, fields, regions_spec, arrays = packed
+    buffer = bytearray(np.concatenate([*rows, *(a.reshape(-1) for a in arrays)]))
+    return (_snapshot_from_buffer, (*head, buffer, None, state, fields, regions_spec))
+
+
+def _snapshot_from_buffer(t0: float, n: int, phase: str, fallback_rung: int, fallback_reason: str | None,
+                          decisions: dict[str, str], buffer: bytearray, diagnostics: Diagnostics | None,
+                          diag_state: dict[str, Any] | None = None, fields: list[tuple] = (),
+                          regions_spec: list[tuple] = ()) -> PlanSnapshot:
+    """`_pack_snapshot`'s inverse: the arrays are (writable) views of the unpickled buffer;
+    with ``diag_state`` the diagnostics are rebuilt as pickle would rebuild them (no __init__)."""
+    flat = np.frombuffer(buffer, dtype=np.float32)
+    if diag_state is not None:
+        off = 8 * n
+        for name, shape in fields:
+            size = math.prod(shape)
+            diag_state[name] = flat[off:off + size].reshape(shape)
+            off += size
+        for i, key, shape in regions_spec:
+            size = math.prod(shape)
+            diag_state["st_obstacles"][i][key] = flat[off:off + size].reshape(shape)
+            off += size
+        diagnostics = instance(Diagnostics, diag_state)
+    return PlanSnapshot(t0, *flat[:8 * n].reshape(8, n), phase=phase, fallback_rung=fallback_rung,
+                        fallback_reason=fallback_reason, decisions=decisions, diagnostics=diagnostics)
 
 
 # Ticks between plans kept with their full diagnostics (the Rerun recording shows the latest).
