@@ -12,9 +12,10 @@ import polars as pl
 
 from planner.route import Route
 from planner.types import Obstacle, Signal
-from replay.fast_construct import instance, instances, paused_gc, require_plain
+from replay.fast_construct import instances, paused_gc, require_plain
 
 require_plain(Obstacle, Signal)
+_new = object.__new__
 
 # Column schemas of the per-topic frames (time ``t`` in seconds from the log start).
 EGO_SCHEMA = {"t": pl.Float64, "x": pl.Float64, "y": pl.Float64, "yaw": pl.Float64,
@@ -173,5 +174,11 @@ def _counted_down(prepared: list[tuple], elapsed: float) -> list[Signal]:
         if l is not None:
             l -= elapsed
             l = 0.0 if 0.0 > l else l
-        append(instance(Signal, {**fields, "min_end_s": m, "likely_end_s": l}))
+        # `replay.fast_construct.instance` inlined: the fields copied, then the two counted down
+        signal = _new(Signal)
+        state = signal.__dict__
+        state.update(fields)
+        state["min_end_s"] = m
+        state["likely_end_s"] = l
+        append(signal)
     return out

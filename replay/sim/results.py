@@ -234,7 +234,8 @@ class ReplayResult:
 
 
 def _f32(arr: Any) -> np.ndarray | None:
-    return None if arr is None else np.asarray(arr, dtype=np.float32).copy()
+    """A new C-ordered float32 copy of ``arr`` (one copy: the conversion is the copy)."""
+    return None if arr is None else np.array(arr, dtype=np.float32, order="C")
 
 
 _DIAG_ARRAYS = ("lattice_s", "lattice_l", "dp_path_s", "dp_path_l", "corridor_s", "corridor_lo",
@@ -551,9 +552,9 @@ def plan_tick(planner: Any, request: Any, driver: str, k: int, timings: dict[str
     for col, key in STAGE_KEYS.items():
         if key in diag.stage_ms:
             timings[col][k] = float(diag.stage_ms[key])
-    rung[k] = int(diag.fallback_rung)
+    rung[k] = r = int(diag.fallback_rung)
     if keep_plans == "compact":
-        plans.append(snapshot(plan, request.t, int(rung[k]), detail=k % DETAIL_EVERY == 0 or rung[k] > 0))
+        plans.append(snapshot(plan, request.t, r, detail=k % DETAIL_EVERY == 0 or r > 0))
     elif keep_plans == "full":
         plans.append(plan)
     return plan
