@@ -23,7 +23,8 @@ from planner import kernels
 from planner.interp1d import interp
 from planner.kernels.interp_many import interp_many
 from planner.kernels.np_minmax import np_maximum
-from planner.kernels.polyline_projection import project_kernel, project_reference
+from planner.kernels import polyline_projection
+from planner.kernels.polyline_projection import project_kernel
 
 __all__ = ["anchored_arc_length", "arc_length", "arc_length_reference", "stations", "stations_reference", "unwrap_yaw"]
 
@@ -70,7 +71,8 @@ def anchored_arc_length_reference(x: np.ndarray, y: np.ndarray, qx: float, qy: f
     """Arc length at each vertex of the polyline (x, y) less that of the point (qx, qy)'s
     projection on it (`polyline_projection.project_reference`; at least two vertices)."""
     arc = arc_length_reference(x, y)
-    along, _ = project_reference(x, y, arc, np.array([qx]), np.array([qy]))
+    # (looked up in its module, where tests/test_kernels.py records its calls)
+    along, _ = polyline_projection.project_reference(x, y, arc, np.array([qx]), np.array([qy]))
     return arc - float(along[0])
 
 
