@@ -16,6 +16,7 @@ fails) and the previous phase decision (hysteresis of the phase rule).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, replace
 from typing import Any
@@ -36,7 +37,7 @@ from planner.path_qp import plan_path_qp
 from planner.reference_line import ReferenceLine
 from planner.sl_obstacles import sl_boxes
 from planner.speed_dp import build_dp_problem, solve_speed_dp
-from planner.speed_qp import build_speed_qp, finalize_decisions
+from planner.speed_qp import build_speed_qp, dp_profile_at, finalize_decisions
 from planner.speed_targets import stop_distances_fast, v_opt_fast
 from planner.coasting import coast_into_limits
 from planner.spat import apply_spat
@@ -44,7 +45,6 @@ from planner.st_graph import PathGeom, build_st_graph
 from planner.types import Diagnostics, FallbackRung, Phase, PlanningRequest, Trajectory
 from planner.vehicle import Vehicle
 from planner.kernels import ev_targets
-from planner.interp1d import interp as _interp
 
 
 @dataclass
@@ -87,7 +87,8 @@ class Planner:
         ego = req.ego
         diag = Diagnostics()
         ms = diag.stage_ms
-        if not all(np.isfinite([ego.x, ego.y, ego.yaw, ego.v, ego.a])):
+        if not (math.isfinite(ego.x) and math.isfinite(ego.y) and math.isfinite(ego.yaw) and math.isfinite(ego.v)
+                and math.isfinite(ego.a)):
             raise ValueError(f"non-finite ego state {ego}")
         v0 = max(float(ego.v), 0.0)
         # obstacle tracks (acceleration estimates) and perception dropouts held for a moment
@@ -127,16 +128,16 @@ class Planner:
         dp_prob = build_dp_problem(graph, phase, v0, float(ego.a), veh, cfg)
         dp = solve_speed_dp(dp_prob)
         tt = graph.t
-        s_dp_knots = _interp(tt, dp.t, dp.s)
-        finalize_decisions(graph, s_dp_knots)
+        dp_knots = dp_profile_at(dp, tt)  # the DP's s(t), v(t) on the QP's knots, for every QP build below
+        finalize_decisions(graph, dp_knots[0])
         ms["speed_dp"] = (time.perf_counter() - tic) * 1e3
         # ---- 6-7. speed QP with the failure ladder ---------------------------------------------
         tic = time.perf_counter()
         def build(relax: int):
             if not emerg.emergency:
-                return build_speed_qp(graph, dp, phase, v0, float(ego.a), veh, cfg, relax=relax)
+                return build_speed_qp(graph, dp, phase, v0, float(ego.a), veh, cfg, relax=relax, profile=dp_knots)
             setup = build_speed_qp(graph, dp, phase, v0, float(ego.a), veh, cfg, relax=relax,
-                                   emergency_decel=emerg.b_use)
+                                   emergency_decel=emerg.b_use, profile=dp_knots)
             setup.problem = emergency_problem(setup.problem, veh.max_decel_mps2, emerg.b_use, v0)
             return setup
 
@@ -169,11 +170,12 @@ class Planner:
         diag.speed_qp_t, diag.speed_qp_s = tt, out.s
         diag.speed_limit = setup.v_limit
         grade0 = float(graph.grade_at(0.0))
+        a_acc0, a_dec0 = ev_targets.a_opt_pair(np.array([v0]), veh, np.array([grade0]))
         diag.targets = {
             "v_target": phase.v_target,
             "v_opt": float(v_opt_fast(veh, grade0)),
-            "a_acc_opt": float(ev_targets.a_acc_opt(np.array([v0]), veh, np.array([grade0]))[0]),
-            "a_dec_opt": float(ev_targets.a_dec_opt(np.array([v0]), veh, np.array([grade0]))[0]),
+            "a_acc_opt": float(a_acc0[0]),
+            "a_dec_opt": float(a_dec0[0]),
             "d1": float(phase.d1), "d2": float(phase.d2), "v_final": float(phase.v_final),
             "energy_aware": float(cfg.strategy.energy_aware), "dp_cost": float(dp.cost),
             "dp_ds": float(dp.grid["ds"]),
