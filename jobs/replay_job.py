@@ -567,11 +567,13 @@ def _figures_and_recording(run: RunOutput, tmp: Path, rrd: bool, progress: Progr
     (results.parquet written already). With a ``figure_writer`` the figures are drawn there
     while the recording is written here; should that process fail or be gone, they are drawn
     here after all (a bug in them then fails here too)."""
-    from metrics.figures import write_figures
-    from metrics.report import render
     from jobs.figure_writer import FigureWriterError
 
     def draw_here() -> None:
+        # imported here: with a figure writer this process never needs matplotlib (~0.8 s)
+        from metrics.figures import write_figures
+        from metrics.report import render
+
         t1 = time.perf_counter()
         figs = write_figures(run.result.table, run.metrics, run.vehicle, run.run_info, tmp)
         (tmp / "report.md").write_text(render(run.metrics, run.run_info, figs, "md",

@@ -176,3 +176,34 @@ def test_a_dead_figure_process_leaves_the_figures_to_the_parent(run, tmp_path):
     assert {"fig_accel_histogram.png", "fig_power_energy.png", "fig_speed.png", "report.md", "replay.rrd"} <= names
     wall = json.loads((target / "metrics.json").read_text())["health"]["wall_s"]
     assert wall["report_figures_s"] > 0 and "report_figures_wait_s" not in wall
+
+
+def test_the_parent_does_not_import_matplotlib_when_the_figures_are_drawn_aside(run, tmp_path):
+    """With a figure process the parent's outputs step never imports matplotlib (~0.8 s): run
+    in a fresh interpreter that has only what a single-log batch's parent prefetches."""
+    code = (
+        "import pickle, sys\n"
+        "from jobs.prefetch import METRICS_MODULES, RECORDING_MODULES\n"
+        "for m in METRICS_MODULES + RECORDING_MODULES: __import__(m)\n"
+        "from jobs.figure_writer import FigureWriter\n"
+        "from jobs.replay_job import write_outputs\n"
+        "if __name__ == '__main__':\n"
+        "    run = pickle.load(open(sys.argv[1], 'rb'))\n"
+        "    w = FigureWriter().start()\n"
+        "    try:\n"
+        "        write_outputs(run, __import__('pathlib').Path(sys.argv[2]), figure_writer=w)\n"
+        "    finally:\n"
+        "        w.close()\n"
+        "    print('matplotlib' in sys.modules)\n"
+    )
+    script = tmp_path / "parent.py"
+    script.write_text(code)
+    blob = tmp_path / "run.pkl"
+    blob.write_bytes(__import__("pickle").dumps(run))
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (str(ROOT), str(ROOT / "tests"),
+                                                                 os.environ.get("PYTHONPATH", "")) if p)}
+    done = subprocess.run([sys.executable, str(script), str(blob), str(tmp_path / "out")], capture_output=True,
+                          text=True, env=env, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split()[-1] == "False"
+    assert (tmp_path / "out" / "fig_speed.png").is_file()
