@@ -48,6 +48,11 @@ from jobs.replay_job import ReplayOptions
 
 WORK_DIR = ".ehmpp-work"  # per-batch scratch (plan spools) inside the output root
 POLL_S = 1.0  # how often the reporter hears from the loop while tasks run
+# A single log's figures are drawn by a process of their own (jobs.figure_writer) only up to this
+# many rows of results table (all drivers; ~1.4 h at 10 Hz with two planners): that process
+# holds its copy of the table while the parent writes the recording, and for a 3-hour log the
+# two together would pass the 600 MB peak that `benchmarks/bench_memory.py` holds the batch to.
+FIGURES_ASIDE_MAX_ROWS = 150_000
 FINISH_WEIGHT = 0.1  # a finishing task's share of a log's work, for the ETA
 
 
@@ -183,8 +188,8 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
     # meanwhile (jobs.figure_writer), started as soon as a core is free (the first planner done).
     figures_aside = finish_here and jobs[0].rrd and not jobs[0].rrd_path
     figure_writer: FigureWriter | None = None
-    logged_rows = None  # the logged driver's rows of the table, made while the planners run
-    drive = None
+    logged_rows = None  # the logged driver's rows of the table, made while the last planner runs
+    core_free = False  # once a core is free (after the read-ahead): made them, started the writer
 
     def fill() -> None:
         while queue and sum(1 for k, _, _ in pending.values() if k == "plan") < capacity:
@@ -197,18 +202,21 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
                 fill()
                 if not queue and hasattr(executor, "stop_spawning"):
                     executor.stop_spawning()  # each planner has its fresh worker: none to replace
-                drive = _read_ahead(jobs[0])
+                _read_ahead(jobs[0])
             modules = METRICS_MODULES + RECORDING_MODULES if figures_aside else OUTPUT_MODULES
             prefetch = Prefetch(modules, freeze=True).start()
         else:
             fill()
         while pending:
-            if finish_here and not queue and len(pending) < (os.cpu_count() or 1):  # a core is free
-                if figures_aside and figure_writer is None:
-                    figure_writer = _start_figure_writer()  # it imports there meanwhile
-                    figures_aside = figure_writer is not None
-                if drive is not None:
-                    logged_rows, drive = logged_table(jobs[0], drive), None
+            if finish_here and not core_free and not queue and len(pending) < (os.cpu_count() or 1):
+                # a core is free: the logged driver's rows, and the figure process, which
+                # imports meanwhile (not for a long log: beside the recording it would raise the
+                # batch's peak memory, FIGURES_ASIDE_MAX_ROWS)
+                core_free = True
+                logged_rows = logged_table(jobs[0])
+                rows = len(logged_rows) * (len(planners) + 1) if logged_rows is not None else None
+                if figures_aside and rows is not None and rows <= FIGURES_ASIDE_MAX_ROWS:
+                    figure_writer = _start_figure_writer()
             polled = list(pending.values())
             done, _ = wait(list(pending), timeout=POLL_S, return_when=FIRST_COMPLETED)
             if reporter is not None and hasattr(reporter, "tasks"):  # before the logs they finish
@@ -271,16 +279,14 @@ def _start_figure_writer() -> FigureWriter | None:
         return None
 
 
-def _read_ahead(job: LogJob) -> Any:
+def _read_ahead(job: LogJob) -> None:
     """Read the log of a single-log batch into its work folder's drive cache
     (`jobs.tasks.cache_job_log`) while its planner workers spawn and import, so that each then
     loads the cache (~0.05 s) instead of both reading the log at once (~1 s each, on the same
-    cores); returns the drive (None if it failed). The caller holds `drive_cache_lock`
-    meanwhile, which the workers wait for. A failure is not reported here: the planner tasks
-    meet it again and report it."""
+    cores). The caller holds `drive_cache_lock` meanwhile, which the workers wait for. A
+    failure is not reported here: the planner tasks meet it again and report it."""
     with contextlib.suppress(Exception):
-        return cache_job_log(job)
-    return None
+        cache_job_log(job)
 
 
 class _ReportedStages(TaskProgress):

@@ -251,11 +251,12 @@ def plan_log(job: LogJob, planner: str) -> PlannerOutput:
                              wall_s=time.perf_counter() - t0)
 
 
-def logged_table(job: LogJob, drive: Any) -> Any:
-    """The logged driver's rows of the results table of ``job`` from its ``drive`` (what the
-    finishing task would make; the batch makes it while the planners run), or None if that
-    fails (the finishing task then meets the error)."""
+def logged_table(job: LogJob) -> Any:
+    """The logged driver's rows of the results table of ``job`` (what the finishing task would
+    make; a single-log batch makes them while its last planner runs), from the drive cache, or
+    None if that fails (the finishing task then meets the error)."""
     try:
+        drive = read_job_log(job)
         return driver_table(logged_trace(drive), drive, load_vehicle(job.options.vehicle))
     except Exception:  # noqa: BLE001 - see the docstring
         return None

@@ -6,6 +6,7 @@ finishing tasks in the pool."""
 from __future__ import annotations
 
 import gc
+import json
 import os
 import sys
 import threading
@@ -126,6 +127,22 @@ def test_the_tables_parts_made_aside_give_the_librarys_table(tmp_path, monkeypat
     keep = [c for c in batch.columns if not c.endswith("_ms")]
     assert batch.schema == library.schema
     assert batch.select(keep).equals(library.select(keep))
+
+
+@pytest.mark.parametrize("max_rows, aside", [(150_000, True), (10, False)])
+def test_the_figures_are_drawn_aside_up_to_a_table_size(tmp_path, monkeypatch, max_rows, aside):
+    """A single log with a recording: its figures come from the figure process up to
+    `FIGURES_ASIDE_MAX_ROWS` rows of table (the parent then waits for them,
+    ``report_figures_wait_s``), beyond it the parent draws them (peak memory)."""
+    log = tmp_path / "drive.mcap"
+    write_log(log, duration=6.0)
+    monkeypatch.setattr(fleet, "FIGURES_ASIDE_MAX_ROWS", max_rows)
+    res = run_batch([log], tmp_path / "out", ReplayOptions(), rrd=True, jobs=2)
+    gc.unfreeze()
+    assert [o.status for o in res.outcomes] == ["done"], res.outcomes
+    wall = json.loads((tmp_path / "out" / "drive" / "metrics.json").read_text())["health"]["wall_s"]
+    assert ("report_figures_wait_s" in wall) is aside
+    assert (tmp_path / "out" / "drive" / "fig_speed.png").is_file()
 
 
 def test_a_fleet_finishes_its_logs_in_the_pool(tmp_path, finishes):
