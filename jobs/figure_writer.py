@@ -4,8 +4,8 @@ batch's parent writes the log's Rerun recording.
 A single-log batch on the local pool finishes the log in its own process (`jobs.fleet`): the
 results table, the metrics, then results.parquet, the figures and report.md, then replay.rrd,
 one after the other on one core while the other is idle. A `FigureWriter` is started as soon as
-a core is free (when the first planner is done; for a table of up to
-`jobs.fleet.FIGURES_ASIDE_MAX_ROWS` rows) and imports matplotlib and the report modules while
+a core is free (when the first planner is done; for a drive of up to
+`jobs.fleet.ASIDE_MAX_DRIVE_BYTES`) and imports matplotlib and the report modules while
 the last planner runs. Once the table is written it is handed the figures (`submit`) and draws
 them while the parent writes the recording (the longer of the two); `wait` returns when they
 are written. Started with the planners at the lowest priority instead, it was starved for

@@ -24,6 +24,7 @@ from __future__ import annotations
 import contextlib
 import glob
 import json
+import math
 import os
 import shutil
 import time
@@ -41,18 +42,20 @@ from jobs.figure_writer import FigureWriter
 from jobs.prefetch import METRICS_MODULES, OUTPUT_MODULES, RECORDING_MODULES, Prefetch
 from jobs.task_progress import TaskProgress, read_task, task_file
 from jobs.tasks import (FINISH_TASK, LogJob, LogOutcome, PlannerOutput, cache_job_log, drive_cache_lock,
-                        error_line, finish_log, logged_table, plan_log)
+                        drive_cache_path, error_line, finish_log, logged_table, plan_log)
 from planner.errors import UserError
 from planner.vehicle import load_vehicle
 from jobs.replay_job import ReplayOptions
 
 WORK_DIR = ".ehmpp-work"  # per-batch scratch (plan spools) inside the output root
 POLL_S = 1.0  # how often the reporter hears from the loop while tasks run
-# A single log's figures are drawn by a process of their own (jobs.figure_writer) only up to this
-# many rows of results table (all drivers; ~1.4 h at 10 Hz with two planners): that process
-# holds its copy of the table while the parent writes the recording, and for a 3-hour log the
-# two together would pass the 600 MB peak that `benchmarks/bench_memory.py` holds the batch to.
-FIGURES_ASIDE_MAX_ROWS = 150_000
+# What a single-log batch does aside while its last planner runs (the logged driver's rows of the
+# table here, the figures in a process of their own, jobs.figure_writer) it does only for a drive
+# of up to this size (its cache file; the 1369 s sample log's is 17 MB, ~50 MB is about an hour):
+# for a 3-hour log the drive loaded here beside the last planner, and the figure process's copy
+# of the table beside the recording, would pass the 600 MB peak `benchmarks/bench_memory.py`
+# holds the batch to. Beyond it the finishing step makes both, one after the other, as before.
+ASIDE_MAX_DRIVE_BYTES = 48 * 2**20
 FINISH_WEIGHT = 0.1  # a finishing task's share of a log's work, for the ETA
 
 
@@ -209,14 +212,13 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
             fill()
         while pending:
             if finish_here and not core_free and not queue and len(pending) < (os.cpu_count() or 1):
-                # a core is free: the logged driver's rows, and the figure process, which
-                # imports meanwhile (not for a long log: beside the recording it would raise the
-                # batch's peak memory, FIGURES_ASIDE_MAX_ROWS)
+                # a core is free: the logged driver's rows, and the figure process, which imports
+                # meanwhile (not for a long log: peak memory, ASIDE_MAX_DRIVE_BYTES)
                 core_free = True
-                logged_rows = logged_table(jobs[0])
-                rows = len(logged_rows) * (len(planners) + 1) if logged_rows is not None else None
-                if figures_aside and rows is not None and rows <= FIGURES_ASIDE_MAX_ROWS:
-                    figure_writer = _start_figure_writer()
+                if _drive_bytes(jobs[0]) <= ASIDE_MAX_DRIVE_BYTES:
+                    logged_rows = logged_table(jobs[0])
+                    if figures_aside:
+                        figure_writer = _start_figure_writer()
             polled = list(pending.values())
             done, _ = wait(list(pending), timeout=POLL_S, return_when=FIRST_COMPLETED)
             if reporter is not None and hasattr(reporter, "tasks"):  # before the logs they finish
@@ -268,6 +270,14 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
             figure_writer.close()
     executor.shutdown(wait=True)
     return outcomes
+
+
+def _drive_bytes(job: LogJob) -> float:
+    """The size of the drive cache of ``job`` (`jobs.tasks.drive_cache_path`); inf if unknown."""
+    try:
+        return float(drive_cache_path(job).stat().st_size)
+    except OSError:
+        return math.inf
 
 
 def _start_figure_writer() -> FigureWriter | None:

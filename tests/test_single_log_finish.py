@@ -129,19 +129,29 @@ def test_the_tables_parts_made_aside_give_the_librarys_table(tmp_path, monkeypat
     assert batch.select(keep).equals(library.select(keep))
 
 
-@pytest.mark.parametrize("max_rows, aside", [(150_000, True), (10, False)])
-def test_the_figures_are_drawn_aside_up_to_a_table_size(tmp_path, monkeypatch, max_rows, aside):
-    """A single log with a recording: its figures come from the figure process up to
-    `FIGURES_ASIDE_MAX_ROWS` rows of table (the parent then waits for them,
-    ``report_figures_wait_s``), beyond it the parent draws them (peak memory)."""
+@pytest.mark.parametrize("max_bytes, aside", [(48 * 2**20, True), (100, False)])
+def test_work_is_done_aside_only_for_a_drive_up_to_a_size(tmp_path, monkeypatch, max_bytes, aside):
+    """A single log with a recording: up to `ASIDE_MAX_DRIVE_BYTES` of drive, its figures come
+    from the figure process (the parent waits for them, ``report_figures_wait_s``) and the
+    logged driver's rows are made while the planners run; beyond it (peak memory) the finishing
+    step makes both. The table is the same either way."""
     log = tmp_path / "drive.mcap"
     write_log(log, duration=6.0)
-    monkeypatch.setattr(fleet, "FIGURES_ASIDE_MAX_ROWS", max_rows)
+    monkeypatch.setattr(fleet, "ASIDE_MAX_DRIVE_BYTES", max_bytes)
+    made: list[str] = []
+    real = tasks.assemble_result
+
+    def spy(*args, table_parts=None, **kwargs):
+        made.extend(sorted(table_parts or {}))
+        return real(*args, table_parts=table_parts, **kwargs)
+
+    monkeypatch.setattr(tasks, "assemble_result", spy)
     res = run_batch([log], tmp_path / "out", ReplayOptions(), rrd=True, jobs=2)
     gc.unfreeze()
     assert [o.status for o in res.outcomes] == ["done"], res.outcomes
     wall = json.loads((tmp_path / "out" / "drive" / "metrics.json").read_text())["health"]["wall_s"]
     assert ("report_figures_wait_s" in wall) is aside
+    assert ("logged" in made) is aside and {"baseline", "ehmpp"} <= set(made)
     assert (tmp_path / "out" / "drive" / "fig_speed.png").is_file()
 
 
