@@ -103,13 +103,9 @@ def test_single_log_batch_finishes_in_this_process_and_reports_its_stages(tmp_pa
     assert "writing figures and report.md" in stages.finish_stages
 
 
-def test_the_tables_parts_made_aside_give_the_librarys_table(tmp_path, monkeypatch):
-    """A single-log batch makes each planner's rows of the results table in its worker and the
-    logged driver's while the planners run (`jobs.tasks.logged_table`): the table it writes is
-    the library replay's (`run_replay`), the timing columns aside, and was assembled from those
-    parts, not remade."""
-    log = tmp_path / "drive.mcap"
-    write_log(log, duration=12.0, red=(60.0, 8.0), parked=120.0)
+@pytest.fixture
+def parts_used(monkeypatch):
+    """The drivers whose rows of the results table `finish_log` was handed made already."""
     made: list[str] = []
     real = tasks.assemble_result
 
@@ -118,10 +114,20 @@ def test_the_tables_parts_made_aside_give_the_librarys_table(tmp_path, monkeypat
         return real(*args, table_parts=table_parts, **kwargs)
 
     monkeypatch.setattr(tasks, "assemble_result", spy)
+    return made
+
+
+def test_the_tables_parts_made_aside_give_the_librarys_table(tmp_path, parts_used):
+    """A single-log batch makes each planner's rows of the results table in its worker and the
+    logged driver's while the planners run (`jobs.tasks.logged_table`): the table it writes is
+    the library replay's (`run_replay`), the timing columns aside, and was assembled from those
+    parts, not remade."""
+    log = tmp_path / "drive.mcap"
+    write_log(log, duration=12.0, red=(60.0, 8.0), parked=120.0)
     res = run_batch([log], tmp_path / "out", ReplayOptions(), rrd=False, jobs=2)
     gc.unfreeze()
     assert [o.status for o in res.outcomes] == ["done"], res.outcomes
-    assert made == ["baseline", "ehmpp", "logged"]
+    assert parts_used == ["baseline", "ehmpp", "logged"]
     batch = pl.read_parquet(tmp_path / "out" / "drive" / "results.parquet")
     library = run_replay(log, ReplayOptions(workers=1)).result.table
     keep = [c for c in batch.columns if not c.endswith("_ms")]
@@ -130,7 +136,7 @@ def test_the_tables_parts_made_aside_give_the_librarys_table(tmp_path, monkeypat
 
 
 @pytest.mark.parametrize("max_bytes, aside", [(48 * 2**20, True), (100, False)])
-def test_work_is_done_aside_only_for_a_drive_up_to_a_size(tmp_path, monkeypatch, max_bytes, aside):
+def test_work_is_done_aside_only_for_a_drive_up_to_a_size(tmp_path, monkeypatch, parts_used, max_bytes, aside):
     """A single log with a recording: up to `ASIDE_MAX_DRIVE_BYTES` of drive, its figures come
     from the figure process (the parent waits for them, ``report_figures_wait_s``) and the
     logged driver's rows are made while the planners run; beyond it (peak memory) the finishing
@@ -138,20 +144,12 @@ def test_work_is_done_aside_only_for_a_drive_up_to_a_size(tmp_path, monkeypatch,
     log = tmp_path / "drive.mcap"
     write_log(log, duration=6.0)
     monkeypatch.setattr(fleet, "ASIDE_MAX_DRIVE_BYTES", max_bytes)
-    made: list[str] = []
-    real = tasks.assemble_result
-
-    def spy(*args, table_parts=None, **kwargs):
-        made.extend(sorted(table_parts or {}))
-        return real(*args, table_parts=table_parts, **kwargs)
-
-    monkeypatch.setattr(tasks, "assemble_result", spy)
     res = run_batch([log], tmp_path / "out", ReplayOptions(), rrd=True, jobs=2)
     gc.unfreeze()
     assert [o.status for o in res.outcomes] == ["done"], res.outcomes
     wall = json.loads((tmp_path / "out" / "drive" / "metrics.json").read_text())["health"]["wall_s"]
     assert ("report_figures_wait_s" in wall) is aside
-    assert ("logged" in made) is aside and {"baseline", "ehmpp"} <= set(made)
+    assert ("logged" in parts_used) is aside and {"baseline", "ehmpp"} <= set(parts_used)
     assert (tmp_path / "out" / "drive" / "fig_speed.png").is_file()
 
 
