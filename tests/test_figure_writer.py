@@ -183,8 +183,9 @@ def test_the_parent_does_not_import_matplotlib_when_the_figures_are_drawn_aside(
     in a fresh interpreter that has only what a single-log batch's parent prefetches."""
     code = (
         "import pickle, sys\n"
-        "from jobs.prefetch import METRICS_MODULES, RECORDING_MODULES\n"
-        "for m in METRICS_MODULES + RECORDING_MODULES: __import__(m)\n"
+        "from jobs.prefetch import METRICS_MODULES, OPTIONAL_MODULES, RECORDING_MODULES\n"
+        "for m in METRICS_MODULES + RECORDING_MODULES:\n"
+        "    if m not in OPTIONAL_MODULES: __import__(m)  # pandas: not a dependency\n"
         "from jobs.figure_writer import FigureWriter\n"
         "from jobs.replay_job import write_outputs\n"
         "if __name__ == '__main__':\n"

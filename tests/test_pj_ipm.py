@@ -14,7 +14,7 @@ import pickle
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from planner import pj_backends
@@ -89,13 +89,18 @@ def _check_against_piqp(p: PiecewiseJerkProblem) -> bool:
     if not a.ok:  # as the fallback ladder does: PIQP sometimes fails the scaled problem only
         a = solve_piecewise_jerk(p, solver="piqp", scale=False)
     b = solve_piecewise_jerk(p, solver="pj_ipm")
-    assert a.ok == b.ok, (a.status, b.status)
+    # PIQP can fail a degenerate problem the IPM solves (hypothesis found v0 = 1e-11 with a zero
+    # reference speed: PIQP reached its iteration limit both scaled and unscaled): only a
+    # problem PIQP solves must be solved by the IPM; whatever the IPM solves is checked below.
+    if a.ok:
+        assert b.ok, (a.status, b.status)
     if not b.ok:
         return False
     _residuals_ok(p, b.x, b.dx, b.ddx)
     assert b.objective == pytest.approx(objective_value(p, b.x, b.dx, b.ddx), rel=1e-12)
-    scale = max(1.0, abs(a.objective))
-    assert b.objective <= a.objective + 1e-9 * scale  # never worse than PIQP at its default tolerance
+    if a.ok:
+        scale = max(1.0, abs(a.objective))
+        assert b.objective <= a.objective + 1e-9 * scale  # never worse than PIQP at its default tolerance
     zh = _high_accuracy(p)
     if zh is not None:
         n = p.n
@@ -109,6 +114,7 @@ def _check_against_piqp(p: PiecewiseJerkProblem) -> bool:
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(v0=st.floats(0.0, 20.0), a0=st.floats(-2.0, 1.5), v_ref=st.floats(0.0, 22.0), s_cap=st.floats(3.0, 150.0),
        cap_from=st.integers(1, 80), v_cap=st.floats(2.0, 25.0), w_acc=st.floats(0.0, 50.0))
+@example(v0=1e-11, a0=0.0, v_ref=0.0, s_cap=3.0, cap_from=1, v_cap=2.0, w_acc=0.0)  # PIQP fails it
 def test_random_speed_problems_match_piqp(v0, a0, v_ref, s_cap, cap_from, v_cap, w_acc):
     _check_against_piqp(_speed_problem(v0, a0, v_ref, s_cap, cap_from, v_cap, w_acc))
 
