@@ -184,6 +184,10 @@ def register(app: typer.Typer) -> None:
 
         Example: ehmpp replay sample_logs/ --jobs 2 --out ehmpp_out
         """
+        if backend == "local":  # first: the fork server loads the planners while this reads on
+            from jobs.backends.local import start_fork_server
+
+            start_fork_server()
         from jobs.fleet import expand_logs, run_batch
         from metrics.fleet_report import fleet_text
         from metrics.report import terminal_report

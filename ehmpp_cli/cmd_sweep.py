@@ -104,7 +104,7 @@ def register(app: typer.Typer) -> None:
                                         "'<fraction> limit'; PLANNER:SETTING for one planner only "
                                         "(e.g. limit,baseline:60). Each planner also runs its default."),
         planners: str = typer.Option("ehmpp,baseline", "--planners", help="Comma-separated: ehmpp, baseline, ehmpp_spat."),
-        jobs: int = typer.Option(1, "--jobs", "-j", help="Runs in parallel (spawned processes, or the CPUs of a Ray started here)."),
+        jobs: int = typer.Option(1, "--jobs", "-j", help="Runs in parallel (processes here, or the CPUs of a Ray started here)."),
         backend: str = typer.Option("local", "--backend", help="Where runs go: local (processes here) or ray (one Ray task per planner and setting)."),
         ray_address: Optional[str] = typer.Option(None, "--ray-address", help="Ray cluster to join with --backend ray (e.g. auto, ray://head:10001)."),
         vehicle: Optional[str] = typer.Option(None, "--vehicle", help="Vehicle preset or TOML file (default bolt_2020)."),
@@ -129,6 +129,10 @@ def register(app: typer.Typer) -> None:
 
         On a Ray cluster: --backend ray --ray-address auto (every node sees the log and --out).
         """
+        if backend == "local" and jobs > 1:  # the runs' workers come loaded (jobs.backends.local)
+            from jobs.backends.local import start_fork_server
+
+            start_fork_server()
         from dataclasses import asdict
 
         from ehmpp_cli.cmd_replay import log_paths

@@ -4,7 +4,8 @@
 backend (`jobs.backends`): each log's planners are separate tasks in one pool (so two planners
 of one log, or planners of different logs, fill the workers alike), and a log's finishing task
 (table, metrics, report, recording) is submitted as soon as its planners are done. A single log
-on the local pool is read once by this process while the workers start, and finished here
+on the local pool is read once by this process while the workers start (or the fork server that
+forks them loads, `jobs.backends.local.start_fork_server`), and finished here
 (`_execute`): nothing else would run on the machine by then, and a fresh worker would first
 spend ~1.5 s starting.
 
@@ -202,10 +203,16 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
     try:
         if finish_here:
             with drive_cache_lock(jobs[0], exclusive=True):  # the workers wait for it (read_job_log)
+                # Spawned workers import while this process reads; forked ones start loaded, but
+                # only once the fork server has loaded, which a submit waits for: read first.
+                preloaded = getattr(executor, "preloaded", False)
+                if preloaded:
+                    _read_ahead(jobs[0])
                 fill()
                 if not queue and hasattr(executor, "stop_spawning"):
                     executor.stop_spawning()  # each planner has its fresh worker: none to replace
-                _read_ahead(jobs[0])
+                if not preloaded:
+                    _read_ahead(jobs[0])
             modules = METRICS_MODULES + RECORDING_MODULES if figures_aside else OUTPUT_MODULES
             prefetch = Prefetch(modules, freeze=True).start()
         else:
@@ -291,7 +298,8 @@ def _start_figure_writer() -> FigureWriter | None:
 
 def _read_ahead(job: LogJob) -> None:
     """Read the log of a single-log batch into its work folder's drive cache
-    (`jobs.tasks.cache_job_log`) while its planner workers spawn and import, so that each then
+    (`jobs.tasks.cache_job_log`) while its planner workers spawn and import (or, forked from
+    the local pool's fork server, while that server loads), so that each then
     loads the cache (~0.05 s) instead of both reading the log at once (~1 s each, on the same
     cores). The caller holds `drive_cache_lock` meanwhile, which the workers wait for. A
     failure is not reported here: the planner tasks meet it again and report it."""

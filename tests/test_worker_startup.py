@@ -67,8 +67,9 @@ def test_a_module_run_by_name_keeps_its_spec(monkeypatch):
 
 def test_replay_workers_do_not_import_the_cli(tmp_path):
     """The ``ehmpp`` script as pip installs it, a 2 s replay: with Python's import profile on
-    (inherited by the spawned workers), only the parent imports ``ehmpp_cli.main``; the planner
-    workers did replay (the outputs are there)."""
+    (inherited by every process), only the parent imports ``ehmpp_cli.main``, and only the fork
+    server imports the planner (`jobs.worker_preload`): the two planner workers forked from it
+    import neither, and did replay (the outputs are there)."""
     script = tmp_path / "bin" / "ehmpp"
     script.parent.mkdir()
     script.write_text(CONSOLE_SCRIPT)
@@ -80,9 +81,9 @@ def test_replay_workers_do_not_import_the_cli(tmp_path):
     assert done.returncode == 0, done.stderr[-2000:]
     assert (out / "urban_udds" / "metrics.json").is_file()
     imports = [ln for ln in done.stderr.splitlines() if ln.rstrip().endswith("| ehmpp_cli.main")]
-    # the two workers imported the planner (each process profiles its own imports)
-    planners = [ln for ln in done.stderr.splitlines() if ln.rstrip().endswith("| planner.pipeline")]
-    assert len(planners) == 2
+    # each process profiles its own imports; a forked worker has the server's modules already
+    planners = [ln for ln in done.stderr.splitlines() if ln.split("|")[-1].strip() == "planner.pipeline"]
+    assert len(planners) == 1
     assert len(imports) == 1
 
 

@@ -9,7 +9,8 @@ importable by module path in the worker (top-level functions of an installed pac
 Executors also have ``terminate()``: stop now, running tasks included (an interrupted batch),
 and ``capacity``: how many tasks run at once (a batch keeps that many in flight).
 
-* ``local``: a spawn `ProcessPoolExecutor` of ``jobs`` processes on this machine.
+* ``local``: a `ProcessPoolExecutor` of ``jobs`` processes on this machine (spawned, or forked
+  from a fork server that loaded the planners once: `jobs.backends.local.start_fork_server`).
 * ``ray``: Ray tasks on a local or existing Ray cluster (optional extra ``pip install
   "ehmpp[ray]"``); ``address`` is the cluster (``ray://host:10001`` or ``auto``).
 """
