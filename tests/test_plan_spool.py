@@ -120,3 +120,24 @@ def test_library_replay_streams_plans_to_a_temporary_spool(tmp_path, workers):
     none = replay_drive(drive, VEH, ReplayOptions(planner_factory="test_closed_loop:make_double",
                                                   workers=1, keep_plans="none"))
     assert none.plans == {"ehmpp": [], "baseline": []}
+
+
+def test_reads_through_blocks_give_every_plan_back(tmp_path, monkeypatch):
+    """Plans read through small blocks (`_READ_BLOCK`): in order, backwards, at random, one
+    larger than a block, and plans appended after a read (the file grew past the block)."""
+    import replay.sim.plan_spool as plan_spool
+
+    monkeypatch.setattr(plan_spool, "_READ_BLOCK", 700)
+    sp = PlanSpool(tmp_path / "plans.pkl")
+    big = PlanSnapshot(t0=9.0, t=np.arange(400, dtype=np.float32), s=np.zeros(400, np.float32),
+                       l=np.zeros(400, np.float32), x=np.zeros(400, np.float32), y=np.zeros(400, np.float32),
+                       yaw=np.zeros(400, np.float32), v=np.zeros(400, np.float32), a=np.zeros(400, np.float32),
+                       phase="cruise", fallback_rung=0)
+    for k in range(30):
+        sp.append(big if k == 17 else snap(k))
+    want = [9.0 if k == 17 else snap(k).t0 for k in range(30)]
+    order = list(range(30)) + list(range(29, -1, -1)) + list(np.random.default_rng(3).permutation(30))
+    assert [sp[int(i)].t0 for i in order] == [want[int(i)] for i in order]
+    np.testing.assert_array_equal(sp[17].t, big.t)
+    sp.append(snap(30))  # the writer reopens and appends; the last block read ends before it
+    assert sp[29].t0 == want[29] and sp[30].t0 == pytest.approx(3.0) and len(sp) == 31

@@ -12,12 +12,17 @@ is garbage-collected (`jobs.replay_job.replay_drive` does this for a library rep
 
 from __future__ import annotations
 
+import os
 import pickle
 from array import array
 from pathlib import Path
 from typing import Any, BinaryIO, Iterator, Sequence
 
 _WRITE_BUFFER = 1 << 20
+# Reads go through one block of the file (one read call per ~2000 plans read in order): a seek
+# and `pickle.load` from the file per plan cost ~2x a `pickle.loads` of its bytes (measured
+# 32-40 against 14-16 us a plan), and a replay's recording reads every plan of both planners.
+_READ_BLOCK = 1 << 22
 
 
 class PlanSpool(Sequence):
@@ -29,6 +34,7 @@ class PlanSpool(Sequence):
         self._offsets = array("q")
         self._writer: BinaryIO | None = None
         self._reader: BinaryIO | None = None
+        self._block: tuple[int, bytes] = (0, b"")  # (file offset, bytes) of the last block read
 
     def append(self, plan: Any) -> None:
         """Write ``plan`` at the end of the file."""
@@ -45,6 +51,7 @@ class PlanSpool(Sequence):
             if f is not None:
                 f.close()
         self._writer = self._reader = None
+        self._block = (0, b"")
 
     def remove(self) -> None:
         """Close and delete the file."""
@@ -66,8 +73,13 @@ class PlanSpool(Sequence):
             self._writer.flush()
         if self._reader is None:
             self._reader = open(self.path, "rb")
-        self._reader.seek(self._offsets[i])
-        return pickle.load(self._reader)
+        start = self._offsets[i]
+        end = self._offsets[i + 1] if i + 1 < n else os.fstat(self._reader.fileno()).st_size
+        at, block = self._block
+        if not (at <= start and end <= at + len(block)):  # the file only grows: a block stays right
+            self._reader.seek(start)
+            at, block = self._block = (start, self._reader.read(max(_READ_BLOCK, end - start)))
+        return pickle.loads(memoryview(block)[start - at:end - at])
 
     def __iter__(self) -> Iterator[Any]:
         if not len(self):
@@ -87,4 +99,5 @@ class PlanSpool(Sequence):
         self._offsets = state["offsets"]
         self.owner = None
         self._writer = self._reader = None
+        self._block = (0, b"")
 
