@@ -5,7 +5,9 @@
 Builds the log with `ehmpp convert` from the bundled drive cycles laid end to end (UDDS, HWFET,
 US06, WLTC, repeated until ``--hours``), then runs `ehmpp replay` on it as a subprocess and
 samples the resident memory of its whole process tree (the CLI and its workers) every 0.2 s.
-Prints the peak of the tree's summed RSS and the largest single process, the wall time, the
+Prints the peak of the tree's summed PSS (its memory: pages shared by the fork server and the
+workers forked from it are divided among them) and of its summed RSS (which counts them once per
+process), the largest single process, the wall time, the
 ticks replayed and the load average, and the peak per stage: planning (until the first
 finishing stage), then each stage the CLI announces on stdout (assembling the table, metrics,
 results.parquet, figures and report, the recording), timed by when its line arrived.
@@ -46,9 +48,12 @@ def build_trace(path: Path, hours: float) -> float:
     return float(t[-1])
 
 
-def tree_rss(pid: int) -> tuple[int, int]:
-    """(summed RSS, largest RSS) in bytes of ``pid`` and all its descendants (Linux /proc)."""
-    todo, seen, total, largest = [pid], set(), 0, 0
+def tree_rss(pid: int) -> tuple[int, int, int]:
+    """(summed RSS, largest RSS, summed PSS) in bytes of ``pid`` and all its descendants (Linux
+    /proc). Summed RSS counts a page shared by several processes once per process: the planner
+    workers forked from the local pool's fork server share its pages (the planners, numba,
+    LLVM), so the tree's PSS (each shared page divided among its sharers) is its memory."""
+    todo, seen, total, largest, pss_total = [pid], set(), 0, 0, 0
     while todo:
         p = todo.pop()
         if p in seen:
@@ -57,6 +62,8 @@ def tree_rss(pid: int) -> tuple[int, int]:
         try:
             with open(f"/proc/{p}/status") as f:
                 rss = next((int(ln.split()[1]) * 1024 for ln in f if ln.startswith("VmRSS:")), 0)
+            with open(f"/proc/{p}/smaps_rollup") as f:
+                pss = next((int(ln.split()[1]) * 1024 for ln in f if ln.startswith("Pss:")), 0)
             for task in os.listdir(f"/proc/{p}/task"):
                 with open(f"/proc/{p}/task/{task}/children") as f:
                     todo += [int(c) for c in f.read().split()]
@@ -64,7 +71,8 @@ def tree_rss(pid: int) -> tuple[int, int]:
             continue
         total += rss
         largest = max(largest, rss)
-    return total, largest
+        pss_total += pss
+    return total, largest, pss_total
 
 
 def main() -> None:
@@ -101,15 +109,15 @@ def main() -> None:
                 stage[0] = line.split(": ", 1)[1].rsplit(" (", 1)[0].strip()
     reader = threading.Thread(target=follow, daemon=True)
     reader.start()
-    peak_sum = peak_one = 0
+    peak_sum = peak_one = peak_pss = 0
     samples = []
-    by_stage: dict[str, tuple[int, int]] = {}
+    by_stage: dict[str, tuple[int, int, int]] = {}
     while proc.poll() is None:
-        s, one = tree_rss(proc.pid)
-        peak_sum, peak_one = max(peak_sum, s), max(peak_one, one)
+        s, one, pss = tree_rss(proc.pid)
+        peak_sum, peak_one, peak_pss = max(peak_sum, s), max(peak_one, one), max(peak_pss, pss)
         samples.append((time.perf_counter() - t0, s))
-        old = by_stage.get(stage[0], (0, 0))
-        by_stage[stage[0]] = (max(old[0], s), max(old[1], one))
+        old = by_stage.get(stage[0], (0, 0, 0))
+        by_stage[stage[0]] = (max(old[0], s), max(old[1], one), max(old[2], pss))
         time.sleep(0.2)
     proc.wait()
     reader.join(timeout=5)
@@ -123,11 +131,12 @@ def main() -> None:
     tm = json.loads((out / log.stem / "metrics.json").read_text()).get("health", {}).get("wall_s") or info.get("timing_s", {})
     print(f"replay ({' '.join(cmd[3:])}): wall {wall:.0f} s, ticks {ticks}")
     print(f"stages (s): " + ", ".join(f"{k} {float(v):.1f}" for k, v in tm.items()))
-    print(f"peak RSS of the process tree: {peak_sum / 2**20:.0f} MiB (largest process {peak_one / 2**20:.0f} MiB); "
-          f"median after the first quarter {np.median(mid) / 2**20 if mid else float('nan'):.0f} MiB; "
-          f"goal <= 600 MB ({600e6 / 2**20:.0f} MiB)")
-    print("peak per stage (tree / largest process, MiB): " + "; ".join(
-        f"{k} {a / 2**20:.0f} / {b / 2**20:.0f}" for k, (a, b) in by_stage.items()))
+    print(f"peak PSS of the process tree: {peak_pss / 2**20:.0f} MiB; goal <= 600 MB ({600e6 / 2**20:.0f} MiB)")
+    print(f"peak summed RSS of the process tree: {peak_sum / 2**20:.0f} MiB (largest process {peak_one / 2**20:.0f} "
+          f"MiB; shared pages counted once per process); "
+          f"median after the first quarter {np.median(mid) / 2**20 if mid else float('nan'):.0f} MiB")
+    print("peak per stage (tree PSS / tree RSS / largest process RSS, MiB): " + "; ".join(
+        f"{k} {c / 2**20:.0f} / {a / 2**20:.0f} / {b / 2**20:.0f}" for k, (a, b, c) in by_stage.items()))
     print(f"load average after: {os.getloadavg()}")
 
 

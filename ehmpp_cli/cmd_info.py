@@ -7,21 +7,24 @@ import json
 import math
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-import polars as pl
 import typer
 
 from ehmpp_cli.short_text import clip, summarise, summarise_mapping
 from ehmpp_cli.log_options import (EgoTopic, MappingFile, NoInferStops, ObstaclesTopic, Recover, RouteTopic,
                                    SignalsTopic, SpeedLimit, log_setup)
 
-from replay.logs import format as lf
-from replay.logs.reader import DriveRead
+if TYPE_CHECKING:  # numpy, polars and the reader are imported when `info` runs, not with the CLI
+    import numpy as np
+    import polars as pl
+
+    from replay.logs.reader import DriveRead
 
 
 def _stats(x: np.ndarray) -> dict[str, float | None]:
+    import numpy as np
+
     x = x[np.isfinite(x)]
     if not len(x):
         return {"mean": None, "min": None, "max": None}
@@ -39,6 +42,10 @@ def _red_phases(signals: pl.DataFrame) -> int:
 
 def drive_info(read: DriveRead, path: Path) -> dict[str, Any]:
     """The facts ``ehmpp info`` reports, as a JSON-ready dict."""
+    import numpy as np
+
+    from replay.logs import format as lf
+
     d = read.drive
     ego = d.ego
     t = ego["t"].to_numpy()

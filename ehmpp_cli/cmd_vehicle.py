@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import json
-from typing import Any, Optional
+from typing import TYPE_CHECKING, Any, Optional
 
 import typer
 
-from planner.targets import a_acc_opt, a_dec_max, a_dec_opt, stop_distances, v_opt
-from planner.vehicle import PRESETS, Vehicle, load_vehicle, preset_names
+if TYPE_CHECKING:  # the planner (numpy, scipy) is imported when the command runs, not with the CLI
+    from planner.vehicle import Vehicle
 
 _SPEEDS = (5.0, 10.0, 15.0, 20.0, 25.0)
 _GRADES = {"flat": 0.0, "+5%": 0.05, "-5%": -0.05}
@@ -17,6 +17,8 @@ _STOP_FROM = 15.0
 
 def derived_targets(veh: Vehicle) -> dict[str, Any]:
     """The derived targets shown by the command, as plain floats."""
+    from planner.targets import a_acc_opt, a_dec_max, a_dec_opt, stop_distances, v_opt
+
     d1, d2 = stop_distances(_STOP_FROM, veh)
     return {
         "v_opt_mps": {k: v_opt(veh, g) for k, g in _GRADES.items()},
@@ -68,6 +70,8 @@ def register(app: typer.Typer) -> None:
         as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
         list_presets: bool = typer.Option(False, "--list", help="List the built-in presets."),
     ) -> None:
+        from planner.vehicle import PRESETS, load_vehicle, preset_names
+
         if list_presets:
             if as_json:
                 typer.echo(json.dumps({"presets": preset_names()}))

@@ -4,11 +4,12 @@ third-party (ROS 2, Foxglove) logs. Declared once here so `info`, `validate` and
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import TYPE_CHECKING, Annotated, Optional
 
 import typer
 
-from replay.logs.adapters.mapping import ReadSetup, read_setup
+if TYPE_CHECKING:  # the reader (polars, mcap) is imported by the commands that read, when they run
+    from replay.logs.adapters.mapping import ReadSetup
 
 Recover = Annotated[bool, typer.Option(
     "--recover", help="Salvage a truncated or damaged log by reading it linearly.")]
@@ -28,6 +29,8 @@ def log_setup(mapping: Path | None, ego_topic: str | None, obstacles_topic: str 
               route_topic: str | None, signals_topic: str | None, speed_limit: float | None,
               no_infer_stops: bool) -> ReadSetup:
     """The reader mapping and adapter settings these options describe."""
+    from replay.logs.adapters.mapping import read_setup
+
     return read_setup(mapping, ego_topic=ego_topic, obstacles_topic=obstacles_topic,
                       route_topic=route_topic, signals_topic=signals_topic,
                       speed_limit_kmh=speed_limit, infer_stops=False if no_infer_stops else None)

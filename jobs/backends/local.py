@@ -27,6 +27,7 @@ import contextlib
 import multiprocessing as mp
 import os
 import signal
+import sys
 from concurrent.futures import Executor, ProcessPoolExecutor
 
 from jobs.memory import prompt_allocator_env
@@ -41,13 +42,15 @@ def start_fork_server() -> bool:
     it loads `PRELOAD_MODULE` meanwhile. Returns whether it started (the platform may have no
     fork server: the pools then spawn, as before). Call it once the environment the workers
     should see is set: the server, and every worker forked from it, keeps the environment it
-    was started with. It is stopped when this process exits. ``EHMPP_FORK_SERVER=0`` in the
-    environment turns it off (the workers are spawned)."""
+    was started with. It is stopped when this process exits. Linux only; ``EHMPP_FORK_SERVER=0``
+    in the environment turns it off (the workers are spawned)."""
     if _fork_server["started"]:
         return True
     if os.environ.get(FORK_SERVER_ENV, "1").strip().lower() in ("0", "false", "no", "off"):
         return False
-    if "forkserver" not in mp.get_all_start_methods():
+    # Linux only: on macOS numpy's BLAS (Accelerate) runs on system threads that a fork does not
+    # survive; Windows has no fork.
+    if not sys.platform.startswith("linux") or "forkserver" not in mp.get_all_start_methods():
         return False
     from multiprocessing import forkserver
 
