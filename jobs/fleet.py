@@ -36,10 +36,12 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from jobs.backends import get_backend, make_executor
+from jobs.backends.local import stop_fork_server
 from jobs.output_check import check_rrd_path, check_target, prepare_output_root, remove_if_empty
 from jobs.output_lock import output_lock
 from jobs.resume import Hashes, file_sha256, folder_state, options_sha256
 from jobs.figure_writer import FigureWriter
+from jobs.memory import release_memory
 from jobs.prefetch import METRICS_MODULES, OUTPUT_MODULES, RECORDING_MODULES, Prefetch
 from jobs.task_progress import TaskProgress, read_task, task_file
 from jobs.tasks import (FINISH_TASK, LogJob, LogOutcome, PlannerOutput, cache_job_log, drive_cache_lock,
@@ -57,6 +59,15 @@ POLL_S = 1.0  # how often the reporter hears from the loop while tasks run
 # of the table beside the recording, would pass the 600 MB peak `benchmarks/bench_memory.py`
 # holds the batch to. Beyond it the finishing step makes both, one after the other, as before.
 ASIDE_MAX_DRIVE_BYTES = 48 * 2**20
+# ... and of up to this many replay ticks: the table grows with the ticks, and a long drive with
+# little in it (a 3-hour ego-only log's cache is ~10 MB) passed that peak with the figure process
+# and the logged rows aside (bench_memory.py, this pass: 786 MiB). ~1.1 h at 10 Hz.
+ASIDE_MAX_TICKS = 40_000
+# A single log of more ticks than this is planned by spawned workers, not by workers forked from
+# the local pool's fork server: the server's pages (~150 MiB of PSS beside one worker, since a
+# worker's writes copy what it shares) would pass that peak too, and a long log's planning makes
+# the ~1 s the server saves at the start irrelevant.
+FORKED_MAX_TICKS = 40_000
 FINISH_WEIGHT = 0.1  # a finishing task's share of a log's work, for the ETA
 
 
@@ -194,6 +205,7 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
     figure_writer: FigureWriter | None = None
     logged_rows = None  # the logged driver's rows of the table, made while the last planner runs
     core_free = False  # once a core is free (after the read-ahead): made them, started the writer
+    aside = False  # whether they are made aside at all (a short enough drive, once read ahead)
 
     def fill() -> None:
         while queue and sum(1 for k, _, _ in pending.values() if k == "plan") < capacity:
@@ -202,27 +214,31 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
 
     try:
         if finish_here:
-            with drive_cache_lock(jobs[0], exclusive=True):  # the workers wait for it (read_job_log)
-                # Spawned workers import while this process reads; forked ones start loaded, but
-                # only once the fork server has loaded, which a submit waits for: read first.
-                preloaded = getattr(executor, "preloaded", False)
-                if preloaded:
-                    _read_ahead(jobs[0])
-                fill()
-                if not queue and hasattr(executor, "stop_spawning"):
-                    executor.stop_spawning()  # each planner has its fresh worker: none to replace
-                if not preloaded:
-                    _read_ahead(jobs[0])
+            # Forked workers start loaded, but only once the fork server has loaded, which a
+            # submit waits for: this process reads the log first (spawned ones import meanwhile).
+            read_first = getattr(executor, "preloaded", False)
+            ticks = None
+            if read_first:
+                with drive_cache_lock(jobs[0], exclusive=True):
+                    ticks = _read_ahead(jobs[0])
+                if ticks is not None and ticks > FORKED_MAX_TICKS:  # a long log: memory first
+                    executor = _spawning_instead(executor, backend, n_jobs, address)
+            read_later = _start_single_log(executor, jobs[0], fill, queue, read_ahead=not read_first)
+            ticks = ticks if read_first else read_later
+            aside = ticks is not None and ticks <= ASIDE_MAX_TICKS and _drive_bytes(jobs[0]) <= ASIDE_MAX_DRIVE_BYTES
             modules = METRICS_MODULES + RECORDING_MODULES if figures_aside else OUTPUT_MODULES
+            if not aside:  # a long log: the figures' and recording's modules (~70 MiB, Rerun and
+                modules = METRICS_MODULES  # pyarrow) are imported by the finish, not held beside the planners
+                release_memory()  # and the log reader's garbage goes back to the OS first
             prefetch = Prefetch(modules, freeze=True).start()
         else:
             fill()
         while pending:
             if finish_here and not core_free and not queue and len(pending) < (os.cpu_count() or 1):
                 # a core is free: the logged driver's rows, and the figure process, which imports
-                # meanwhile (not for a long log: peak memory, ASIDE_MAX_DRIVE_BYTES)
+                # meanwhile (not for a long log: peak memory, ASIDE_MAX_DRIVE_BYTES / _TICKS)
                 core_free = True
-                if _drive_bytes(jobs[0]) <= ASIDE_MAX_DRIVE_BYTES:
+                if aside:
                     logged_rows = logged_table(jobs[0])
                     if figures_aside:
                         figure_writer = _start_figure_writer()
@@ -249,12 +265,14 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
                         if prefetch is None:
                             pending[executor.submit(finish_log, job, results)] = ("finish", job, None)
                             continue
-                        # The pool has no more work. Unless it stopped spawning (above), close
-                        # it first: it replaces each worker that exits after its task, and a
-                        # stop during the finish would kill such an idle replacement inside the
-                        # task queue's lock, where the next one would wait for ever.
-                        if getattr(executor, "spawning", True):
-                            executor.shutdown(wait=True)
+                        # The pool has no more work: close it first. Unless it stopped spawning
+                        # (above), it replaces each worker that exits after its task, and a stop
+                        # during the finish would kill such an idle replacement inside the task
+                        # queue's lock, where the next one would wait for ever. Its fork server
+                        # goes too: it would hold its ~180 MiB beside the finish's peak.
+                        executor.shutdown(wait=True)
+                        if getattr(executor, "preloaded", False):
+                            stop_fork_server()
                         prefetch.join()
                         credit += FINISH_WEIGHT
                         outcomes[job.name] = finish_log(job, results, stages=_ReportedStages(job, reporter),
@@ -279,6 +297,25 @@ def _execute(jobs: list[LogJob], options: ReplayOptions, *, backend: str, n_jobs
     return outcomes
 
 
+def _start_single_log(executor: Any, job: LogJob, fill: Any, queue: deque, *, read_ahead: bool) -> float | None:
+    """Submit a single log's planner tasks (``fill``) and, with ``read_ahead``, read its log
+    meanwhile (`_read_ahead`, whose ticks it returns), under `drive_cache_lock`, which the
+    workers wait for (`jobs.tasks.read_job_log`)."""
+    with drive_cache_lock(job, exclusive=True):
+        fill()
+        if not queue and hasattr(executor, "stop_spawning"):
+            executor.stop_spawning()  # each planner has its fresh worker: none to replace
+        return _read_ahead(job) if read_ahead else None
+
+
+def _spawning_instead(executor: Any, backend: str, n_jobs: int, address: str | None) -> Any:
+    """A pool of spawned workers in place of ``executor`` (forked, and not used yet), whose fork
+    server is stopped (`FORKED_MAX_TICKS`)."""
+    executor.shutdown(wait=True)
+    stop_fork_server()
+    return make_executor(backend, n_jobs, address=address)
+
+
 def _drive_bytes(job: LogJob) -> float:
     """The size of the drive cache of ``job`` (`jobs.tasks.drive_cache_path`); inf if unknown."""
     try:
@@ -296,15 +333,20 @@ def _start_figure_writer() -> FigureWriter | None:
         return None
 
 
-def _read_ahead(job: LogJob) -> None:
+def _read_ahead(job: LogJob) -> float | None:
     """Read the log of a single-log batch into its work folder's drive cache
     (`jobs.tasks.cache_job_log`) while its planner workers spawn and import (or, forked from
     the local pool's fork server, while that server loads), so that each then
     loads the cache (~0.05 s) instead of both reading the log at once (~1 s each, on the same
-    cores). The caller holds `drive_cache_lock` meanwhile, which the workers wait for. A
-    failure is not reported here: the planner tasks meet it again and report it."""
-    with contextlib.suppress(Exception):
-        cache_job_log(job)
+    cores). The caller holds `drive_cache_lock` meanwhile, which the workers wait for. Returns
+    about how many ticks the replay has (the drive's duration times the options' rate), or None
+    if the read failed: that is not reported here, the planner tasks meet it again and report it."""
+    try:
+        drive = cache_job_log(job)
+        t = drive.ego["t"]
+        return float(t.max() - t.min()) * float(job.options.hz) if len(t) else 0.0
+    except Exception:  # noqa: BLE001 - see the docstring
+        return None
 
 
 class _ReportedStages(TaskProgress):

@@ -135,15 +135,19 @@ def test_the_tables_parts_made_aside_give_the_librarys_table(tmp_path, parts_use
     assert batch.select(keep).equals(library.select(keep))
 
 
-@pytest.mark.parametrize("max_bytes, aside", [(48 * 2**20, True), (100, False)])
-def test_work_is_done_aside_only_for_a_drive_up_to_a_size(tmp_path, monkeypatch, parts_used, max_bytes, aside):
-    """A single log with a recording: up to `ASIDE_MAX_DRIVE_BYTES` of drive, its figures come
-    from the figure process (the parent waits for them, ``report_figures_wait_s``) and the
-    logged driver's rows are made while the planners run; beyond it (peak memory) the finishing
-    step makes both. The table is the same either way."""
+@pytest.mark.parametrize("max_bytes, max_ticks, aside", [(48 * 2**20, 40_000, True), (100, 40_000, False),
+                                                         (48 * 2**20, 50, False)])
+def test_work_is_done_aside_only_for_a_drive_up_to_a_size(tmp_path, monkeypatch, parts_used, max_bytes,
+                                                          max_ticks, aside):
+    """A single log with a recording: up to `ASIDE_MAX_DRIVE_BYTES` of drive and
+    `ASIDE_MAX_TICKS` ticks (6 s here: 60), its figures come from the figure process (the parent
+    waits for them, ``report_figures_wait_s``) and the logged driver's rows are made while the
+    planners run; beyond either (peak memory) the finishing step makes both. The table is the
+    same either way."""
     log = tmp_path / "drive.mcap"
     write_log(log, duration=6.0)
     monkeypatch.setattr(fleet, "ASIDE_MAX_DRIVE_BYTES", max_bytes)
+    monkeypatch.setattr(fleet, "ASIDE_MAX_TICKS", max_ticks)
     res = run_batch([log], tmp_path / "out", ReplayOptions(), rrd=True, jobs=2)
     gc.unfreeze()
     assert [o.status for o in res.outcomes] == ["done"], res.outcomes

@@ -15,6 +15,7 @@ import uuid
 from pathlib import Path
 
 import polars as pl
+import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLE = ROOT / "sample_logs" / "urban_udds.mcap"
@@ -159,3 +160,52 @@ def test_ctrl_c_to_the_group_while_the_server_loads(tmp_path):
     assert len(lines) == 1 and "interrupted" in lines[0] and "Traceback" not in err, err
     assert _gone(mark) == []
     assert not (tmp_path / "o").exists() or list((tmp_path / "o").rglob("*.parquet")) == []
+
+
+_FINISH_WITHOUT_SERVER = """
+import os, sys
+from jobs.backends import local
+from multiprocessing import forkserver
+import jobs.fleet as fleet
+from jobs.fleet import run_batch
+from jobs.replay_job import ReplayOptions
+
+assert local.start_fork_server()
+pid = forkserver._forkserver._forkserver_pid
+seen = []
+real = fleet.finish_log
+
+def finish_log(*a, **k):
+    try:
+        os.kill(pid, 0)
+        with open(f"/proc/{pid}/stat") as f:
+            seen.append(f.read().split()[2] != "Z")  # alive and not a zombie
+    except OSError:
+        seen.append(False)
+    return real(*a, **k)
+
+fleet.finish_log = finish_log
+pools = []
+real_make = fleet.make_executor
+
+def make_executor(*a, **k):
+    pools.append(local.start_method())
+    return real_make(*a, **k)
+
+fleet.make_executor = make_executor
+fleet.FORKED_MAX_TICKS = float(sys.argv[3])
+from pathlib import Path
+res = run_batch([Path(sys.argv[1])], Path(sys.argv[2]), ReplayOptions(end_s=3.0), rrd=False, jobs=2)
+print([o.status for o in res.outcomes], seen, pools, local.start_method())
+"""
+
+
+@pytest.mark.parametrize("max_ticks, pools", [(1000, ["forkserver"]), (10, ["forkserver", "spawn"])])
+def test_a_single_log_is_finished_after_the_fork_server_is_gone(tmp_path, max_ticks, pools):
+    """The fork server holds ~150 MiB of PSS: a single log's finish (its peak) runs without it,
+    once the planners' workers it forked are done, and a log of more than `FORKED_MAX_TICKS`
+    (3 s here: 30) is planned by spawned workers instead; pools made after it spawn."""
+    done = subprocess.run([sys.executable, "-c", _FINISH_WITHOUT_SERVER, str(SAMPLE), str(tmp_path / "out"),
+                           str(max_ticks)], capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stdout.strip().splitlines()[-1] == f"['done'] [False] {pools} spawn"

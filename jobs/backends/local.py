@@ -71,13 +71,15 @@ def start_fork_server() -> bool:
         if masked:
             signal.pthread_sigmask(signal.SIG_SETMASK, previous)
     _fork_server["started"] = True
-    atexit.register(_stop_fork_server)
+    atexit.register(stop_fork_server)
     return True
 
 
-def _stop_fork_server() -> None:
+def stop_fork_server() -> None:
     """End the fork server now, even while it is still loading (an early error exit should not
-    leave it running for the second it still needs); its workers are this process's to stop."""
+    leave it running for the second it still needs); pools made after it spawn. Call it only
+    when no worker forked from it is alive (it reports their exit): at exit, or once its pools
+    are shut down."""
     from multiprocessing import forkserver
 
     server = forkserver._forkserver  # the module's singleton (no public handle)
