@@ -61,7 +61,7 @@ POLL_S = 1.0  # how often the reporter hears from the loop while tasks run
 ASIDE_MAX_DRIVE_BYTES = 48 * 2**20
 # ... and of up to this many replay ticks: the table grows with the ticks, and a long drive with
 # little in it (a 3-hour ego-only log's cache is ~10 MB) passed that peak with the figure process
-# and the logged rows aside (bench_memory.py, this pass: 786 MiB). ~1.1 h at 10 Hz.
+# and the logged rows aside (bench_memory.py at 785bf98: 650 MiB of PSS). ~1.1 h at 10 Hz.
 ASIDE_MAX_TICKS = 40_000
 # A single log of more ticks than this is planned by spawned workers, not by workers forked from
 # the local pool's fork server: the server's pages (~150 MiB of PSS beside one worker, since a

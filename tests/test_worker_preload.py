@@ -5,6 +5,7 @@ whole process group while it is still loading)."""
 
 from __future__ import annotations
 
+import ast
 import json
 import os
 import signal
@@ -64,7 +65,7 @@ print(sorted({k for k, _ in loaded() - before}))
 """
     n_before, new = _run(code).strip().splitlines()
     assert int(n_before) >= 25  # the scene went through the planners' stages
-    assert set(eval(new)) <= RARE, new  # what the replay loaded on top of it
+    assert set(ast.literal_eval(new)) <= RARE, new  # what the replay loaded on top of it
 
 
 def _replay(out: Path, **env: str) -> subprocess.CompletedProcess:
@@ -139,13 +140,21 @@ def test_an_early_error_leaves_no_fork_server(tmp_path):
     assert _gone(mark, 1.0) == []  # not left loading on its own for another second
 
 
+def _sigint_as_on_a_terminal() -> None:
+    """In the child before it runs the CLI: SIGINT neither ignored nor blocked, as in a shell.
+    A child inherits both, and in the full suite an earlier test leaves this process ignoring
+    SIGINT (the CLI then never sees the Ctrl-C: it ran to the end, exit 0, in the first CI)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
 def test_ctrl_c_to_the_group_while_the_server_loads(tmp_path):
     """A terminal's Ctrl-C reaches every process of the group, the fork server too while it is
     still loading (before it ignores SIGINT itself): one line, exit 130, no process left."""
     mark = uuid.uuid4().hex
     proc = subprocess.Popen([sys.executable, "-m", "ehmpp_cli", "replay", str(SAMPLE), "--out", str(tmp_path / "o")],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
-                            env={**os.environ, MARK: mark})
+                            env={**os.environ, MARK: mark}, preexec_fn=_sigint_as_on_a_terminal)
     deadline = time.monotonic() + 60
     while not _fork_servers(mark) and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.01)
