@@ -11,10 +11,10 @@ process, 1.29-1.33 s).
 What is loaded is code, not state: the kernels are loaded by planning a few cycles of a
 made-up scene (`load_kernels`) with planners that are then dropped, and the QP solvers they
 cached are dropped too; every other cache the planners keep holds values of its key (a route,
-a vehicle, a grade), so a worker's replay gives the same results
-bit for bit as in a spawned worker (tests/test_worker_preload.py compares them). polars is
-not imported here: it starts threads of its own on import (jemalloc's, a spill cleaner), and
-its documentation warns against forking a process that has them.
+a vehicle, a grade), so a worker's replay gives the same results bit for bit as in a spawned
+worker (tests/test_worker_preload.py compares them). polars is not imported here: it starts
+threads of its own on import (jemalloc's, a spill cleaner), and its documentation warns
+against forking a process that has them.
 
 Nothing here may fail the fork server (an exception would end it, and the pool with it):
 whatever fails is left for the worker to meet again, as without the preload.
@@ -34,8 +34,8 @@ signal.signal(signal.SIGINT, signal.SIG_IGN)
 def made_up_scene() -> list:
     """Planning requests of a made-up scene that takes each stage of both built-in planners
     through its usual kernels: a straight road then a bend, a slower lead car, a parked car
-    beside the lane (the path DP), an oncoming car in the
-    next lane (with three obstacles the ST graph screens them at once), a red light ahead (a stop line), at speed and from rest."""
+    beside the lane (the path DP), an oncoming car in the next lane (with three obstacles the
+    ST graph screens them at once), a red light ahead (a stop line), at speed and from rest."""
     import numpy as np
 
     from planner.route import Route
@@ -48,7 +48,7 @@ def made_up_scene() -> list:
                   grade=np.array([0.0, 0.02]), lanes_left=1)
     lead = Obstacle("lead", "vehicle", 45.0, 0.0, 0.0, 6.0, 4.5, 1.8)
     parked = Obstacle("parked", "static", 25.0, 1.6, 0.0, 0.0, 4.5, 1.8)
-    oncoming = Obstacle("oncoming", "vehicle", 90.0, 3.5, 3.14159, 8.0, 4.5, 1.8)
+    oncoming = Obstacle("oncoming", "vehicle", 90.0, 3.5, np.pi, 8.0, 4.5, 1.8)
     red = Signal("light", 120.0, "red", 8.0, 12.0)
     requests = []
     for k, v in enumerate((10.0, 9.8, 0.0)):
@@ -61,9 +61,8 @@ def load_kernels() -> None:
     """Plan the made-up scene with every built-in planner (the default vehicle), so that the
     kernels they call are compiled or loaded from numba's cache now."""
     from planner import registry
-    from planner.vehicle import load_vehicle
-
     from planner.piecewise_jerk import clear_solver_cache
+    from planner.vehicle import load_vehicle
 
     vehicle = load_vehicle(None)
     requests = made_up_scene()

@@ -133,11 +133,14 @@ def _gone(mark: str, timeout_s: float = 5.0) -> list[int]:
 
 
 def test_an_early_error_leaves_no_fork_server(tmp_path):
+    """The server is started before the log is checked: after the one-line error no process of
+    the run is left. (That `stop_fork_server` at exit also spares the ~1 s of waiting for the
+    server to finish loading is a matter of time, not tested.)"""
     mark = uuid.uuid4().hex
     done = subprocess.run([sys.executable, "-m", "ehmpp_cli", "replay", str(tmp_path / "missing.mcap")],
                           capture_output=True, text=True, timeout=300, env={**os.environ, MARK: mark})
     assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
-    assert _gone(mark, 1.0) == []  # not left loading on its own for another second
+    assert _gone(mark, 1.0) == []
 
 
 def _sigint_as_on_a_terminal() -> None:

@@ -60,24 +60,22 @@ def start_fork_server() -> bool:
     # worker forked from it) never sees a terminal's Ctrl-C, which reaches the whole process
     # group, even while Python starts up there (before any handler could be set). Here, a
     # Ctrl-C meanwhile is delivered once the mask is restored.
-    masked = hasattr(signal, "pthread_sigmask")
-    if masked:
-        previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         forkserver.ensure_running()
     except Exception:  # noqa: BLE001 - an optimisation: the pools spawn without it
         return False
     finally:
-        if masked:
-            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
     _fork_server["started"] = True
     atexit.register(stop_fork_server)
     return True
 
 
 def stop_fork_server() -> None:
-    """End the fork server now, even while it is still loading (an early error exit should not
-    leave it running for the second it still needs); pools made after it spawn. Call it only
+    """End the fork server now, even while it is still loading: an early error exit would
+    otherwise wait for it to finish (`ehmpp replay missing.mcap`: 2.15 s without this at exit,
+    ~1.2 s with it, measured by hand); pools made after it spawn. Call it only
     when no worker forked from it is alive (it reports their exit): at exit, or once its pools
     are shut down."""
     from multiprocessing import forkserver
